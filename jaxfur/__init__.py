@@ -1,0 +1,27 @@
+"""jaxfur: differentiable Dry and Wet Fake Fur shading in JAX.
+
+Data flow: scene -> G-buffer -> shade/opacity -> image. Everything public is here.
+"""
+
+from .analytic import AnalyticScene, DEFAULT_LIGHTS, analytic_scene, camera_rays
+from .colour import save_npy, save_png, srgb_decode, srgb_encode, to_uint8
+from .features import Features
+from .gbuffer import GBuffer, Light
+from .hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_hair, psi_specular, specular_base
+from .opacity import A_h, alpha_f, opacity
+from .params import FIELDS, WET_FIELDS, FurParams, WetDry
+from .presets import PRESET_ALBEDO, PRESETS, preset
+from .shading import shade
+from .tangents import comb_tangent, decode_tangent_map
+from .wetness import local_wetness, wetness_level
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "A_h", "AnalyticScene", "DEFAULT_LIGHTS", "FIELDS", "Features", "FurParams", "GBuffer",
+    "K_dihedral", "Light", "PRESETS", "PRESET_ALBEDO", "WET_FIELDS", "WetDry", "alpha_f",
+    "analytic_scene", "camera_rays", "comb_tangent", "decode_tangent_map", "f_dir",
+    "f_surface", "local_wetness", "opacity", "preset", "psi_diffuse", "psi_hair",
+    "psi_specular", "save_npy", "save_png", "shade", "specular_base", "srgb_decode",
+    "srgb_encode", "to_uint8", "wetness_level",
+]  # fmt: skip

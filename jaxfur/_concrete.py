@@ -1,0 +1,30 @@
+"""Reading values at trace time, when they are known.
+
+The specialisations of ``features.py`` and the validation of ``params.py`` look at values
+that are concrete (NumPy or committed JAX arrays, Python numbers) and leave traced values
+(inside a user's ``jit``, ``grad`` or ``vmap``) alone: those get the general program.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+
+def concrete(x) -> np.ndarray | None:
+    """``x`` as a NumPy array if its value is known now, else ``None``."""
+    if x is None or isinstance(x, jax.core.Tracer):
+        return None
+    try:
+        return np.asarray(x)
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return None
+
+
+def as_float(x) -> jax.Array:
+    """``x`` as a floating JAX array, keeping an existing floating dtype."""
+    import jax.numpy as jnp
+
+    if isinstance(x, (jax.Array, np.ndarray)) and jnp.issubdtype(x.dtype, jnp.inexact):
+        return jnp.asarray(x)
+    return jnp.asarray(x, dtype=jnp.result_type(float))

@@ -1,0 +1,120 @@
+"""Guarded primitives: every sqrt, division, power and normalisation of the model.
+
+Each function returns finite values *and* finite gradients on its whole domain, using the
+double-``where`` pattern: the unsafe operand is replaced by a harmless value *before* the
+operation, and the result is selected *after* it, so that no NaN or Inf can flow back
+through the branch that was not taken.
+
+Vectors are planar: a ``Vec3`` is a tuple of three arrays (x, y, z) of any common
+broadcast shape, so that every dot and cross product is written out per component and XLA
+vectorises across pixels (see PERFORMANCE-NOTES.md: 2-3x faster than ``(h, w, 3)``).
+
+Thresholds are derived from the dtype, so the same code serves float64 references,
+float32 and the 16-bit formats.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax import Array
+
+Vec3 = tuple[Array, Array, Array]
+
+
+def eps(x) -> float:
+    """Machine epsilon of ``x``'s (floating) dtype."""
+    return float(jnp.finfo(jnp.result_type(x)).eps)
+
+
+def tiny(x) -> float:
+    """Smallest positive normal number of ``x``'s dtype."""
+    return float(jnp.finfo(jnp.result_type(x)).tiny)
+
+
+def dot(a: Vec3, b: Vec3) -> Array:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cross(a: Vec3, b: Vec3) -> Vec3:
+    return (
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    )
+
+
+def safe_sqrt(x: Array, floor: float | None = None) -> Array:
+    """``sqrt(x)`` for ``x > floor``, else 0; gradient 0 (not Inf) below the floor.
+
+    The default floor is ``eps**2``: a sine below ``eps`` is zero to working precision,
+    and ``d sqrt / dx = 1 / (2 sqrt(x))`` stays below ``1 / (2 eps)``.
+    """
+    floor = eps(x) ** 2 if floor is None else floor
+    ok = x > floor
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, 1)), 0)
+
+
+def norm(v: Vec3) -> Array:
+    return safe_sqrt(dot(v, v))
+
+
+def sin_between(a: Vec3, b: Vec3) -> tuple[Array, Vec3]:
+    """``sin(A, B) = |A x B|`` (SPEC intro), accurate near parallel; also returns ``A x B``."""
+    c = cross(a, b)
+    return norm(c), c
+
+
+def normalize(v: Vec3, fallback: Vec3, min_length: float | None = None) -> Vec3:
+    """``v / |v|``, or ``fallback`` where ``|v| <= min_length`` (default ``eps``)."""
+    n2 = dot(v, v)
+    floor = eps(n2) ** 2 if min_length is None else min_length**2
+    ok = n2 > floor
+    inv = jnp.where(ok, 1 / jnp.sqrt(jnp.where(ok, n2, 1)), 0)
+    return tuple(jnp.where(ok, vi * inv, fi) for vi, fi in zip(v, fallback))
+
+
+def safe_div(num: Array, den: Array, ok: Array, fallback) -> Array:
+    """``num / den`` where ``ok``, else ``fallback``; ``den`` is never used where not ``ok``."""
+    return jnp.where(ok, num / jnp.where(ok, den, 1), fallback)
+
+
+def safe_pow(base: Array, p: Array) -> Array:
+    """``max(base, 0) ** p`` for ``p > 0``; exactly 0 (with gradient 0) where ``base`` is 0.
+
+    Below ``sqrt(tiny)`` the base counts as 0, which bounds ``d/dbase = p base^(p-1)`` by
+    ``p / sqrt(tiny)`` and keeps ``d/dp = base^p log(base)`` finite.
+    """
+    ok = base > tiny(base) ** 0.5
+    b = jnp.where(ok, base, 1)
+    return jnp.where(ok, jnp.exp(p * jnp.log(b)), 0)
+
+
+def smoothstep(x: Array, a: Array, b: Array) -> Array:
+    """Cubic ``3t^2 - 2t^3`` of ``t = (x - a) / (b - a)`` clamped to [0, 1] (3.7).
+
+    Note the argument order is the thesis' ``smoothstep(x, a, b)``, not GLSL's
+    ``smoothstep(edge0, edge1, x)``. ``a == b`` is a step: 1 where ``x > a``.
+    """
+    width = b - a
+    ok = width > eps(x) ** 2
+    t = jnp.clip(safe_div(x - a, width, ok, 0), 0, 1)
+    t = jnp.where(ok, t, (x > a).astype(t.dtype))
+    return t * t * (3 - 2 * t)
+
+
+def neg_log1m_over(a: Array) -> Array:
+    """``h(a) = -log1p(-a) / a`` for ``0 <= a < 1``, with ``h(0) = 1``.
+
+    ``ni * log1p(-c / ni) = -c h(c / ni)``: this is what makes the binomial opacity (3.15)
+    and its Poisson limit ``ni -> inf`` (``a = 0``, ``h = 1``) one formula. Below 0.01 the
+    Taylor series ``sum a^k / (k + 1)`` to ``a^7`` is used (truncation < a^8 / 9 < 1.2e-17,
+    float64-exact), which also keeps the gradient free of the ``0 / 0`` cancellation.
+    """
+    small = a < 0.01
+    a_big = jnp.where(small, 0.5, a)
+    direct = -jnp.log1p(-a_big) / a_big
+    a_s = jnp.where(small, a, 0)
+    series = 1 + a_s * (
+        1 / 2 + a_s * (1 / 3 + a_s * (1 / 4 + a_s * (1 / 5 + a_s * (1 / 6 + a_s * (1 / 7 + a_s / 8)))))
+    )
+    return jnp.where(small, series, direct)

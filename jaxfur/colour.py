@@ -1,0 +1,68 @@
+"""sRGB transfer functions and 8-bit image output (SPEC 6: linear everywhere else)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+
+def srgb_encode(x: Float[Array, "..."]) -> Float[Array, "..."]:
+    """Linear [0, 1] -> sRGB-encoded [0, 1] (IEC 61966-2-1); values are clipped to [0, 1]."""
+    x = jnp.clip(x, 0, 1)
+    lo = 12.92 * x
+    hi = 1.055 * jnp.power(jnp.maximum(x, 0.0031308), 1 / 2.4) - 0.055
+    return jnp.where(x <= 0.0031308, lo, hi)
+
+
+def srgb_decode(v: Float[Array, "..."]) -> Float[Array, "..."]:
+    """sRGB-encoded [0, 1] -> linear [0, 1] (IEC 61966-2-1)."""
+    v = jnp.clip(v, 0, 1)
+    lo = v / 12.92
+    hi = jnp.power((jnp.maximum(v, 0.04045) + 0.055) / 1.055, 2.4)
+    return jnp.where(v <= 0.04045, lo, hi)
+
+
+def to_uint8(linear: Float[Array, "3 h w"]) -> np.ndarray:
+    """Planar linear RGB -> ``(h, w, 3)`` uint8 sRGB. Raises on NaN/Inf."""
+    arr = np.asarray(linear, dtype=np.float32)
+    if arr.ndim != 3 or arr.shape[0] != 3:
+        raise ValueError(f"expected a planar (3, h, w) image, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"image holds {int((~np.isfinite(arr)).sum())} non-finite values")
+    enc = np.asarray(srgb_encode(jnp.asarray(arr)))
+    return np.round(enc.transpose(1, 2, 0) * 255).astype(np.uint8)
+
+
+def _atomic(path, write) -> None:
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise ValueError(f"{path}: directory {directory} does not exist")
+    suffix = os.path.splitext(path)[1]
+    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp" + suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_png(path, linear: Float[Array, "3 h w"]) -> None:
+    """Write linear planar RGB as an 8-bit sRGB PNG, atomically (never half-written)."""
+    from PIL import Image
+
+    img = Image.fromarray(to_uint8(linear), "RGB")
+    _atomic(path, lambda tmp: img.save(tmp, format="PNG"))
+
+
+def save_npy(path, linear: Float[Array, "3 h w"]) -> None:
+    """Write the linear float32 image as ``.npy``, atomically."""
+    arr = np.asarray(linear, dtype=np.float32)
+    _atomic(path, lambda tmp: np.save(tmp, arr))

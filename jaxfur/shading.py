@@ -1,0 +1,128 @@
+"""The per-pixel Dry and Wet Fake Fur model: skin, shadows and the blend (3.16-3.19)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._safe import dot, normalize, sin_between
+from .features import Features
+from .gbuffer import GBuffer, Light
+from .hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_specular, specular_base
+from .opacity import A_h, alpha_f
+from .params import FurParams, WetDry, check_fu
+from .tangents import hair_frame
+from .wetness import local_wetness
+
+# Up to this many lights the light loop is unrolled (one fused kernel); beyond, lax.scan.
+_UNROLL_LIGHTS = 16
+
+
+def shade(
+    gbuffer: GBuffer,
+    params: FurParams | WetDry,
+    lights: Sequence[Light],
+    *,
+    fu=None,
+    drying: bool = False,
+    features: Features | None = None,
+) -> Float[Array, "3 h w"]:
+    """Linear RGB radiance ``lambda`` of (3.19), summed over ``lights``, shape ``(3, h, w)``.
+
+    ``params`` is a ``FurParams``, or a ``WetDry`` with the global wetness ``fu`` in [0, 1]
+    (3.20); then the G-buffer's wetness map (or, with ``drying=True``, its drying map or
+    the inverted wetness map) gives each pixel its local wetness (SPEC 5.2).
+    The computation runs in the G-buffer's dtype. ``features`` overrides the automatic
+    choice of terms (``Features.of``); ``Features.of(...).general()`` is the general path.
+    """
+    if not isinstance(gbuffer, GBuffer):
+        raise ValueError(f"shade: gbuffer must be a GBuffer, got {type(gbuffer).__name__}")
+    if isinstance(params, WetDry):
+        if fu is None:
+            raise ValueError("shade: params is a WetDry; pass the global wetness fu in [0, 1]")
+        fu = check_fu(fu)
+        if fu.ndim != 0:
+            raise ValueError(f"shade: fu must be a scalar, got shape {tuple(fu.shape)} (use a wetness map for per-pixel wetness)")
+    elif isinstance(params, FurParams):
+        if fu is not None:
+            raise ValueError("shade: fu applies to a WetDry; a FurParams is already at one wetness")
+        fu = jnp.zeros(())
+    else:
+        raise ValueError(f"shade: params must be a FurParams or a WetDry, got {type(params).__name__}")
+    lights = tuple(lights)
+    for i, light in enumerate(lights):
+        if not isinstance(light, Light):
+            raise ValueError(f"shade: lights[{i}] must be a Light, got {type(light).__name__}")
+    if features is None:
+        features = Features.of(gbuffer, params, len(lights), drying)
+    elif features.n_lights != len(lights):
+        raise ValueError(f"shade: features.n_lights = {features.n_lights} but {len(lights)} lights were given")
+    dt = gbuffer.dtype
+    if lights:
+        dirs = jnp.stack([jnp.asarray(light.direction, dt) for light in lights])
+        colors = jnp.stack([jnp.asarray(light.color, dt) for light in lights])
+    else:
+        dirs = colors = jnp.zeros((0, 3), dt)
+    return _shade(gbuffer, params.astype(dt), dirs, colors, jnp.asarray(fu, dt), features)
+
+
+@eqx.filter_jit
+def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
+    dt = gb.dtype
+    N, T, E = hair_frame(gb.normal, gb.tangent, gb.view, gb.tangent_map if f.tangent_map else None)
+    if f.wet_dry:
+        if f.local_wetness:
+            fu = local_wetness(fu, gb.wetness, gb.drying, f.drying)
+        P = params.interpolate(fu)  # (3.20); fu validated in shade()
+    else:
+        P = params
+    albedo = tuple(gb.albedo[c] for c in range(3))
+    skin = tuple(gb.skin[c] for c in range(3)) if f.skin else albedo
+    sin_TE, cTE = sin_between(T, E)
+    cos_TE = dot(T, E)
+    DA = P.D * A_h(P.l, P.rb, P.rt)
+    aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, f.finite_ni)  # alpha_f(E), (3.15)
+    psi_skin = tuple(P.Kdskin * skin[c] for c in range(3))  # (3.16)
+    if not f.directional:
+        fd = P.rho_reflect  # K drops out of (3.5) when rho_reflect == rho_transmit
+
+    def light_term(L, I):
+        L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
+        sin_TL, cTL = sin_between(T, L)
+        NL = dot(N, L)
+        aL = alpha_f(sin_TL, NL, DA, P.ni, f.finite_ni)  # alpha_f(L_i)
+        w_hair = aE * (1 - P.s * aL) if f.hair_shadow else aE  # alpha_f(E) [1 - s alpha_f(L)], (3.18)
+        if f.directional:
+            w_hair = w_hair * f_dir(K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit)
+        else:
+            w_hair = w_hair * fd
+        if f.surface_shadow:
+            w_hair = w_hair * f_surface(NL, P.rho_surface, P.wmin, P.wmax)
+        w_skin = (1 - aE) * (1 - aL)  # [1 - alpha_f(E)] [1 - alpha_f(L)], (3.17)
+        diffuse = psi_diffuse(P.Kd, sin_TL)
+        if f.specular:
+            spec = psi_specular(P.Ks, P.p, specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, f.convention))
+            return tuple(I[c] * (w_hair * (diffuse * albedo[c] + spec) + w_skin * psi_skin[c]) for c in range(3))
+        return tuple(I[c] * (w_hair * diffuse * albedo[c] + w_skin * psi_skin[c]) for c in range(3))  # (3.19)
+
+    shape = gb.shape
+    zero = jnp.zeros(shape, dt)
+    if f.n_lights <= _UNROLL_LIGHTS:
+        acc = (zero, zero, zero)
+        for i in range(f.n_lights):
+            term = light_term(dirs[i], colors[i])
+            acc = tuple(a + t for a, t in zip(acc, term))
+    else:
+        def body(acc, x):
+            term = light_term(*x)
+            return tuple(a + t for a, t in zip(acc, term)), None
+
+        acc, _ = jax.lax.scan(body, (zero, zero, zero), (dirs, colors))
+    out = jnp.stack([jnp.broadcast_to(a, shape) for a in acc])
+    if f.mask:
+        out = jnp.where(gb.mask[None], out, 0)
+    return out
