@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 from jax import Array
+from jax.typing import ArrayLike
 
-Vec3 = tuple[Array, Array, Array]
+Vec3 = tuple[ArrayLike, ArrayLike, ArrayLike]
 
 
 def eps(x) -> float:

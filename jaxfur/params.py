@@ -12,8 +12,6 @@ import json
 import math
 import os
 import tempfile
-from typing import Literal
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -23,7 +21,6 @@ from jaxtyping import Array, Float
 from ._concrete import as_float as _as_float, concrete
 
 Scalar = Float[Array, "*#hw"]
-SpecularConvention = Literal["goldman", "mirror"]
 
 # Parameters the wetness function (3.20) varies; all others are shared by dry and wet.
 WET_FIELDS = ("l", "rb", "Kd", "Ks", "p")
@@ -94,7 +91,7 @@ class FurParams(eqx.Module):
     wmax: Scalar = _param(0.3)
     s: Scalar = _param(0.5)
     Kdskin: Scalar = _param(1.00)
-    specular: SpecularConvention = eqx.field(default="goldman", static=True)
+    specular: str = eqx.field(default="goldman", static=True)  # "goldman" | "mirror"
 
     def __check_init__(self):
         if self.specular not in ("goldman", "mirror"):

@@ -1,0 +1,57 @@
+"""Shared test setup.
+
+- float64 is enabled for the references (the library itself never changes jax.config);
+  float32 cases build their inputs in float32 explicitly.
+- jaxtyping's import hook checks every shape annotation in ``jaxfur`` at run time.
+"""
+
+import jax
+import jaxtyping
+
+jax.config.update("jax_enable_x64", True)
+jaxtyping.install_import_hook("jaxfur", "beartype.beartype")
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+import jaxfur  # noqa: E402
+
+settings.register_profile("ci", max_examples=60, deadline=None, derandomize=True)
+settings.load_profile("ci")
+
+
+def unit(v):
+    v = np.asarray(v, np.float64)
+    return v / np.linalg.norm(v)
+
+
+def pixel_gbuffer(N, T, E, albedo=(0.5, 0.3, 0.2), dtype=jnp.float64, **extra):
+    """A G-buffer of 1 x k pixels from lists of per-pixel vectors (unnormalised is fine)."""
+
+    def planar(vs):
+        a = np.asarray(vs, np.float64).reshape(-1, 3).T  # (3, k)
+        return jnp.asarray(a[:, None, :], dtype)
+
+    k = np.asarray(N).reshape(-1, 3).shape[0]
+    alb = np.broadcast_to(np.asarray(albedo, np.float64), (k, 3))
+    fields = {}
+    for name, v in extra.items():
+        if name in ("skin", "tangent_map"):
+            fields[name] = planar(v)
+        elif name == "mask":
+            fields[name] = jnp.asarray(np.asarray(v, bool).reshape(1, -1))
+        else:
+            fields[name] = jnp.asarray(np.asarray(v, np.float64).reshape(1, -1), dtype)
+    return jaxfur.GBuffer(planar(N), planar(T), planar(E), planar(alb), **fields)
+
+
+@pytest.fixture(scope="session")
+def sphere64():
+    return jaxfur.analytic_scene("sphere", 24, dtype=jnp.float64, wetness="height", tangent_map=True)
+
+
+@pytest.fixture(scope="session")
+def sphere32():
+    return jaxfur.analytic_scene("sphere", 24, dtype=jnp.float32, wetness="height", tangent_map=True)

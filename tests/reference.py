@@ -1,0 +1,90 @@
+"""An independent float64 reference: the SPEC equations per pixel, in plain Python ``math``.
+
+Written from SPEC.md directly, in the SPEC's own forms (the naive power for 3.15, the
+``L.E - (T.L)(T.E)`` form of 3.4), without any of the library's guards, so that it agrees
+with the library only if both follow the equations. Valid at non-degenerate inputs.
+"""
+
+import math
+
+WET = ("l", "rb", "Kd", "Ks", "p")
+
+
+def _dot(a, b):
+    return sum(x * y for x, y in zip(a, b))
+
+
+def _unit(a):
+    n = math.sqrt(_dot(a, a))
+    return [x / n for x in a]
+
+
+def _sin(a, b):
+    c = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    return math.sqrt(_dot(c, c))
+
+
+def smoothstep(x, a, b):  # (3.7)
+    if x < a:
+        return 0.0
+    if x > b:
+        return 1.0
+    t = (x - a) / (b - a)
+    return -2 * t**3 + 3 * t**2
+
+
+def alpha_f(V, T, N, P):  # (3.9)-(3.15)
+    VN = _dot(V, N)
+    if VN <= 0:
+        return 1.0
+    A_h = P["l"] * (P["rb"] + P["rt"]) / 2
+    g = _sin(V, T) / VN
+    if math.isinf(P["ni"]):
+        return 1 - math.exp(-P["D"] * A_h * g)
+    alpha_h = min(P["D"] * A_h * g / P["ni"], 1.0)
+    return 1 - (1 - alpha_h) ** P["ni"]
+
+
+def psi_hair(T, L, E, N, P, albedo, mirror=False):  # (3.1)-(3.8)
+    sTL, sTE = _sin(T, L), _sin(T, E)
+    tl, te = _dot(T, L), _dot(T, E)
+    diffuse = P["Kd"] * sTL
+    base = (-tl * te if mirror else tl * te) + sTL * sTE
+    spec = P["Ks"] * max(0.0, base) ** P["p"]
+    K = (_dot(L, E) - tl * te) / (sTL * sTE)
+    fdir = (1 + K) / 2 * P["rho_reflect"] + (1 - K) / 2 * P["rho_transmit"]
+    fsurf = 1 + P["rho_surface"] * (smoothstep(_dot(N, L), P["wmin"], P["wmax"]) - 1)
+    return [fdir * fsurf * (diffuse * a + spec) for a in albedo]
+
+
+def shade_pixel(N, T, E, albedo, P, lights, skin=None, mirror=False):
+    """lambda of (3.19) for one pixel; ``P`` a dict of FurParams fields; lights [(dir, rgb)]."""
+    N, T, E = _unit(N), _unit(T), _unit(E)
+    skin = albedo if skin is None else skin
+    aE = alpha_f(E, T, N, P)
+    out = [0.0, 0.0, 0.0]
+    for d, I in lights:
+        L = _unit(d)
+        aL = alpha_f(L, T, N, P)
+        ph = psi_hair(T, L, E, N, P, albedo, mirror)
+        for c in range(3):
+            lam_skin = I[c] * (1 - aL) * P["Kdskin"] * skin[c]  # (3.16), (3.17)
+            lam_hair = I[c] * (1 - P["s"] * aL) * ph[c]  # (3.18)
+            out[c] += aE * lam_hair + (1 - aE) * lam_skin  # (3.19)
+    return out
+
+
+def table_w(m255):
+    """Table 3.1, piecewise linear."""
+    xs, ys = [0, 100, 150, 200, 255], [1.0, 0.75, 0.5, 0.25, 0.0]
+    for i in range(4):
+        if m255 <= xs[i + 1]:
+            t = (m255 - xs[i]) / (xs[i + 1] - xs[i])
+            return ys[i] + t * (ys[i + 1] - ys[i])
+    return 0.0
+
+
+def local_fu(fu, m01):
+    """SPEC 5.2 wetting."""
+    w = table_w(255 * m01)
+    return min(max(1 - (1 - fu) / max(w, 1e-6), 0.0), 1.0)
