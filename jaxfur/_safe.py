@@ -47,10 +47,12 @@ def cross(a: Vec3, b: Vec3) -> Vec3:
 def safe_sqrt(x: Array, floor: float | None = None) -> Array:
     """``sqrt(x)`` for ``x > floor``, else 0; gradient 0 (not Inf) below the floor.
 
-    The default floor is ``eps**2``: a sine below ``eps`` is zero to working precision,
-    and ``d sqrt / dx = 1 / (2 sqrt(x))`` stays below ``1 / (2 eps)``.
+    The default floor is ``sqrt(tiny)`` (1e-19 in float32), so ``d sqrt / dx`` stays below
+    ``1 / (2 tiny^(1/4))`` (1.5e9 in float32) while sines down to ~3e-10 are still resolved:
+    ``sin(L, T) / L.N`` stays accurate when both vanish together (light grazing along the
+    hair).
     """
-    floor = eps(x) ** 2 if floor is None else floor
+    floor = tiny(x) ** 0.5 if floor is None else floor
     ok = x > floor
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, 1)), 0)
 

@@ -39,11 +39,13 @@ def K_dihedral(cTL: Vec3, cTE: Vec3, sin_TL: Array, sin_TE: Array) -> Array:
 
     Computed from the cross products (accurate near parallel, unlike
     ``L.E - (T.L)(T.E)``). Undefined where ``T`` is parallel to ``L`` or ``E``; there
-    ``K = 0`` (front and back scattering weighted equally). Clamped to [-1, 1] against
-    round-off.
+    ``K = 0`` (front and back scattering weighted equally). "Parallel" means
+    ``sin(T,L) sin(T,E) <= eps``: the cross products carry an absolute rounding error of
+    ~eps, so below that K would be rounding noise (and would differ between float32 and
+    float64). Clamped to [-1, 1] against round-off.
     """
     den = sin_TL * sin_TE
-    K = safe_div(dot(cTL, cTE), den, den > eps(den) ** 2, 0)
+    K = safe_div(dot(cTL, cTE), den, den > eps(den), 0)
     return jnp.clip(K, -1, 1)
 
 

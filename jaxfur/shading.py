@@ -80,17 +80,15 @@ def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
         P = params.interpolate(fu)  # (3.20); fu validated in shade()
     else:
         P = params
-    albedo = tuple(gb.albedo[c] for c in range(3))
-    skin = tuple(gb.skin[c] for c in range(3)) if f.skin else albedo
     sin_TE, cTE = sin_between(T, E)
     cos_TE = dot(T, E)
     DA = P.D * A_h(P.l, P.rb, P.rt)
     aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, f.finite_ni)  # alpha_f(E), (3.15)
-    psi_skin = tuple(P.Kdskin * skin[c] for c in range(3))  # (3.16)
     if not f.directional:
         fd = P.rho_reflect  # K drops out of (3.5) when rho_reflect == rho_transmit
 
-    def light_term(L, I):
+    def light_terms(L):
+        """Per-pixel scalars of one light: hair diffuse, hair specular, skin weights."""
         L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
         sin_TL, cTL = sin_between(T, L)
         NL = dot(N, L)
@@ -103,26 +101,36 @@ def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
         if f.surface_shadow:
             w_hair = w_hair * f_surface(NL, P.rho_surface, P.wmin, P.wmax)
         w_skin = (1 - aE) * (1 - aL)  # [1 - alpha_f(E)] [1 - alpha_f(L)], (3.17)
-        diffuse = psi_diffuse(P.Kd, sin_TL)
+        diffuse = w_hair * psi_diffuse(P.Kd, sin_TL)
         if f.specular:
-            spec = psi_specular(P.Ks, P.p, specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, f.convention))
-            return tuple(I[c] * (w_hair * (diffuse * albedo[c] + spec) + w_skin * psi_skin[c]) for c in range(3))
-        return tuple(I[c] * (w_hair * diffuse * albedo[c] + w_skin * psi_skin[c]) for c in range(3))  # (3.19)
+            spec = w_hair * psi_specular(P.Ks, P.p, specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, f.convention))
+        else:
+            spec = None
+        return diffuse, spec, w_skin
 
-    shape = gb.shape
-    zero = jnp.zeros(shape, dt)
+    # (3.19), all channels at once: every intermediate is a per-pixel (h, w) array and the
+    # light colour, albedo and skin carry the channel axis, so the whole model is ONE
+    # single-output fused kernel over (3, h, w). XLA's CPU emitter handles that well; a
+    # multi-output kernel (three channel arrays) or a stack/concatenate in the kernel runs
+    # 2-40x slower (measured at 1024^2, see PERFORMANCE-NOTES).
+    alb = gb.albedo
+    skin3 = (gb.skin if f.skin else alb) * P.Kdskin  # psi_skin (3.16)
+    out = jnp.zeros((3, *gb.shape), dt)
+
+    def add(out, terms, I):
+        diffuse, spec, w_skin = terms
+        hair = diffuse * alb + spec if spec is not None else diffuse * alb
+        return out + I[:, None, None] * (hair + w_skin * skin3)
+
     if f.n_lights <= _UNROLL_LIGHTS:
-        acc = (zero, zero, zero)
         for i in range(f.n_lights):
-            term = light_term(dirs[i], colors[i])
-            acc = tuple(a + t for a, t in zip(acc, term))
+            out = add(out, light_terms(dirs[i]), colors[i])
     else:
-        def body(acc, x):
-            term = light_term(*x)
-            return tuple(a + t for a, t in zip(acc, term)), None
+        def body(out, x):
+            L, I = x
+            return add(out, light_terms(L), I), None
 
-        acc, _ = jax.lax.scan(body, (zero, zero, zero), (dirs, colors))
-    out = jnp.stack([jnp.broadcast_to(a, shape) for a in acc])
+        out, _ = jax.lax.scan(body, out, (dirs, colors))
     if f.mask:
-        out = jnp.where(gb.mask[None], out, 0)
+        out = jnp.where(gb.mask, out, 0)
     return out
