@@ -12,6 +12,7 @@ from .opacity import A_h, alpha_f, opacity
 from .params import FIELDS, WET_FIELDS, FurParams, WetDry
 from .presets import PRESET_ALBEDO, PRESETS, preset
 from .shading import shade
+from .sharding import shard_rows
 from .tangents import comb_tangent, decode_tangent_map
 from .wetness import local_wetness, wetness_level
 
@@ -23,5 +24,5 @@ __all__ = [
     "analytic_scene", "camera_rays", "comb_tangent", "decode_tangent_map", "f_dir",
     "f_surface", "local_wetness", "opacity", "preset", "psi_diffuse", "psi_hair",
     "psi_specular", "save_npy", "save_png", "shade", "specular_base", "srgb_decode",
-    "srgb_encode", "to_uint8", "wetness_level",
+    "shard_rows", "srgb_encode", "to_uint8", "wetness_level",
 ]  # fmt: skip

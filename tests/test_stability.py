@@ -130,13 +130,17 @@ def _interior_pixels(k, seed=0):
     rng = np.random.default_rng(seed)
     N, T, E = [], [], []
     L = unit([0.3, 0.4, 0.85])
-    while len(N) < k:
-        n, t, e = unit([0, 0, 1]), unit(rng.normal(size=3) + [0, 0, 0.2]), unit(rng.normal(size=3) + [0, 0, 2])
+    for _ in range(100_000):
+        if len(N) == k:
+            break
+        n = unit(rng.normal(size=3))
+        t, e = unit(rng.normal(size=3) + 0.2 * n), unit(rng.normal(size=3) + 2 * n)
         sTL, sTE = np.linalg.norm(np.cross(t, L)), np.linalg.norm(np.cross(t, e))
         base = t @ L * (t @ e) + sTL * sTE
         nl = n @ L
         if min(sTL, sTE) > 0.2 and e @ n > 0.3 and 0.1 < base < 0.95 and -0.05 < nl < 0.25:
             N.append(n), T.append(t), E.append(e)
+    assert len(N) == k, "rejection sampling found too few interior pixels"
     return N, T, E, L
 
 
@@ -145,12 +149,12 @@ def test_check_grads_params_and_vectors():
     gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float64)
     p = FurParams(wmin=-0.1, wmax=0.3).astype(jnp.float64)
     lights = [Light(tuple(L), COLOR)]
-    check_grads(lambda q: _loss(q, gb, lights), (p,), order=1, modes=("fwd", "rev"), atol=1e-6, rtol=1e-6)
+    check_grads(lambda q: _loss(q, gb, lights), (p,), order=1, modes=("fwd", "rev"), atol=1e-6, rtol=1e-6, eps=1e-6)
     for field in ("normal", "tangent", "view"):
         def f(v, field=field):
             return _loss(p, eqx_replace(gb, field, v), lights)
 
-        check_grads(f, (getattr(gb, field),), order=1, modes=("fwd", "rev"), atol=1e-6, rtol=1e-6)
+        check_grads(f, (getattr(gb, field),), order=1, modes=("fwd", "rev"), atol=1e-6, rtol=1e-6, eps=1e-6)
 
 
 def test_check_grads_wetdry_fu_and_ni_inf():
@@ -158,9 +162,9 @@ def test_check_grads_wetdry_fu_and_ni_inf():
     gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float64)
     lights = [Light(tuple(L), COLOR)]
     wd = WetDry.default().astype(jnp.float64)
-    check_grads(lambda fu: shade(gb, wd, lights, fu=fu).sum(), (jnp.float64(0.4),), order=1, modes=("fwd", "rev"))
+    check_grads(lambda fu: shade(gb, wd, lights, fu=fu).sum(), (jnp.float64(0.4),), order=1, modes=("fwd", "rev"), eps=1e-6)
     p = FurParams(ni=math.inf).astype(jnp.float64)
-    check_grads(lambda q: _loss(q, gb, lights), (p,), order=1, modes=("rev",), atol=1e-6, rtol=1e-6)
+    check_grads(lambda q: _loss(q, gb, lights), (p,), order=1, modes=("rev",), atol=1e-6, rtol=1e-6, eps=1e-6)
 
 
 def eqx_replace(gb, field, value):

@@ -1,0 +1,46 @@
+"""Shared timing helpers for the benchmark scripts (plain scripts, no test runner)."""
+
+import platform
+import statistics
+import time
+
+import jax
+
+
+def machine() -> str:
+    import os
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    devs = jax.devices()
+    return f"{cpu}, {os.cpu_count()} cores, JAX {jax.__version__} on {devs[0].platform} x{len(devs)}"
+
+
+def timed(fn, *args, repeats=7):
+    """(first-call seconds incl. trace+compile, median seconds of ``repeats`` later calls, result)."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t0
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    return first, statistics.median(ts), out
+
+
+def timed_plain(fn, *args, repeats=5):
+    ts = []
+    out = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), out
