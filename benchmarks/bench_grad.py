@@ -33,7 +33,9 @@ p0 = jaxfur.FurParams()
 m = gb.mask.astype(jnp.float32)
 
 
-def loss(p):
+def loss(p, gb, target, m):
+    # the images are arguments, not closed-over constants (which XLA would fold into the
+    # program and compile for seconds)
     r = (jaxfur.shade(gb, p, lights) - target) * m
     return jnp.sum(r * r) / (3 * jnp.sum(m))
 
@@ -41,7 +43,7 @@ def loss(p):
 fwd = jax.jit(loss)
 vg = jax.jit(jax.value_and_grad(loss))
 ones = jax.tree_util.tree_map(jnp.ones_like, p0)
-jvp1 = jax.jit(lambda p: jax.jvp(loss, (p,), (ones,)))
+jvp1 = jax.jit(lambda p, *a: jax.jvp(lambda q: loss(q, *a), (p,), (ones,)))
 jac = jax.jit(jax.jacfwd(loss))
 
 rows = [("forward (loss only)", fwd), ("value_and_grad (reverse)", vg), ("one JVP, all params", jvp1), ("jacfwd, 15 JVPs", jac)]
@@ -49,6 +51,6 @@ base = None
 print("| computation | first call ms | run ms | vs forward |")
 print("|---|---:|---:|---:|")
 for name, fn in rows:
-    first, run, _ = timed(fn, p0, repeats=args.repeats)
+    first, run, _ = timed(fn, p0, gb, target, m, repeats=args.repeats)
     base = run if base is None else base
     print(f"| {name} | {first * 1e3:.0f} | {run * 1e3:.1f} | {run / base:.2f}x |", flush=True)

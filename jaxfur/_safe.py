@@ -103,21 +103,3 @@ def smoothstep(x: Array, a: Array, b: Array) -> Array:
     t = jnp.clip(safe_div(x - a, width, ok, 0), 0, 1)
     t = jnp.where(ok, t, (x > a).astype(t.dtype))
     return t * t * (3 - 2 * t)
-
-
-def neg_log1m_over(a: Array) -> Array:
-    """``h(a) = -log1p(-a) / a`` for ``0 <= a < 1``, with ``h(0) = 1``.
-
-    ``ni * log1p(-c / ni) = -c h(c / ni)``: this is what makes the binomial opacity (3.15)
-    and its Poisson limit ``ni -> inf`` (``a = 0``, ``h = 1``) one formula. Below 0.01 the
-    Taylor series ``sum a^k / (k + 1)`` to ``a^7`` is used (truncation < a^8 / 9 < 1.2e-17,
-    float64-exact), which also keeps the gradient free of the ``0 / 0`` cancellation.
-    """
-    small = a < 0.01
-    a_big = jnp.where(small, 0.5, a)
-    direct = -jnp.log1p(-a_big) / a_big
-    a_s = jnp.where(small, a, 0)
-    series = 1 + a_s * (
-        1 / 2 + a_s * (1 / 3 + a_s * (1 / 4 + a_s * (1 / 5 + a_s * (1 / 6 + a_s * (1 / 7 + a_s / 8)))))
-    )
-    return jnp.where(small, series, direct)

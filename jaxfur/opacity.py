@@ -6,7 +6,7 @@ import jax.numpy as jnp
 from jax import Array
 from jaxtyping import Float
 
-from ._safe import neg_log1m_over, safe_div, sin_between, dot, tiny
+from ._safe import dot, safe_div, sin_between, tiny
 from .params import FurParams
 from .tangents import hair_frame
 
@@ -22,15 +22,16 @@ def A_h(l: Array, rb: Array, rt: Array) -> Array:
 def alpha_f(sin_VT: Array, VN: Array, DA: Array, ni: Array, finite_ni: bool = True) -> Array:
     """``1 - (1 - alpha_h)^ni`` with ``alpha_h = D A_h g / ni``, ``g = sin(V,T) / V.N``.
 
-    Equations 3.13-3.15. Evaluated as ``-expm1(-c h(c / ni))`` with the total coverage
-    ``c = D A_h g`` and ``h(a) = -log1p(-a) / a`` (``_safe.neg_log1m_over``): exact in
-    float32 for tiny ``alpha_h`` (the naive power is 0 below 6e-8), and the same formula is
-    the Poisson limit ``1 - exp(-c)`` at ``ni = inf`` (``a = 0``, ``h = 1``).
+    Equations 3.13-3.15, evaluated as SPEC 2 says: ``-expm1(ni log1p(-alpha_h))``, exact
+    in float32 for tiny ``alpha_h`` (the naive power is 0 below 6e-8) and for large
+    ``ni``. Where ``ni = inf`` the Poisson limit ``1 - exp(-D A_h g)`` is used (double
+    ``where``: the ``inf * 0`` of the binomial form is never evaluated).
     ``finite_ni=False`` is the static specialisation for ``ni = inf`` everywhere.
 
     Saturated pixels give exactly 1: ``V.N <= sqrt(tiny)`` (grazing or below the surface;
     the SPEC's ``V.N <= 0``, extended by the smallest margin that keeps ``1 / V.N^2``
-    finite), ``alpha_h >= 1`` (the clamp of 3.13), or ``c >= 40``.
+    finite), ``alpha_h >= 1`` (the clamp of 3.13), or ``D A_h g >= 40`` (where
+    ``alpha_f`` rounds to 1 even in float64), which keeps ``d alpha / d(V.N)`` bounded.
     """
     num = DA * sin_VT
     vn_ok = VN > tiny(VN) ** 0.5
@@ -38,8 +39,10 @@ def alpha_f(sin_VT: Array, VN: Array, DA: Array, ni: Array, finite_ni: bool = Tr
     ok = vn_ok & (num < limit * jnp.where(vn_ok, VN, 0))
     c = safe_div(num, VN, ok, 0)  # D A_h g                                  (3.13, 3.14)
     if finite_ni:
-        a = jnp.minimum(c / ni, 1 - jnp.finfo(c.dtype).eps)  # alpha_h (< 1 where ok)
-        c = c * neg_log1m_over(a)  # -ni log1p(-alpha_h)
+        fin = jnp.isfinite(ni)
+        ni_f = jnp.where(fin, ni, 1)
+        a = jnp.minimum(c / ni_f, 1 - jnp.finfo(c.dtype).eps)  # alpha_h (< 1 where ok)
+        c = jnp.where(fin, -ni_f * jnp.log1p(-a), c)  # -ni log1p(-alpha_h)
     return jnp.where(ok, -jnp.expm1(-c), 1)  # (3.15)
 
 
