@@ -73,10 +73,25 @@ def shade(
 @eqx.filter_jit
 def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
     dt = gb.dtype
-    N, T, E = hair_frame(gb.normal, gb.tangent, gb.view, gb.tangent_map if f.tangent_map else None)
+    # Every intermediate has the output's shape (3, h, w): the per-pixel G-buffer planes
+    # are broadcast over the colour channel *before* any arithmetic, so XLA fuses the whole
+    # model into one kernel. Broadcasting per-pixel *results* instead (3 channels reading
+    # one alpha_f plane) makes XLA materialise each transcendental in its own pass over
+    # memory (35 ms vs 30 ms at 1024^2); a stack or multi-output kernel is worse still
+    # (up to 1 s). See README, "Performance notes".
+    h, w = gb.shape
+
+    def per_channel(x):
+        return None if x is None else jnp.broadcast_to(x[:, None], (x.shape[0], 3, h, w))
+
+    N, T, E = hair_frame(
+        per_channel(gb.normal), per_channel(gb.tangent), per_channel(gb.view),
+        per_channel(gb.tangent_map) if f.tangent_map else None,
+    )  # fmt: skip
     if f.wet_dry:
         if f.local_wetness:
-            fu = local_wetness(fu, gb.wetness, gb.drying, f.drying)
+            maps = [None if m is None else jnp.broadcast_to(m, (3, h, w)) for m in (gb.wetness, gb.drying)]
+            fu = local_wetness(fu, *maps, f.drying)
         P = params.interpolate(fu)  # (3.20); fu validated in shade()
     else:
         P = params

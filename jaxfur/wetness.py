@@ -13,8 +13,16 @@ _W_FLOOR = 1e-6
 
 
 def wetness_level(m: Float[Array, "*hw"]) -> Float[Array, "*hw"]:
-    """``w(m)`` of Table 3.1, piecewise linear; ``m`` is the map value in [0, 1] (= /255)."""
-    return jnp.interp(255 * m, jnp.asarray(_MAP_VALUES, m.dtype), jnp.asarray(_LEVELS, m.dtype))
+    """``w(m)`` of Table 3.1, piecewise linear; ``m`` is the map value in [0, 1] (= /255).
+
+    Written as a sum of clipped ramps (elementwise, so it fuses with the shading kernel;
+    ``jnp.interp`` would be a search and a gather).
+    """
+    m255 = 255 * m
+    w = jnp.full_like(m, _LEVELS[0])
+    for (x0, x1), (y0, y1) in zip(zip(_MAP_VALUES, _MAP_VALUES[1:]), zip(_LEVELS, _LEVELS[1:])):
+        w = w + (y1 - y0) * jnp.clip((m255 - x0) / (x1 - x0), 0, 1)
+    return w
 
 
 def _ramp(progress, m):
