@@ -41,7 +41,7 @@ def alpha_f(sin_VT: Array, VN: Array, DA: Array, ni: Array, finite_ni: bool = Tr
     if finite_ni:
         fin = jnp.isfinite(ni)
         ni_f = jnp.where(fin, ni, 1)
-        a = jnp.minimum(c / ni_f, 1 - jnp.finfo(c.dtype).eps)  # alpha_h (< 1 where ok)
+        a = jnp.minimum(c * (1 / ni_f), 1 - jnp.finfo(c.dtype).eps)  # alpha_h (< 1 where ok)
         c = jnp.where(fin, -ni_f * jnp.log1p(-a), c)  # -ni log1p(-alpha_h)
     return jnp.where(ok, -jnp.expm1(-c), 1)  # (3.15)
 
