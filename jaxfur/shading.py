@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import equinox as eqx
@@ -72,17 +73,45 @@ def shade(
 
 @eqx.filter_jit
 def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
+    # the bool mask stays outside the custom_jvp (it has no tangent)
+    unmasked = gb if gb.mask is None else eqx.tree_at(lambda g: g.mask, gb, None, is_leaf=lambda x: x is None)
+    out = _radiance(f, unmasked, params, dirs, colors, fu)
+    return jnp.where(gb.mask, out, 0) if f.mask else out
+
+
+# Two layouts of the same equations, chosen by what XLA's CPU backend compiles best:
+#
+# - value: every intermediate has the output's shape (3, h, w), because the G-buffer planes
+#   are broadcast over the colour channel *before* any arithmetic, so the whole model is one
+#   fused kernel (30 ms at 1024^2, 2 lights). Broadcasting per-pixel *results* instead
+#   makes XLA materialise each transcendental in its own pass over memory (36 ms); a stack
+#   or a multi-output kernel is worse still (up to 1 s).
+# - derivatives (JVP, and reverse mode through its transpose): per-pixel (h, w)
+#   intermediates, broadcast over channels only at the end; the channel-first layout
+#   would triple every tangent and residual (reverse mode 400 ms vs 220 ms, one JVP
+#   180 ms vs 95 ms).
+# The custom_jvp below gives each its layout; tests check that both agree.
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _radiance(f: Features, gb: GBuffer, params, dirs, colors, fu):
+    return _radiance_impl(f, gb, params, dirs, colors, fu, channels_first=True)
+
+
+@_radiance.defjvp
+def _radiance_jvp(f, primals, tangents):
+    return jax.jvp(lambda *a: _radiance_impl(f, *a, channels_first=False), primals, tangents)
+
+
+def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_first: bool):
+    """lambda of (3.19) summed over the lights, before the mask."""
     dt = gb.dtype
-    # Every intermediate has the output's shape (3, h, w): the per-pixel G-buffer planes
-    # are broadcast over the colour channel *before* any arithmetic, so XLA fuses the whole
-    # model into one kernel. Broadcasting per-pixel *results* instead (3 channels reading
-    # one alpha_f plane) makes XLA materialise each transcendental in its own pass over
-    # memory (35 ms vs 30 ms at 1024^2); a stack or multi-output kernel is worse still
-    # (up to 1 s). See README, "Performance notes".
     h, w = gb.shape
 
     def per_channel(x):
-        return None if x is None else jnp.broadcast_to(x[:, None], (x.shape[0], 3, h, w))
+        if x is None or not channels_first:
+            return x
+        return jnp.broadcast_to(x[:, None], (x.shape[0], 3, h, w))
 
     N, T, E = hair_frame(
         per_channel(gb.normal), per_channel(gb.tangent), per_channel(gb.view),
@@ -90,7 +119,7 @@ def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
     )  # fmt: skip
     if f.wet_dry:
         if f.local_wetness:
-            maps = [None if m is None else jnp.broadcast_to(m, (3, h, w)) for m in (gb.wetness, gb.drying)]
+            maps = [None if m is None or not channels_first else jnp.broadcast_to(m, (3, h, w)) for m in (gb.wetness, gb.drying)]
             fu = local_wetness(fu, *maps, f.drying)
         P = params.interpolate(fu)  # (3.20); fu validated in shade()
     else:
@@ -123,11 +152,7 @@ def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
             spec = None
         return diffuse, spec, w_skin
 
-    # (3.19), all channels at once: every intermediate is a per-pixel (h, w) array and the
-    # light colour, albedo and skin carry the channel axis, so the whole model is ONE
-    # single-output fused kernel over (3, h, w). XLA's CPU emitter handles that well; a
-    # multi-output kernel (three channel arrays) or a stack/concatenate in the kernel runs
-    # 2-40x slower (measured at 1024^2, see PERFORMANCE-NOTES).
+    # (3.19): the light colour, albedo and skin carry the channel axis
     alb = gb.albedo
     skin3 = (gb.skin if f.skin else alb) * P.Kdskin  # psi_skin (3.16)
     out = jnp.zeros((3, *gb.shape), dt)
@@ -146,6 +171,4 @@ def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
             return add(out, light_terms(L), I), None
 
         out, _ = jax.lax.scan(body, out, (dirs, colors))
-    if f.mask:
-        out = jnp.where(gb.mask, out, 0)
     return out

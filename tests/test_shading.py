@@ -213,3 +213,19 @@ def test_shade_inside_user_jit_and_vmap(sphere32):
     np.testing.assert_allclose(np.asarray(jitted), np.asarray(direct), rtol=2e-6, atol=1e-7)
     many = jax.vmap(lambda fu: shade(gb, wd, lights, fu=fu))(jnp.array([0.0, 0.3, 1.0], jnp.float32))
     np.testing.assert_allclose(np.asarray(many[1]), np.asarray(direct), rtol=2e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("preset", ["brown_dachshund", "dalmatian", "tiger"])
+def test_value_and_derivative_layouts_agree(sphere32, sphere64, preset):
+    """The value is computed channel-first, derivatives per pixel (shading.py): same numbers."""
+    from jaxfur.shading import _radiance_impl
+
+    for (gb, lights), tol in ((sphere32, 2e-6), (sphere64, 1e-13)):
+        wd = jaxfur.preset(preset).astype(gb.dtype)
+        f = Features.of(gb, wd, 2)
+        dirs = jnp.stack([jnp.asarray(l.direction, gb.dtype) for l in lights])
+        cols = jnp.stack([jnp.asarray(l.color, gb.dtype) for l in lights])
+        fu = jnp.asarray(0.7, gb.dtype)
+        a = _radiance_impl(f, gb, wd, dirs, cols, fu, channels_first=True)
+        b = _radiance_impl(f, gb, wd, dirs, cols, fu, channels_first=False)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=tol, atol=tol)
