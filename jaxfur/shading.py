@@ -119,7 +119,7 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
     )  # fmt: skip
     if f.wet_dry:
         if f.local_wetness:
-            maps = [None if m is None or not channels_first else jnp.broadcast_to(m, (3, h, w)) for m in (gb.wetness, gb.drying)]
+            maps = [m if m is None or not channels_first else jnp.broadcast_to(m, (3, h, w)) for m in (gb.wetness, gb.drying)]
             fu = local_wetness(fu, *maps, f.drying)
         P = params.interpolate(fu)  # (3.20); fu validated in shade()
     else:

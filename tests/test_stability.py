@@ -165,6 +165,11 @@ def test_check_grads_wetdry_fu_and_ni_inf():
     check_grads(lambda fu: shade(gb, wd, lights, fu=fu).sum(), (jnp.float64(0.4),), order=1, modes=("fwd", "rev"), eps=1e-6)
     p = FurParams(ni=math.inf).astype(jnp.float64)
     check_grads(lambda q: _loss(q, gb, lights), (p,), order=1, modes=("rev",), atol=1e-6, rtol=1e-6, eps=1e-6)
+    # through a wetness map (local wetness strictly inside (0, 1), away from Table 3.1's kinks)
+    wet = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float64, wetness=[0.0, 0.1, 0.2, 0.3])
+    check_grads(
+        lambda fu, q: shade(wet, q, lights, fu=fu).sum(), (jnp.float64(0.4), wd), order=1, modes=("fwd", "rev"), eps=1e-6
+    )
 
 
 def eqx_replace(gb, field, value):
