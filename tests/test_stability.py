@@ -167,9 +167,11 @@ def test_check_grads_wetdry_fu_and_ni_inf():
     check_grads(lambda q: _loss(q, gb, lights), (p,), order=1, modes=("rev",), atol=1e-6, rtol=1e-6, eps=1e-6)
     # through a wetness map (local wetness strictly inside (0, 1), away from Table 3.1's kinks)
     wet = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float64, wetness=[0.0, 0.1, 0.2, 0.3])
-    check_grads(
-        lambda fu, q: shade(wet, q, lights, fu=fu).sum(), (jnp.float64(0.4), wd), order=1, modes=("fwd", "rev"), eps=1e-6
-    )
+    # (w.r.t. fu: perturbing a WetDry's tied fields independently would leave the model)
+    check_grads(lambda fu: shade(wet, wd, lights, fu=fu).sum(), (jnp.float64(0.4),), order=1, modes=("fwd", "rev"), eps=1e-6)
+    wet_dry = jax.grad(lambda fu: shade(wet, wd, lights, fu=fu).sum())(jnp.float64(0.4))
+    plain_dry = jax.grad(lambda fu: shade(gb, wd, lights, fu=fu).sum())(jnp.float64(0.4))
+    assert float(wet_dry) != float(plain_dry)  # the map changes the derivative
 
 
 def eqx_replace(gb, field, value):
