@@ -44,3 +44,24 @@ def timed_plain(fn, *args, repeats=5):
         out = fn(*args)
         ts.append(time.perf_counter() - t0)
     return statistics.median(ts), out
+
+
+def timed_interleaved(fns: dict, repeats=7):
+    """For each named zero-argument callable: (first call in seconds with JAX's caches
+    cleared, i.e. trace + compile + run; median seconds of later calls; result). The later
+    calls are timed round-robin so that the machine's drift hits all variants alike."""
+    firsts, outs = {}, {}
+    for name, fn in fns.items():
+        jax.clear_caches()
+        t0 = time.perf_counter()
+        outs[name] = jax.block_until_ready(fn())
+        firsts[name] = time.perf_counter() - t0
+    for fn in fns.values():
+        jax.block_until_ready(fn())
+    ts = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            ts[name].append(time.perf_counter() - t0)
+    return {name: (firsts[name], statistics.median(ts[name]), outs[name]) for name in fns}

@@ -22,7 +22,7 @@ import jax.numpy as jnp  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 import jaxfur  # noqa: E402
-from _common import machine, timed  # noqa: E402
+from _common import machine, timed_interleaved  # noqa: E402
 
 n = args.size
 print(f"# bench_grad: {n}x{n}, 2 lights, float32; {machine()}")
@@ -46,11 +46,16 @@ ones = jax.tree_util.tree_map(jnp.ones_like, p0)
 jvp1 = jax.jit(lambda p, *a: jax.jvp(lambda q: loss(q, *a), (p,), (ones,)))
 jac = jax.jit(jax.jacfwd(loss))
 
-rows = [("forward (loss only)", fwd), ("value_and_grad (reverse)", vg), ("one JVP, all params", jvp1), ("jacfwd, 15 JVPs", jac)]
-base = None
+fns = {
+    "forward (loss only)": lambda: fwd(p0, gb, target, m),
+    "value_and_grad, reverse mode, 15 fields": lambda: vg(p0, gb, target, m),
+    "one JVP in all 15 fields at once": lambda: jvp1(p0, gb, target, m),
+    "jacfwd, 15 JVPs": lambda: jac(p0, gb, target, m),
+}
+res = timed_interleaved(fns, repeats=args.repeats)
+base = res["forward (loss only)"][1]
+print(f"# median of {args.repeats}")
 print("| computation | first call ms | run ms | vs forward |")
 print("|---|---:|---:|---:|")
-for name, fn in rows:
-    first, run, _ = timed(fn, p0, gb, target, m, repeats=args.repeats)
-    base = run if base is None else base
+for name, (first, run, _) in res.items():
     print(f"| {name} | {first * 1e3:.0f} | {run * 1e3:.1f} | {run / base:.2f}x |", flush=True)

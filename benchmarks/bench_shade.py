@@ -2,9 +2,10 @@
 
     python benchmarks/bench_shade.py [--size 1024] [--repeats 7] [--host-devices 2]
 
-Reports, for each variant, the first call (trace + compile) and the median of later calls
-(``block_until_ready``), and max / mean absolute error on covered pixels against the
-float64 JAX run; ratios are against the NumPy baseline measured in the same process.
+For each variant: the first call with JAX's caches cleared (trace + compile + run), the
+median of later calls (``block_until_ready``, variants timed round-robin), the speed-up
+over the NumPy baseline measured in the same process, and max / mean absolute error on
+the covered pixels against the float64 JAX run of the same parameters.
 ``--host-devices N`` sets ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before
 JAX starts and shards the image rows over the N host devices (``jaxfur.shard_rows``).
 """
@@ -30,61 +31,47 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 import jaxfur  # noqa: E402
-from _common import machine, timed, timed_plain  # noqa: E402
+from _common import machine, timed_interleaved  # noqa: E402
 from numpy_fur import shade_numpy  # noqa: E402
 
 n = args.size
-print(f"# bench_shade: {n}x{n}, 2 lights; {machine()}")
+print(f"# bench_shade: {n}x{n}, 2 lights; {machine()}; median of {args.repeats}")
 scene64 = jaxfur.analytic_scene("sphere", n, dtype=jnp.float64)
 lights = scene64.lights
 mask = np.asarray(scene64.gbuffer.mask)
+to_hw3 = lambda a: np.ascontiguousarray(np.asarray(a, np.float32).transpose(1, 2, 0))  # noqa: E731
+hw3 = [to_hw3(x) for x in (scene64.gbuffer.normal, scene64.gbuffer.tangent, scene64.gbuffer.view, scene64.gbuffer.albedo)]
+np_lights = [(np.asarray(l.direction), np.asarray(l.color)) for l in lights]
 
 
-def prepare(gb):
-    return jaxfur.shard_rows(gb) if args.host_devices > 1 else gb
-
-
-def err(img, ref):
-    d = np.abs(np.asarray(img, np.float64) - ref)[:, mask]
-    return d.max(), d.mean()
-
-
-rows = []
-
-
-def report(name, first, run, e, base):
-    rows.append((name, first, run, e, base))
-    mx, mean = e
-    ratio = "" if base is None else f"{base / run:6.1f}x"
-    print(f"| {name:42s} | {first * 1e3:9.0f} | {run * 1e3:8.1f} | {ratio:>8s} | {mx:9.2e} | {mean:9.2e} |", flush=True)
-
-
-def jax_variant(params, dtype, features=None, gb64=scene64.gbuffer):
-    gb = prepare(gb64.astype(dtype))
+def variant(params, dtype, general=False):
+    gb = scene64.gbuffer.astype(dtype)
+    gb = jaxfur.shard_rows(gb) if args.host_devices > 1 else gb
     p = params.astype(dtype)
-    feats = features(gb, p) if features else None
-    return timed(lambda: jaxfur.shade(gb, p, lights, features=feats), repeats=args.repeats)
+    feats = jaxfur.Features.of(gb, p, len(lights)).general() if general else None
+    return lambda: jaxfur.shade(gb, p, lights, features=feats)
 
 
-print("| variant | first call ms | run ms | vs NumPy | max abs err | mean abs err |")
-print("|---|---:|---:|---:|---:|---:|")
-for label, params in (("default (all terms)", jaxfur.FurParams()),
-                      ("lean (dalmatian, ni=inf, rho_surface=0)", jaxfur.preset("dalmatian").dry.replace(ni=math.inf, rho_surface=0.0))):  # fmt: skip
-    _, t64, ref = jax_variant(params, jnp.float64)
-    ref = np.asarray(ref)
-    gb = scene64.gbuffer
-    to_hw3 = lambda a: np.ascontiguousarray(np.asarray(a, np.float32).transpose(1, 2, 0))  # noqa: E731
-    N, T, E, A = map(to_hw3, (gb.normal, gb.tangent, gb.view, gb.albedo))
+SETS = {
+    "default (every term)": jaxfur.FurParams(),
+    "lean: dalmatian rho, ni=inf, rho_surface=0": jaxfur.preset("dalmatian").dry.replace(ni=math.inf, rho_surface=0.0),
+}
+print("| parameters | variant | first call ms | run ms | vs NumPy | max abs err | mean abs err |")
+print("|---|---|---:|---:|---:|---:|---:|")
+for label, params in SETS.items():
     pd = {k: float(getattr(params, k)) for k in jaxfur.FIELDS}
-    ls = [(np.asarray(l.direction), np.asarray(l.color)) for l in lights]
-    t_np, out_np = timed_plain(shade_numpy, N, T, E, A, pd, ls, repeats=max(3, args.repeats // 2))
-    out_np = np.where(mask[..., None], out_np, 0).transpose(2, 0, 1)
-    report(f"{label}: NumPy float32 (baseline)", t_np, t_np, err(out_np, ref), t_np)
-    f1, t1, o1 = jax_variant(params, jnp.float32, lambda g, p: jaxfur.Features.of(g, p, 2).general())
-    report(f"{label}: JAX float32 general path", f1, t1, err(o1, ref), t_np)
-    f2, t2, o2 = jax_variant(params, jnp.float32)
-    report(f"{label}: JAX float32 specialised", f2, t2, err(o2, ref), t_np)
-    report(f"{label}: JAX float64", math.nan, t64, (0.0, 0.0), t_np)
-    for dt in (jnp.bfloat16, jnp.float16):
-        f3, t3, o3 = jax_variant(params, dt)
-        report(f"{label}: JAX {jnp.dtype(dt).name}", f3, t3, err(o3, ref), t_np)
+    fns = {
+        "NumPy float32 (baseline)": lambda pd=pd: shade_numpy(*hw3, pd, np_lights).transpose(2, 0, 1),
+        "JAX float32, general path": variant(params, jnp.float32, general=True),
+        "JAX float32, specialised": variant(params, jnp.float32),
+        "JAX float64": variant(params, jnp.float64),
+        "JAX bfloat16": variant(params, jnp.bfloat16),
+        "JAX float16": variant(params, jnp.float16),
+    }
+    res = timed_interleaved(fns, repeats=args.repeats)
+    ref = np.asarray(res["JAX float64"][2])
+    t_np = res["NumPy float32 (baseline)"][1]
+    for name, (first, run, out) in res.items():
+        d = np.abs(np.asarray(out, np.float64) - ref)[:, mask]
+        first_ms = "-" if name.startswith("NumPy") else f"{first * 1e3:.0f}"
+        print(f"| {label} | {name} | {first_ms} | {run * 1e3:.1f} | {t_np / run:.1f}x | {d.max():.2e} | {d.mean():.2e} |", flush=True)
