@@ -92,10 +92,11 @@ def safe_pow(base: Array, p: Array) -> Array:
     return jnp.where(ok, jnp.exp(p * jnp.log(b)), 0)
 
 
-def smoothstep(x: Array, a: Array, b: Array) -> Array:
+def smoothstep37(x: Array, a: Array, b: Array) -> Array:
     """Cubic ``3t^2 - 2t^3`` of ``t = (x - a) / (b - a)`` clamped to [0, 1] (3.7).
 
-    Note the argument order is the thesis' ``smoothstep(x, a, b)``, not GLSL's
+    Named after (3.7): GLSL reserves ``smoothstep``, whose argument order differs. The
+    argument order is the thesis' ``smoothstep(x, a, b)``, not GLSL's
     ``smoothstep(edge0, edge1, x)``. ``a == b`` is a step: 1 where ``x > a``.
     """
     width = b - a

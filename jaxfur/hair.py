@@ -10,7 +10,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import Array
 
-from ._safe import Vec3, dot, eps, safe_div, safe_pow, smoothstep
+from ._safe import Vec3, dot, eps, safe_div, safe_pow, smoothstep37
 
 
 def psi_diffuse(Kd: Array, sin_TL: Array) -> Array:
@@ -54,7 +54,7 @@ def f_dir(K: Array, rho_reflect: Array, rho_transmit: Array) -> Array:
 
 
 def f_surface(NL: Array, rho_surface: Array, wmin: Array, wmax: Array) -> Array:
-    return 1 + rho_surface * (smoothstep(NL, wmin, wmax) - 1)  # (3.6, 3.7)
+    return 1 + rho_surface * (smoothstep37(NL, wmin, wmax) - 1)  # (3.6, 3.7)
 
 
 def psi_hair(f_dir_: Array, f_surface_: Array, psi_d: Array, albedo: Vec3, psi_s: Array, specular_color=(1.0, 1.0, 1.0)) -> Vec3:

@@ -1,0 +1,120 @@
+"""Rendering a G-buffer with the GLSL twin: textures in, a linear float32 image out."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..features import Features
+from ..gbuffer import GBuffer, Light
+from ..params import FIELDS, FurParams, WetDry, check_fu
+from .context import gl_context
+from .program import fragment_source, vertex_source
+
+
+def _interleaved(x) -> bytes:
+    a = np.asarray(x, np.float32)
+    a = a.transpose(1, 2, 0) if a.ndim == 3 else a
+    return np.ascontiguousarray(a).tobytes()
+
+
+def fur_uniforms(prefix: str, p: FurParams) -> dict[str, float]:
+    """The one mapping from FurParams fields to uniforms: ``dry.Ks``, ``wet.Ks``, ..."""
+    out = {}
+    for name in FIELDS:
+        v = np.asarray(getattr(p, name), np.float64)
+        if v.ndim:
+            raise ValueError(f"the GL renderer takes uniform parameters; FurParams.{name} has shape {v.shape}")
+        out[f"{prefix}.{name}"] = float(v)
+    return out
+
+
+class GLShader:
+    """A compiled program with the G-buffer uploaded as textures; ``render`` re-draws it.
+
+    Render-only timing (``render(read=False)`` then ``finish()``) is what the benchmarks
+    compare with the JAX kernel.
+    """
+
+    def __init__(self, gbuffer: GBuffer, params, lights: Sequence[Light], *, fu=None, drying=False, features=None):
+        if isinstance(params, WetDry):
+            if fu is None:
+                raise ValueError("shade_gl: params is a WetDry; pass the global wetness fu in [0, 1]")
+            fu = float(check_fu(fu))
+        elif not isinstance(params, FurParams):
+            raise ValueError(f"shade_gl: params must be a FurParams or a WetDry, got {type(params).__name__}")
+        elif fu is not None:
+            raise ValueError("shade_gl: fu applies to a WetDry; a FurParams is already at one wetness")
+        lights = tuple(lights)
+        f = features or Features.of(gbuffer, params, len(lights), drying)
+        self.features, self.shape = f, gbuffer.shape
+        ctx = self.ctx = gl_context()
+        h, w = gbuffer.shape
+        self.prog = ctx.program(vertex_shader=vertex_source(), fragment_shader=fragment_source(f))
+        textures = {"gb_normal": gbuffer.normal, "gb_tangent": gbuffer.tangent, "gb_view": gbuffer.view, "gb_albedo": gbuffer.albedo}
+        if f.skin:
+            textures["gb_skin"] = gbuffer.skin
+        if f.tangent_map:
+            textures["gb_tangent_map"] = gbuffer.tangent_map
+        if f.local_wetness:
+            m = gbuffer.drying if f.drying and gbuffer.drying is not None else gbuffer.wetness
+            textures["gb_wetness"] = (1 - np.asarray(m)) if f.drying and gbuffer.drying is None else m
+        if f.mask:
+            textures["gb_mask"] = np.asarray(gbuffer.mask, np.float32)
+        self.textures = []
+        for unit, (name, data) in enumerate(textures.items()):
+            comps = 3 if np.ndim(data) == 3 else 1
+            tex = ctx.texture((w, h), comps, _interleaved(data), dtype="f4")
+            tex.filter = (ctx.NEAREST, ctx.NEAREST)
+            tex.use(unit)
+            self.textures.append((unit, tex))
+            if name in self.prog:
+                self.prog[name].value = unit
+        uniforms = {}
+        if isinstance(params, WetDry):
+            uniforms |= fur_uniforms("dry", params.dry) | fur_uniforms("wet", params.wet)
+            uniforms["fu"] = fu
+        else:
+            uniforms |= fur_uniforms("dry", params)
+        for name, value in uniforms.items():
+            if name in self.prog:
+                self.prog[name].value = value
+        if lights:
+            for key, attr in (("light_dir", "direction"), ("light_color", "color")):
+                if key in self.prog:
+                    data = np.stack([np.asarray(getattr(l, attr), np.float32) for l in lights])
+                    self.prog[key].write(np.ascontiguousarray(data).tobytes())
+        self.fbo = ctx.framebuffer(color_attachments=[ctx.texture((w, h), 4, dtype="f4")])
+        self.vao = ctx.vertex_array(self.prog, [])
+
+    def render(self, read: bool = True) -> np.ndarray | None:
+        """Draw; with ``read`` return the ``(3, h, w)`` linear float32 image."""
+        for unit, tex in self.textures:
+            tex.use(unit)
+        self.fbo.use()
+        self.vao.render(mode=self.ctx.TRIANGLES, vertices=3)
+        if not read:
+            return None
+        h, w = self.shape
+        raw = np.frombuffer(self.fbo.read(components=4, dtype="f4"), np.float32).reshape(h, w, 4)
+        return np.ascontiguousarray(raw[..., :3].transpose(2, 0, 1))
+
+    def finish(self) -> None:
+        self.ctx.finish()
+
+    def release(self) -> None:
+        for _, tex in self.textures:
+            tex.release()
+        self.fbo.release()
+        self.vao.release()
+        self.prog.release()
+
+
+def shade_gl(gbuffer: GBuffer, params, lights: Sequence[Light], *, fu=None, drying=False, features=None) -> np.ndarray:
+    """``shade`` through the GLSL twin: ``(3, h, w)`` linear float32 radiance."""
+    s = GLShader(gbuffer, params, lights, fu=fu, drying=drying, features=features)
+    try:
+        return s.render()
+    finally:
+        s.release()

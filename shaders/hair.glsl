@@ -1,0 +1,28 @@
+// Light reflected by the reference hair (3.1-3.8): twin of jaxfur/hair.py.
+
+float psi_diffuse(float Kd, float sin_TL) { return Kd * sin_TL; }  // (3.1)
+
+float specular_base(float cos_TL, float cos_TE, float sin_TL, float sin_TE) {
+#ifdef MIRROR
+    float tt = -cos_TL * cos_TE;  // LeBlanc's mirror cone
+#else
+    float tt = cos_TL * cos_TE;   // (3.2) as written
+#endif
+    return clamp(tt + sin_TL * sin_TE, 0.0, 1.0);
+}
+
+float psi_specular(float Ks, float p, float base) { return Ks * safe_pow(base, p); }  // (3.2)
+
+// (3.4) from the cross products; 0 where T is parallel to L or E (sin product <= eps).
+float K_dihedral(vec3 cTL, vec3 cTE, float sin_TL, float sin_TE) {
+    float den = sin_TL * sin_TE;
+    return clamp(safe_div(dot(cTL, cTE), den, den > EPS, 0.0), -1.0, 1.0);
+}
+
+float f_dir(float K, float rho_reflect, float rho_transmit) {
+    return (1.0 + K) / 2.0 * rho_reflect + (1.0 - K) / 2.0 * rho_transmit;  // (3.5)
+}
+
+float f_surface(float NL, float rho_surface, float wmin, float wmax) {
+    return 1.0 + rho_surface * (smoothstep37(NL, wmin, wmax) - 1.0);  // (3.6, 3.7)
+}

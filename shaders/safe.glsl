@@ -1,0 +1,55 @@
+// Guarded primitives: the twins of jaxfur/_safe.py (values only; GLSL has no gradients).
+// Thresholds are the float32 ones the JAX code derives from its dtype.
+
+const float EPS = 1.1920929e-07;        // float32 machine epsilon
+const float SQRT_TINY = 1.0842022e-19;  // sqrt of the smallest normal float32
+
+float safe_sqrt(float x) { return x > SQRT_TINY ? sqrt(x) : 0.0; }
+
+float norm(vec3 v) { return safe_sqrt(dot(v, v)); }
+
+// |A x B| (SPEC intro), accurate near parallel; the cross product comes back in c.
+float sin_between(vec3 a, vec3 b, out vec3 c) {
+    c = cross(a, b);
+    return norm(c);
+}
+
+vec3 normalize_or(vec3 v, vec3 fallback, float min_length) {
+    float n2 = dot(v, v);
+    return n2 > min_length * min_length ? v * inversesqrt(n2) : fallback;
+}
+
+float safe_div(float num, float den, bool ok, float fallback) { return ok ? num / den : fallback; }
+
+// max(base, 0)^p for p > 0, exactly 0 below sqrt(tiny).
+float safe_pow(float base, float p) { return base > SQRT_TINY ? exp(p * log(base)) : 0.0; }
+
+// (3.7) with the thesis' argument order (GLSL's smoothstep is reserved and differs).
+float smoothstep37(float x, float a, float b) {
+    float width = b - a;
+    float t = width > EPS * EPS ? clamp((x - a) / width, 0.0, 1.0) : (x > a ? 1.0 : 0.0);
+    return t * t * (3.0 - 2.0 * t);
+}
+
+// log1p(-a) for 0 <= a < 1 and -expm1(-c) for c >= 0, which GLSL lacks: short series where
+// 1 - a or 1 - exp(-c) would cancel (truncation < 1.2e-10 and < 3e-10 relative).
+float log1m(float a) {
+    if (a < 0.125) {
+        float q = 1.0 / 9.0;
+        q = 1.0 / 8.0 + a * q; q = 1.0 / 7.0 + a * q; q = 1.0 / 6.0 + a * q; q = 1.0 / 5.0 + a * q;
+        q = 1.0 / 4.0 + a * q; q = 1.0 / 3.0 + a * q; q = 1.0 / 2.0 + a * q; q = 1.0 + a * q;
+        return -a * q;
+    }
+    return log(1.0 - a);
+}
+
+float one_minus_exp_neg(float c) {
+    if (c < 0.5) {
+        float q = 1.0 / 362880.0;
+        q = 1.0 / 40320.0 - c * q; q = 1.0 / 5040.0 - c * q; q = 1.0 / 720.0 - c * q;
+        q = 1.0 / 120.0 - c * q; q = 1.0 / 24.0 - c * q; q = 1.0 / 6.0 - c * q;
+        q = 1.0 / 2.0 - c * q; q = 1.0 - c * q;
+        return c * q;
+    }
+    return 1.0 - exp(-c);
+}
