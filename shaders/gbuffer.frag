@@ -1,0 +1,52 @@
+// G-buffer pass: the planes of jaxfur.GBuffer, one render target each (alpha of the first
+// marks coverage). Prepended by the loader: #version, #defines, safe.glsl, tangents.glsl.
+uniform vec3 eye;
+uniform float lift;
+uniform sampler2D albedo_map;
+#ifdef HAS_WETNESS
+uniform sampler2D wetness_map;
+#endif
+#ifdef HAS_TANGENT_MAP
+uniform sampler2D tangent_map;
+#endif
+#ifdef HAS_DRYING
+uniform sampler2D drying_map;
+#endif
+in vec3 v_position;
+in vec3 v_normal;
+in vec2 v_uv;
+in vec3 v_comb;
+layout(location = 0) out vec4 out_normal;
+layout(location = 1) out vec4 out_tangent;
+layout(location = 2) out vec4 out_view;
+layout(location = 3) out vec4 out_albedo_wetness;
+layout(location = 4) out vec4 out_tangent_map_drying;
+
+// comb_tangent of tangents.py: the combing direction on the tangent plane, lifted along N.
+vec3 comb_tangent(vec3 N, vec3 c, float lift_) {
+    vec3 t = normalize_or(c - dot(c, N) * N, N, 1e-3);
+    return normalize_or(t + lift_ * N, N, EPS);
+}
+
+void main() {
+    vec3 N = normalize_or(v_normal, vec3(0.0, 0.0, 1.0), EPS);
+    vec3 E = normalize_or(eye - v_position, N, EPS);
+    if (dot(N, E) < 0.0) N = -N;  // the side of the surface the camera sees
+    out_normal = vec4(N, 1.0);
+    out_tangent = vec4(comb_tangent(N, v_comb, lift), 0.0);
+    out_view = vec4(E, 0.0);
+    float w = 0.0;
+#ifdef HAS_WETNESS
+    w = texture(wetness_map, v_uv).r;
+#endif
+    out_albedo_wetness = vec4(texture(albedo_map, v_uv).rgb, w);
+    vec3 tm = vec3(0.5);
+    float d = 0.0;
+#ifdef HAS_TANGENT_MAP
+    tm = texture(tangent_map, v_uv).rgb;
+#endif
+#ifdef HAS_DRYING
+    d = texture(drying_map, v_uv).r;
+#endif
+    out_tangent_map_drying = vec4(tm, d);
+}
