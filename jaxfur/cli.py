@@ -1,4 +1,4 @@
-"""Command line: ``jaxfur render ...``.
+"""Command line: ``jaxfur render | parity | animate``.
 
 JAX is imported only after the arguments are parsed, so ``--help`` is instant and
 ``XLA_FLAGS`` (which must be set before JAX initialises) can still be chosen here.
@@ -7,6 +7,7 @@ JAX is imported only after the arguments are parsed, so ``--help`` is instant an
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -16,96 +17,211 @@ class UsageError(Exception):
     """Bad input: printed as one line, exit code 2."""
 
 
+def _progress(i: int, n: int, what: str, t0: float) -> None:
+    if n > 1:
+        done = int(30 * (i + 1) / n)
+        print(f"\r{what} [{'#' * done}{'.' * (30 - done)}] {i + 1}/{n} {time.perf_counter() - t0:.1f}s",
+              end="\n" if i + 1 == n else "", file=sys.stderr, flush=True)  # fmt: skip
+
+
+def _scene_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scene", metavar="TOML", help="scene file (default: the built-in wet dog)")
+    p.add_argument("--fu", type=float, help="global wetness in [0, 1] (default: the scene's)")
+    p.add_argument("--drying", action="store_true", help="drive the drying map (or the inverted wetness map)")
+    p.add_argument("--ssaa", type=int, default=1, choices=(1, 2, 4, 8), help="samples per pixel axis")
+    p.add_argument("--preset", help="override the scene's fur preset")
+    p.add_argument("--params", metavar="JSON", help="override the scene's fur with a dry/wet parameter JSON")
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="jaxfur", description="Dry and Wet Fake Fur shading in JAX.")
+    ap = argparse.ArgumentParser(prog="jaxfur", description="Dry and Wet Fake Fur shading in JAX, with a GLSL twin.")
     sub = ap.add_subparsers(dest="command", required=True)
-    r = sub.add_parser(
-        "render",
-        help="render a scene to a PNG (default: the analytic fur sphere)",
-        description="Render the analytic default scene (a furry sphere, two lights) to an sRGB PNG.",
-    )
+    r = sub.add_parser("render", help="render a scene to a PNG", description="Render a scene (default: the built-in wet dog) to an sRGB PNG.")
+    _scene_args(r)
+    r.add_argument("--backend", choices=("jax", "gl"), default="jax")
     r.add_argument("--out", default="fur.png", help="output PNG path (default: fur.png)")
     r.add_argument("--linear", metavar="NPY", help="also write the linear float32 (3, h, w) image as .npy")
-    r.add_argument("--preset", default="brown_dachshund", help="fur preset name (see --list-presets)")
-    r.add_argument("--params", metavar="JSON", help="dry/wet parameter JSON (as written by WetDry.save); overrides --preset")
-    r.add_argument("--fu", type=float, default=0.0, help="global wetness in [0, 1] (default 0 = dry)")
     r.add_argument("--strip", type=int, metavar="N", help="render N wetness levels from dry to wet side by side")
-    r.add_argument("--shape", choices=("sphere", "patch"), default="sphere")
-    r.add_argument("--width", type=int, default=512)
-    r.add_argument("--height", type=int, help="default: the width")
-    r.add_argument("--wetness-map", choices=("height",), help="per-pixel wetness: 'height' wets the top first")
-    r.add_argument("--drying", action="store_true", help="drive the drying map (inverted wetness map)")
-    r.add_argument("--tangent-map", action="store_true", help="use a synthetic dynamic tangent map")
-    r.add_argument("--float64", action="store_true", help="shade in float64 (reference precision)")
+    r.add_argument("--analytic", choices=("sphere", "patch"), help="render an analytic scene instead of a mesh")
+    r.add_argument("--width", type=int, help="image width (overrides the camera)")
+    r.add_argument("--height", type=int, help="image height (overrides the camera)")
+    r.add_argument("--wetness-map", choices=("height",), help="analytic scenes: 'height' wets the top first")
+    r.add_argument("--tangent-map", action="store_true", help="analytic scenes: a synthetic dynamic tangent map")
+    r.add_argument("--float64", action="store_true", help="shade in float64 (JAX backend, reference precision)")
     r.add_argument("--list-presets", action="store_true", help="print the preset names and exit")
+    p = sub.add_parser("parity", help="GLSL against JAX on the same G-buffer", description="Render a scene through GLSL and through JAX on the GL G-buffer; print the max/mean abs error and the share of pixels over 1e-4.")
+    _scene_args(p)
+    p.add_argument("--json", action="store_true", help="print a JSON object")
+    a = sub.add_parser("animate", help="a wetting or drying sequence as a GIF and a contact sheet", description="Render the wetting (or drying) sequence of a scene to a GIF, plus a contact sheet with the difference images against the first frame (thesis Figs. 4.4, 4.7).")
+    _scene_args(a)
+    a.add_argument("--frames", type=int, default=8)
+    a.add_argument("--backend", choices=("jax", "gl"), default="gl")
+    a.add_argument("--out", default="wetting.gif")
+    a.add_argument("--sheet", help="contact sheet PNG (default: OUT with _sheet.png)")
     return ap
+
+
+def _check_out(path, flag):
+    if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):
+        raise UsageError(f"{flag} {path}: directory does not exist")
+
+
+def _load(args):
+    from .params import WetDry
+    from .presets import preset
+    from .scene import load_scene
+
+    if args.fu is not None and not (0.0 <= args.fu <= 1.0):
+        raise UsageError(f"--fu {args.fu} is outside [0, 1] (0 = dry, 1 = fully wet)")
+    scene = load_scene(args.scene)
+    if args.params:
+        scene.fur = WetDry.load(args.params)
+    elif args.preset:
+        scene.fur = preset(args.preset)
+    return scene
 
 
 def _render(args) -> int:
     import jax
-    import numpy as np
 
     if args.float64:
+        if args.backend == "gl":
+            raise UsageError("--float64 applies to the JAX backend")
         jax.config.update("jax_enable_x64", True)  # entry point, not library code
-    import jax.numpy as jnp
+    import numpy as np
 
-    from . import PRESET_ALBEDO, PRESETS, WetDry, analytic_scene, preset, save_npy, save_png, shade
+    from . import PRESETS, save_npy, save_png
 
     if args.list_presets:
         print("\n".join(PRESETS))
         return 0
-    if args.width < 1 or (args.height is not None and args.height < 1):
-        raise UsageError(f"--width/--height must be positive, got {args.width}x{args.height}")
-    if args.width * (args.height or args.width) > 8192 * 8192:
-        raise UsageError("image larger than 8192x8192; use a smaller --width/--height")
-    if not (0.0 <= args.fu <= 1.0):
-        raise UsageError(f"--fu {args.fu} is outside [0, 1] (0 = dry, 1 = fully wet)")
+    for v, flag in ((args.width, "--width"), (args.height, "--height")):
+        if v is not None and not (1 <= v <= 8192):
+            raise UsageError(f"{flag} {v}: expected 1 to 8192 pixels")
     if args.strip is not None and not (2 <= args.strip <= 16):
         raise UsageError(f"--strip {args.strip}: expected 2 to 16 wetness levels")
-    for path, flag in ((args.out, "--out"), (args.linear, "--linear")):
-        if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):
-            raise UsageError(f"{flag} {path}: directory does not exist")
-    try:
-        params = WetDry.load(args.params) if args.params else preset(args.preset)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
-    albedo = PRESET_ALBEDO.get(args.preset, PRESET_ALBEDO["brown_dachshund"])
-    dtype = jnp.float64 if args.float64 else jnp.float32
-    scene = analytic_scene(
-        args.shape, args.width, args.height, albedo=albedo, wetness=args.wetness_map,
-        tangent_map=args.tangent_map, dtype=dtype,
-    )  # fmt: skip
-    levels = [args.fu] if args.strip is None else list(np.linspace(0.0, 1.0, args.strip))
+    _check_out(args.out, "--out")
+    _check_out(args.linear, "--linear")
     t0 = time.perf_counter()
+    if args.analytic:
+        render_one, fu0 = _analytic(args), 0.0
+    else:
+        render_one, fu0 = _mesh(args)
+    base = args.fu if args.fu is not None else fu0
+    levels = [base] if args.strip is None else list(np.linspace(0.0, 1.0, args.strip))
     images = []
     for i, fu in enumerate(levels):
-        img = shade(scene.gbuffer, params, scene.lights, fu=float(fu), drying=args.drying)
-        images.append(img.block_until_ready())
-        if len(levels) > 1:
-            print(f"\rrendering fu={fu:.2f} [{i + 1}/{len(levels)}]", end="", file=sys.stderr, flush=True)
-    if len(levels) > 1:
-        print(file=sys.stderr)
-    out = jnp.concatenate(images, axis=2)
-    elapsed = time.perf_counter() - t0
-    if not bool(jnp.isfinite(out).all()):
+        images.append(render_one(float(fu)))
+        _progress(i, len(levels), "rendering", t0)
+    out = np.concatenate(images, axis=2)
+    if not np.isfinite(out).all():
         raise RuntimeError("shading produced non-finite values (please report this with the command line)")
     save_png(args.out, out)
     if args.linear:
         save_npy(args.linear, out)
     h, w = out.shape[1:]
-    print(f"wrote {args.out} ({w}x{h}, {len(levels)} wetness level(s), {elapsed:.2f} s incl. compile)")
+    print(f"wrote {args.out} ({w}x{h}, {len(levels)} wetness level(s), {args.backend}, {time.perf_counter() - t0:.2f} s)")
+    return 0
+
+
+def _analytic(args):
+    import jax.numpy as jnp
+    import numpy as np
+
+    from . import PRESET_ALBEDO, WetDry, analytic_scene, preset, shade
+    from .gl import shade_gl
+    from .render import downsample
+
+    params = WetDry.load(args.params) if args.params else preset(args.preset or "brown_dachshund")
+    w = args.width or 512
+    scene = analytic_scene(
+        args.analytic, w * args.ssaa, (args.height or w) * args.ssaa,
+        albedo=PRESET_ALBEDO.get(args.preset or "brown_dachshund", PRESET_ALBEDO["brown_dachshund"]),
+        wetness=args.wetness_map, tangent_map=args.tangent_map, dtype=jnp.float64 if args.float64 else jnp.float32,
+    )  # fmt: skip
+
+    def one(fu):
+        if args.backend == "gl":
+            img = shade_gl(scene.gbuffer, params, scene.lights, fu=fu, drying=args.drying)
+        else:
+            img = np.asarray(shade(scene.gbuffer, params, scene.lights, fu=fu, drying=args.drying))
+        return downsample(img, args.ssaa)
+
+    return one
+
+
+def _mesh(args):
+    import dataclasses
+
+    from .render import downsample, scene_gbuffer, shade_gbuffer
+
+    scene = _load(args)
+    if args.width or args.height:
+        scene.camera = dataclasses.replace(scene.camera, width=args.width or scene.camera.width, height=args.height or scene.camera.height)
+    gb = scene_gbuffer(scene, args.ssaa)
+    if args.float64:
+        import jax.numpy as jnp
+
+        gb = gb.astype(jnp.float64)
+    return (lambda fu: downsample(shade_gbuffer(gb, scene, args.backend, fu, args.drying), args.ssaa)), scene.fu
+
+
+def _parity(args) -> int:
+    from .render import parity
+
+    scene = _load(args)
+    res = parity(scene, fu=args.fu, drying=args.drying, ssaa=args.ssaa)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"max abs error {res['max_abs_error']:.3e}, mean abs error {res['mean_abs_error']:.3e}, "
+              f"pixels over 1e-4: {100 * res['frac_over_1e-4']:.3f} %")  # fmt: skip
+    return 0
+
+
+def _animate(args) -> int:
+    import numpy as np
+
+    from .colour import _atomic, to_uint8
+    from .render import downsample, scene_gbuffer, shade_gbuffer
+
+    if not (2 <= args.frames <= 240):
+        raise UsageError(f"--frames {args.frames}: expected 2 to 240")
+    sheet = args.sheet or os.path.splitext(args.out)[0] + "_sheet.png"
+    _check_out(args.out, "--out")
+    _check_out(sheet, "--sheet")
+    scene = _load(args)
+    gb = scene_gbuffer(scene, args.ssaa)
+    levels = np.linspace(0.0, 1.0, args.frames)
+    if args.drying:
+        levels = levels[::-1]  # from soaked to dry
+    t0 = time.perf_counter()
+    frames = []
+    for i, fu in enumerate(levels):
+        frames.append(downsample(shade_gbuffer(gb, scene, args.backend, float(fu), args.drying), args.ssaa))
+        _progress(i, len(levels), "animating", t0)
+    from PIL import Image
+
+    pics = [Image.fromarray(to_uint8(f)) for f in frames]
+    _atomic(args.out, lambda tmp: pics[0].save(tmp, format="GIF", save_all=True, append_images=pics[1:], duration=150, loop=0))
+    # contact sheet: frames on top, |frame - first| x 4 below (the thesis' difference images)
+    diffs = [np.clip(4 * np.abs(f - frames[0]), 0, 1) for f in frames]
+    top, bottom = np.concatenate(frames, axis=2), np.concatenate(diffs, axis=2)
+    grid = Image.fromarray(to_uint8(np.concatenate([top, bottom], axis=1)))
+    _atomic(sheet, lambda tmp: grid.save(tmp, format="PNG"))
+    print(f"wrote {args.out} ({len(frames)} frames) and {sheet}")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    from .gl.context import GLUnavailableError
+
     try:
-        if args.command == "render":
-            return _render(args)
-    except UsageError as e:
+        return {"render": _render, "parity": _parity, "animate": _animate}[args.command](args)
+    except (UsageError, ValueError, GLUnavailableError) as e:
         print(f"jaxfur {args.command}: error: {e}", file=sys.stderr)
         return 2
-    return 1
 
 
 if __name__ == "__main__":
