@@ -81,15 +81,20 @@ def safe_div(num: Array, den: Array, ok: Array, fallback) -> Array:
     return jnp.where(ok, num / jnp.where(ok, den, 1), fallback)
 
 
-def safe_pow(base: Array, p: Array) -> Array:
-    """``max(base, 0) ** p`` for ``p > 0``; exactly 0 (with gradient 0) where ``base`` is 0.
+def safe_pow(base: Array, one_minus_base: Array, p: Array) -> Array:
+    """``max(base, 0) ** p`` for ``p > 0``, given ``1 - base`` computed without cancellation.
 
-    Below ``sqrt(tiny)`` the base counts as 0, which bounds ``d/dbase = p base^(p-1)`` by
-    ``p / sqrt(tiny)`` and keeps ``d/dp = base^p log(base)`` finite.
+    ``exp(p log(base))``, with ``log(base) = log1p(-(1 - base))`` for ``base >= 1/2``: near
+    1 the relative error of the result is then ``p`` times that of ``1 - base``, not ``p``
+    times that of ``base`` (with ``p = 1e4``, 1e-6 instead of 6e-4 in float32). Exactly 0
+    (gradient 0) where ``base <= sqrt(tiny)``, which bounds ``d/dbase`` and keeps ``d/dp``
+    finite.
     """
     ok = base > tiny(base) ** 0.5
-    b = jnp.where(ok, base, 1)
-    return jnp.where(ok, jnp.exp(p * jnp.log(b)), 0)
+    near_one = base >= 0.5
+    log_small = jnp.log(jnp.where(ok & ~near_one, base, 1))
+    log_near_one = jnp.log1p(-jnp.where(near_one, one_minus_base, 0))
+    return jnp.where(ok, jnp.exp(p * jnp.where(near_one, log_near_one, log_small)), 0)
 
 
 def smoothstep37(x: Array, a: Array, b: Array) -> Array:

@@ -26,7 +26,7 @@ def srgb_decode(v: Float[Array, "..."]) -> Float[Array, "..."]:
     return jnp.where(v <= 0.04045, lo, hi)
 
 
-def to_uint8(linear: Float[Array, "3 h w"]) -> np.ndarray:
+def to_uint8(linear: Float[Array | np.ndarray, "3 h w"]) -> np.ndarray:
     """Planar linear RGB -> ``(h, w, 3)`` uint8 sRGB. Raises on NaN/Inf."""
     arr = np.asarray(linear, dtype=np.float32)
     if arr.ndim != 3 or arr.shape[0] != 3:
@@ -54,7 +54,7 @@ def _atomic(path, write) -> None:
         raise
 
 
-def save_png(path, linear: Float[Array, "3 h w"]) -> None:
+def save_png(path, linear: Float[Array | np.ndarray, "3 h w"]) -> None:
     """Write linear planar RGB as an 8-bit sRGB PNG, atomically (never half-written)."""
     from PIL import Image
 
@@ -62,7 +62,7 @@ def save_png(path, linear: Float[Array, "3 h w"]) -> None:
     _atomic(path, lambda tmp: img.save(tmp, format="PNG"))
 
 
-def save_npy(path, linear: Float[Array, "3 h w"]) -> None:
+def save_npy(path, linear: Float[Array | np.ndarray, "3 h w"]) -> None:
     """Write the linear float32 image as ``.npy``, atomically."""
     arr = np.asarray(linear, dtype=np.float32)
     _atomic(path, lambda tmp: np.save(tmp, arr))

@@ -17,21 +17,30 @@ def psi_diffuse(Kd: Array, sin_TL: Array) -> Array:
     return Kd * sin_TL  # (3.1)
 
 
-def specular_base(cos_TL: Array, cos_TE: Array, sin_TL: Array, sin_TE: Array, convention: str) -> Array:
-    """``(T.L)(T.E) + sin(T,L) sin(T,E)`` (3.2), or the mirror-cone form, clamped to [0, 1].
+def specular_base(cos_TL: Array, cos_TE: Array, sin_TL: Array, sin_TE: Array, convention: str) -> tuple[Array, Array]:
+    """The base of (3.2) and ``1 - base``.
 
-    ``"goldman"`` is (3.2) as written: ``cos(theta_L - theta_E)`` of the angles to the hair,
-    largest where ``T.E = T.L``. ``"mirror"`` is ``-(T.L)(T.E) + sin sin`` (LeBlanc,
-    thesis ch. 2), largest on the mirror cone ``T.E = -T.L``. The upper clamp only removes
-    round-off (the exact value is a cosine).
+    ``"goldman"`` is (3.2) as written: ``(T.L)(T.E) + sin(T,L) sin(T,E) = cos(theta_L -
+    theta_E)`` of the angles to the hair, largest where ``T.E = T.L``. ``"mirror"`` is
+    ``-(T.L)(T.E) + sin sin = -cos(theta_L + theta_E)`` (LeBlanc, thesis ch. 2), largest on
+    the mirror cone ``T.E = -T.L``. ``1 - base = sin^2 / (1 + base)`` of the same angle,
+    free of the cancellation of ``1 - cos`` near the highlight, where ``base^p`` with a
+    large ``p`` is most sensitive. The base is clamped to [0, 1] only against round-off
+    at the top (the exact value is a cosine); below 0 there is no lobe (``max(0, .)``).
     """
     tt = cos_TL * cos_TE
-    base = (tt if convention == "goldman" else -tt) + sin_TL * sin_TE
-    return jnp.clip(base, 0, 1)
+    ss = sin_TL * sin_TE
+    if convention == "goldman":
+        base, sine = tt + ss, sin_TL * cos_TE - cos_TL * sin_TE
+    else:
+        base, sine = ss - tt, sin_TL * cos_TE + cos_TL * sin_TE
+    base = jnp.minimum(base, 1)
+    one_minus = sine * sine / (1 + jnp.maximum(base, 0))
+    return base, jnp.minimum(one_minus, 1)
 
 
-def psi_specular(Ks: Array, p: Array, base: Array) -> Array:
-    return Ks * safe_pow(base, p)  # (3.2)
+def psi_specular(Ks: Array, p: Array, base: Array, one_minus_base: Array) -> Array:
+    return Ks * safe_pow(base, one_minus_base, p)  # (3.2), 0 where base <= 0
 
 
 def K_dihedral(cTL: Vec3, cTE: Vec3, sin_TL: Array, sin_TE: Array) -> Array:

@@ -72,7 +72,8 @@ def load_mesh(path, need_uvs: bool = False) -> Mesh:
     uv = getattr(m.visual, "uv", None)
     if uv is not None and len(uv) == len(v):
         uv = np.asarray(uv, np.float32)
-        uva = np.abs(np.cross(uv[f[:, 1]] - uv[f[:, 0]], uv[f[:, 2]] - uv[f[:, 0]]))
+        e1, e2 = uv[f[:, 1]] - uv[f[:, 0]], uv[f[:, 2]] - uv[f[:, 0]]
+        uva = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
         if need_uvs and not (uva > 0).any():
             raise MeshError(f"{path}: every triangle has zero UV area; the texture maps cannot be applied")
     else:
@@ -80,6 +81,6 @@ def load_mesh(path, need_uvs: bool = False) -> Mesh:
             raise MeshError(f"{path}: the mesh has no UV coordinates, but the scene gives texture maps")
         uv = _planar_uvs(v)
     mm = trimesh.Trimesh(v, f, process=False)
-    n = np.asarray(mm.vertex_normals, np.float64)
+    n = np.array(mm.vertex_normals, np.float64)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
     return Mesh(v.astype(np.float32), n.astype(np.float32), uv, f.astype(np.uint32))

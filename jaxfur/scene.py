@@ -140,7 +140,7 @@ def scene_from_dict(d: dict, where: str, base: str) -> Scene:
         wd = WetDry.load(rel(fur["params"])) if "params" in fur else preset(fur.get("preset", "dalmatian"))
         fu = float(check_fu(fur.get("fu", 0.0), where=f"{where}: [fur] fu"))
     except ValueError as e:
-        raise SceneError(str(e)) from None
+        raise SceneError(str(e) if str(e).startswith(where) else f"{where}: [fur] {e}") from None
     lift = float(fur.get("lift", 0.15))
     # camera
     try:

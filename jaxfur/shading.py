@@ -147,7 +147,7 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
         w_skin = (1 - aE) * (1 - aL)  # [1 - alpha_f(E)] [1 - alpha_f(L)], (3.17)
         diffuse = w_hair * psi_diffuse(P.Kd, sin_TL)
         if f.specular:
-            spec = w_hair * psi_specular(P.Ks, P.p, specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, f.convention))
+            spec = w_hair * psi_specular(P.Ks, P.p, *specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, f.convention))
         else:
             spec = None
         return diffuse, spec, w_skin

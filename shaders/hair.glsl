@@ -2,16 +2,25 @@
 
 float psi_diffuse(float Kd, float sin_TL) { return Kd * sin_TL; }  // (3.1)
 
-float specular_base(float cos_TL, float cos_TE, float sin_TL, float sin_TE) {
+// The base of (3.2) and 1 - base = sin^2 / (1 + base) (see hair.py).
+float specular_base(float cos_TL, float cos_TE, float sin_TL, float sin_TE, out float one_minus_base) {
+    float tt = cos_TL * cos_TE;
+    float ss = sin_TL * sin_TE;
 #ifdef MIRROR
-    float tt = -cos_TL * cos_TE;  // LeBlanc's mirror cone
+    float base = ss - tt;  // LeBlanc's mirror cone
+    float sine = sin_TL * cos_TE + cos_TL * sin_TE;
 #else
-    float tt = cos_TL * cos_TE;   // (3.2) as written
+    float base = tt + ss;  // (3.2) as written
+    float sine = sin_TL * cos_TE - cos_TL * sin_TE;
 #endif
-    return clamp(tt + sin_TL * sin_TE, 0.0, 1.0);
+    base = min(base, 1.0);
+    one_minus_base = min(sine * sine / (1.0 + max(base, 0.0)), 1.0);
+    return base;
 }
 
-float psi_specular(float Ks, float p, float base) { return Ks * safe_pow(base, p); }  // (3.2)
+float psi_specular(float Ks, float p, float base, float one_minus_base) {
+    return Ks * safe_pow(base, one_minus_base, p);  // (3.2)
+}
 
 // (3.4) from the cross products; 0 where T is parallel to L or E (sin product <= eps).
 float K_dihedral(vec3 cTL, vec3 cTE, float sin_TL, float sin_TE) {

@@ -21,8 +21,12 @@ vec3 normalize_or(vec3 v, vec3 fallback, float min_length) {
 
 float safe_div(float num, float den, bool ok, float fallback) { return ok ? num / den : fallback; }
 
-// max(base, 0)^p for p > 0, exactly 0 below sqrt(tiny).
-float safe_pow(float base, float p) { return base > SQRT_TINY ? exp(p * log(base)) : 0.0; }
+// max(base, 0)^p for p > 0 from 1 - base (no cancellation); exactly 0 below sqrt(tiny).
+float log1m(float a);
+float safe_pow(float base, float one_minus_base, float p) {
+    if (!(base > SQRT_TINY)) return 0.0;
+    return exp(p * (base >= 0.5 ? log1m(one_minus_base) : log(base)));
+}
 
 // (3.7) with the thesis' argument order (GLSL's smoothstep is reserved and differs).
 float smoothstep37(float x, float a, float b) {

@@ -104,7 +104,9 @@ void main() {
         float w_skin = (1.0 - aE) * (1.0 - aL);  // (3.17)
         vec3 hair = w_hair * psi_diffuse(P.Kd, sin_TL) * albedo;
 #ifdef SPECULAR
-        hair += w_hair * psi_specular(P.Ks, P.p, specular_base(dot(T, L), cos_TE, sin_TL, sin_TE));
+        float one_minus_base;
+        float base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, one_minus_base);
+        hair += w_hair * psi_specular(P.Ks, P.p, base, one_minus_base);
 #endif
         radiance += light_color[i] * (hair + w_skin * psi_skin);  // (3.19)
     }

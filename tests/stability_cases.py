@@ -42,8 +42,9 @@ CASES = {
     # base = 0 only up to rounding (0.6, 0.8 are not exact in binary): x^p with p = 1e-3 jumps
     # from 0 to ~0.96 at x = 0+, so float32 and float64 may land on either side. Bound: Ks I.
     "p_1e-3_base_rounds_to_zero": ([(Z, Y, [0, -0.8, 0.6])], [0, 0.6, 0.8], {"p": 1e-3}, 0.15),
-    # base near 1 raised to p = 1e4 amplifies its float32 rounding by p: bound Ks p eps * 3.
-    "p_1e4": ([(Z, Y, [0, -0.8, 0.6]), (Z, Y, [0, 0.6, 0.8]), (Z, Y, [0, 0.61, 0.79])], [0, 0.6, 0.8], {"p": 1e4}, 3e-4),
+    # base near 1 raised to p = 1e4: the power is taken of 1 - base = sin^2 / (1 + base),
+    # not of base, so float32 rounding is not amplified by p (it was: 1e-5 observed before)
+    "p_1e4": ([(Z, Y, [0, -0.8, 0.6]), (Z, Y, [0, 0.6, 0.8]), (Z, Y, [0, 0.61, 0.79])], [0, 0.6, 0.8], {"p": 1e4}, 2e-5),
     "Ks_Kd_zero": ([(Z, X, A)], [0.2, 0.3, 0.9], {"Ks": 0.0, "Kd": 0.0}, 2e-5),
     "alpha_h_1e-9_ni_1": ([(Z, X, Z)], Z, {"D": 1e-9 / 0.054, "ni": 1.0}, 2e-5),
     "alpha_h_1e-9_ni_1e6": ([(Z, X, Z)], Z, {"D": 1e-3 / 0.054, "ni": 1e6}, 2e-5),

@@ -71,14 +71,16 @@ def test_no_specular_program_has_no_power():
     gb, lights = jaxfur.analytic_scene(width=8)
     on = _ops(gb, FurParams(), lights, 0.0, Features.of(gb, FurParams(), 2))
     off = _ops(gb, FurParams(Ks=0.0), lights, 0.0, Features.of(gb, FurParams(Ks=0.0), 2))
-    assert on["exp"] == off["exp"] + 2 and on["log"] == off["log"] + 2
+    for prim in ("exp", "log", "log1p"):
+        assert on[prim] == off[prim] + 2, prim  # one per light
 
 
 def test_poisson_program_has_no_log1p():
     gb, lights = jaxfur.analytic_scene(width=8)
-    p = FurParams(ni=math.inf)
+    p = FurParams(ni=math.inf, Ks=0.0)
     assert _ops(gb, p, lights, 0.0, Features.of(gb, p, 2))["log1p"] == 0
-    assert _ops(gb, FurParams(), lights, 0.0, Features.of(gb, FurParams(), 2))["log1p"] == 3  # E and 2 lights
+    q = FurParams(Ks=0.0)
+    assert _ops(gb, q, lights, 0.0, Features.of(gb, q, 2))["log1p"] == 3  # E and 2 lights
 
 
 def test_structure_flags():
