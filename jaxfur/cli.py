@@ -1,4 +1,4 @@
-"""Command line: ``jaxfur render | parity | animate``.
+"""Command line: ``jaxfur render | parity | animate | preview``.
 
 JAX is imported only after the arguments are parsed, so ``--help`` is instant and
 ``XLA_FLAGS`` (which must be set before JAX initialises) can still be chosen here.
@@ -58,6 +58,12 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--backend", choices=("jax", "gl"), default="gl")
     a.add_argument("--out", default="wetting.gif")
     a.add_argument("--sheet", help="contact sheet PNG (default: OUT with _sheet.png)")
+    v = sub.add_parser("preview", help="the interactive window (or headless frames with --offscreen)",
+                       description="An interactive GLFW window: Up/Down wetness, D drying, Left/Right orbit, P next preset, "
+                       "S screenshot, Esc quit; fps in the title. With --offscreen --frames N: N frames headless, prints fps=<number>.")  # fmt: skip
+    _scene_args(v)
+    v.add_argument("--offscreen", action="store_true", help="render headless (EGL) and print fps")
+    v.add_argument("--frames", type=int, help="render this many frames (offscreen: default 60), then stop")
     return ap
 
 
@@ -213,12 +219,28 @@ def _animate(args) -> int:
     return 0
 
 
+def _preview(args) -> int:
+    from .preview import offscreen_fps, run_window
+
+    if args.frames is not None and not (1 <= args.frames <= 100_000):
+        raise UsageError(f"--frames {args.frames}: expected 1 to 100000")
+    scene = _load(args)
+    if args.fu is not None:
+        scene.fu = args.fu
+    if args.offscreen:
+        fps = offscreen_fps(scene, args.frames or 60, ssaa=args.ssaa, drying=args.drying)
+    else:
+        fps = run_window(scene, ssaa=args.ssaa, drying=args.drying, max_frames=args.frames)
+    print(f"fps={fps:.1f}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from .gl.context import GLUnavailableError
 
     try:
-        return {"render": _render, "parity": _parity, "animate": _animate}[args.command](args)
+        return {"render": _render, "parity": _parity, "animate": _animate, "preview": _preview}[args.command](args)
     except (UsageError, ValueError, GLUnavailableError) as e:
         print(f"jaxfur {args.command}: error: {e}", file=sys.stderr)
         return 2

@@ -28,11 +28,27 @@ uniform sampler2D gb_tangent_map;
 #ifdef LOCAL_WETNESS
 uniform sampler2D gb_wetness;  // the wetness map, or with DRYING the drying map
 #endif
-#ifdef MASK
+#if defined(MASK) && !defined(GBUFFER_PACKED)
 uniform sampler2D gb_mask;
 #endif
 
 out vec4 frag;
+
+// Where each plane lives: separate textures (the default, from a NumPy G-buffer) or the
+// packed render targets of the G-buffer pass (GBUFFER_PACKED: mask in normal.a, wetness
+// in albedo.a, drying in tangent_map.a).
+#ifdef GBUFFER_PACKED
+#define MASK_OF(ij) texelFetch(gb_normal, ij, 0).a
+#define WETNESS_OF(ij) texelFetch(gb_wetness, ij, 0).a
+#else
+#define MASK_OF(ij) texelFetch(gb_mask, ij, 0).r
+#define WETNESS_OF(ij) texelFetch(gb_wetness, ij, 0).r
+#endif
+#ifdef INVERT_WETNESS
+#define MAP_OF(ij) (1.0 - WETNESS_OF(ij))  // drying without a drying map: the inverted wetness map
+#else
+#define MAP_OF(ij) WETNESS_OF(ij)
+#endif
 
 FurParams at_wetness(float w) {  // (3.20)
     FurParams P = dry;
@@ -49,7 +65,7 @@ FurParams at_wetness(float w) {  // (3.20)
 void main() {
     ivec2 ij = ivec2(gl_FragCoord.xy);
 #ifdef MASK
-    if (texelFetch(gb_mask, ij, 0).r < 0.5) { frag = vec4(0.0); return; }
+    if (MASK_OF(ij) < 0.5) { frag = vec4(0.0); return; }
 #endif
     vec3 N, T, E;
 #ifdef TANGENT_MAP
@@ -63,7 +79,7 @@ void main() {
                texelFetch(gb_view, ij, 0).rgb, tm, use_map, N, T, E);
 #ifdef WET_DRY
 #ifdef LOCAL_WETNESS
-    FurParams P = at_wetness(local_wetness(fu, texelFetch(gb_wetness, ij, 0).r));
+    FurParams P = at_wetness(local_wetness(fu, MAP_OF(ij)));
 #else
     FurParams P = at_wetness(fu);
 #endif

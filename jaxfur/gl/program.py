@@ -28,8 +28,10 @@ def defines(f: Features) -> list[str]:
     return out + [f"#define {name}" for name, on in flags.items() if on]
 
 
-def fragment_source(f: Features) -> str:
-    parts = ["#version 330 core", *defines(f)]
+def fragment_source(f: Features, extra: tuple[str, ...] = ()) -> str:
+    """The shading pass; ``extra`` defines select the G-buffer layout (``GBUFFER_PACKED``,
+    ``INVERT_WETNESS``) of the realtime renderer."""
+    parts = ["#version 330 core", *defines(f), *(f"#define {d}" for d in extra)]
     parts += [shader_source(name) for name in _LIBRARY]
     parts.append(shader_source("shading.frag"))
     return "\n".join(parts)
