@@ -69,6 +69,10 @@ def load_mesh(path, need_uvs: bool = False) -> Mesh:
     if not good.any():
         raise MeshError(f"{path}: all {len(f)} triangles are degenerate (zero area)")
     f = f[good]
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, uses = np.unique(edges, axis=0, return_counts=True)
+    if (uses > 2).any():
+        raise MeshError(f"{path}: non-manifold: {int((uses > 2).sum())} edge(s) shared by more than two triangles")
     uv = getattr(m.visual, "uv", None)
     if uv is not None and len(uv) == len(v):
         uv = np.asarray(uv, np.float32)

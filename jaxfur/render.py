@@ -53,12 +53,23 @@ def render_scene(scene: Scene, backend: str = "jax", fu: float | None = None, dr
 
 
 def parity(scene: Scene, fu: float | None = None, drying: bool = False, ssaa: int = 1) -> dict:
-    """GLSL against JAX on the same GL G-buffer: max/mean abs error and share over 1e-4,
-    over the covered samples (before the SSAA filter)."""
-    gb = scene_gbuffer(scene, ssaa)
+    """The realtime GLSL renderer against JAX shading its read-back G-buffer: max/mean abs
+    error and the share of samples over 1e-4, over the covered samples (before the SSAA
+    resolve, which is the same box filter on both sides)."""
+    import dataclasses
+
+    from .gl.realtime import RealtimeRenderer
+
+    _check_ssaa(ssaa)
     fu = scene.fu if fu is None else fu
+    r = RealtimeRenderer(dataclasses.replace(scene, fu=fu), ssaa=ssaa, drying=drying)
+    try:
+        r.draw()
+        b = r.read_samples().astype(np.float64)
+        gb = r.gpass.read()
+    finally:
+        r.release()
     a = shade_gbuffer(gb, scene, "jax", fu, drying).astype(np.float64)
-    b = shade_gbuffer(gb, scene, "gl", fu, drying).astype(np.float64)
     m = np.asarray(gb.mask)
     if not m.any():
         raise ValueError(f"{scene.name}: the camera sees no part of the mesh; nothing to compare")
