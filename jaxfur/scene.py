@@ -24,7 +24,7 @@ from .gbuffer import Light
 from .mesh import Mesh, builtin_mesh, load_mesh
 from .params import WetDry, check_fu
 from .presets import PRESET_ALBEDO, preset
-from .textures import BREEDS, breed_albedo, height_wetness_map
+from .textures import BREEDS, PRESET_TEXTURE, breed_albedo, height_wetness_map
 
 ATLAS_SIZE = 512
 _KEYS = {
@@ -137,8 +137,10 @@ def scene_from_dict(d: dict, where: str, base: str) -> Scene:
     if "preset" in fur and "params" in fur:
         raise SceneError(f"{where}: [fur] gives both preset and params; choose one")
     try:
-        wd = WetDry.load(rel(fur["params"])) if "params" in fur else preset(fur.get("preset", "dalmatian"))
-        fu = float(check_fu(fur.get("fu", 0.0), where=f"{where}: [fur] fu"))
+        wd = WetDry.load(rel(fur["params"])) if "params" in fur else preset(fur.get("preset", "brown_dachshund"))
+        # the built-in animal defaults to half wet (the "wet-dog default"); other meshes to dry
+        fu_default = 0.5 if "path" not in m else 0.0
+        fu = float(check_fu(fur.get("fu", fu_default), where=f"{where}: [fur] fu"))
     except ValueError as e:
         raise SceneError(str(e) if str(e).startswith(where) else f"{where}: [fur] {e}") from None
     lift = float(fur.get("lift", 0.15))
@@ -175,7 +177,8 @@ def scene_from_dict(d: dict, where: str, base: str) -> Scene:
         if "comb" in fur:
             mesh = mesh.with_comb(_vec3(fur["comb"], f"{where}: [fur] comb"))
         builtin = True
-    albedo_spec = maps.get("albedo", "dalmatian" if builtin else None)
+    default_texture = PRESET_TEXTURE.get(fur.get("preset", "brown_dachshund"), "brown_dachshund") if builtin else None
+    albedo_spec = maps.get("albedo", default_texture)
     if albedo_spec is None:
         albedo = np.asarray(PRESET_ALBEDO.get(fur.get("preset", ""), (0.35, 0.2, 0.09)), np.float32)
     elif albedo_spec in BREEDS:

@@ -11,6 +11,12 @@ import numpy as np
 from .animal import atlas_points
 
 BREEDS = ("brown_dachshund", "black_dachshund", "dalmatian", "basset", "tiger")
+# the texture the built-in animal wears for each preset when the scene names none
+PRESET_TEXTURE = {
+    "brown_dachshund": "brown_dachshund", "black_dachshund": "black_dachshund",
+    "black_wet_dachshund": "black_dachshund", "basset": "basset", "dalmatian": "dalmatian",
+    "dog": "brown_dachshund", "tiger": "tiger",
+}  # fmt: skip
 
 
 def _hash_spots(p: np.ndarray, cell: float, radius: float, seed: int) -> np.ndarray:

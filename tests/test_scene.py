@@ -40,7 +40,8 @@ def test_empty_scene_is_the_default_dog(tmp_path):
     p.write_text("")
     sc = load_scene(p)
     assert sc.mesh.positions.shape[1] == 3 and sc.wetness_map is not None and len(sc.lights) == 2
-    assert float(sc.fur.dry.rho_transmit) == pytest.approx(0.5)  # the dalmatian default
+    assert float(sc.fur.dry.rho_transmit) == pytest.approx(0.02) and sc.fu == 0.5  # the half-wet brown dog
+    assert sc.albedo.shape == (512, 512, 3)
 
 
 def test_full_scene(tmp_path):
@@ -136,3 +137,11 @@ def _scene(tmp_path, mesh_lines):
     p = tmp_path / "t.toml"
     p.write_text(f"[mesh]\n{mesh_lines}\n")
     return p
+
+
+def test_the_readme_example_scene_loads():
+    import pathlib
+
+    p = pathlib.Path(__file__).parent.parent / "examples" / "wet_dachshund.toml"
+    sc = load_scene(p)
+    assert sc.fu == 0.5 and len(sc.lights) == 2 and (sc.camera.width, sc.camera.height) == (512, 384)

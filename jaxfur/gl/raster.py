@@ -93,10 +93,11 @@ class GBufferPass:
 
     def read(self) -> GBuffer:
         w, h = self.size
+        used = 5 if self.has["tangent_map"] or self.has["drying"] else 4  # skip an unused target
         planes = [
             np.frombuffer(self.fbo.read(components=4, attachment=i, dtype="f4"), np.float32).reshape(h, w, 4)[::-1]
-            for i in range(5)
-        ]
+            for i in range(used)
+        ] + [None] * (5 - used)
         planar = lambda a: jnp.asarray(np.ascontiguousarray(a.transpose(2, 0, 1)))  # noqa: E731
         n, t, e, aw, td = planes
         return GBuffer(
