@@ -188,7 +188,8 @@ def _parity(args) -> int:
 def _animate(args) -> int:
     import numpy as np
 
-    from .colour import _atomic, to_uint8
+    from ._io import write_atomic
+    from .colour import to_uint8
     from .render import downsample, scene_gbuffer, shade_gbuffer
 
     if not (2 <= args.frames <= 240):
@@ -209,12 +210,12 @@ def _animate(args) -> int:
     from PIL import Image
 
     pics = [Image.fromarray(to_uint8(f)) for f in frames]
-    _atomic(args.out, lambda tmp: pics[0].save(tmp, format="GIF", save_all=True, append_images=pics[1:], duration=150, loop=0))
+    write_atomic(args.out, lambda tmp: pics[0].save(tmp, format="GIF", save_all=True, append_images=pics[1:], duration=150, loop=0))
     # contact sheet: frames on top, |frame - first| x 4 below (the thesis' difference images)
     diffs = [np.clip(4 * np.abs(f - frames[0]), 0, 1) for f in frames]
     top, bottom = np.concatenate(frames, axis=2), np.concatenate(diffs, axis=2)
     grid = Image.fromarray(to_uint8(np.concatenate([top, bottom], axis=1)))
-    _atomic(sheet, lambda tmp: grid.save(tmp, format="PNG"))
+    write_atomic(sheet, lambda tmp: grid.save(tmp, format="PNG"))
     print(f"wrote {args.out} ({len(frames)} frames) and {sheet}")
     return 0
 

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
-
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
+
+from ._io import write_atomic
 
 
 def srgb_encode(x: Float[Array, "..."]) -> Float[Array, "..."]:
@@ -37,32 +36,15 @@ def to_uint8(linear: Float[Array | np.ndarray, "3 h w"]) -> np.ndarray:
     return np.round(enc.transpose(1, 2, 0) * 255).astype(np.uint8)
 
 
-def _atomic(path, write) -> None:
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(directory):
-        raise ValueError(f"{path}: directory {directory} does not exist")
-    suffix = os.path.splitext(path)[1]
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp" + suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_png(path, linear: Float[Array | np.ndarray, "3 h w"]) -> None:
     """Write linear planar RGB as an 8-bit sRGB PNG, atomically (never half-written)."""
     from PIL import Image
 
     img = Image.fromarray(to_uint8(linear), "RGB")
-    _atomic(path, lambda tmp: img.save(tmp, format="PNG"))
+    write_atomic(path, lambda tmp: img.save(tmp, format="PNG"))
 
 
 def save_npy(path, linear: Float[Array | np.ndarray, "3 h w"]) -> None:
     """Write the linear float32 image as ``.npy``, atomically."""
     arr = np.asarray(linear, dtype=np.float32)
-    _atomic(path, lambda tmp: np.save(tmp, arr))
+    write_atomic(path, lambda tmp: np.save(tmp, arr))

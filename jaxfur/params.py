@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -19,6 +17,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ._concrete import as_float as _as_float, concrete
+from ._io import write_atomic
 
 Scalar = Float[Array, "*#hw"]
 
@@ -230,15 +229,12 @@ class WetDry(eqx.Module):
     def save(self, path) -> None:
         """Write the JSON atomically (a temporary file renamed over ``path``)."""
         text = json.dumps(self.to_dict(), indent=2, allow_nan=True)
-        directory = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as f:
+
+        def write(tmp):
+            with open(tmp, "w") as f:
                 f.write(text + "\n")
-            os.replace(tmp, path)
-        except BaseException:
-            os.unlink(tmp)
-            raise
+
+        write_atomic(path, write)
 
     @classmethod
     def load(cls, path) -> WetDry:

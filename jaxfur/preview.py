@@ -47,12 +47,12 @@ def _screenshot(r, camera, path: str) -> None:
     """The current view, drawn offscreen (already sRGB-encoded: the renderer has srgb=True)."""
     from PIL import Image
 
-    from .colour import _atomic
+    from ._io import write_atomic
 
     r.draw(camera)
     enc = r.read()
     img = Image.fromarray(np.round(np.clip(enc, 0, 1).transpose(1, 2, 0) * 255).astype(np.uint8))
-    _atomic(path, lambda tmp: img.save(tmp, format="PNG"))
+    write_atomic(path, lambda tmp: img.save(tmp, format="PNG"))
     print(f"wrote {path}")
 
 

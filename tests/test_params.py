@@ -173,3 +173,14 @@ def test_presets(name, checks):
 def test_unknown_preset_lists_names():
     with pytest.raises(ValueError, match="tiger"):
         jaxfur.preset("wolf")
+
+
+def test_saved_files_follow_the_umask(tmp_path):
+    import os
+    import stat
+
+    path = tmp_path / "p.json"
+    WetDry.default().save(path)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o666 & ~umask

@@ -47,9 +47,9 @@ def test_realtime_drying_uses_the_inverted_wetness_map(small):
 def test_set_fur_refuses_a_new_structure(small):
     r = RealtimeRenderer(small)
     try:
-        r.set_fur(jaxfur.preset("dalmatian"), 0.2)  # same structure: fine
+        r.set_fur(jaxfur.preset("tiger"), 0.2)  # same structure: fine
         with pytest.raises(ValueError, match="another program"):
-            r.set_fur(jaxfur.preset("tiger"))  # rho_reflect != rho_transmit: K needed
+            r.set_fur(jaxfur.preset("dalmatian"))  # rho_reflect == rho_transmit: no K in the program
     finally:
         r.release()
 
