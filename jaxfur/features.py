@@ -15,7 +15,7 @@ import dataclasses
 import numpy as np
 
 from ._concrete import concrete
-from .params import FurParams, WetDry
+from .params import WetDry
 
 
 @dataclasses.dataclass(frozen=True)

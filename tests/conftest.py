@@ -55,3 +55,14 @@ def sphere64():
 @pytest.fixture(scope="session")
 def sphere32():
     return jaxfur.analytic_scene("sphere", 24, dtype=jnp.float32, wetness="height", tangent_map=True)
+
+
+def small_default_scene(width=80, height=60):
+    """The built-in default scene at a test-sized resolution (a fresh, mutable copy)."""
+    import dataclasses
+
+    from jaxfur.scene import load_scene
+
+    sc = load_scene(None)
+    sc.camera = dataclasses.replace(sc.camera, width=width, height=height)
+    return sc

@@ -1,7 +1,6 @@
 import inspect
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -10,7 +9,6 @@ from hypothesis import given, strategies as st
 import jaxfur
 from jaxfur import FurParams, alpha_f, opacity
 
-from conftest import unit
 
 
 def _exact(sin, VN, DA, ni):

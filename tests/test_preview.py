@@ -1,4 +1,3 @@
-import dataclasses
 import os
 import shutil
 import subprocess
@@ -11,37 +10,32 @@ import jaxfur
 from jaxfur.cli import main
 from jaxfur.gl.realtime import RealtimeRenderer
 from jaxfur.render import render_scene
-from jaxfur.scene import load_scene
+
+from conftest import small_default_scene
 
 
 @pytest.fixture(scope="module")
 def small():
-    sc = load_scene(None)
-    sc.camera = dataclasses.replace(sc.camera, width=64, height=48)
-    return sc
+    return small_default_scene(64, 48)
+
+
+def _realtime(scene, fu, **kw):
+    r = RealtimeRenderer(scene, **kw)
+    try:
+        r.set_fu(fu)
+        r.draw()
+        return r.read()
+    finally:
+        r.release()
 
 
 @pytest.mark.parametrize("ssaa", [1, 2, 4])
 def test_realtime_renderer_matches_jax(small, ssaa):
-    r = RealtimeRenderer(small, ssaa=ssaa)
-    try:
-        r.set_fu(0.6)
-        r.draw()
-        gl = r.read()
-    finally:
-        r.release()
-    np.testing.assert_allclose(gl, render_scene(small, "jax", fu=0.6, ssaa=ssaa), atol=1e-4)
+    np.testing.assert_allclose(_realtime(small, 0.6, ssaa=ssaa), render_scene(small, "jax", fu=0.6, ssaa=ssaa), atol=1e-4)
 
 
 def test_realtime_drying_uses_the_inverted_wetness_map(small):
-    r = RealtimeRenderer(small, drying=True)
-    try:
-        r.set_fu(0.5)
-        r.draw()
-        gl = r.read()
-    finally:
-        r.release()
-    np.testing.assert_allclose(gl, render_scene(small, "jax", fu=0.5, drying=True), atol=1e-4)
+    np.testing.assert_allclose(_realtime(small, 0.5, drying=True), render_scene(small, "jax", fu=0.5, drying=True), atol=1e-4)
 
 
 def test_set_fur_refuses_a_new_structure(small):

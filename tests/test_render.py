@@ -11,14 +11,14 @@ import jaxfur
 from jaxfur.render import downsample, parity, render_scene
 from jaxfur.scene import load_scene
 
+from conftest import small_default_scene
+
 BOUND = 1e-4
 
 
 @pytest.fixture(scope="module")
 def dog():
-    sc = load_scene(None)
-    sc.camera = dataclasses.replace(sc.camera, width=80, height=60)
-    return sc
+    return small_default_scene()
 
 
 @pytest.mark.parametrize("fu", [0.0, 0.5, 1.0])

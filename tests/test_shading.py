@@ -1,5 +1,4 @@
 import inspect
-import math
 
 import jax
 import jax.numpy as jnp

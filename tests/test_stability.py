@@ -9,7 +9,6 @@ import pytest
 from hypothesis import given, strategies as st
 from jax.test_util import check_grads
 
-import jaxfur
 from jaxfur import FIELDS, FurParams, Light, WetDry, shade
 
 from conftest import pixel_gbuffer, unit

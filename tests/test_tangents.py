@@ -1,6 +1,5 @@
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from jaxfur import comb_tangent, decode_tangent_map
 
