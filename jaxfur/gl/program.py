@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 from importlib import resources
+from pathlib import Path
 
 from ..features import Features
 
@@ -12,8 +13,25 @@ _LIBRARY = ("safe.glsl", "tangents.glsl", "hair.glsl", "opacity.glsl", "wetness.
 
 
 @functools.cache
+def _shader_dir():
+    """The installed package data ``jaxfur.shaders`` (top-level ``shaders/`` in the source
+    tree, mapped by pyproject), or ``shaders/`` beside the package in a source checkout
+    (as when the tests run from the repository root)."""
+    try:
+        d = resources.files("jaxfur.shaders")
+        if d.joinpath("safe.glsl").is_file():
+            return d
+    except ModuleNotFoundError:
+        pass
+    d = Path(__file__).resolve().parents[2] / "shaders"
+    if (d / "safe.glsl").is_file():
+        return d
+    raise FileNotFoundError("jaxfur's GLSL files (package data jaxfur.shaders) are missing; reinstall jaxfur")
+
+
+@functools.cache
 def shader_source(name: str) -> str:
-    return (resources.files("jaxfur.shaders") / name).read_text()
+    return (_shader_dir() / name).read_text()
 
 
 def defines(f: Features) -> list[str]:
