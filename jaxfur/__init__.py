@@ -1,16 +1,22 @@
 """jaxfur: differentiable Dry and Wet Fake Fur shading in JAX.
 
-Data flow: scene -> G-buffer -> shade/opacity -> image. Everything public is here.
+Data flow: scene -> mesh -> G-buffer -> shade/opacity -> image. Everything public is
+here; the GLSL twin is ``jaxfur.gl`` (``shade_gl``, ``RealtimeRenderer`` in
+``jaxfur.gl.realtime``).
 """
 
 from .analytic import AnalyticScene, DEFAULT_LIGHTS, analytic_scene, camera_rays
+from .camera import Camera
 from .colour import save_npy, save_png, srgb_decode, srgb_encode, to_uint8
 from .features import Features
 from .gbuffer import GBuffer, Light
 from .hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_hair, psi_specular, specular_base
 from .opacity import A_h, alpha_f, opacity
 from .params import FIELDS, WET_FIELDS, FurParams, WetDry
+from .mesh import Mesh, MeshError, builtin_mesh, load_mesh
 from .presets import PRESET_ALBEDO, PRESETS, preset
+from .render import SSAA_FACTORS, parity, render_scene, scene_gbuffer
+from .scene import Scene, SceneError, load_scene
 from .shading import shade
 from .sharding import shard_rows
 from .tangents import comb_tangent, decode_tangent_map
@@ -19,6 +25,8 @@ from .wetness import local_wetness, wetness_level
 __version__ = "0.1.0"
 
 __all__ = [
+    "Camera", "Mesh", "MeshError", "SSAA_FACTORS", "Scene", "SceneError", "builtin_mesh", "load_mesh",
+    "load_scene", "parity", "render_scene", "scene_gbuffer",
     "A_h", "AnalyticScene", "DEFAULT_LIGHTS", "FIELDS", "Features", "FurParams", "GBuffer",
     "K_dihedral", "Light", "PRESETS", "PRESET_ALBEDO", "WET_FIELDS", "WetDry", "alpha_f",
     "analytic_scene", "camera_rays", "comb_tangent", "decode_tangent_map", "f_dir",

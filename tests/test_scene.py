@@ -100,7 +100,7 @@ def test_obj_mesh_with_texture_and_maps(tmp_path):
     assert sc.albedo.shape == (5, 7, 3)
     assert sc.albedo[0, 0, 0] == pytest.approx(((180 / 255 + 0.055) / 1.055) ** 2.4)  # sRGB decoded
     assert sc.wetness_map[0, 0] == pytest.approx(100 / 255)  # data: not decoded
-    img = jaxfur.render.render_scene(sc, "gl")
+    img = jaxfur.render_scene(sc, "gl")
     assert img.shape == (3, 16, 16) and img[:, 8, 8].sum() > 0
 
 
@@ -145,3 +145,14 @@ def test_the_readme_example_scene_loads():
     p = pathlib.Path(__file__).parent.parent / "examples" / "wet_dachshund.toml"
     sc = load_scene(p)
     assert sc.fu == 0.5 and len(sc.lights) == 2 and (sc.camera.width, sc.camera.height) == (512, 384)
+
+
+def test_non_manifold_and_zero_uv_area_meshes(tmp_path):
+    # three triangles sharing the edge 1-2: non-manifold
+    (tmp_path / "fan.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\nf 1 2 3\nf 2 1 4\nf 1 2 5\n")
+    with pytest.raises(MeshError, match="non-manifold: 1 edge"):
+        load_mesh(tmp_path / "fan.obj")
+    # every UV at the same point: the texture cannot be applied
+    (tmp_path / "flatuv.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0.5 0.5\nf 1/1 2/1 3/1\n")
+    with pytest.raises(MeshError, match="zero UV area"):
+        load_mesh(tmp_path / "flatuv.obj", need_uvs=True)
