@@ -20,7 +20,9 @@ layout(location = 0) out vec4 out_normal;
 layout(location = 1) out vec4 out_tangent;
 layout(location = 2) out vec4 out_view;
 layout(location = 3) out vec4 out_albedo_wetness;
-layout(location = 4) out vec4 out_tangent_map_drying;
+#if defined(HAS_TANGENT_MAP) || defined(HAS_DRYING)
+layout(location = 4) out vec4 out_tangent_map_drying;  // only when the scene has these maps
+#endif
 
 // comb_tangent of tangents.py: the combing direction on the tangent plane, lifted along N.
 vec3 comb_tangent(vec3 N, vec3 c, float lift_) {
@@ -40,6 +42,7 @@ void main() {
     w = texture(wetness_map, v_uv).r;
 #endif
     out_albedo_wetness = vec4(texture(albedo_map, v_uv).rgb, w);
+#if defined(HAS_TANGENT_MAP) || defined(HAS_DRYING)
     vec3 tm = vec3(0.5);
     float d = 0.0;
 #ifdef HAS_TANGENT_MAP
@@ -49,4 +52,5 @@ void main() {
     d = texture(drying_map, v_uv).r;
 #endif
     out_tangent_map_drying = vec4(tm, d);
+#endif
 }

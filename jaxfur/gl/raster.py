@@ -65,7 +65,9 @@ class GBufferPass:
         self.vao = ctx.vertex_array(self.prog, [(self.vbo, "3f 3f 2f 3f", "in_position", "in_normal", "in_uv", "in_comb")],
                                     self.ibo, skip_errors=True)  # fmt: skip
         w, h = self.size
-        self.targets = [ctx.texture((w, h), 4, dtype=GBUFFER_DTYPE) for _ in range(5)]
+        # the fifth target (tangent map + drying map) only when the scene has one of them
+        self.n_targets = 5 if (tangent_map is not None or drying is not None) else 4
+        self.targets = [ctx.texture((w, h), 4, dtype=GBUFFER_DTYPE) for _ in range(self.n_targets)]
         for t in self.targets:
             t.filter = (ctx.NEAREST, ctx.NEAREST)
         self.depth = ctx.depth_renderbuffer((w, h))
@@ -93,11 +95,10 @@ class GBufferPass:
 
     def read(self) -> GBuffer:
         w, h = self.size
-        used = 5 if self.has["tangent_map"] or self.has["drying"] else 4  # skip an unused target
         planes = [
             np.frombuffer(self.fbo.read(components=4, attachment=i, dtype="f4"), np.float32).reshape(h, w, 4)[::-1]
-            for i in range(used)
-        ] + [None] * (5 - used)
+            for i in range(self.n_targets)
+        ] + [None] * (5 - self.n_targets)
         planar = lambda a: jnp.asarray(np.ascontiguousarray(a.transpose(2, 0, 1)))  # noqa: E731
         n, t, e, aw, td = planes
         return GBuffer(

@@ -53,8 +53,10 @@ class RealtimeRenderer:
             extra.append("INVERT_WETNESS")
         self.shade_prog = ctx.program(vertex_shader=vertex_source(), fragment_shader=fragment_source(f, tuple(extra)))
         t = self.gpass.targets
-        self.bindings = {"gb_normal": t[0], "gb_tangent": t[1], "gb_view": t[2], "gb_albedo": t[3], "gb_tangent_map": t[4],
+        self.bindings = {"gb_normal": t[0], "gb_tangent": t[1], "gb_view": t[2], "gb_albedo": t[3],
                          "gb_wetness": t[4] if (f.drying and scene.drying_map is not None) else t[3]}  # fmt: skip
+        if len(t) == 5:
+            self.bindings["gb_tangent_map"] = t[4]
         w, h = self.gpass.size
         self.samples = ctx.texture((w, h), 4, dtype="f4")
         self.samples.filter = (ctx.NEAREST, ctx.NEAREST)
