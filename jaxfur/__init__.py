@@ -7,7 +7,8 @@ here; the GLSL twin is ``jaxfur.gl`` (``shade_gl``, ``RealtimeRenderer`` in
 
 from .analytic import AnalyticScene, DEFAULT_LIGHTS, analytic_scene, camera_rays
 from .camera import Camera
-from .colour import save_npy, save_png, srgb_decode, srgb_encode, to_uint8
+from .calibrate import Calibration, calibrate
+from .colour import linear_to_lab, save_npy, save_png, srgb_decode, srgb_encode, srgb_to_lab, to_uint8
 from .features import Features
 from .gbuffer import GBuffer, Light
 from .hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_hair, psi_specular, specular_base
@@ -25,6 +26,7 @@ from .wetness import local_wetness, wetness_level
 __version__ = "0.1.0"
 
 __all__ = [
+    "Calibration", "calibrate", "linear_to_lab", "srgb_to_lab",
     "Camera", "Mesh", "MeshError", "SSAA_FACTORS", "Scene", "SceneError", "builtin_mesh", "load_mesh",
     "load_scene", "parity", "render_scene", "scene_gbuffer",
     "A_h", "AnalyticScene", "DEFAULT_LIGHTS", "FIELDS", "Features", "FurParams", "GBuffer",

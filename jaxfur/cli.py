@@ -1,4 +1,4 @@
-"""Command line: ``jaxfur render | parity | animate | preview``.
+"""Command line: ``jaxfur render | parity | animate | preview | calibrate``.
 
 JAX is imported only after the arguments are parsed, so ``--help`` is instant and
 ``XLA_FLAGS`` (which must be set before JAX initialises) can still be chosen here.
@@ -64,6 +64,15 @@ def _parser() -> argparse.ArgumentParser:
     _scene_args(v)
     v.add_argument("--offscreen", action="store_true", help="render headless (EGL) and print fps")
     v.add_argument("--frames", type=int, help="render this many frames (offscreen: default 60), then stop")
+    c = sub.add_parser("calibrate", help="dry/wet parameters from two photographs (thesis 4.1)",
+                       description="CIELAB medians (diffuse) and grey means (specular) of user-chosen patches of a dry "
+                       "and a wet photograph of the same animal -> a dry/wet parameter JSON (SPEC 5.3).")  # fmt: skip
+    c.add_argument("--dry", required=True, help="photograph of the dry animal")
+    c.add_argument("--wet", required=True, help="photograph of the wet animal")
+    c.add_argument("--box", action="append", required=True, metavar="X0,Y0,X1,Y1", help="a diffuse patch in pixels (repeatable)")
+    c.add_argument("--spec-box", action="append", metavar="X0,Y0,X1,Y1", help="a specular patch (default: the --box patches)")
+    c.add_argument("--base", default="brown_dachshund", help="preset whose other values the result keeps")
+    c.add_argument("--out", default="params.json", help="output parameter JSON")
     return ap
 
 
@@ -236,12 +245,42 @@ def _preview(args) -> int:
     return 0
 
 
+def _boxes(specs, flag):
+    out = []
+    for spec in specs or []:
+        try:
+            x0, y0, x1, y1 = (int(v) for v in spec.split(","))
+        except ValueError:
+            raise UsageError(f"{flag} {spec!r}: expected four integers X0,Y0,X1,Y1") from None
+        out.append((x0, y0, x1, y1))
+    return out
+
+
+def _calibrate(args) -> int:
+    from .calibrate import calibrate
+    from .presets import preset
+    from .scene import load_image
+
+    _check_out(args.out, "--out")
+    dry = load_image(args.dry, colour=False, where="--dry")
+    wet = load_image(args.wet, colour=False, where="--wet")
+    c = calibrate(dry, wet, _boxes(args.box, "--box"), _boxes(args.spec_box, "--spec-box") or None, base=preset(args.base))
+    c.params.save(args.out)
+    print(f"diffuse: median L* {c.L_dry_median:.2f} -> {c.L_wet_median:.2f} ({-100 * c.delta_diffuse:+.1f} %), "
+          f"Kd_wet = {float(c.params.wet.Kd):.3f}")  # fmt: skip
+    print(f"specular: mean grey L* {c.L_dry_grey_mean:.2f} -> {c.L_wet_grey_mean:.2f} ({100 * c.delta_specular:+.1f} %), "
+          f"Ks_wet = {float(c.params.wet.Ks):.3f}")  # fmt: skip
+    print(f"wrote {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from .gl.context import GLUnavailableError
 
     try:
-        return {"render": _render, "parity": _parity, "animate": _animate, "preview": _preview}[args.command](args)
+        commands = {"render": _render, "parity": _parity, "animate": _animate, "preview": _preview, "calibrate": _calibrate}
+        return commands[args.command](args)
     except (UsageError, ValueError, GLUnavailableError) as e:
         print(f"jaxfur {args.command}: error: {e}", file=sys.stderr)
         return 2

@@ -48,3 +48,34 @@ def save_npy(path, linear: Float[Array | np.ndarray, "3 h w"]) -> None:
     """Write the linear float32 image as ``.npy``, atomically."""
     arr = np.asarray(linear, dtype=np.float32)
     write_atomic(path, lambda tmp: np.save(tmp, arr))
+
+
+# -- CIE L*a*b* (D65), differentiable: for the photo calibration and as a fitting loss space
+
+# linear sRGB -> XYZ (IEC 61966-2-1, D65 white)
+_RGB_TO_XYZ = (
+    (0.4124564, 0.3575761, 0.1804375),
+    (0.2126729, 0.7151522, 0.0721750),
+    (0.0193339, 0.1191920, 0.9503041),
+)
+D65_WHITE = (0.95047, 1.00000, 1.08883)
+_DELTA = 6 / 29
+
+
+def _lab_f(t):
+    # t^(1/3) above delta^3, the linear toe below; the cube root never sees t <= delta^3,
+    # so its infinite slope at 0 cannot reach a gradient (double where)
+    cube = t > _DELTA**3
+    return jnp.where(cube, jnp.cbrt(jnp.where(cube, t, 1.0)), t / (3 * _DELTA**2) + 4 / 29)
+
+
+def linear_to_lab(rgb: Float[Array, "3 *hw"], white=D65_WHITE) -> Float[Array, "3 *hw"]:
+    """Planar linear sRGB -> planar CIE L*a*b* (L* in [0, 100]) under a D65 white."""
+    xyz = [sum(_RGB_TO_XYZ[i][j] * rgb[j] for j in range(3)) / white[i] for i in range(3)]
+    fx, fy, fz = (_lab_f(v) for v in xyz)
+    return jnp.stack([116 * fy - 16, 500 * (fx - fy), 200 * (fy - fz)])
+
+
+def srgb_to_lab(srgb: Float[Array, "3 *hw"]) -> Float[Array, "3 *hw"]:
+    """Planar sRGB-encoded values in [0, 1] -> CIE L*a*b* (D65)."""
+    return linear_to_lab(srgb_decode(srgb))
