@@ -1,0 +1,264 @@
+"""Fitting dry and wet fur parameters to images (optimistix least squares).
+
+The unknowns are a chosen subset of ``FurParams`` fields, tied between the dry and wet sets
+where the SPEC shares them (only ``l, rb, Kd, Ks, p`` get a dry and a wet value). Bounds
+come from reparametrisation, so no iterate can leave the model: positive fields are
+``exp(u)``, factors in [0, 1] are ``sigmoid(u)``, cosines are ``tanh(u)``.
+Several targets (wetness levels) of one G-buffer share one residual through ``vmap``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from .gbuffer import GBuffer, Light
+from .params import FIELDS, WET_FIELDS, FurParams, WetDry
+from .shading import shade
+
+DEFAULT_FREE = ("l", "rb", "Kd", "Ks", "p", "rho_reflect", "rho_transmit", "D")
+_POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin"}
+_UNIT = {"rho_reflect", "rho_transmit", "rho_surface", "s"}
+_COSINE = {"wmin", "wmax"}
+SOLVERS = ("lm", "gn", "bfgs", "gd")
+# step-size tolerances in the unconstrained coordinates: float32 residuals stop improving
+# well before 1e-8
+_RTOL, _ATOL = 1e-6, 1e-8
+
+
+def _to_u(name, v):
+    if name in _POSITIVE:
+        return jnp.log(v)
+    if name in _UNIT:
+        v = jnp.clip(v, 1e-6, 1 - 1e-6)
+        return jnp.log(v) - jnp.log1p(-v)
+    return jnp.arctanh(jnp.clip(v, -1 + 1e-6, 1 - 1e-6))
+
+
+def _from_u(name, u):
+    if name in _POSITIVE:
+        return jnp.exp(u)
+    if name in _UNIT:
+        return jax.nn.sigmoid(u)
+    return jnp.tanh(u)
+
+
+def _dtheta_du(name, theta):
+    if name in _POSITIVE:
+        return theta
+    if name in _UNIT:
+        return theta * (1 - theta)
+    return 1 - theta**2
+
+
+def unknowns(free) -> list[str]:
+    """The names of the unknowns: ``dry.Kd``, ``wet.Kd`` for wet-varying fields, else ``D``."""
+    out = []
+    for name in free:
+        if name not in FIELDS or name == "ni":
+            raise ValueError(f"--params: {name!r} cannot be fitted; choose from {[f for f in FIELDS if f != 'ni']}")
+        out += [f"dry.{name}", f"wet.{name}"] if name in WET_FIELDS else [name]
+    return out
+
+
+def _field(key):
+    return key.split(".")[-1]
+
+
+def pack(wd: WetDry, keys) -> dict:
+    y = {}
+    for k in keys:
+        side = wd.wet if k.startswith("wet.") else wd.dry
+        y[k] = _to_u(_field(k), jnp.asarray(getattr(side, _field(k)), jnp.result_type(float)))
+    return y
+
+
+def unpack(y: dict, base: WetDry) -> WetDry:
+    dry_changes, wet_changes = {}, {}
+    for k, u in y.items():
+        v = _from_u(_field(k), u)
+        if k.startswith("dry."):
+            dry_changes[_field(k)] = v
+        elif k.startswith("wet."):
+            wet_changes[_field(k)] = v
+        else:  # shared
+            dry_changes[k] = wet_changes[k] = v
+    return WetDry(base.dry.replace(**dry_changes), base.wet.replace(**wet_changes))
+
+
+@dataclass
+class FitResult:
+    params: WetDry
+    loss: float
+    steps: int
+    converged: bool
+    message: str
+    compile_s: float
+    run_s: float
+    std_errors: dict
+    correlations: dict
+    undetermined: list
+    history: list = field(default_factory=list)  # (seconds since start, loss) per evaluation
+
+    def report(self, truth: WetDry | None = None) -> dict:
+        out = {
+            "loss": self.loss, "steps": self.steps, "converged": self.converged, "message": self.message,
+            "compile_seconds": self.compile_s, "run_seconds": self.run_s,
+            "std_errors": self.std_errors, "correlations": self.correlations, "undetermined": self.undetermined,
+            "params": self.params.to_dict(),
+        }  # fmt: skip
+        if truth is not None:
+            err = {}
+            for k in self.std_errors:
+                side = "wet" if k.startswith("wet.") else "dry"
+                fit_v = float(getattr(getattr(self.params, side), _field(k)))
+                true_v = float(getattr(getattr(truth, side), _field(k)))
+                err[k] = {"fit": fit_v, "truth": true_v, "abs_error": abs(fit_v - true_v),
+                          "rel_error": abs(fit_v - true_v) / max(abs(true_v), 1e-12)}  # fmt: skip
+            out["parameter_error"] = err
+        return out
+
+
+def _solver(name: str):
+    if name == "lm":
+        return optx.LevenbergMarquardt(rtol=_RTOL, atol=_ATOL)
+    if name == "gn":
+        return optx.GaussNewton(rtol=_RTOL, atol=_ATOL)
+    if name == "bfgs":
+        return optx.BFGS(rtol=_RTOL, atol=_ATOL)
+    if name == "gd":
+        return optx.GradientDescent(learning_rate=3e-3, rtol=_RTOL, atol=_ATOL)
+    raise ValueError(f"unknown solver {name!r}; choose from {', '.join(SOLVERS)}")
+
+
+def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver: str = "lm",
+        max_steps: int = 100, mask=None, progress=None) -> FitResult:  # fmt: skip
+    """Fit ``free`` fields to ``targets`` (``(n, 3, h, w)`` linear images at wetness ``fus``).
+
+    All targets share the G-buffer; the residual is ``(shade - target) * mask`` of every
+    target, through ``vmap``. ``progress(evaluation, loss)`` is called as the solver runs.
+    """
+    targets = jnp.asarray(targets, jnp.float32)
+    fus = jnp.asarray(fus, jnp.float32)
+    if targets.ndim != 4 or targets.shape[1:] != (3, *gbuffer.shape):
+        raise ValueError(f"targets have shape {tuple(targets.shape)}; expected (n, 3, {gbuffer.shape[0]}, {gbuffer.shape[1]})")
+    if fus.shape != (targets.shape[0],):
+        raise ValueError(f"{targets.shape[0]} targets but {fus.shape} wetness values")
+    if not bool(jnp.isfinite(targets).all()):
+        raise ValueError("a target image holds NaN or Inf pixels")
+    m = (gbuffer.mask if mask is None else mask).astype(jnp.float32)
+    if float(m.sum()) == 0:
+        raise ValueError("the mask is empty: no pixel to fit")
+    keys = unknowns(free)
+    lights = tuple(lights)
+    y0 = pack(start, keys)
+    n_res = targets.size
+    t_start = [None]
+    history = []
+    logging = [True]
+
+    def log(loss):
+        if not logging[0]:
+            return
+        if t_start[0] is None:
+            t_start[0] = time.perf_counter()
+        history.append((time.perf_counter() - t_start[0], float(loss)))
+        if progress is not None:
+            progress(len(history), float(loss))
+
+    def residual(y, args):
+        gb, tg, fu, mm = args
+        wd = unpack(y, start)
+        r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * mm)(tg, fu)
+        # in the dtype of the unknowns (float64 when x64 is on), as optimistix requires
+        r = r.reshape(-1).astype(jnp.result_type(float))
+        jax.debug.callback(log, jnp.sum(r * r) / n_res)
+        return r
+
+    args = (gbuffer, targets, fus, m)
+    opt = _solver(solver)
+    def run(y, a):
+        sol = optx.least_squares(residual, opt, y, a, max_steps=max_steps, throw=False)
+        return sol.value, sol.result, sol.stats["num_steps"]
+
+    solve = jax.jit(run)
+    t0 = time.perf_counter()
+    compiled = solve.lower(y0, args).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    y, result, num_steps = jax.block_until_ready(compiled(y0, args))
+    run_s = time.perf_counter() - t0
+    logging[0] = False
+    ok = bool(result == optx.RESULTS.successful)
+    message = "converged" if ok else str(optx.RESULTS[result])
+    try:
+        params = unpack(y, start)
+        params = WetDry(FurParams(**params.dry.to_dict()), FurParams(**params.wet.to_dict()))  # validate
+    except ValueError as e:
+        params, ok, message = unpack(y, start), False, f"the solution leaves the model: {e}"
+    r = residual(y, args)
+    loss = float(jnp.sum(r * r) / n_res)
+    se, corr, undetermined = _uncertainty(residual, y, args, keys, start)
+    return FitResult(params, loss, int(num_steps), ok, message, compile_s, run_s, se, corr, undetermined, history)
+
+
+def _uncertainty(residual, y, args, keys, start):
+    """Standard errors and correlations from J^T J at the solution (natural units)."""
+    flat0 = jnp.stack([y[k] for k in keys])
+
+    def r_of(flat):
+        return residual({k: flat[i] for i, k in enumerate(keys)}, args)
+
+    J = np.asarray(jax.jacfwd(r_of)(flat0), np.float64)  # (n, k)
+    r = np.asarray(r_of(flat0), np.float64)
+    active = np.abs(J).sum(1) > 0
+    n, k = int(active.sum()), len(keys)
+    sigma2 = float(r @ r) / max(n - k, 1)
+    JTJ = J.T @ J
+    cov_u = sigma2 * np.linalg.pinv(JTJ, rcond=1e-10)
+    wd = unpack(y, start)
+    theta = np.array([float(getattr(wd.wet if kk.startswith("wet.") else wd.dry, _field(kk))) for kk in keys])
+    D = np.array([float(_dtheta_du(_field(kk), t)) for kk, t in zip(keys, theta)])
+    cov = cov_u * np.outer(D, D)
+    se = np.sqrt(np.maximum(np.diag(cov), 0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = cov_u / np.sqrt(np.outer(np.diag(cov_u), np.diag(cov_u)))
+    eig = np.linalg.eigvalsh(JTJ)
+    undetermined = []
+    if eig.max() > 0 and eig.min() < 1e-8 * eig.max():
+        undetermined.append(f"J^T J is near singular (condition {eig.max() / max(eig.min(), 1e-300):.1e}): some combination is not determined")
+    for i in range(k):
+        for j in range(i + 1, k):
+            if np.isfinite(c[i, j]) and abs(c[i, j]) > 0.98:
+                undetermined.append(f"{keys[i]} and {keys[j]} (correlation {c[i, j]:+.3f}): only a combination is determined")
+    return (
+        {kk: float(s) for kk, s in zip(keys, se)},
+        {f"{keys[i]}~{keys[j]}": float(c[i, j]) for i in range(k) for j in range(i + 1, k) if np.isfinite(c[i, j])},
+        undetermined,
+    )
+
+
+def loss_plot(history, path, title="loss against time") -> None:
+    """A small PNG of log10(loss) against wall time (PIL only: no plotting dependency)."""
+    from PIL import Image, ImageDraw
+
+    from ._io import write_atomic
+
+    W, H, pad = 480, 300, 40
+    img = Image.new("RGB", (W, H), "white")
+    d = ImageDraw.Draw(img)
+    if history:
+        t = np.array([h[0] for h in history])
+        L = np.log10(np.maximum(np.array([h[1] for h in history]), 1e-30))
+        t1, l0, l1 = max(t.max(), 1e-9), L.min(), max(L.max(), L.min() + 1e-9)
+        pts = [(pad + (W - 2 * pad) * ti / t1, H - pad - (H - 2 * pad) * (li - l0) / (l1 - l0)) for ti, li in zip(t, L)]
+        d.line(pts, fill=(200, 60, 20), width=2)
+        d.text((pad, 8), f"{title}: log10 loss {l1:.2f} .. {l0:.2f} over {t1:.2f} s", fill="black")
+    d.rectangle([pad, pad, W - pad, H - pad], outline="black")
+    write_atomic(path, lambda tmp: img.save(tmp, format="PNG"))

@@ -1,0 +1,101 @@
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxfur
+from jaxfur.fit import fit, unknowns
+from jaxfur.render import scene_gbuffer
+
+from conftest import small_default_scene
+
+
+@pytest.fixture(scope="module")
+def setup():
+    sc = small_default_scene(48, 36)
+    gb = scene_gbuffer(sc)
+    truth = jaxfur.preset("tiger")
+    targets = jnp.stack([jaxfur.shade(gb, truth, sc.lights, fu=f) for f in (0.0, 1.0)])
+    base = jaxfur.WetDry.default()
+    start = jaxfur.WetDry(base.dry.replace(Kd=0.8, Ks=0.1, p=15.0), base.wet.replace(Kd=0.5, Ks=0.1, p=5.0))
+    return sc, gb, truth, targets, start
+
+
+def _value(wd, key):
+    side = wd.wet if key.startswith("wet.") else wd.dry
+    return float(getattr(side, key.split(".")[-1]))
+
+
+def test_recovers_the_tiger_preset(setup):
+    sc, gb, truth, targets, start = setup
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"))
+    assert res.converged and res.loss < 1e-12
+    for key in unknowns(("Kd", "Ks", "p")):
+        assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
+    assert res.history and res.history[-1][1] <= res.history[0][1]
+
+
+def test_noise_is_consistent_with_the_standard_errors(setup):
+    sc, gb, truth, targets, start = setup
+    rng = np.random.default_rng(0)
+    noisy = targets + 0.01 * rng.normal(size=targets.shape).astype(np.float32) * np.asarray(gb.mask)
+    res = fit(gb, sc.lights, noisy, [0.0, 1.0], start, free=("Kd", "Ks", "p"))
+    for key, se in res.std_errors.items():
+        assert se > 0
+        assert abs(_value(res.params, key) - _value(truth, key)) <= 3 * se, key
+
+
+def test_reports_what_the_images_do_not_determine(setup):
+    sc, gb, truth, targets, start = setup
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, max_steps=30)
+    text = " ".join(res.undetermined)
+    assert "dry.l and dry.rb" in text  # l and rb enter only through A_h = l (rb + rt) / 2
+
+
+@pytest.mark.parametrize("solver", ["gn", "bfgs"])
+def test_other_solvers(setup, solver):
+    sc, gb, truth, targets, start = setup
+    start = jaxfur.WetDry(start.dry.replace(p=10.0), start.wet.replace(p=7.3))  # p is not free here: the truth
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks"), solver=solver, max_steps=200)
+    assert res.loss < 1e-8
+
+
+def test_bad_input(setup):
+    sc, gb, truth, targets, start = setup
+    with pytest.raises(ValueError, match="targets have shape"):
+        fit(gb, sc.lights, targets[:, :, :10], [0.0, 1.0], start)
+    with pytest.raises(ValueError, match="NaN or Inf"):
+        fit(gb, sc.lights, targets.at[0, 0, 5, 5].set(jnp.nan), [0.0, 1.0], start)
+    with pytest.raises(ValueError, match="mask is empty"):
+        fit(gb, sc.lights, targets, [0.0, 1.0], start, mask=jnp.zeros(gb.shape, bool))
+    with pytest.raises(ValueError, match="cannot be fitted"):
+        fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("ni",))
+    with pytest.raises(ValueError, match="unknown solver"):
+        fit(gb, sc.lights, targets, [0.0, 1.0], start, solver="adamw")
+
+
+def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup):
+    from jaxfur.cli import main
+
+    sc, gb, truth, targets, start = setup
+    scene = tmp_path / "s.toml"
+    scene.write_text("[camera]\nwidth = 48\nheight = 36\n")
+    for i, f in enumerate((0.0, 1.0)):
+        np.save(tmp_path / f"t{i}.npy", np.asarray(targets[i]))
+    truth.save(tmp_path / "truth.json")
+    common = ["fit", "--scene", str(scene), "--target", f"{tmp_path / 't0.npy'}:fu=0", "--target", f"{tmp_path / 't1.npy'}:fu=1",
+              "--params", "Kd,Ks", "--truth", str(tmp_path / "truth.json")]  # fmt: skip
+    assert main(common + ["--out", str(tmp_path / "ok")]) == 0
+    report = json.loads((tmp_path / "ok" / "report.json").read_text())
+    assert report["converged"] and report["parameter_error"]["wet.Ks"]["rel_error"] < 1e-3
+    assert (tmp_path / "ok" / "params.json").exists() and (tmp_path / "ok" / "loss.png").exists()
+    # a fit that runs out of steps still writes its report, with the reason
+    assert main(common + ["--out", str(tmp_path / "bad"), "--max-steps", "1"]) == 1
+    report = json.loads((tmp_path / "bad" / "report.json").read_text())
+    assert not report["converged"] and report["message"]
+    assert not (tmp_path / "bad" / "params.json").exists()
+    # wrong size and out-of-range fu
+    np.save(tmp_path / "small.npy", np.zeros((3, 4, 4), np.float32))
+    assert main(["fit", "--scene", str(scene), "--target", f"{tmp_path / 'small.npy'}:fu=0", "--out", str(tmp_path / "x")]) == 2
+    assert main(["fit", "--scene", str(scene), "--target", f"{tmp_path / 't0.npy'}:fu=2", "--out", str(tmp_path / "x")]) == 2
