@@ -48,7 +48,7 @@ def defines(f: Features) -> list[str]:
 
 def fragment_source(f: Features, extra: tuple[str, ...] = ()) -> str:
     """The shading pass; ``extra`` defines select the G-buffer layout (``GBUFFER_PACKED``,
-    ``INVERT_WETNESS``) of the realtime renderer."""
+    ``INVERT_WETNESS``)."""
     parts = ["#version 330 core", *defines(f), *(f"#define {d}" for d in extra)]
     parts += [shader_source(name) for name in _LIBRARY]
     parts.append(shader_source("shading.frag"))

@@ -21,7 +21,7 @@ from ..scene import Scene
 from .context import gl_context
 from .program import fragment_source, shader_source, vertex_source
 from .raster import GBufferPass
-from .renderer import fur_uniforms
+from .renderer import fur_uniforms, inverts_wetness, set_lights
 
 
 def _features(scene: Scene, drying: bool) -> Features:
@@ -49,7 +49,7 @@ class RealtimeRenderer:
         self.features = _features(scene, drying)
         f = self.features
         extra = ["GBUFFER_PACKED"]
-        if f.drying and scene.drying_map is None:
+        if inverts_wetness(f, scene.drying_map is not None):
             extra.append("INVERT_WETNESS")
         self.shade_prog = ctx.program(vertex_shader=vertex_source(), fragment_shader=fragment_source(f, tuple(extra)))
         t = self.gpass.targets
@@ -68,7 +68,7 @@ class RealtimeRenderer:
         self.empty = ctx.vertex_array(self.shade_prog, [])
         self.empty_resolve = ctx.vertex_array(self.resolve_prog, [])
         self.set_fur(scene.fur, scene.fu)
-        self._set_lights()
+        set_lights(self.shade_prog, scene.lights)
 
     def set_fur(self, fur, fu: float | None = None) -> None:
         """New parameters (same structure) and/or a new global wetness."""
@@ -86,15 +86,6 @@ class RealtimeRenderer:
     def set_fu(self, fu: float) -> None:
         if "fu" in self.shade_prog:
             self.shade_prog["fu"].value = float(check_fu(fu))
-
-    def _set_lights(self) -> None:
-        lights = self.scene.lights
-        if not lights:
-            return
-        for key, attr in (("light_dir", "direction"), ("light_color", "color")):
-            if key in self.shade_prog:
-                data = np.stack([np.asarray(getattr(l, attr), np.float32) for l in lights])
-                self.shade_prog[key].write(np.ascontiguousarray(data).tobytes())
 
     def draw(self, camera: Camera | None = None, target=None) -> None:
         """G-buffer, shading and resolve passes, into ``target`` (default: the offscreen image)."""

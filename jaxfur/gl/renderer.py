@@ -30,6 +30,19 @@ def fur_uniforms(prefix: str, p: FurParams) -> dict[str, float]:
     return out
 
 
+def set_lights(prog, lights: Sequence[Light]) -> None:
+    """The light uniforms ``light_dir[i]``, ``light_color[i]`` of the shading pass."""
+    for key, attr in (("light_dir", "direction"), ("light_color", "color")):
+        if lights and key in prog:
+            data = np.stack([np.asarray(getattr(l, attr), np.float32) for l in lights])
+            prog[key].write(np.ascontiguousarray(data).tobytes())
+
+
+def inverts_wetness(f: Features, has_drying_map: bool) -> bool:
+    """Drying without a drying map drives the inverted wetness map (done in the shader)."""
+    return f.drying and not has_drying_map
+
+
 class GLShader:
     """A compiled program with the G-buffer uploaded as textures; ``render`` re-draws it.
 
@@ -51,7 +64,8 @@ class GLShader:
         self.features, self.shape = f, gbuffer.shape
         ctx = self.ctx = gl_context()
         h, w = gbuffer.shape
-        self.prog = ctx.program(vertex_shader=vertex_source(), fragment_shader=fragment_source(f))
+        extra = ("INVERT_WETNESS",) if inverts_wetness(f, gbuffer.drying is not None) else ()
+        self.prog = ctx.program(vertex_shader=vertex_source(), fragment_shader=fragment_source(f, extra))
         textures = {"gb_normal": gbuffer.normal, "gb_tangent": gbuffer.tangent, "gb_view": gbuffer.view, "gb_albedo": gbuffer.albedo}
         if f.skin:
             textures["gb_skin"] = gbuffer.skin
@@ -59,7 +73,7 @@ class GLShader:
             textures["gb_tangent_map"] = gbuffer.tangent_map
         if f.local_wetness:
             m = gbuffer.drying if f.drying and gbuffer.drying is not None else gbuffer.wetness
-            textures["gb_wetness"] = (1 - np.asarray(m)) if f.drying and gbuffer.drying is None else m
+            textures["gb_wetness"] = m
         if f.mask:
             textures["gb_mask"] = np.asarray(gbuffer.mask, np.float32)
         self.textures = []
@@ -80,11 +94,7 @@ class GLShader:
         for name, value in uniforms.items():
             if name in self.prog:
                 self.prog[name].value = value
-        if lights:
-            for key, attr in (("light_dir", "direction"), ("light_color", "color")):
-                if key in self.prog:
-                    data = np.stack([np.asarray(getattr(l, attr), np.float32) for l in lights])
-                    self.prog[key].write(np.ascontiguousarray(data).tobytes())
+        set_lights(self.prog, lights)
         self.fbo = ctx.framebuffer(color_attachments=[ctx.texture((w, h), 4, dtype="f4")])
         self.vao = ctx.vertex_array(self.prog, [])
 
