@@ -10,7 +10,7 @@ from .camera import Camera
 from .calibrate import Calibration, calibrate
 from .colour import linear_to_lab, save_npy, save_png, srgb_decode, srgb_encode, srgb_to_lab, to_uint8
 from .features import Features
-from .fit import DEFAULT_FREE, SOLVERS, FitResult, fit
+from .fit import DEFAULT_FREE, SOLVERS, BatchFitResult, FitResult, fit, fit_batch
 from .gbuffer import GBuffer, Light
 from .hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_hair, psi_specular, specular_base
 from .opacity import A_h, alpha_f, opacity
@@ -27,7 +27,7 @@ from .wetness import local_wetness, wetness_level
 __version__ = "0.1.0"
 
 __all__ = [
-    "DEFAULT_FREE", "SOLVERS", "FitResult", "fit", "Calibration", "calibrate", "linear_to_lab", "srgb_to_lab",
+    "DEFAULT_FREE", "SOLVERS", "BatchFitResult", "FitResult", "fit", "fit_batch", "Calibration", "calibrate", "linear_to_lab", "srgb_to_lab",
     "Camera", "Mesh", "MeshError", "SSAA_FACTORS", "Scene", "SceneError", "builtin_mesh", "load_mesh",
     "load_scene", "parity", "render_scene", "scene_gbuffer",
     "A_h", "AnalyticScene", "DEFAULT_LIGHTS", "FIELDS", "Features", "FurParams", "GBuffer",

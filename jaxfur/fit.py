@@ -12,7 +12,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -262,3 +261,68 @@ def loss_plot(history, path, title="loss against time") -> None:
         d.text((pad, 8), f"{title}: log10 loss {l1:.2f} .. {l0:.2f} over {t1:.2f} s", fill="black")
     d.rectangle([pad, pad, W - pad, H - pad], outline="black")
     write_atomic(path, lambda tmp: img.save(tmp, format="PNG"))
+
+
+@dataclass
+class BatchFitResult:
+    params: list  # one WetDry per fit
+    losses: np.ndarray
+    steps: np.ndarray
+    converged: np.ndarray
+    compile_s: float
+    run_s: float
+
+
+def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver: str = "lm",
+              max_steps: int = 100, shard: bool = True) -> BatchFitResult:  # fmt: skip
+    """Many independent fits (e.g. one per animal) as one batched solve.
+
+    ``gbuffers`` has a leading batch axis on every plane (``(b, 3, h, w)``), ``targets`` is
+    ``(b, n, 3, h, w)``, ``fus`` ``(b, n)``. The batch runs as ``vmap`` of the solve; with
+    ``shard`` and several JAX devices the batch axis is split over them with
+    ``jax.sharding`` (on CPUs: ``XLA_FLAGS=--xla_force_host_platform_device_count=N``
+    before JAX starts; on several GPUs or hosts, JAX's own distributed runtime).
+    """
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+    targets = jnp.asarray(targets, jnp.float32)
+    fus = jnp.asarray(fus, jnp.float32)
+    b = targets.shape[0]
+    if targets.ndim != 5 or fus.shape != targets.shape[:2]:
+        raise ValueError(f"targets {tuple(targets.shape)} and fus {tuple(fus.shape)}: expected (b, n, 3, h, w) and (b, n)")
+    if gbuffers.normal.ndim != 4 or gbuffers.normal.shape[0] != b:
+        raise ValueError(f"gbuffers need a leading batch axis of {b}, got normal of shape {tuple(gbuffers.normal.shape)}")
+    if not bool(jnp.isfinite(targets).all()):
+        raise ValueError("a target image holds NaN or Inf pixels")
+    keys = unknowns(free)
+    lights = tuple(lights)
+    y0 = pack(start, keys)
+    opt = _solver(solver)
+
+    def residual(y, args):
+        gb, tg, fu = args
+        wd = unpack(y, start)
+        m = gb.mask.astype(jnp.float32)
+        r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * m)(tg, fu)
+        return r.reshape(-1).astype(jnp.result_type(float))
+
+    def one(gb, tg, fu):
+        sol = optx.least_squares(residual, opt, y0, (gb, tg, fu), max_steps=max_steps, throw=False)
+        r = residual(sol.value, (gb, tg, fu))
+        return sol.value, jnp.mean(r * r), sol.stats["num_steps"], sol.result == optx.RESULTS.successful
+
+    args = (gbuffers, targets, fus)
+    devices = jax.devices()
+    if shard and len(devices) > 1:
+        if b % len(devices):
+            raise ValueError(f"fit_batch: batch of {b} fits is not divisible by {len(devices)} devices")
+        mesh = Mesh(np.array(devices), ("batch",))
+        args = jax.tree_util.tree_map(lambda x: jax.device_put(x, NamedSharding(mesh, P("batch"))), args)
+    t0 = time.perf_counter()
+    compiled = jax.jit(jax.vmap(one)).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    y, losses, steps, ok = jax.block_until_ready(compiled(*args))
+    run_s = time.perf_counter() - t0
+    params = [unpack({k: v[i] for k, v in y.items()}, start) for i in range(b)]
+    return BatchFitResult(params, np.asarray(losses), np.asarray(steps), np.asarray(ok), compile_s, run_s)

@@ -1,5 +1,7 @@
 import json
 
+import jax
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -99,3 +101,53 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup):
     np.save(tmp_path / "small.npy", np.zeros((3, 4, 4), np.float32))
     assert main(["fit", "--scene", str(scene), "--target", f"{tmp_path / 'small.npy'}:fu=0", "--out", str(tmp_path / "x")]) == 2
     assert main(["fit", "--scene", str(scene), "--target", f"{tmp_path / 't0.npy'}:fu=2", "--out", str(tmp_path / "x")]) == 2
+
+
+def _batch_problem(b=2, size=(32, 24)):
+    sc = small_default_scene(*size)
+    gb = scene_gbuffer(sc)
+    truths = [jaxfur.preset("tiger"), jaxfur.preset("dog")][:b]
+    targets = jnp.stack([jnp.stack([jaxfur.shade(gb, t, sc.lights, fu=f) for f in (0.0, 1.0)]) for t in truths])
+    gbs = jax.tree_util.tree_map(lambda x: jnp.stack([x] * b), gb)
+    return sc, gbs, targets, truths
+
+
+def test_batched_fits_recover_each_animal():
+    from jaxfur.fit import fit_batch
+
+    sc, gbs, targets, truths = _batch_problem()
+    res = fit_batch(gbs, sc.lights, targets, jnp.array([[0.0, 1.0]] * 2), jaxfur.WetDry.default(), free=("Ks",))
+    assert res.converged.all() and (res.losses < 1e-12).all()
+    for p, t in zip(res.params, truths):
+        assert float(p.dry.Ks) == pytest.approx(float(t.dry.Ks), rel=1e-3)
+        assert float(p.wet.Ks) == pytest.approx(float(t.wet.Ks), rel=1e-3)
+
+
+def test_batched_fits_sharded_over_two_host_devices():
+    """XLA_FLAGS must be set before JAX starts, hence a subprocess."""
+    import os
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(
+        """
+        import sys
+        sys.path.insert(0, "tests")
+        import jax, jax.numpy as jnp, jaxfur
+        from jaxfur.fit import fit_batch
+        from test_fit import _batch_problem
+        assert jax.device_count() == 2
+        sc, gbs, targets, truths = _batch_problem()
+        res = fit_batch(gbs, sc.lights, targets, jnp.array([[0.0, 1.0]] * 2), jaxfur.WetDry.default(), free=("Ks",))
+        assert res.converged.all(), res
+        for p, t in zip(res.params, truths):
+            assert abs(float(p.wet.Ks) - float(t.wet.Ks)) < 1e-3 * float(t.wet.Ks)
+        print("ok")
+        """
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    r = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.strip().endswith("ok")
