@@ -151,3 +151,26 @@ def test_batched_fits_sharded_over_two_host_devices():
     r = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.strip().endswith("ok")
+
+
+def test_fitted_parameters_rendered_by_glsl_reproduce_the_targets(setup):
+    """The fit's params.json feeds the GLSL renderer: its images match the targets to the
+    parity bound plus the fit's own residual."""
+    import dataclasses
+
+    from jaxfur.gl.realtime import RealtimeRenderer
+
+    sc, gb, truth, targets, start = setup
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"))
+    scene = dataclasses.replace(sc, fur=res.params)
+    r = RealtimeRenderer(scene)
+    try:
+        m = np.asarray(gb.mask)
+        for i, fu in enumerate((0.0, 1.0)):
+            r.set_fu(fu)
+            r.draw()
+            d = np.abs(r.read() - np.asarray(targets[i]))[:, m]
+            residual = np.abs(np.asarray(jaxfur.shade(gb, res.params, sc.lights, fu=fu)) - np.asarray(targets[i]))[:, m]
+            assert d.max() <= 1e-4 + residual.max()
+    finally:
+        r.release()
