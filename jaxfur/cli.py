@@ -69,7 +69,7 @@ def _parser() -> argparse.ArgumentParser:
                        "of the scene's view; writes params.json, report.json and loss.png into --out.")  # fmt: skip
     f.add_argument("--scene", metavar="TOML", help="scene whose G-buffer and lights the targets show (default: the built-in dog)")
     f.add_argument("--target", action="append", required=True, metavar="IMG:fu=F",
-                   help="a target image (PNG/JPG sRGB, or .npy linear (3, h, w)) and its wetness, repeatable")  # fmt: skip
+                   help="a target image (PNG/JPG sRGB, or .npy linear (3, h, w)) and its wetness; fu=? fits it; repeatable")  # fmt: skip
     f.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     f.add_argument("--solver", default="lm", help="lm (Levenberg-Marquardt), gn (Gauss-Newton), bfgs, gd")
     f.add_argument("--params", dest="free", help="comma-separated fields to fit (default: l,rb,Kd,Ks,p,rho_reflect,rho_transmit,D)")
@@ -263,13 +263,16 @@ def _targets(specs, shape):
     from .colour import srgb_decode
     from .scene import load_image
 
-    images, fus = [], []
+    images, fus, free_fu = [], [], []
     for spec in specs:
         path, sep, rest = spec.rpartition(":")
         if not sep or not rest.startswith("fu="):
-            raise UsageError(f"--target {spec!r}: expected IMAGE:fu=F")
+            raise UsageError(f"--target {spec!r}: expected IMAGE:fu=F (or fu=? to fit it, fu=?F to fit it from F)")
+        value = rest[3:]
+        free_fu.append(value.startswith("?"))
+        value = value[1:] or "0.5" if value.startswith("?") else value
         try:
-            fu = float(rest[3:])
+            fu = float(value)
         except ValueError:
             raise UsageError(f"--target {spec!r}: fu must be a number") from None
         if not (0.0 <= fu <= 1.0):
@@ -289,7 +292,7 @@ def _targets(specs, shape):
             raise UsageError(f"--target {path}: image is {img.shape[2]}x{img.shape[1]}, the scene renders {shape[1]}x{shape[0]}")
         images.append(img)
         fus.append(fu)
-    return np.stack(images), fus
+    return np.stack(images), fus, free_fu
 
 
 def _fit(args) -> int:
@@ -304,7 +307,7 @@ def _fit(args) -> int:
 
     scene = load_scene(args.scene)
     gb = scene_gbuffer(scene)
-    targets, fus = _targets(args.target, gb.shape)
+    targets, fus, free_fu = _targets(args.target, gb.shape)
     free = tuple(x.strip() for x in args.free.split(",")) if args.free else DEFAULT_FREE
     start = WetDry.load(args.start) if args.start else WetDry.default()
     truth = WetDry.load(args.truth) if args.truth else None
@@ -316,7 +319,8 @@ def _fit(args) -> int:
     def progress(i, loss):
         print(f"\rfit [{args.solver}] evaluation {i}: loss {loss:.3e}  {time.perf_counter() - t0:.1f}s", end="", file=sys.stderr, flush=True)
 
-    res = fit(gb, scene.lights, targets, fus, start, free, solver=args.solver, max_steps=args.max_steps, progress=progress)
+    res = fit(gb, scene.lights, targets, fus, start, free, solver=args.solver, max_steps=args.max_steps, progress=progress,
+              fit_fu=free_fu)  # fmt: skip
     print(file=sys.stderr)
     report = res.report(truth)
     report["command"] = "jaxfur " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("jaxfur") else None

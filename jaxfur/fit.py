@@ -31,10 +31,14 @@ SOLVERS = ("lm", "gn", "bfgs", "gd")
 _RTOL, _ATOL = 1e-6, 1e-8
 
 
+def _is_unit(name):
+    return name in _UNIT or name.startswith("fu[")
+
+
 def _to_u(name, v):
     if name in _POSITIVE:
         return jnp.log(v)
-    if name in _UNIT:
+    if _is_unit(name):
         v = jnp.clip(v, 1e-6, 1 - 1e-6)
         return jnp.log(v) - jnp.log1p(-v)
     return jnp.arctanh(jnp.clip(v, -1 + 1e-6, 1 - 1e-6))
@@ -43,7 +47,7 @@ def _to_u(name, v):
 def _from_u(name, u):
     if name in _POSITIVE:
         return jnp.exp(u)
-    if name in _UNIT:
+    if _is_unit(name):
         return jax.nn.sigmoid(u)
     return jnp.tanh(u)
 
@@ -51,7 +55,7 @@ def _from_u(name, u):
 def _dtheta_du(name, theta):
     if name in _POSITIVE:
         return theta
-    if name in _UNIT:
+    if _is_unit(name):
         return theta * (1 - theta)
     return 1 - theta**2
 
@@ -81,6 +85,8 @@ def pack(wd: WetDry, keys) -> dict:
 def unpack(y: dict, base: WetDry) -> WetDry:
     dry_changes, wet_changes = {}, {}
     for k, u in y.items():
+        if k.startswith("fu["):
+            continue
         v = _from_u(_field(k), u)
         if k.startswith("dry."):
             dry_changes[_field(k)] = v
@@ -104,17 +110,20 @@ class FitResult:
     correlations: dict
     undetermined: list
     history: list = field(default_factory=list)  # (seconds since start, loss) per evaluation
+    fus: list = field(default_factory=list)  # the wetness of each target (given or fitted)
 
     def report(self, truth: WetDry | None = None) -> dict:
         out = {
             "loss": self.loss, "steps": self.steps, "converged": self.converged, "message": self.message,
             "compile_seconds": self.compile_s, "run_seconds": self.run_s,
             "std_errors": self.std_errors, "correlations": self.correlations, "undetermined": self.undetermined,
-            "params": self.params.to_dict(),
+            "params": self.params.to_dict(), "fu": self.fus,
         }  # fmt: skip
         if truth is not None:
             err = {}
             for k in self.std_errors:
+                if k.startswith("fu["):
+                    continue
                 side = "wet" if k.startswith("wet.") else "dry"
                 fit_v = float(getattr(getattr(self.params, side), _field(k)))
                 true_v = float(getattr(getattr(truth, side), _field(k)))
@@ -137,11 +146,14 @@ def _solver(name: str):
 
 
 def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver: str = "lm",
-        max_steps: int = 100, mask=None, progress=None) -> FitResult:  # fmt: skip
+        max_steps: int = 100, mask=None, progress=None, fit_fu=None) -> FitResult:  # fmt: skip
     """Fit ``free`` fields to ``targets`` (``(n, 3, h, w)`` linear images at wetness ``fus``).
 
     All targets share the G-buffer; the residual is ``(shade - target) * mask`` of every
-    target, through ``vmap``. ``progress(evaluation, loss)`` is called as the solver runs.
+    target, through ``vmap``. ``fit_fu[i]`` makes target ``i``'s wetness an unknown too
+    (starting from ``fus[i]``, kept in (0, 1) by a sigmoid: a target that is exactly dry or
+    soaked is better given than fitted, as the solver would chase the bound). ``progress(evaluation, loss)`` is called as
+    the solver runs.
     """
     targets = jnp.asarray(targets, jnp.float32)
     fus = jnp.asarray(fus, jnp.float32)
@@ -154,10 +166,19 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     m = (gbuffer.mask if mask is None else mask).astype(jnp.float32)
     if float(m.sum()) == 0:
         raise ValueError("the mask is empty: no pixel to fit")
-    keys = unknowns(free)
+    fit_fu = [False] * targets.shape[0] if fit_fu is None else [bool(v) for v in fit_fu]
+    if len(fit_fu) != targets.shape[0]:
+        raise ValueError(f"fit_fu has {len(fit_fu)} entries for {targets.shape[0]} targets")
+    keys = unknowns(free) + [f"fu[{i}]" for i, on in enumerate(fit_fu) if on]
     lights = tuple(lights)
-    y0 = pack(start, keys)
+    y0 = pack(start, [k for k in keys if not k.startswith("fu[")])
+    for i, on in enumerate(fit_fu):
+        if on:
+            y0[f"fu[{i}]"] = _to_u("fu[", jnp.asarray(fus[i], jnp.result_type(float)))
     n_res = targets.size
+
+    def target_fus(y, given):
+        return jnp.stack([jax.nn.sigmoid(y[f"fu[{i}]"]).astype(given.dtype) if on else given[i] for i, on in enumerate(fit_fu)])
     t_start = [None]
     history = []
     logging = [True]
@@ -174,7 +195,7 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     def residual(y, args):
         gb, tg, fu, mm = args
         wd = unpack(y, start)
-        r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * mm)(tg, fu)
+        r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * mm)(tg, target_fus(y, fu))
         # in the dtype of the unknowns (float64 when x64 is on), as optimistix requires
         r = r.reshape(-1).astype(jnp.result_type(float))
         jax.debug.callback(log, jnp.sum(r * r) / n_res)
@@ -204,7 +225,8 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     r = residual(y, args)
     loss = float(jnp.sum(r * r) / n_res)
     se, corr, undetermined = _uncertainty(residual, y, args, keys, start)
-    return FitResult(params, loss, int(num_steps), ok, message, compile_s, run_s, se, corr, undetermined, history)
+    fitted_fus = [float(v) for v in target_fus(y, fus)]
+    return FitResult(params, loss, int(num_steps), ok, message, compile_s, run_s, se, corr, undetermined, history, fitted_fus)
 
 
 def _uncertainty(residual, y, args, keys, start):
@@ -222,7 +244,10 @@ def _uncertainty(residual, y, args, keys, start):
     JTJ = J.T @ J
     cov_u = sigma2 * np.linalg.pinv(JTJ, rcond=1e-10)
     wd = unpack(y, start)
-    theta = np.array([float(getattr(wd.wet if kk.startswith("wet.") else wd.dry, _field(kk))) for kk in keys])
+    theta = np.array([
+        float(jax.nn.sigmoid(y[kk])) if kk.startswith("fu[") else float(getattr(wd.wet if kk.startswith("wet.") else wd.dry, _field(kk)))
+        for kk in keys
+    ])  # fmt: skip
     D = np.array([float(_dtheta_du(_field(kk), t)) for kk, t in zip(keys, theta)])
     cov = cov_u * np.outer(D, D)
     se = np.sqrt(np.maximum(np.diag(cov), 0))

@@ -97,6 +97,10 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup):
     report = json.loads((tmp_path / "bad" / "report.json").read_text())
     assert not report["converged"] and report["message"]
     assert not (tmp_path / "bad" / "params.json").exists()
+    # a target of unknown wetness (inside (0, 1): the bounds are the limits of a sigmoid)
+    np.save(tmp_path / "t2.npy", np.asarray(jaxfur.shade(gb, truth, sc.lights, fu=0.6)))
+    assert main(common + ["--out", str(tmp_path / "fu"), "--target", f"{tmp_path / 't2.npy'}:fu=?0.5"]) == 0
+    assert json.loads((tmp_path / "fu" / "report.json").read_text())["fu"][2] == pytest.approx(0.6, abs=1e-3)
     # wrong size and out-of-range fu
     np.save(tmp_path / "small.npy", np.zeros((3, 4, 4), np.float32))
     assert main(["fit", "--scene", str(scene), "--target", f"{tmp_path / 'small.npy'}:fu=0", "--out", str(tmp_path / "x")]) == 2
@@ -174,3 +178,15 @@ def test_fitted_parameters_rendered_by_glsl_reproduce_the_targets(setup):
             assert d.max() <= 1e-4 + residual.max()
     finally:
         r.release()
+
+
+def test_fits_the_wetness_of_a_target(setup):
+    """A third photo at an unknown wetness: its fu is recovered with the parameters."""
+    sc, gb, truth, targets, start = setup
+    third = jaxfur.shade(gb, truth, sc.lights, fu=0.6)
+    tg = jnp.concatenate([targets, third[None]])
+    res = fit(gb, sc.lights, tg, [0.0, 1.0, 0.3], start, free=("Kd", "Ks", "p"), fit_fu=[False, False, True])
+    assert res.converged
+    assert res.fus[:2] == [0.0, 1.0]
+    assert res.fus[2] == pytest.approx(0.6, abs=1e-3)
+    assert "fu[2]" in res.std_errors and res.report()["fu"][2] == pytest.approx(0.6, abs=1e-3)
