@@ -149,16 +149,22 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
         max_steps: int = 100, mask=None, progress=None, fit_fu=None) -> FitResult:  # fmt: skip
     """Fit ``free`` fields to ``targets`` (``(n, 3, h, w)`` linear images at wetness ``fus``).
 
-    All targets share the G-buffer; the residual is ``(shade - target) * mask`` of every
-    target, through ``vmap``. ``fit_fu[i]`` makes target ``i``'s wetness an unknown too
+    All targets share the G-buffer, or each has its own (a ``GBuffer`` whose planes carry a
+    leading target axis, e.g. ``jax.tree_util.tree_map(lambda *x: jnp.stack(x), gb1, gb2)``:
+    several views); the residual is ``(shade - target) * mask`` of every target, through
+    ``vmap``. ``fit_fu[i]`` makes target ``i``'s wetness an unknown too
     (starting from ``fus[i]``, kept in (0, 1) by a sigmoid: a target that is exactly dry or
     soaked is better given than fitted, as the solver would chase the bound). ``progress(evaluation, loss)`` is called as
     the solver runs.
     """
     targets = jnp.asarray(targets, jnp.float32)
     fus = jnp.asarray(fus, jnp.float32)
-    if targets.ndim != 4 or targets.shape[1:] != (3, *gbuffer.shape):
-        raise ValueError(f"targets have shape {tuple(targets.shape)}; expected (n, 3, {gbuffer.shape[0]}, {gbuffer.shape[1]})")
+    hw = tuple(gbuffer.normal.shape[-2:])
+    per_view = gbuffer.normal.ndim == 4  # one G-buffer per target: several views or cameras
+    if targets.ndim != 4 or targets.shape[1:] != (3, *hw):
+        raise ValueError(f"targets have shape {tuple(targets.shape)}; expected (n, 3, {hw[0]}, {hw[1]})")
+    if per_view and gbuffer.normal.shape[0] != targets.shape[0]:
+        raise ValueError(f"{gbuffer.normal.shape[0]} G-buffers for {targets.shape[0]} targets")
     if fus.shape != (targets.shape[0],):
         raise ValueError(f"{targets.shape[0]} targets but {fus.shape} wetness values")
     if not bool(jnp.isfinite(targets).all()):
@@ -195,7 +201,10 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     def residual(y, args):
         gb, tg, fu, mm = args
         wd = unpack(y, start)
-        r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * mm)(tg, target_fus(y, fu))
+        if per_view:
+            r = jax.vmap(lambda g, t, f, k: (shade(g, wd, lights, fu=f) - t) * k)(gb, tg, target_fus(y, fu), mm)
+        else:
+            r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * mm)(tg, target_fus(y, fu))
         # in the dtype of the unknowns (float64 when x64 is on), as optimistix requires
         r = r.reshape(-1).astype(jnp.result_type(float))
         jax.debug.callback(log, jnp.sum(r * r) / n_res)

@@ -190,3 +190,20 @@ def test_fits_the_wetness_of_a_target(setup):
     assert res.fus[:2] == [0.0, 1.0]
     assert res.fus[2] == pytest.approx(0.6, abs=1e-3)
     assert "fu[2]" in res.std_errors and res.report()["fu"][2] == pytest.approx(0.6, abs=1e-3)
+
+
+def test_several_views(setup):
+    """Targets seen from two cameras: one G-buffer per target."""
+    import dataclasses
+
+    sc, gb, truth, targets, start = setup
+    side = dataclasses.replace(sc, camera=dataclasses.replace(sc.camera, eye=(0.3, 1.2, 4.2)))
+    gb2 = scene_gbuffer(side)
+    gbs = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), gb, gb2)
+    tg = jnp.stack([jaxfur.shade(gb, truth, sc.lights, fu=0.0), jaxfur.shade(gb2, truth, sc.lights, fu=1.0)])
+    res = fit(gbs, sc.lights, tg, [0.0, 1.0], start, free=("Kd", "Ks", "p"))
+    assert res.converged
+    for key in unknowns(("Kd", "Ks", "p")):
+        assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
+    with pytest.raises(ValueError, match="2 G-buffers for 3 targets"):
+        fit(gbs, sc.lights, jnp.concatenate([tg, tg[:1]]), [0.0, 1.0, 0.0], start)
