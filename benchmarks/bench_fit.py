@@ -5,7 +5,8 @@
 Targets: the built-in dog rendered with the tiger preset at fu = 0 and 1; start:
 WetDry.default() perturbed (Kd, Ks, p); free: Kd, Ks, p (dry and wet). Each solver
 reports compile and run time separately, the final loss, and the worst relative parameter
-error. Gradient descent is the "plain" baseline (optimistix has no Adam without optax).
+error. Gradient descent and Adam (a plain loop in jaxfur.fit: optimistix has Adam only
+through optax) are the first-order baselines; Adam gets 5x the step budget.
 """
 
 import argparse
@@ -39,8 +40,9 @@ for n in (int(s) for s in args.sizes.split(",")):
     sc.camera = dataclasses.replace(sc.camera, width=n, height=n)
     gb = scene_gbuffer(sc)
     targets = jnp.stack([jaxfur.shade(gb, truth, sc.lights, fu=f) for f in (0.0, 1.0)])
-    for solver in ("lm", "gn", "bfgs", "gd"):
-        res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free, solver=solver, max_steps=args.max_steps)
+    for solver in ("lm", "gn", "bfgs", "gd", "adam"):
+        steps = args.max_steps * (5 if solver == "adam" else 1)
+        res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free, solver=solver, max_steps=steps)
         worst = 0.0
         for k in unknowns(free):
             side = "wet" if k.startswith("wet.") else "dry"

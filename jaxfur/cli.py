@@ -71,7 +71,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--target", action="append", required=True, metavar="IMG:fu=F",
                    help="a target image (PNG/JPG sRGB, or .npy linear (3, h, w)) and its wetness; fu=? fits it; repeatable")  # fmt: skip
     f.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
-    f.add_argument("--solver", default="lm", help="lm (Levenberg-Marquardt), gn (Gauss-Newton), bfgs, gd")
+    f.add_argument("--solver", default="lm", help="lm (Levenberg-Marquardt), gn (Gauss-Newton), bfgs, gd, adam")
     f.add_argument("--params", dest="free", help="comma-separated fields to fit (default: l,rb,Kd,Ks,p,rho_reflect,rho_transmit,D)")
     f.add_argument("--start", metavar="JSON", help="starting parameters (default: WetDry.default())")
     f.add_argument("--truth", metavar="JSON", help="true parameters, to report the parameter error")

@@ -25,7 +25,7 @@ DEFAULT_FREE = ("l", "rb", "Kd", "Ks", "p", "rho_reflect", "rho_transmit", "D")
 _POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin"}
 _UNIT = {"rho_reflect", "rho_transmit", "rho_surface", "s"}
 _COSINE = {"wmin", "wmax"}
-SOLVERS = ("lm", "gn", "bfgs", "gd")
+SOLVERS = ("lm", "gn", "bfgs", "gd", "adam")
 # step-size tolerances in the unconstrained coordinates: float32 residuals stop improving
 # well before 1e-8
 _RTOL, _ATOL = 1e-6, 1e-8
@@ -46,7 +46,7 @@ def _to_u(name, v):
 
 def _from_u(name, u):
     if name in _POSITIVE:
-        return jnp.exp(u)
+        return jnp.exp(jnp.clip(u, -80, 80))  # stays a positive normal float even in float32
     if _is_unit(name):
         return jax.nn.sigmoid(u)
     return jnp.tanh(u)
@@ -142,7 +142,37 @@ def _solver(name: str):
         return optx.BFGS(rtol=_RTOL, atol=_ATOL)
     if name == "gd":
         return optx.GradientDescent(learning_rate=3e-3, rtol=_RTOL, atol=_ATOL)
+    if name == "adam":
+        return None  # fit() runs its own loop (optimistix has Adam only through optax)
     raise ValueError(f"unknown solver {name!r}; choose from {', '.join(SOLVERS)}")
+
+
+def _adam(residual_of, y0, max_steps: int, lr: float = 0.02, b1: float = 0.9, b2: float = 0.999, eps: float = 1e-12):
+    """Plain Adam on the mean squared residual in the unconstrained coordinates: the
+    first-order baseline. "Converged" when the last step changed the loss by < 1e-7
+    relative (Adam has no natural stopping test)."""
+
+    def loss(y):
+        r = residual_of(y)
+        return jnp.mean(r * r)
+
+    grad = jax.value_and_grad(loss)
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, y0)
+
+    def step(carry, t):
+        y, mo, ve, prev, _ = carry
+        val, g = grad(y)
+        mo = jax.tree_util.tree_map(lambda a, b: b1 * a + (1 - b1) * b, mo, g)
+        ve = jax.tree_util.tree_map(lambda a, b: b2 * a + (1 - b2) * b * b, ve, g)
+        y = jax.tree_util.tree_map(
+            lambda p, a, b: p - lr * (a / (1 - b1**t)) / (jnp.sqrt(b / (1 - b2**t)) + eps), y, mo, ve
+        )
+        return (y, mo, ve, val, jnp.abs(prev - val) <= 1e-7 * jnp.abs(val)), None
+
+    dt = jnp.result_type(float)
+    init = (y0, zeros, zeros, jnp.asarray(jnp.inf, dt), jnp.asarray(False))
+    (y, _, _, _, flat), _ = jax.lax.scan(step, init, jnp.arange(1, max_steps + 1, dtype=dt))
+    return y, optx.RESULTS.where(flat, optx.RESULTS.successful, optx.RESULTS.max_steps_reached), max_steps
 
 
 def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver: str = "lm",
@@ -212,7 +242,10 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
 
     args = (gbuffer, targets, fus, m)
     opt = _solver(solver)
+
     def run(y, a):
+        if opt is None:  # adam
+            return _adam(lambda q: residual(q, a), y, max_steps)
         sol = optx.least_squares(residual, opt, y, a, max_steps=max_steps, throw=False)
         return sol.value, sol.result, sol.stats["num_steps"]
 
@@ -230,7 +263,9 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
         params = unpack(y, start)
         params = WetDry(FurParams(**params.dry.to_dict()), FurParams(**params.wet.to_dict()))  # validate
     except ValueError as e:
-        params, ok, message = unpack(y, start), False, f"the solution leaves the model: {e}"
+        # the iterate diverged past what float can represent: report it, keep the start
+        message = f"the solution leaves the model ({e}); the reported parameters are the start"
+        params, ok, y = start, False, y0
     r = residual(y, args)
     loss = float(jnp.sum(r * r) / n_res)
     se, corr, undetermined = _uncertainty(residual, y, args, keys, start)

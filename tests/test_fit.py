@@ -55,11 +55,11 @@ def test_reports_what_the_images_do_not_determine(setup):
     assert "dry.l and dry.rb" in text  # l and rb enter only through A_h = l (rb + rt) / 2
 
 
-@pytest.mark.parametrize("solver", ["gn", "bfgs"])
+@pytest.mark.parametrize("solver", ["gn", "bfgs", "adam"])
 def test_other_solvers(setup, solver):
     sc, gb, truth, targets, start = setup
     start = jaxfur.WetDry(start.dry.replace(p=10.0), start.wet.replace(p=7.3))  # p is not free here: the truth
-    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks"), solver=solver, max_steps=200)
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks"), solver=solver, max_steps=500 if solver == "adam" else 200)
     assert res.loss < 1e-8
 
 
