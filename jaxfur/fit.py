@@ -97,6 +97,17 @@ def unpack(y: dict, base: WetDry) -> WetDry:
     return WetDry(base.dry.replace(**dry_changes), base.wet.replace(**wet_changes))
 
 
+def image_residual(gb: GBuffer, wd: WetDry, lights, targets, fus, mask, per_view: bool = False):
+    """``(shade - target) * mask`` of every target through ``vmap``, flattened, in the dtype
+    of the unknowns (float64 when x64 is on), as optimistix requires. With ``per_view``
+    the G-buffer and mask carry a leading target axis."""
+    if per_view:
+        r = jax.vmap(lambda g, t, f, k: (shade(g, wd, lights, fu=f) - t) * k)(gb, targets, fus, mask)
+    else:
+        r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * mask)(targets, fus)
+    return r.reshape(-1).astype(jnp.result_type(float))
+
+
 @dataclass
 class FitResult:
     params: WetDry
@@ -230,13 +241,7 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
 
     def residual(y, args):
         gb, tg, fu, mm = args
-        wd = unpack(y, start)
-        if per_view:
-            r = jax.vmap(lambda g, t, f, k: (shade(g, wd, lights, fu=f) - t) * k)(gb, tg, target_fus(y, fu), mm)
-        else:
-            r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * mm)(tg, target_fus(y, fu))
-        # in the dtype of the unknowns (float64 when x64 is on), as optimistix requires
-        r = r.reshape(-1).astype(jnp.result_type(float))
+        r = image_residual(gb, unpack(y, start), lights, tg, target_fus(y, fu), mm, per_view)
         jax.debug.callback(log, jnp.sum(r * r) / n_res)
         return r
 
@@ -370,10 +375,7 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
 
     def residual(y, args):
         gb, tg, fu = args
-        wd = unpack(y, start)
-        m = gb.mask.astype(jnp.float32)
-        r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * m)(tg, fu)
-        return r.reshape(-1).astype(jnp.result_type(float))
+        return image_residual(gb, unpack(y, start), lights, tg, fu, gb.mask.astype(jnp.float32))
 
     def one(gb, tg, fu):
         sol = optx.least_squares(residual, opt, y0, (gb, tg, fu), max_steps=max_steps, throw=False)
