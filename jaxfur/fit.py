@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from .gbuffer import GBuffer, Light
+from .gbuffer import GBuffer
 from .params import FIELDS, WET_FIELDS, FurParams, WetDry
 from .shading import shade
 

@@ -16,12 +16,12 @@ import numpy as np
 from ..camera import Camera
 from ..features import Features
 from ..gbuffer import GBuffer
-from ..params import WetDry, check_fu
+from ..params import check_fu
 from ..scene import Scene
 from .context import gl_context
 from .program import fragment_source, shader_source, vertex_source
 from .raster import GBufferPass
-from .renderer import fur_uniforms, inverts_wetness, set_lights
+from .renderer import inverts_wetness, set_fur_uniforms, set_lights
 
 
 def _features(scene: Scene, drying: bool) -> Features:
@@ -76,12 +76,7 @@ class RealtimeRenderer:
         if new != self.features:
             raise ValueError("set_fur: the new parameters need another program (make a new renderer)")
         self.scene.fur = fur
-        u = fur_uniforms("dry", fur.dry) | fur_uniforms("wet", fur.wet) if isinstance(fur, WetDry) else fur_uniforms("dry", fur)
-        if fu is not None:
-            u["fu"] = float(check_fu(fu))
-        for name, value in u.items():
-            if name in self.shade_prog:
-                self.shade_prog[name].value = value
+        set_fur_uniforms(self.shade_prog, fur, None if fu is None else float(check_fu(fu)))
 
     def set_fu(self, fu: float) -> None:
         if "fu" in self.shade_prog:

@@ -30,6 +30,16 @@ def fur_uniforms(prefix: str, p: FurParams) -> dict[str, float]:
     return out
 
 
+def set_fur_uniforms(prog, params, fu: float | None = None) -> None:
+    """The ``dry.*`` (and, for a WetDry, ``wet.*``) uniforms, and ``fu`` when given."""
+    u = fur_uniforms("dry", params.dry) | fur_uniforms("wet", params.wet) if isinstance(params, WetDry) else fur_uniforms("dry", params)
+    if fu is not None:
+        u["fu"] = float(fu)
+    for name, value in u.items():
+        if name in prog:
+            prog[name].value = value
+
+
 def set_lights(prog, lights: Sequence[Light]) -> None:
     """The light uniforms ``light_dir[i]``, ``light_color[i]`` of the shading pass."""
     for key, attr in (("light_dir", "direction"), ("light_color", "color")):
@@ -85,15 +95,7 @@ class GLShader:
             self.textures.append((unit, tex))
             if name in self.prog:
                 self.prog[name].value = unit
-        uniforms = {}
-        if isinstance(params, WetDry):
-            uniforms |= fur_uniforms("dry", params.dry) | fur_uniforms("wet", params.wet)
-            uniforms["fu"] = fu
-        else:
-            uniforms |= fur_uniforms("dry", params)
-        for name, value in uniforms.items():
-            if name in self.prog:
-                self.prog[name].value = value
+        set_fur_uniforms(self.prog, params, fu)
         set_lights(self.prog, lights)
         self.fbo = ctx.framebuffer(color_attachments=[ctx.texture((w, h), 4, dtype="f4")])
         self.vao = ctx.vertex_array(self.prog, [])
