@@ -153,11 +153,9 @@ def _render(args) -> int:
 
 def _analytic(args):
     import jax.numpy as jnp
-    import numpy as np
 
-    from . import PRESET_ALBEDO, WetDry, analytic_scene, preset, shade
-    from .gl import shade_gl
-    from .render import downsample
+    from . import PRESET_ALBEDO, WetDry, analytic_scene, preset
+    from .render import downsample, shade_with
 
     params = WetDry.load(args.params) if args.params else preset(args.preset or "brown_dachshund")
     w = args.width or 512
@@ -168,11 +166,7 @@ def _analytic(args):
     )  # fmt: skip
 
     def one(fu):
-        if args.backend == "gl":
-            img = shade_gl(scene.gbuffer, params, scene.lights, fu=fu, drying=args.drying)
-        else:
-            img = np.asarray(shade(scene.gbuffer, params, scene.lights, fu=fu, drying=args.drying))
-        return downsample(img, args.ssaa)
+        return downsample(shade_with(args.backend, scene.gbuffer, params, scene.lights, fu, args.drying), args.ssaa)
 
     return one
 

@@ -34,16 +34,21 @@ def downsample(img: np.ndarray, ssaa: int) -> np.ndarray:
     return np.asarray(img).reshape(c, H // ssaa, ssaa, W // ssaa, ssaa).mean(axis=(2, 4))
 
 
-def shade_gbuffer(gb: GBuffer, scene: Scene, backend: str, fu: float, drying: bool) -> np.ndarray:
+def shade_with(backend: str, gb: GBuffer, fur, lights, fu, drying: bool) -> np.ndarray:
+    """Shade a G-buffer on ``backend`` ("jax" or "gl"): ``(3, h, w)`` linear float32."""
     if backend == "jax":
         from .shading import shade
 
-        return np.asarray(shade(gb, scene.fur, scene.lights, fu=fu, drying=drying))
+        return np.asarray(shade(gb, fur, lights, fu=fu, drying=drying))
     if backend == "gl":
         from .gl import shade_gl
 
-        return shade_gl(gb, scene.fur, scene.lights, fu=fu, drying=drying)
+        return shade_gl(gb, fur, lights, fu=fu, drying=drying)
     raise ValueError(f"backend = {backend!r}; expected 'jax' or 'gl'")
+
+
+def shade_gbuffer(gb: GBuffer, scene: Scene, backend: str, fu: float, drying: bool) -> np.ndarray:
+    return shade_with(backend, gb, scene.fur, scene.lights, fu, drying)
 
 
 def render_scene(scene: Scene, backend: str = "jax", fu: float | None = None, drying: bool = False, ssaa: int = 1) -> np.ndarray:
