@@ -1,4 +1,4 @@
-"""Command line: ``jaxfur render | parity | animate | preview | fit | calibrate``.
+"""Command line: ``jaxfur render | parity | animate | preview | fit | fit-batch | calibrate``.
 
 JAX is imported only after the arguments are parsed, so ``--help`` is instant and
 ``XLA_FLAGS`` (which must be set before JAX initialises) can still be chosen here.
@@ -12,16 +12,8 @@ import os
 import sys
 import time
 
-
-class UsageError(Exception):
-    """Bad input: printed as one line, exit code 2."""
-
-
-def _progress(i: int, n: int, what: str, t0: float) -> None:
-    if n > 1:
-        done = int(30 * (i + 1) / n)
-        print(f"\r{what} [{'#' * done}{'.' * (30 - done)}] {i + 1}/{n} {time.perf_counter() - t0:.1f}s",
-              end="\n" if i + 1 == n else "", file=sys.stderr, flush=True)  # fmt: skip
+from . import cli_fit
+from ._cli_util import UsageError, check_out as _check_out, progress_bar
 
 
 def _scene_args(p: argparse.ArgumentParser) -> None:
@@ -64,18 +56,7 @@ def _parser() -> argparse.ArgumentParser:
     _scene_args(v)
     v.add_argument("--offscreen", action="store_true", help="render headless (EGL) and print fps")
     v.add_argument("--frames", type=int, help="render this many frames (offscreen: default 60), then stop")
-    f = sub.add_parser("fit", help="fit dry/wet fur parameters to target images",
-                       description="Fit FurParams fields (dry and wet, tied where the SPEC shares them) to target images "
-                       "of the scene's view; writes params.json, report.json and loss.png into --out.")  # fmt: skip
-    f.add_argument("--scene", metavar="TOML", help="scene whose G-buffer and lights the targets show (default: the built-in dog)")
-    f.add_argument("--target", action="append", required=True, metavar="IMG:fu=F",
-                   help="a target image (PNG/JPG sRGB, or .npy linear (3, h, w)) and its wetness; fu=? fits it; repeatable")  # fmt: skip
-    f.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
-    f.add_argument("--solver", default="lm", help="lm (Levenberg-Marquardt), gn (Gauss-Newton), bfgs, gd, adam")
-    f.add_argument("--params", dest="free", help="comma-separated fields to fit (default: l,rb,Kd,Ks,p,rho_reflect,rho_transmit,D)")
-    f.add_argument("--start", metavar="JSON", help="starting parameters (default: WetDry.default())")
-    f.add_argument("--truth", metavar="JSON", help="true parameters, to report the parameter error")
-    f.add_argument("--max-steps", type=int, default=100)
+    cli_fit.add_parsers(sub)
     c = sub.add_parser("calibrate", help="dry/wet parameters from two photographs (thesis 4.1)",
                        description="CIELAB medians (diffuse) and grey means (specular) of user-chosen patches of a dry "
                        "and a wet photograph of the same animal -> a dry/wet parameter JSON (SPEC 5.3).")  # fmt: skip
@@ -86,11 +67,6 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--base", default="brown_dachshund", help="preset whose other values the result keeps")
     c.add_argument("--out", default="params.json", help="output parameter JSON")
     return ap
-
-
-def _check_out(path, flag):
-    if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):
-        raise UsageError(f"{flag} {path}: directory does not exist")
 
 
 def _load(args):
@@ -139,7 +115,7 @@ def _render(args) -> int:
     images = []
     for i, fu in enumerate(levels):
         images.append(render_one(float(fu)))
-        _progress(i, len(levels), "rendering", t0)
+        progress_bar(i + 1, len(levels), "rendering", t0)
     out = np.concatenate(images, axis=2)
     if not np.isfinite(out).all():
         raise RuntimeError("shading produced non-finite values (please report this with the command line)")
@@ -221,7 +197,7 @@ def _animate(args) -> int:
     frames = []
     for i, fu in enumerate(levels):
         frames.append(downsample(shade_gbuffer(gb, scene, args.backend, float(fu), args.drying), args.ssaa))
-        _progress(i, len(levels), "animating", t0)
+        progress_bar(i + 1, len(levels), "animating", t0)
     from PIL import Image
 
     pics = [Image.fromarray(to_uint8(f)) for f in frames]
@@ -249,83 +225,6 @@ def _preview(args) -> int:
         fps = run_window(scene, ssaa=args.ssaa, drying=args.drying, max_frames=args.frames)
     print(f"fps={fps:.1f}")
     return 0
-
-
-def _targets(specs, shape):
-    import numpy as np
-
-    from .colour import srgb_decode
-    from .scene import load_image
-
-    images, fus, free_fu = [], [], []
-    for spec in specs:
-        path, sep, rest = spec.rpartition(":")
-        if not sep or not rest.startswith("fu="):
-            raise UsageError(f"--target {spec!r}: expected IMAGE:fu=F (or fu=? to fit it, fu=?F to fit it from F)")
-        value = rest[3:]
-        free_fu.append(value.startswith("?"))
-        value = value[1:] or "0.5" if value.startswith("?") else value
-        try:
-            fu = float(value)
-        except ValueError:
-            raise UsageError(f"--target {spec!r}: fu must be a number") from None
-        if not (0.0 <= fu <= 1.0):
-            raise UsageError(f"--target {spec!r}: fu = {fu:g} is outside [0, 1]")
-        if path.endswith(".npy"):
-            try:
-                img = np.load(path).astype(np.float32)
-            except (OSError, ValueError) as e:
-                raise UsageError(f"--target {path}: cannot read ({e})") from None
-            if img.ndim != 3 or img.shape[0] != 3:
-                raise UsageError(f"--target {path}: expected a (3, h, w) linear image, got shape {img.shape}")
-            if not np.isfinite(img).all():
-                raise UsageError(f"--target {path}: {int((~np.isfinite(img)).sum())} NaN/Inf values")
-        else:
-            img = np.asarray(srgb_decode(load_image(path, colour=False, where=f"--target {path}").transpose(2, 0, 1)))
-        if img.shape[1:] != shape:
-            raise UsageError(f"--target {path}: image is {img.shape[2]}x{img.shape[1]}, the scene renders {shape[1]}x{shape[0]}")
-        images.append(img)
-        fus.append(fu)
-    return np.stack(images), fus, free_fu
-
-
-def _fit(args) -> int:
-    import json as _json
-    import os as _os
-
-    from ._io import write_atomic
-    from .fit import DEFAULT_FREE, fit, loss_plot
-    from .params import WetDry
-    from .render import scene_gbuffer
-    from .scene import load_scene
-
-    scene = load_scene(args.scene)
-    gb = scene_gbuffer(scene)
-    targets, fus, free_fu = _targets(args.target, gb.shape)
-    free = tuple(x.strip() for x in args.free.split(",")) if args.free else DEFAULT_FREE
-    start = WetDry.load(args.start) if args.start else WetDry.default()
-    truth = WetDry.load(args.truth) if args.truth else None
-    if not (1 <= args.max_steps <= 10_000):
-        raise UsageError(f"--max-steps {args.max_steps}: expected 1 to 10000")
-    _os.makedirs(args.out, exist_ok=True)
-    t0 = time.perf_counter()
-
-    def progress(i, loss):
-        print(f"\rfit [{args.solver}] evaluation {i}: loss {loss:.3e}  {time.perf_counter() - t0:.1f}s", end="", file=sys.stderr, flush=True)
-
-    res = fit(gb, scene.lights, targets, fus, start, free, solver=args.solver, max_steps=args.max_steps, progress=progress,
-              fit_fu=free_fu)  # fmt: skip
-    print(file=sys.stderr)
-    report = res.report(truth)
-    report["command"] = "jaxfur " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("jaxfur") else None
-    write_atomic(_os.path.join(args.out, "report.json"), lambda tmp: open(tmp, "w").write(_json.dumps(report, indent=2) + "\n"))
-    loss_plot(res.history, _os.path.join(args.out, "loss.png"), title=f"{args.solver}")
-    if res.converged:
-        res.params.save(_os.path.join(args.out, "params.json"))
-    print(f"{res.message}: loss {res.loss:.3e} after {res.steps} steps (compile {res.compile_s:.2f} s, run {res.run_s:.2f} s); wrote {args.out}")
-    for line in res.undetermined:
-        print(f"  not determined: {line}")
-    return 0 if res.converged else 1
 
 
 def _boxes(specs, flag):
@@ -362,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
     from .gl.context import GLUnavailableError
 
     try:
-        commands = {"render": _render, "parity": _parity, "animate": _animate, "preview": _preview, "calibrate": _calibrate, "fit": _fit}
+        commands = {"render": _render, "parity": _parity, "animate": _animate, "preview": _preview, "calibrate": _calibrate,
+                    "fit": cli_fit.fit_command, "fit-batch": cli_fit.fit_batch_command}  # fmt: skip
         return commands[args.command](args)
     except (UsageError, ValueError, GLUnavailableError) as e:
         print(f"jaxfur {args.command}: error: {e}", file=sys.stderr)

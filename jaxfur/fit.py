@@ -9,7 +9,6 @@ Several targets (wetness levels) of one G-buffer share one residual through ``vm
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import jax
@@ -17,18 +16,16 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from .gbuffer import GBuffer
+from .gbuffer import GBuffer, Light
 from .params import FIELDS, WET_FIELDS, FurParams, WetDry
 from .shading import shade
+from .solvers import SOLVERS, solver as make_solver  # noqa: F401  (SOLVERS: re-exported)
+from .stepping import run_steps
 
 DEFAULT_FREE = ("l", "rb", "Kd", "Ks", "p", "rho_reflect", "rho_transmit", "D")
 _POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin"}
 _UNIT = {"rho_reflect", "rho_transmit", "rho_surface", "s"}
 _COSINE = {"wmin", "wmax"}
-SOLVERS = ("lm", "gn", "bfgs", "gd", "adam")
-# step-size tolerances in the unconstrained coordinates: float32 residuals stop improving
-# well before 1e-8
-_RTOL, _ATOL = 1e-6, 1e-8
 
 
 def _is_unit(name):
@@ -98,14 +95,44 @@ def unpack(y: dict, base: WetDry) -> WetDry:
 
 
 def image_residual(gb: GBuffer, wd: WetDry, lights, targets, fus, mask, per_view: bool = False):
-    """``(shade - target) * mask`` of every target through ``vmap``, flattened, in the dtype
-    of the unknowns (float64 when x64 is on), as optimistix requires. With ``per_view``
-    the G-buffer and mask carry a leading target axis."""
+    """``(shade - target) * mask`` of every target through ``vmap``: an ``(n, 3, h, w)``
+    array in the dtype of the unknowns (float64 when x64 is on), as optimistix requires.
+    With ``per_view`` the G-buffer, the mask and the lights (see ``stack_views``) carry a
+    leading target axis.
+
+    Not flattened on purpose: optimistix takes any pytree of residuals, and on XLA CPU a
+    ``reshape(-1)`` of the vmapped image de-fuses the shading kernel (25 ms instead of
+    4.8 ms at 2 × 256², forward; 13.5 vs 7.6 ms for a 6-column Jacobian)."""
     if per_view:
-        r = jax.vmap(lambda g, t, f, k: (shade(g, wd, lights, fu=f) - t) * k)(gb, targets, fus, mask)
+        r = jax.vmap(lambda g, t, f, k, li: (shade(g, wd, li, fu=f) - t) * k)(gb, targets, fus, mask, tuple(lights))
     else:
         r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * mask)(targets, fus)
-    return r.reshape(-1).astype(jnp.result_type(float))
+    return r.astype(jnp.result_type(float))
+
+
+def stack_views(gbuffers, lights) -> tuple[GBuffer, tuple]:
+    """One G-buffer and one set of lights per target (several views or lightings) as the
+    stacked ``GBuffer`` and lights ``fit`` takes: every plane and light field gains a
+    leading target axis. The views must have the same size and the same optional maps;
+    a view with fewer lights than another gets black ones."""
+    gbuffers, lights = list(gbuffers), [tuple(li) for li in lights]
+    if len(gbuffers) != len(lights) or not gbuffers:
+        raise ValueError(f"stack_views: {len(gbuffers)} G-buffers and {len(lights)} light sets; expected one of each per view")
+    for i, (g, li) in enumerate(zip(gbuffers, lights)):
+        if g.shape != gbuffers[0].shape:
+            raise ValueError(f"view {i} is {g.shape[1]}x{g.shape[0]}, view 0 is {gbuffers[0].shape[1]}x{gbuffers[0].shape[0]}: views must have one size")
+        have = [f for f in ("mask", "wetness", "skin", "tangent_map", "drying") if getattr(g, f) is not None]
+        want = [f for f in ("mask", "wetness", "skin", "tangent_map", "drying") if getattr(gbuffers[0], f) is not None]
+        if have != want:
+            raise ValueError(f"view {i} has the maps {have}, view 0 {want}: views must use the same maps")
+        if not li:
+            raise ValueError(f"view {i} has no lights")
+    # views with fewer lights get black ones (colour 0 adds exactly nothing to 3.19)
+    n = max(len(li) for li in lights)
+    lights = [li + tuple(Light(li[0].direction, (0.0, 0.0, 0.0)) for _ in range(n - len(li))) for li in lights]
+    stack = lambda *x: jnp.stack(x)  # noqa: E731
+    gb = jax.tree_util.tree_map(stack, *gbuffers)
+    return gb, tuple(jax.tree_util.tree_map(stack, *[li[j] for li in lights]) for j in range(n))
 
 
 @dataclass
@@ -120,7 +147,7 @@ class FitResult:
     std_errors: dict
     correlations: dict
     undetermined: list
-    history: list = field(default_factory=list)  # (seconds since start, loss) per evaluation
+    history: list = field(default_factory=list)  # (seconds since the first step, loss): the start, then every step
     fus: list = field(default_factory=list)  # the wetness of each target (given or fitted)
 
     def report(self, truth: WetDry | None = None) -> dict:
@@ -144,59 +171,16 @@ class FitResult:
         return out
 
 
-def _solver(name: str):
-    if name == "lm":
-        return optx.LevenbergMarquardt(rtol=_RTOL, atol=_ATOL)
-    if name == "gn":
-        return optx.GaussNewton(rtol=_RTOL, atol=_ATOL)
-    if name == "bfgs":
-        return optx.BFGS(rtol=_RTOL, atol=_ATOL)
-    if name == "gd":
-        return optx.GradientDescent(learning_rate=3e-3, rtol=_RTOL, atol=_ATOL)
-    if name == "adam":
-        return None  # fit() runs its own loop (optimistix has Adam only through optax)
-    raise ValueError(f"unknown solver {name!r}; choose from {', '.join(SOLVERS)}")
-
-
-def _adam(residual_of, y0, max_steps: int, lr: float = 0.02, b1: float = 0.9, b2: float = 0.999, eps: float = 1e-12):
-    """Plain Adam on the mean squared residual in the unconstrained coordinates: the
-    first-order baseline. "Converged" when the last step changed the loss by < 1e-7
-    relative (Adam has no natural stopping test)."""
-
-    def loss(y):
-        r = residual_of(y)
-        return jnp.mean(r * r)
-
-    grad = jax.value_and_grad(loss)
-    zeros = jax.tree_util.tree_map(jnp.zeros_like, y0)
-
-    def step(carry, t):
-        y, mo, ve, prev, _ = carry
-        val, g = grad(y)
-        mo = jax.tree_util.tree_map(lambda a, b: b1 * a + (1 - b1) * b, mo, g)
-        ve = jax.tree_util.tree_map(lambda a, b: b2 * a + (1 - b2) * b * b, ve, g)
-        y = jax.tree_util.tree_map(
-            lambda p, a, b: p - lr * (a / (1 - b1**t)) / (jnp.sqrt(b / (1 - b2**t)) + eps), y, mo, ve
-        )
-        return (y, mo, ve, val, jnp.abs(prev - val) <= 1e-7 * jnp.abs(val)), None
-
-    dt = jnp.result_type(float)
-    init = (y0, zeros, zeros, jnp.asarray(jnp.inf, dt), jnp.asarray(False))
-    (y, _, _, _, flat), _ = jax.lax.scan(step, init, jnp.arange(1, max_steps + 1, dtype=dt))
-    return y, optx.RESULTS.where(flat, optx.RESULTS.successful, optx.RESULTS.max_steps_reached), max_steps
-
-
 def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver: str = "lm",
         max_steps: int = 100, mask=None, progress=None, fit_fu=None) -> FitResult:  # fmt: skip
     """Fit ``free`` fields to ``targets`` (``(n, 3, h, w)`` linear images at wetness ``fus``).
 
-    All targets share the G-buffer, or each has its own (a ``GBuffer`` whose planes carry a
-    leading target axis, e.g. ``jax.tree_util.tree_map(lambda *x: jnp.stack(x), gb1, gb2)``:
-    several views); the residual is ``(shade - target) * mask`` of every target, through
+    All targets share the G-buffer and ``lights``, or each has its own (several views or
+    lightings: ``gbuffer, lights = stack_views([gb1, gb2], [lights1, lights2])``); the residual is ``(shade - target) * mask`` of every target, through
     ``vmap``. ``fit_fu[i]`` makes target ``i``'s wetness an unknown too
     (starting from ``fus[i]``, kept in (0, 1) by a sigmoid: a target that is exactly dry or
-    soaked is better given than fitted, as the solver would chase the bound). ``progress(evaluation, loss)`` is called as
-    the solver runs.
+    soaked is better given than fitted, as the solver would chase the bound). ``progress(step, max_steps, loss)`` is called
+    after every step (the solver runs one compiled step per call: ``stepping.run_steps``).
     """
     targets = jnp.asarray(targets, jnp.float32)
     fus = jnp.asarray(fus, jnp.float32)
@@ -218,6 +202,11 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
         raise ValueError(f"fit_fu has {len(fit_fu)} entries for {targets.shape[0]} targets")
     keys = unknowns(free) + [f"fu[{i}]" for i, on in enumerate(fit_fu) if on]
     lights = tuple(lights)
+    if per_view and lights and jnp.ndim(lights[0].direction) == 1:  # one lighting for all views
+        n = targets.shape[0]
+        lights = tuple(jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), li) for li in lights)
+    elif per_view and lights and lights[0].direction.shape[0] != targets.shape[0]:
+        raise ValueError(f"{lights[0].direction.shape[0]} light sets for {targets.shape[0]} targets")
     y0 = pack(start, [k for k in keys if not k.startswith("fu[")])
     for i, on in enumerate(fit_fu):
         if on:
@@ -226,42 +215,15 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
 
     def target_fus(y, given):
         return jnp.stack([jax.nn.sigmoid(y[f"fu[{i}]"]).astype(given.dtype) if on else given[i] for i, on in enumerate(fit_fu)])
-    t_start = [None]
-    history = []
-    logging = [True]
-
-    def log(loss):
-        if not logging[0]:
-            return
-        if t_start[0] is None:
-            t_start[0] = time.perf_counter()
-        history.append((time.perf_counter() - t_start[0], float(loss)))
-        if progress is not None:
-            progress(len(history), float(loss))
-
-    def residual(y, args):
-        gb, tg, fu, mm = args
-        r = image_residual(gb, unpack(y, start), lights, tg, target_fus(y, fu), mm, per_view)
-        jax.debug.callback(log, jnp.sum(r * r) / n_res)
-        return r
 
     args = (gbuffer, targets, fus, m)
-    opt = _solver(solver)
 
-    def run(y, a):
-        if opt is None:  # adam
-            return _adam(lambda q: residual(q, a), y, max_steps)
-        sol = optx.least_squares(residual, opt, y, a, max_steps=max_steps, throw=False)
-        return sol.value, sol.result, sol.stats["num_steps"]
+    def residual(y, _):
+        gb, tg, fu, mm = args
+        return image_residual(gb, unpack(y, start), lights, tg, target_fus(y, fu), mm, per_view)
 
-    solve = jax.jit(run)
-    t0 = time.perf_counter()
-    compiled = solve.lower(y0, args).compile()
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    y, result, num_steps = jax.block_until_ready(compiled(y0, args))
-    run_s = time.perf_counter() - t0
-    logging[0] = False
+    run = run_steps(make_solver(solver), residual, y0, args, max_steps=max_steps, progress=progress)
+    y, result, num_steps, compile_s, run_s, history = run.y, run.result, run.steps, run.compile_s, run.run_s, run.history
     ok = bool(result == optx.RESULTS.successful)
     message = "converged" if ok else str(optx.RESULTS[result])
     try:
@@ -285,8 +247,8 @@ def _uncertainty(residual, y, args, keys, start):
     def r_of(flat):
         return residual({k: flat[i] for i, k in enumerate(keys)}, args)
 
-    J = np.asarray(jax.jacfwd(r_of)(flat0), np.float64)  # (n, k)
-    r = np.asarray(r_of(flat0), np.float64)
+    J = np.asarray(jax.jacfwd(r_of)(flat0), np.float64).reshape(-1, len(keys))  # (n, k)
+    r = np.asarray(r_of(flat0), np.float64).reshape(-1)
     active = np.abs(J).sum(1) > 0
     n, k = int(active.sum()), len(keys)
     sigma2 = float(r @ r) / max(n - k, 1)
@@ -326,6 +288,7 @@ def loss_plot(history, path, title="loss against time") -> None:
     W, H, pad = 480, 300, 40
     img = Image.new("RGB", (W, H), "white")
     d = ImageDraw.Draw(img)
+    history = [h for h in history if np.isfinite(h[1])]
     if history:
         t = np.array([h[0] for h in history])
         L = np.log10(np.maximum(np.array([h[1] for h in history]), 1e-30))
@@ -335,65 +298,3 @@ def loss_plot(history, path, title="loss against time") -> None:
         d.text((pad, 8), f"{title}: log10 loss {l1:.2f} .. {l0:.2f} over {t1:.2f} s", fill="black")
     d.rectangle([pad, pad, W - pad, H - pad], outline="black")
     write_atomic(path, lambda tmp: img.save(tmp, format="PNG"))
-
-
-@dataclass
-class BatchFitResult:
-    params: list  # one WetDry per fit
-    losses: np.ndarray
-    steps: np.ndarray
-    converged: np.ndarray
-    compile_s: float
-    run_s: float
-
-
-def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver: str = "lm",
-              max_steps: int = 100, shard: bool = True) -> BatchFitResult:  # fmt: skip
-    """Many independent fits (e.g. one per animal) as one batched solve.
-
-    ``gbuffers`` has a leading batch axis on every plane (``(b, 3, h, w)``), ``targets`` is
-    ``(b, n, 3, h, w)``, ``fus`` ``(b, n)``. The batch runs as ``vmap`` of the solve; with
-    ``shard`` and several JAX devices the batch axis is split over them with
-    ``jax.sharding`` (on CPUs: ``XLA_FLAGS=--xla_force_host_platform_device_count=N``
-    before JAX starts; on several GPUs or hosts, JAX's own distributed runtime).
-    """
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-
-    targets = jnp.asarray(targets, jnp.float32)
-    fus = jnp.asarray(fus, jnp.float32)
-    b = targets.shape[0]
-    if targets.ndim != 5 or fus.shape != targets.shape[:2]:
-        raise ValueError(f"targets {tuple(targets.shape)} and fus {tuple(fus.shape)}: expected (b, n, 3, h, w) and (b, n)")
-    if gbuffers.normal.ndim != 4 or gbuffers.normal.shape[0] != b:
-        raise ValueError(f"gbuffers need a leading batch axis of {b}, got normal of shape {tuple(gbuffers.normal.shape)}")
-    if not bool(jnp.isfinite(targets).all()):
-        raise ValueError("a target image holds NaN or Inf pixels")
-    keys = unknowns(free)
-    lights = tuple(lights)
-    y0 = pack(start, keys)
-    opt = _solver(solver)
-
-    def residual(y, args):
-        gb, tg, fu = args
-        return image_residual(gb, unpack(y, start), lights, tg, fu, gb.mask.astype(jnp.float32))
-
-    def one(gb, tg, fu):
-        sol = optx.least_squares(residual, opt, y0, (gb, tg, fu), max_steps=max_steps, throw=False)
-        r = residual(sol.value, (gb, tg, fu))
-        return sol.value, jnp.mean(r * r), sol.stats["num_steps"], sol.result == optx.RESULTS.successful
-
-    args = (gbuffers, targets, fus)
-    devices = jax.devices()
-    if shard and len(devices) > 1:
-        if b % len(devices):
-            raise ValueError(f"fit_batch: batch of {b} fits is not divisible by {len(devices)} devices")
-        mesh = Mesh(np.array(devices), ("batch",))
-        args = jax.tree_util.tree_map(lambda x: jax.device_put(x, NamedSharding(mesh, P("batch"))), args)
-    t0 = time.perf_counter()
-    compiled = jax.jit(jax.vmap(one)).lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    y, losses, steps, ok = jax.block_until_ready(compiled(*args))
-    run_s = time.perf_counter() - t0
-    params = [unpack({k: v[i] for k, v in y.items()}, start) for i in range(b)]
-    return BatchFitResult(params, np.asarray(losses), np.asarray(steps), np.asarray(ok), compile_s, run_s)

@@ -77,86 +77,6 @@ def test_bad_input(setup):
         fit(gb, sc.lights, targets, [0.0, 1.0], start, solver="adamw")
 
 
-def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup):
-    from jaxfur.cli import main
-
-    sc, gb, truth, targets, start = setup
-    scene = tmp_path / "s.toml"
-    scene.write_text("[camera]\nwidth = 48\nheight = 36\n")
-    for i, f in enumerate((0.0, 1.0)):
-        np.save(tmp_path / f"t{i}.npy", np.asarray(targets[i]))
-    truth.save(tmp_path / "truth.json")
-    common = ["fit", "--scene", str(scene), "--target", f"{tmp_path / 't0.npy'}:fu=0", "--target", f"{tmp_path / 't1.npy'}:fu=1",
-              "--params", "Kd,Ks", "--truth", str(tmp_path / "truth.json")]  # fmt: skip
-    assert main(common + ["--out", str(tmp_path / "ok")]) == 0
-    report = json.loads((tmp_path / "ok" / "report.json").read_text())
-    assert report["converged"] and report["parameter_error"]["wet.Ks"]["rel_error"] < 1e-3
-    assert (tmp_path / "ok" / "params.json").exists() and (tmp_path / "ok" / "loss.png").exists()
-    # a fit that runs out of steps still writes its report, with the reason
-    assert main(common + ["--out", str(tmp_path / "bad"), "--max-steps", "1"]) == 1
-    report = json.loads((tmp_path / "bad" / "report.json").read_text())
-    assert not report["converged"] and report["message"]
-    assert not (tmp_path / "bad" / "params.json").exists()
-    # a target of unknown wetness (inside (0, 1): the bounds are the limits of a sigmoid)
-    np.save(tmp_path / "t2.npy", np.asarray(jaxfur.shade(gb, truth, sc.lights, fu=0.6)))
-    assert main(common + ["--out", str(tmp_path / "fu"), "--target", f"{tmp_path / 't2.npy'}:fu=?0.5"]) == 0
-    assert json.loads((tmp_path / "fu" / "report.json").read_text())["fu"][2] == pytest.approx(0.6, abs=1e-3)
-    # wrong size and out-of-range fu
-    np.save(tmp_path / "small.npy", np.zeros((3, 4, 4), np.float32))
-    assert main(["fit", "--scene", str(scene), "--target", f"{tmp_path / 'small.npy'}:fu=0", "--out", str(tmp_path / "x")]) == 2
-    assert main(["fit", "--scene", str(scene), "--target", f"{tmp_path / 't0.npy'}:fu=2", "--out", str(tmp_path / "x")]) == 2
-
-
-def _batch_problem(b=2, size=(32, 24)):
-    sc = small_default_scene(*size)
-    gb = scene_gbuffer(sc)
-    truths = [jaxfur.preset("tiger"), jaxfur.preset("dog")][:b]
-    targets = jnp.stack([jnp.stack([jaxfur.shade(gb, t, sc.lights, fu=f) for f in (0.0, 1.0)]) for t in truths])
-    gbs = jax.tree_util.tree_map(lambda x: jnp.stack([x] * b), gb)
-    return sc, gbs, targets, truths
-
-
-def test_batched_fits_recover_each_animal():
-    from jaxfur.fit import fit_batch
-
-    sc, gbs, targets, truths = _batch_problem()
-    res = fit_batch(gbs, sc.lights, targets, jnp.array([[0.0, 1.0]] * 2), jaxfur.WetDry.default(), free=("Ks",))
-    assert res.converged.all() and (res.losses < 1e-12).all()
-    for p, t in zip(res.params, truths):
-        assert float(p.dry.Ks) == pytest.approx(float(t.dry.Ks), rel=1e-3)
-        assert float(p.wet.Ks) == pytest.approx(float(t.wet.Ks), rel=1e-3)
-
-
-def test_batched_fits_sharded_over_two_host_devices():
-    """XLA_FLAGS must be set before JAX starts, hence a subprocess."""
-    import os
-    import subprocess
-    import sys
-    import textwrap
-
-    code = textwrap.dedent(
-        """
-        import sys
-        sys.path.insert(0, "tests")
-        import jax, jax.numpy as jnp, jaxfur
-        from jaxfur.fit import fit_batch
-        from test_fit import _batch_problem
-        assert jax.device_count() == 2
-        sc, gbs, targets, truths = _batch_problem()
-        res = fit_batch(gbs, sc.lights, targets, jnp.array([[0.0, 1.0]] * 2), jaxfur.WetDry.default(), free=("Ks",))
-        assert res.converged.all(), res
-        for p, t in zip(res.params, truths):
-            assert abs(float(p.wet.Ks) - float(t.wet.Ks)) < 1e-3 * float(t.wet.Ks)
-        print("ok")
-        """
-    )
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    r = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert r.stdout.strip().endswith("ok")
-
-
 def test_fitted_parameters_rendered_by_glsl_reproduce_the_targets(setup):
     """The fit's params.json feeds the GLSL renderer: its images match the targets to the
     parity bound plus the fit's own residual."""
@@ -207,3 +127,17 @@ def test_several_views(setup):
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
     with pytest.raises(ValueError, match="2 G-buffers for 3 targets"):
         fit(gbs, sc.lights, jnp.concatenate([tg, tg[:1]]), [0.0, 1.0, 0.0], start)
+
+
+def test_stack_views_pads_with_black_lights(setup):
+    """A view with fewer lights gets colour-0 lights, which must add exactly nothing."""
+    from jaxfur.fit import stack_views
+
+    sc, gb, truth, targets, start = setup
+    one = (sc.lights[0],)
+    gbs, lights = stack_views([gb, gb], [one, sc.lights])
+    assert len(lights) == 2 and lights[1].color.shape == (2, 3)
+    padded = (lights[0].__class__(lights[0].direction[0], lights[0].color[0]), lights[1].__class__(lights[1].direction[0], lights[1].color[0]))
+    np.testing.assert_array_equal(np.asarray(jaxfur.shade(gb, truth, padded, fu=0.3)), np.asarray(jaxfur.shade(gb, truth, one, fu=0.3)))
+    with pytest.raises(ValueError, match="views must have one size"):
+        stack_views([gb, scene_gbuffer(small_default_scene(20, 10))], [one, one])

@@ -1,0 +1,109 @@
+"""Many independent fits (e.g. one per animal) as one batched, optionally sharded, solve."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from .fit import DEFAULT_FREE, FitResult, _uncertainty, image_residual, pack, unknowns, unpack
+from .gbuffer import GBuffer
+from .params import FurParams, WetDry
+from .solvers import solver as make_solver
+
+
+@dataclass
+class BatchFitResult:
+    params: list  # one WetDry per fit
+    losses: np.ndarray
+    steps: np.ndarray
+    converged: np.ndarray
+    compile_s: float
+    run_s: float
+    fits: list  # one FitResult per fit (standard errors and correlations each; times: the whole batch)
+
+
+def _message(ok: bool, out_of_steps: bool, valid: str | None) -> str:
+    if valid is not None:
+        return f"the solution leaves the model ({valid}); the reported parameters are the start"
+    if ok:
+        return "converged"
+    return "the solver reached max_steps" if out_of_steps else "the solver failed (diverged or non-finite values)"
+
+
+def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver: str = "lm",
+              max_steps: int = 100, shard: bool = True, uncertainty: bool = True) -> BatchFitResult:  # fmt: skip
+    """Many independent fits (e.g. one per animal) as one batched solve.
+
+    ``gbuffers`` has a leading batch axis on every plane (``(b, 3, h, w)``), ``targets`` is
+    ``(b, n, 3, h, w)``, ``fus`` ``(b, n)``; ``lights`` are shared. The batch runs as ``vmap``
+    of ``optimistix.least_squares``; with ``shard`` and several JAX devices the batch axis
+    is split over them with ``jax.sharding`` (on CPUs:
+    ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before JAX starts; on several
+    GPUs or hosts, JAX's own distributed runtime). With ``uncertainty`` each fit also gets
+    its standard errors and correlations (one Jacobian per fit, after the solve).
+    """
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+    targets = jnp.asarray(targets, jnp.float32)
+    fus = jnp.asarray(fus, jnp.float32)
+    b = targets.shape[0]
+    if targets.ndim != 5 or fus.shape != targets.shape[:2]:
+        raise ValueError(f"targets {tuple(targets.shape)} and fus {tuple(fus.shape)}: expected (b, n, 3, h, w) and (b, n)")
+    if gbuffers.normal.ndim != 4 or gbuffers.normal.shape[0] != b:
+        raise ValueError(f"gbuffers need a leading batch axis of {b}, got normal of shape {tuple(gbuffers.normal.shape)}")
+    if gbuffers.normal.shape[-2:] != targets.shape[-2:]:
+        raise ValueError(f"targets are {targets.shape[-1]}x{targets.shape[-2]} but the G-buffers {gbuffers.normal.shape[-1]}x{gbuffers.normal.shape[-2]}")
+    if not bool(jnp.isfinite(targets).all()):
+        raise ValueError("a target image holds NaN or Inf pixels")
+    masks = gbuffers.mask.astype(jnp.float32)
+    if bool((masks.reshape(b, -1).sum(1) == 0).any()):
+        raise ValueError(f"fit {int(np.argmax(np.asarray(masks.reshape(b, -1).sum(1)) == 0))} has an empty mask: no pixel to fit")
+    keys = unknowns(free)
+    lights = tuple(lights)
+    y0 = pack(start, keys)
+    opt = make_solver(solver)
+
+    def residual(y, args):
+        gb, tg, fu = args
+        return image_residual(gb, unpack(y, start), lights, tg, fu, gb.mask.astype(jnp.float32))
+
+    def one(gb, tg, fu):
+        sol = optx.least_squares(residual, opt, y0, (gb, tg, fu), max_steps=max_steps, throw=False)
+        r = residual(sol.value, (gb, tg, fu))
+        ok = sol.result == optx.RESULTS.successful
+        return sol.value, jnp.mean(r * r), sol.stats["num_steps"], ok, sol.result == optx.RESULTS.nonlinear_max_steps_reached
+
+    args = (gbuffers, targets, fus)
+    devices = jax.devices()
+    if shard and len(devices) > 1:
+        if b % len(devices):
+            raise ValueError(f"fit_batch: batch of {b} fits is not divisible by {len(devices)} devices")
+        mesh = Mesh(np.array(devices), ("batch",))
+        args = jax.tree_util.tree_map(lambda x: jax.device_put(x, NamedSharding(mesh, P("batch"))), args)
+    t0 = time.perf_counter()
+    compiled = jax.jit(jax.vmap(one)).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    y, losses, steps, ok, out_of_steps = jax.block_until_ready(compiled(*args))
+    run_s = time.perf_counter() - t0
+    params, fits = [], []
+    for i in range(b):
+        yi = {k: v[i] for k, v in y.items()}
+        valid = None
+        try:
+            p = unpack(yi, start)
+            p = WetDry(FurParams(**p.dry.to_dict()), FurParams(**p.wet.to_dict()))
+        except ValueError as e:
+            valid, p, yi = str(e), start, y0
+        params.append(p)
+        args_i = (jax.tree_util.tree_map(lambda x: x[i], gbuffers), targets[i], fus[i])
+        se, corr, und = _uncertainty(residual, yi, args_i, keys, start) if uncertainty else ({}, {}, [])
+        good = bool(ok[i]) and valid is None
+        fits.append(FitResult(p, float(losses[i]), int(steps[i]), good, _message(bool(ok[i]), bool(out_of_steps[i]), valid),
+                              compile_s, run_s, se, corr, und, [], [float(f) for f in fus[i]]))  # fmt: skip
+    return BatchFitResult(params, np.asarray(losses), np.asarray(steps), np.array([f.converged for f in fits]), compile_s, run_s, fits)

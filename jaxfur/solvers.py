@@ -1,0 +1,208 @@
+"""The solvers ``fit`` chooses by name, all optimistix solvers (``init / step /
+terminate`` under ``optimistix.least_squares``/``minimise``, or ``stepping.run_steps``).
+
+- ``lm``: ``LevenbergMarquardt`` below, written for fur fits: few unknowns (k ≲ 20) and
+  many residuals (n = targets × 3 × h × w, ~4e5 at 256²). The Jacobian comes from one
+  fused forward-mode pass and the damped step from the k × k normal equations; optimistix's
+  stock LM linearises (``jax.linearize``), materialises the Jacobian from the linear
+  function and solves the ``(n + k) × k`` damped system by QR on every trial step, which
+  measured ~3× slower per step here (``benchmarks/bench_fit.py``).
+- ``lm-qr``: ``optimistix.LevenbergMarquardt`` as shipped, for comparison and for badly
+  conditioned problems in float64.
+- ``gn``, ``bfgs``, ``gd``: optimistix's ``GaussNewton``, ``BFGS``, ``GradientDescent``.
+- ``adam``: Adam as an ``optimistix.AbstractMinimiser`` (optimistix offers Adam only
+  through optax, which is not a dependency), the first-order baseline.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jax.flatten_util import ravel_pytree
+from jaxtyping import Array, Bool, Float, Int
+
+SOLVERS = ("lm", "lm-qr", "gn", "bfgs", "gd", "adam")
+# step-size tolerances in the unconstrained coordinates: float32 residuals stop improving
+# well before 1e-8
+RTOL, ATOL = 1e-6, 1e-8
+_MIN_DAMPING = 1e-7  # relative to the unit diagonal of the scaled J^T J
+
+
+class _LMState(eqx.Module):
+    f_info: optx.FunctionInfo.Eval  # 0.5 |r|^2 at the accepted iterate
+    y_eval: Any  # the trial point the next step evaluates
+    jtj: Float[Array, "k k"]  # column-scaled J^T J at the accepted iterate
+    jtr: Float[Array, " k"]  # column-scaled J^T r
+    scale: Float[Array, " k"]  # 1 / |column of J|
+    z: Float[Array, " k"]  # the last proposed step, scaled
+    mu: Float[Array, ""]  # damping, relative to the unit diagonal
+    nu: Float[Array, ""]  # growth factor of mu after a rejection
+    first: Bool[Array, ""]
+    terminate: Bool[Array, ""]
+
+
+def _gram(J, r):
+    """``JᵀJ`` and ``Jᵀr`` for a Jacobian of shape ``residual shape + (k,)``, as one sum
+    per pair of columns: on XLA CPU these fuse into the Jacobian's own loop, where an
+    ``einsum`` over the image axes transposes first (11 vs 55 ms at 2 × 256², k = 6)."""
+    k = J.shape[-1]
+    cols = [J[..., i] for i in range(k)]
+    G = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            G[i][j] = G[j][i] = jnp.sum(cols[i] * cols[j])
+    return jnp.stack([jnp.stack(row) for row in G]), jnp.stack([jnp.sum(c * r) for c in cols])
+
+
+class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
+    """Levenberg–Marquardt for few unknowns and many residuals.
+
+    Each step evaluates the residual and its Jacobian at the trial point in one
+    forward-mode pass (``jacfwd``: k tangents through the fused shading kernel), accepts
+    the point if the loss fell, and solves the damped normal equations
+    ``(JᵀJ + μ I) z = -Jᵀr`` of the k unknowns by Cholesky, with the Jacobian's columns
+    scaled to unit norm (Marquardt's scaling) and ``μ ≥ 1e-7``, which keeps float32 well
+    posed where the images fix only a combination of unknowns. ``μ`` follows Nielsen's
+    rule (K. Madsen, H. B. Nielsen, O. Tingleff, *Methods for non-linear least squares
+    problems*, 2004, eq. 2.21 and Algorithm 3.16): ``μ·max(1/3, 1 − (2ρ − 1)³)`` after a
+    success with gain ratio ``ρ``, ``μ·ν, ν ← 2ν`` after a failure. Stops when the next
+    step is below ``atol + rtol·max|y|`` (max norm) or the gradient vanishes.
+    """
+
+    rtol: float = RTOL
+    atol: float = ATOL
+    norm: Callable = optx.max_norm
+    tau: float = 1e-3  # initial damping relative to the unit diagonal
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        flat = ravel_pytree(y)[0]
+        k, dt = flat.size, flat.dtype
+        z = jnp.zeros((k,), dt)
+        return _LMState(optx.FunctionInfo.Eval(jnp.array(jnp.inf, dt)), y, jnp.zeros((k, k), dt), z, jnp.ones((k,), dt),
+                        z, jnp.array(self.tau, dt), jnp.array(2.0, dt), jnp.array(True), jnp.array(False))  # fmt: skip
+
+    def step(self, fn, y, args, options, state, tags):
+        flat_eval, unravel = ravel_pytree(state.y_eval)
+        dt = flat_eval.dtype
+
+        def r_of(x):
+            r, aux = fn(unravel(x), args)
+            return r, (r, aux)
+
+        J, (r, aux) = jax.jacfwd(r_of, has_aux=True)(flat_eval)  # J: residual shape + (k,)
+        f_eval = 0.5 * jnp.sum(r * r)
+        finite = jnp.isfinite(f_eval)
+        # gain ratio of the last proposed step (Madsen et al. eq. 3.14b)
+        predicted = 0.5 * jnp.dot(state.z, state.mu * state.z - state.jtr)
+        rho = (state.f_info.f - f_eval) / jnp.where(predicted > 0, predicted, 1.0)
+        accept = state.first | (finite & (f_eval < state.f_info.f) & (predicted > 0))
+
+        G, Jr = _gram(J, r)
+        norm2 = jnp.diag(G)
+        live = norm2 > jnp.finfo(dt).tiny
+        new_scale = jnp.where(live, jax.lax.rsqrt(jnp.where(live, norm2, 1.0)), 0.0)  # an unused unknown gets no step
+        new_jtj = G * jnp.outer(new_scale, new_scale)
+        new_jtr = Jr * new_scale
+
+        def pick(a, b):
+            return jax.tree_util.tree_map(lambda u, v: jnp.where(accept, u, v), a, b)
+
+        y = pick(state.y_eval, y)
+        f = jnp.where(accept, jnp.where(finite, f_eval, jnp.inf), state.f_info.f)
+        jtj, jtr, scale = pick((new_jtj, new_jtr, new_scale), (state.jtj, state.jtr, state.scale))
+        mu_up = state.mu * jnp.maximum(1 / 3, 1 - (2 * rho - 1) ** 3)
+        mu = jnp.where(state.first, state.mu, jnp.where(accept, mu_up, state.mu * state.nu))
+        nu = jnp.where(accept, jnp.asarray(2.0, dt), 2 * state.nu)
+        mu = jnp.clip(mu, 1e-7, 1 / jnp.finfo(dt).eps)
+
+        k = jtr.size
+        L = jnp.linalg.cholesky(jtj + mu * jnp.eye(k, dtype=dt))
+        z = -jax.scipy.linalg.cho_solve((L, True), jtr)
+        z = jnp.where(jnp.all(jnp.isfinite(z)), z, 0.0)
+        delta = z * scale
+        flat_y = ravel_pytree(y)[0]
+        small_step = jnp.max(jnp.abs(delta)) <= self.atol + self.rtol * jnp.max(jnp.abs(flat_y))
+        small_grad = jnp.max(jnp.abs(jtr)) <= jnp.finfo(dt).tiny
+        terminate = (~state.first) & (small_step | small_grad | (f == 0))
+        new_state = _LMState(optx.FunctionInfo.Eval(f), unravel(flat_y + delta), jtj, jtr, scale, z, mu, nu,
+                             jnp.array(False), terminate)  # fmt: skip
+        return y, new_state, aux
+
+    def terminate(self, fn, y, args, options, state, tags):
+        return state.terminate, optx.RESULTS.successful
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return y, aux, {}
+
+
+class _AdamState(eqx.Module):
+    f_info: optx.FunctionInfo.Eval
+    m: Any
+    v: Any
+    t: Int[Array, ""]
+    flat: Bool[Array, ""]
+
+
+class Adam(optx.AbstractMinimiser):
+    """Adam on the scalar loss. "Converged" when a step changes the loss by less than
+    ``rtol`` relative (Adam has no natural stopping test)."""
+
+    rtol: float = 1e-7
+    atol: float = 0.0
+    norm: Callable = optx.max_norm
+    learning_rate: float = 0.02
+    b1: float = 0.9
+    b2: float = 0.999
+    eps: float = 1e-12
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        z = jax.tree_util.tree_map(jnp.zeros_like, y)
+        f0 = jnp.full(f_struct.shape, jnp.inf, f_struct.dtype)
+        return _AdamState(optx.FunctionInfo.Eval(f0), z, z, jnp.array(0), jnp.array(False))
+
+    def step(self, fn, y, args, options, state, tags):
+        (f, aux), g = jax.value_and_grad(fn, has_aux=True)(y, args)
+        t = state.t + 1
+        tf = t.astype(f.dtype)
+        m = jax.tree_util.tree_map(lambda a, b: self.b1 * a + (1 - self.b1) * b, state.m, g)
+        v = jax.tree_util.tree_map(lambda a, b: self.b2 * a + (1 - self.b2) * b * b, state.v, g)
+
+        def update(p, a, b):
+            return p - self.learning_rate * (a / (1 - self.b1**tf)) / (jnp.sqrt(b / (1 - self.b2**tf)) + self.eps)
+
+        y = jax.tree_util.tree_map(update, y, m, v)
+        flat = jnp.abs(state.f_info.f - f) <= self.rtol * jnp.abs(f) + self.atol
+        return y, _AdamState(optx.FunctionInfo.Eval(f), m, v, t, flat), aux
+
+    def terminate(self, fn, y, args, options, state, tags):
+        return state.flat, optx.RESULTS.successful
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return y, aux, {}
+
+
+def solver(name: str):
+    """The solver called ``name`` (one of ``SOLVERS``)."""
+    if name == "lm":
+        return LevenbergMarquardt()
+    if name == "lm-qr":
+        return optx.LevenbergMarquardt(rtol=RTOL, atol=ATOL)
+    if name == "gn":
+        return optx.GaussNewton(rtol=RTOL, atol=ATOL)
+    if name == "bfgs":
+        return optx.BFGS(rtol=RTOL, atol=ATOL)
+    if name == "gd":
+        return optx.GradientDescent(learning_rate=3e-3, rtol=RTOL, atol=ATOL)
+    if name == "adam":
+        return Adam()
+    raise ValueError(f"unknown solver {name!r}; choose from {', '.join(SOLVERS)}")
+
+
+def is_least_squares(s) -> bool:
+    return isinstance(s, optx.AbstractLeastSquaresSolver)
+

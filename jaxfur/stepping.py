@@ -1,0 +1,107 @@
+"""Run an optimistix solver one compiled step at a time.
+
+``optimistix.least_squares`` runs the whole solve inside one ``while_loop``: fast, but the
+caller learns nothing until it ends. Fitting images is slow enough that a user wants a
+progress bar per step and the loss against wall time, so ``run_steps`` drives the same
+``solver.init / step / terminate`` protocol from Python: one jit-compiled step per call
+(compiled ahead of time, so compile and run time are reported separately), reading back
+only the loss. The step is the solver's own, so the iterates are those of
+``least_squares``; what a Python loop costs is one dispatch per step (~0.1 ms).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+
+from .solvers import is_least_squares
+
+_OPTIONS: dict = {}
+_TAGS: frozenset = frozenset()
+
+
+@dataclass
+class StepRun:
+    y: object
+    result: object  # optimistix.RESULTS
+    steps: int
+    compile_s: float
+    run_s: float
+    history: list = field(default_factory=list)  # (seconds since the first step began, mean squared residual)
+
+
+def _strong(tree):
+    """Arrays without weak types, so the compiled step accepts its own outputs."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, x.dtype) + jnp.zeros((), x.dtype) if eqx.is_array(x) else x, tree)
+
+
+def _loss_of(state, n: int):
+    info = state.f_info
+    if isinstance(info, optx.FunctionInfo.ResidualJac):
+        return jnp.sum(info.residual**2) / n
+    return 2 * info.f / n  # the minimisers see 0.5 * sum r^2
+
+
+def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
+              progress: Callable[[int, int, float], None] | None = None) -> StepRun:  # fmt: skip
+    """Minimise ``sum(residual(y, args)**2)`` with ``solver``, one compiled step per
+    call; ``progress(step, max_steps, loss)`` after every step. ``history`` holds the mean
+    squared residual at the start and after every step, with its wall time."""
+    n = jax.eval_shape(residual, y0, args).size
+    if is_least_squares(solver):
+
+        def fn(y, a):
+            return residual(y, a), None
+    else:
+
+        def fn(y, a):
+            r = residual(y, a)
+            return 0.5 * jnp.sum(r * r), None
+
+    t0 = time.perf_counter()
+    out_struct = jax.eval_shape(lambda: fn(y0, args)[0])
+    state0 = solver.init(fn, y0, args, _OPTIONS, out_struct, None, _TAGS)
+    dyn0, static = eqx.partition(_strong(state0), eqx.is_array)
+
+    def step(y, dyn, a):
+        state = eqx.combine(dyn, static)
+        new_y, new_state, _ = solver.step(fn, y, a, _OPTIONS, state, _TAGS)
+        # as optimistix's own loop: terminate looks at the old iterate and the new state
+        terminate, result = solver.terminate(fn, y, a, _OPTIONS, new_state, _TAGS)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves(new_y)]))
+        result = optx.RESULTS.where(finite, result, optx.RESULTS.nonfinite)
+        return new_y, eqx.partition(new_state, eqx.is_array)[0], terminate, result, _loss_of(new_state, n)
+
+    def loss(y, a):
+        r = residual(y, a)
+        return jnp.sum(r * r) / n
+
+    y0 = _strong(y0)
+    step_c = jax.jit(step).lower(y0, dyn0, args).compile()
+    loss_c = jax.jit(loss).lower(y0, args).compile()
+    compile_s = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    history = [(0.0, float(loss_c(y0, args)))]
+    y, dyn, result, steps, terminate = y0, dyn0, optx.RESULTS.successful, 0, False
+    while steps < max_steps:
+        new_y, dyn, terminate, result, value = step_c(y, dyn, args)
+        steps += 1
+        history.append((time.perf_counter() - t0, float(value)))
+        if progress is not None:
+            progress(steps, max_steps, history[-1][1])
+        if result != optx.RESULTS.successful:
+            break  # keep the last finite iterate
+        y = new_y
+        if bool(terminate):
+            break
+    run_s = time.perf_counter() - t0
+    if result == optx.RESULTS.successful and not bool(terminate):
+        result = optx.RESULTS.nonlinear_max_steps_reached
+    return StepRun(y, result, steps, compile_s, run_s, history)

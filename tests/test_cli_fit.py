@@ -1,0 +1,150 @@
+"""``jaxfur fit`` and ``jaxfur fit-batch`` end to end, with tmp_path and small images."""
+
+import json
+
+import numpy as np
+import pytest
+
+import jaxfur
+from jaxfur.cli import main
+from jaxfur.cli_fit import parse_target
+from jaxfur.render import scene_gbuffer
+from jaxfur.scene import load_scene
+
+from conftest import small_default_scene
+
+SCENE = "[camera]\nwidth = 48\nheight = 36\n"
+SIDE = "[camera]\nwidth = 48\nheight = 36\neye = [0.3, 1.2, 4.2]\n"
+RIM = "[camera]\nwidth = 48\nheight = 36\n[[lights]]\ndirection = [-0.6, 0.5, -0.6]\ncolor = [1.0, 1.0, 1.0]\n"
+
+
+@pytest.fixture(scope="module")
+def setup():
+    import jax.numpy as jnp
+
+    sc = small_default_scene(48, 36)
+    gb = scene_gbuffer(sc)
+    truth = jaxfur.preset("tiger")
+    targets = jnp.stack([jaxfur.shade(gb, truth, sc.lights, fu=f) for f in (0.0, 1.0)])
+    return sc, gb, truth, targets, jaxfur.WetDry.default()
+
+
+def test_parse_target():
+    t = parse_target("a/b.png:fu=0.25")
+    assert (t.image, t.fu, t.fit_fu, t.scene) == ("a/b.png", 0.25, False, None)
+    t = parse_target("c:/x/y.png:fu=?:scene=side.toml", base="/m")  # a colon in the path stays in the path
+    assert (t.image, t.fu, t.fit_fu, t.scene) == ("/m/c:/x/y.png", 0.5, True, "/m/side.toml")
+    assert parse_target("y.npy:scene=/abs/s.toml:fu=?0.3").scene == "/abs/s.toml"
+    from jaxfur._cli_util import UsageError
+
+    for bad, msg in [("x.png", "expected IMAGE:fu=F"), ("x.png:fu=wet", "must be a number"), ("x.png:fu=1.5", "outside \\[0, 1\\]"),
+                     ("x.png:fu=0:fu=1", "given twice")]:  # fmt: skip
+        with pytest.raises(UsageError, match=msg):
+            parse_target(bad)
+
+
+def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys):
+    sc, gb, truth, targets, start = setup
+    scene = tmp_path / "s.toml"
+    scene.write_text("[camera]\nwidth = 48\nheight = 36\n")
+    for i, f in enumerate((0.0, 1.0)):
+        np.save(tmp_path / f"t{i}.npy", np.asarray(targets[i]))
+    truth.save(tmp_path / "truth.json")
+    common = ["fit", "--scene", str(scene), "--target", f"{tmp_path / 't0.npy'}:fu=0", "--target", f"{tmp_path / 't1.npy'}:fu=1",
+              "--params", "Kd,Ks", "--truth", str(tmp_path / "truth.json")]  # fmt: skip
+    assert main(common + ["--out", str(tmp_path / "ok")]) == 0
+    err = capsys.readouterr().err
+    assert "fit [lm] [" in err and "/100 loss" in err  # a progress bar per step, of max_steps
+    report = json.loads((tmp_path / "ok" / "report.json").read_text())
+    assert report["converged"] and report["parameter_error"]["wet.Ks"]["rel_error"] < 1e-3
+    assert (tmp_path / "ok" / "params.json").exists() and (tmp_path / "ok" / "loss.png").exists()
+    # a fit that runs out of steps still writes its report, with the reason
+    assert main(common + ["--out", str(tmp_path / "bad"), "--max-steps", "1"]) == 1
+    report = json.loads((tmp_path / "bad" / "report.json").read_text())
+    assert not report["converged"] and report["message"]
+    assert not (tmp_path / "bad" / "params.json").exists()
+    # a target of unknown wetness (inside (0, 1): the bounds are the limits of a sigmoid)
+    np.save(tmp_path / "t2.npy", np.asarray(jaxfur.shade(gb, truth, sc.lights, fu=0.6)))
+    assert main(common + ["--out", str(tmp_path / "fu"), "--target", f"{tmp_path / 't2.npy'}:fu=?0.5"]) == 0
+    assert json.loads((tmp_path / "fu" / "report.json").read_text())["fu"][2] == pytest.approx(0.6, abs=1e-3)
+    # wrong size and out-of-range fu
+    np.save(tmp_path / "small.npy", np.zeros((3, 4, 4), np.float32))
+    assert main(["fit", "--scene", str(scene), "--target", f"{tmp_path / 'small.npy'}:fu=0", "--out", str(tmp_path / "x")]) == 2
+    assert main(["fit", "--scene", str(scene), "--target", f"{tmp_path / 't0.npy'}:fu=2", "--out", str(tmp_path / "x")]) == 2
+
+
+def _save_views(tmp_path, truth):
+    """Three targets: the front view dry, the side view wet, the front under a rim light at fu = 0.5."""
+    out = []
+    for name, text, fu in (("front", SCENE, 0.0), ("side", SIDE, 1.0), ("rim", RIM, 0.5)):
+        (tmp_path / f"{name}.toml").write_text(text)
+        sc = load_scene(str(tmp_path / f"{name}.toml"))
+        img = np.asarray(jaxfur.shade(scene_gbuffer(sc), truth, sc.lights, fu=fu))
+        np.save(tmp_path / f"{name}.npy", img)
+        out.append(f"{tmp_path / name}.npy:fu={fu}:scene={tmp_path / name}.toml")
+    return out
+
+
+def test_fit_several_views_and_lightings(tmp_path, setup):
+    sc, gb, truth, targets, start = setup
+    specs = _save_views(tmp_path, truth)
+    truth.save(tmp_path / "truth.json")
+    args = ["fit", "--params", "Kd,Ks,p", "--truth", str(tmp_path / "truth.json"), "--out", str(tmp_path / "views")]
+    assert main(args + sum((["--target", s] for s in specs), [])) == 0
+    report = json.loads((tmp_path / "views" / "report.json").read_text())
+    assert [t["scene"].rsplit("/", 1)[-1] for t in report["targets"]] == ["front.toml", "side.toml", "rim.toml"]
+    for k, e in report["parameter_error"].items():
+        assert e["rel_error"] < 1e-3, k
+    # views of different sizes cannot share one residual
+    (tmp_path / "big.toml").write_text("[camera]\nwidth = 64\nheight = 36\n")
+    np.save(tmp_path / "big.npy", np.zeros((3, 36, 64), np.float32))
+    bad = specs[:1] + [f"{tmp_path / 'big.npy'}:fu=0:scene={tmp_path / 'big.toml'}"]
+    assert main(args + sum((["--target", s] for s in bad), [])) == 2
+
+
+def _manifest(tmp_path, truths, extra=""):
+    (tmp_path / "s.toml").write_text(SCENE)
+    sc = load_scene(str(tmp_path / "s.toml"))
+    gb = scene_gbuffer(sc)
+    text = extra
+    for name, t in truths.items():
+        for fu in (0.0, 1.0):
+            np.save(tmp_path / f"{name}{int(fu)}.npy", np.asarray(jaxfur.shade(gb, t, sc.lights, fu=fu)))
+        t.save(tmp_path / f"{name}_truth.json")
+        text += (f'[[fit]]\nname = "{name}"\nscene = "s.toml"\ntargets = ["{name}0.npy:fu=0", "{name}1.npy:fu=1"]\n'
+                 f'truth = "{name}_truth.json"\n')  # fmt: skip
+    (tmp_path / "batch.toml").write_text(text)
+    return tmp_path / "batch.toml"
+
+
+def test_fit_batch_command(tmp_path, capsys):
+    truths = {"tiger": jaxfur.preset("tiger"), "dog": jaxfur.preset("dog")}
+    manifest = _manifest(tmp_path, truths)
+    assert main(["fit-batch", str(manifest), "--params", "Ks", "--out", str(tmp_path / "out")]) == 0
+    summary = json.loads((tmp_path / "out" / "batch.json").read_text())
+    assert set(summary["fits"]) == {"tiger", "dog"} and all(f["converged"] for f in summary["fits"].values())
+    for name, t in truths.items():
+        rep = json.loads((tmp_path / "out" / name / "report.json").read_text())
+        assert rep["parameter_error"]["wet.Ks"]["rel_error"] < 1e-3 and "wet.Ks" in rep["std_errors"]
+        fitted = jaxfur.WetDry.load(tmp_path / "out" / name / "params.json")
+        assert float(fitted.wet.Ks) == pytest.approx(float(t.wet.Ks), rel=1e-3)
+    assert "2/2 fits converged" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", "expected \\[\\[fit\\]\\] tables"),
+    ('[[fit]]\nname = "a"\ntargets = ["x.npy:fu=0"]\ncolour = 1\n', "unknown key"),
+    ('[[fit]]\nname = "a/b"\ntargets = ["x.npy:fu=0"]\n', "unique folder name"),
+    ('[[fit]]\nname = "a"\ntargets = ["x.npy:fu=?"]\n', "every fu given"),
+    ('[[fit]]\nname = "a"\ntargets = "x.npy:fu=0"\n', "must be a list"),
+    ('[[fit]]\nname = "a"\ntargets = ["x.npy:fu=0"]\n[[fit]]\nname = "b"\ntargets = ["x.npy:fu=0", "y.npy:fu=1"]\n', "same number of targets"),
+    ("[[fit\n", "manifest"),
+])  # fmt: skip
+def test_fit_batch_bad_manifest(tmp_path, capsys, text, message):
+    import re
+
+    (tmp_path / "m.toml").write_text(text)
+    assert main(["fit-batch", str(tmp_path / "m.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+    assert not (tmp_path / "o").exists()
