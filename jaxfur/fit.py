@@ -9,12 +9,14 @@ Several targets (wetness levels) of one G-buffer share one residual through ``vm
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
+from jax.flatten_util import ravel_pytree
 
 from .gbuffer import GBuffer, Light
 from .params import FIELDS, WET_FIELDS, FurParams, WetDry
@@ -32,21 +34,29 @@ def _is_unit(name):
     return name in _UNIT or name.startswith("fu[")
 
 
+_INSIDE = 1e-3  # a start on a bound of [0, 1] or [-1, 1] moves this far inside: the slope
+# of sigmoid/tanh vanishes at the bound, and a solver could never leave it
+
+
 def _to_u(name, v):
+    """Natural value -> unconstrained coordinate, on the host (float64 NumPy)."""
+    v = np.float64(v)
     if name in _POSITIVE:
-        return jnp.log(v)
+        return np.log(v)
     if _is_unit(name):
-        v = jnp.clip(v, 1e-6, 1 - 1e-6)
-        return jnp.log(v) - jnp.log1p(-v)
-    return jnp.arctanh(jnp.clip(v, -1 + 1e-6, 1 - 1e-6))
+        v = np.clip(v, _INSIDE, 1 - _INSIDE)
+        return np.log(v) - np.log1p(-v)
+    return np.arctanh(np.clip(v, -1 + _INSIDE, 1 - _INSIDE))
 
 
-def _from_u(name, u):
+def _from_u(name, u, xp=jnp):
+    """Unconstrained coordinate -> natural value: ``xp = jnp`` inside the residual,
+    ``np`` on the host (no XLA dispatch for a handful of scalars)."""
     if name in _POSITIVE:
-        return jnp.exp(jnp.clip(u, -80, 80))  # stays a positive normal float even in float32
+        return xp.exp(xp.clip(u, -80, 80))  # stays a positive normal float even in float32
     if _is_unit(name):
-        return jax.nn.sigmoid(u)
-    return jnp.tanh(u)
+        return 1 / (1 + xp.exp(-u))
+    return xp.tanh(u)
 
 
 def _dtheta_du(name, theta):
@@ -75,16 +85,16 @@ def pack(wd: WetDry, keys) -> dict:
     y = {}
     for k in keys:
         side = wd.wet if k.startswith("wet.") else wd.dry
-        y[k] = _to_u(_field(k), jnp.asarray(getattr(side, _field(k)), jnp.result_type(float)))
+        y[k] = jnp.asarray(_to_u(_field(k), np.asarray(getattr(side, _field(k)))), jnp.result_type(float))
     return y
 
 
-def unpack(y: dict, base: WetDry) -> WetDry:
+def unpack(y: dict, base: WetDry, xp=jnp) -> WetDry:
     dry_changes, wet_changes = {}, {}
     for k, u in y.items():
         if k.startswith("fu["):
             continue
-        v = _from_u(_field(k), u)
+        v = _from_u(_field(k), u if xp is jnp else np.float64(u), xp)
         if k.startswith("dry."):
             dry_changes[_field(k)] = v
         elif k.startswith("wet."):
@@ -182,8 +192,8 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     soaked is better given than fitted, as the solver would chase the bound). ``progress(step, max_steps, loss)`` is called
     after every step (the solver runs one compiled step per call: ``stepping.run_steps``).
     """
-    targets = jnp.asarray(targets, jnp.float32)
-    fus = jnp.asarray(fus, jnp.float32)
+    targets = np.asarray(targets, np.float32)  # checks on the host: no XLA dispatch before the solve
+    fus = np.asarray(fus, np.float32)
     hw = tuple(gbuffer.normal.shape[-2:])
     per_view = gbuffer.normal.ndim == 4  # one G-buffer per target: several views or cameras
     if targets.ndim != 4 or targets.shape[1:] != (3, *hw):
@@ -192,9 +202,9 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
         raise ValueError(f"{gbuffer.normal.shape[0]} G-buffers for {targets.shape[0]} targets")
     if fus.shape != (targets.shape[0],):
         raise ValueError(f"{targets.shape[0]} targets but {fus.shape} wetness values")
-    if not bool(jnp.isfinite(targets).all()):
+    if not np.isfinite(targets).all():
         raise ValueError("a target image holds NaN or Inf pixels")
-    m = (gbuffer.mask if mask is None else mask).astype(jnp.float32)
+    m = np.asarray(gbuffer.mask if mask is None else mask, np.float32)
     if float(m.sum()) == 0:
         raise ValueError("the mask is empty: no pixel to fit")
     fit_fu = [False] * targets.shape[0] if fit_fu is None else [bool(v) for v in fit_fu]
@@ -210,53 +220,76 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     y0 = pack(start, [k for k in keys if not k.startswith("fu[")])
     for i, on in enumerate(fit_fu):
         if on:
-            y0[f"fu[{i}]"] = _to_u("fu[", jnp.asarray(fus[i], jnp.result_type(float)))
+            y0[f"fu[{i}]"] = jnp.asarray(_to_u("fu[", fus[i]), jnp.result_type(float))
     n_res = targets.size
 
     def target_fus(y, given):
         return jnp.stack([jax.nn.sigmoid(y[f"fu[{i}]"]).astype(given.dtype) if on else given[i] for i, on in enumerate(fit_fu)])
 
-    args = (gbuffer, targets, fus, m)
+    args = (gbuffer, jnp.asarray(targets), jnp.asarray(fus), jnp.asarray(m))
 
     def residual(y, _):
         gb, tg, fu, mm = args
         return image_residual(gb, unpack(y, start), lights, tg, target_fus(y, fu), mm, per_view)
 
-    run = run_steps(make_solver(solver), residual, y0, args, max_steps=max_steps, progress=progress)
-    y, result, num_steps, compile_s, run_s, history = run.y, run.result, run.steps, run.compile_s, run.run_s, run.history
+    t0 = time.perf_counter()
+    jac = _jacobian_fn(residual, y0)  # the solve's Jacobian (our LM), the standard errors'
+    jac_s = time.perf_counter() - t0
+    run = run_steps(make_solver(solver), residual, y0, args, max_steps=max_steps, progress=progress, jacobian=jac)
+    y, result, num_steps, run_s, history = run.y, run.result, run.steps, run.run_s, run.history
+    compile_s = run.compile_s + jac_s
     ok = bool(result == optx.RESULTS.successful)
     message = "converged" if ok else str(optx.RESULTS[result])
     try:
-        params = unpack(y, start)
+        y = {k: np.asarray(v) for k, v in y.items()}
+        params = unpack(y, start, np)
         params = WetDry(FurParams(**params.dry.to_dict()), FurParams(**params.wet.to_dict()))  # validate
     except ValueError as e:
         # the iterate diverged past what float can represent: report it, keep the start
         message = f"the solution leaves the model ({e}); the reported parameters are the start"
         params, ok, y = start, False, y0
-    r = residual(y, args)
-    loss = float(jnp.sum(r * r) / n_res)
-    se, corr, undetermined = _uncertainty(residual, y, args, keys, start)
-    fitted_fus = [float(v) for v in target_fus(y, fus)]
+    JTJ, rr = _gram(*jac(y), y, keys)
+    loss = rr / n_res
+    se, corr, undetermined = _uncertainty(JTJ, rr, int(3 * float(m.sum()) * (1 if per_view else targets.shape[0])), y, keys, start)
+    fitted_fus = [float(1 / (1 + np.exp(-np.float64(y[f"fu[{i}]"])))) if on else float(fus[i]) for i, on in enumerate(fit_fu)]
     return FitResult(params, loss, int(num_steps), ok, message, compile_s, run_s, se, corr, undetermined, history, fitted_fus)
 
 
-def _uncertainty(residual, y, args, keys, start):
-    """Standard errors and correlations from J^T J at the solution (natural units)."""
-    flat0 = jnp.stack([y[k] for k in keys])
+def _jacobian_fn(residual, y0):
+    """``y -> (J, r)``: the residual and its forward-mode Jacobian (unknowns in
+    ``ravel_pytree`` order), compiled ahead of time; ``residual`` closes over its data."""
+    from .solvers import LevenbergMarquardt
 
-    def r_of(flat):
-        return residual({k: flat[i] for i, k in enumerate(keys)}, args)
+    flat0, _ = ravel_pytree(y0)
+    compiled = jax.jit(lambda y: LevenbergMarquardt.evaluate(lambda q, a: (residual(q, a), None), y, None)[:2]).lower(y0).compile()
+    dt = flat0.dtype
+    return lambda y: compiled({k: jnp.asarray(v, dt) for k, v in y.items()})
 
-    J = np.asarray(jax.jacfwd(r_of)(flat0), np.float64).reshape(-1, len(keys))  # (n, k)
-    r = np.asarray(r_of(flat0), np.float64).reshape(-1)
-    active = np.abs(J).sum(1) > 0
-    n, k = int(active.sum()), len(keys)
-    sigma2 = float(r @ r) / max(n - k, 1)
-    JTJ = J.T @ J
+
+def _gram(J, r, y, keys):
+    """``JᵀJ`` (rows and columns in the order of ``keys``) and ``|r|²``, in float64."""
+    names = list(y)
+    flat_order = [names[int(i)] for i in np.asarray(ravel_pytree({k: float(i) for i, k in enumerate(names)})[0])]
+    idx = [flat_order.index(k) for k in keys]
+    J = np.asarray(J, np.float64).reshape(-1, J.shape[-1])[:, idx]
+    r = np.asarray(r, np.float64).reshape(-1)
+    return J.T @ J, float(r @ r)
+
+
+def _gram_at(residual, y, args, keys):
+    """``JᵀJ`` (float64) and ``|r|²`` at ``y``, from one jitted forward-mode Jacobian."""
+    return _gram(*_jacobian_fn(lambda q, _: residual(q, args), y)(y), y, keys)
+
+
+def _uncertainty(JTJ, rr: float, n: int, y, keys, start):
+    """Standard errors and correlations (natural units) from ``JᵀJ`` in the unconstrained
+    coordinates, ``|r|²`` and the number ``n`` of residuals that see the unknowns."""
+    k = len(keys)
+    sigma2 = rr / max(n - k, 1)
     cov_u = sigma2 * np.linalg.pinv(JTJ, rcond=1e-10)
-    wd = unpack(y, start)
+    wd = unpack(y, start, np)
     theta = np.array([
-        float(jax.nn.sigmoid(y[kk])) if kk.startswith("fu[") else float(getattr(wd.wet if kk.startswith("wet.") else wd.dry, _field(kk)))
+        float(_from_u("fu[", np.float64(y[kk]), np)) if kk.startswith("fu[") else float(getattr(wd.wet if kk.startswith("wet.") else wd.dry, _field(kk)))
         for kk in keys
     ])  # fmt: skip
     D = np.array([float(_dtheta_du(_field(kk), t)) for kk, t in zip(keys, theta)])
@@ -266,6 +299,9 @@ def _uncertainty(residual, y, args, keys, start):
         c = cov_u / np.sqrt(np.outer(np.diag(cov_u), np.diag(cov_u)))
     eig = np.linalg.eigvalsh(JTJ)
     undetermined = []
+    flat = np.diag(JTJ) <= 1e-12 * max(np.diag(JTJ).max(), 1e-300)
+    for kk in np.array(keys)[flat]:
+        undetermined.append(f"{kk} does not change the images here (it sits on a bound of its range, or the scene does not use it)")
     if eig.max() > 0 and eig.min() < 1e-8 * eig.max():
         undetermined.append(f"J^T J is near singular (condition {eig.max() / max(eig.min(), 1e-300):.1e}): some combination is not determined")
     for i in range(k):

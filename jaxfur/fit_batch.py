@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from .fit import DEFAULT_FREE, FitResult, _uncertainty, image_residual, pack, unknowns, unpack
+from .fit import DEFAULT_FREE, FitResult, _gram_at, _uncertainty, image_residual, pack, unknowns, unpack
 from .gbuffer import GBuffer
 from .params import FurParams, WetDry
 from .solvers import solver as make_solver
@@ -102,7 +102,11 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
             valid, p, yi = str(e), start, y0
         params.append(p)
         args_i = (jax.tree_util.tree_map(lambda x: x[i], gbuffers), targets[i], fus[i])
-        se, corr, und = _uncertainty(residual, yi, args_i, keys, start) if uncertainty else ({}, {}, [])
+        if uncertainty:
+            JTJ, rr = _gram_at(residual, yi, args_i, keys)
+            se, corr, und = _uncertainty(JTJ, rr, int(3 * float(masks[i].sum()) * targets.shape[1]), yi, keys, start)
+        else:
+            se, corr, und = {}, {}, []
         good = bool(ok[i]) and valid is None
         fits.append(FitResult(p, float(losses[i]), int(steps[i]), good, _message(bool(ok[i]), bool(out_of_steps[i]), valid),
                               compile_s, run_s, se, corr, und, [], [float(f) for f in fus[i]]))  # fmt: skip

@@ -70,8 +70,8 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     posed where the images fix only a combination of unknowns. ``μ`` follows Nielsen's
     rule (K. Madsen, H. B. Nielsen, O. Tingleff, *Methods for non-linear least squares
     problems*, 2004, eq. 2.21 and Algorithm 3.16): ``μ·max(1/3, 1 − (2ρ − 1)³)`` after a
-    success with gain ratio ``ρ``, ``μ·ν, ν ← 2ν`` after a failure. Stops when the next
-    step is below ``atol + rtol·max|y|`` (max norm) or the gradient vanishes.
+    success with gain ratio ``ρ``, ``μ·ν, ν ← 2ν`` after a failure. Stops when every
+    unknown's next step is below ``atol + rtol·|y_i|`` or the gradient vanishes.
     """
 
     rtol: float = RTOL
@@ -87,14 +87,30 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
                         z, jnp.array(self.tau, dt), jnp.array(2.0, dt), jnp.array(True), jnp.array(False))  # fmt: skip
 
     def step(self, fn, y, args, options, state, tags):
-        flat_eval, unravel = ravel_pytree(state.y_eval)
-        dt = flat_eval.dtype
+        J, r, aux = self.evaluate(fn, state.y_eval, args)
+        y, state = self.update(y, state, J, r)
+        return y, state, aux
+
+    @staticmethod
+    def evaluate(fn, y, args):
+        """The heavy half of a step: residual and Jacobian (residual shape + ``(k,)``, the
+        unknowns in ``ravel_pytree`` order) at ``y`` in one forward-mode pass."""
+        flat, unravel = ravel_pytree(y)
 
         def r_of(x):
             r, aux = fn(unravel(x), args)
             return r, (r, aux)
 
-        J, (r, aux) = jax.jacfwd(r_of, has_aux=True)(flat_eval)  # J: residual shape + (k,)
+        J, (r, aux) = jax.jacfwd(r_of, has_aux=True)(flat)
+        return J, r, aux
+
+    def update(self, y, state: _LMState, J, r):
+        """The light half: accept or reject the trial point, damp, solve for the next one.
+        (``stepping.run_steps`` compiles the halves apart when it is handed a compiled
+        ``evaluate``, so that a fit compiles the Jacobian once for the solve and the
+        standard errors.)"""
+        flat_eval, unravel = ravel_pytree(state.y_eval)
+        dt = flat_eval.dtype
         f_eval = 0.5 * jnp.sum(r * r)
         finite = jnp.isfinite(f_eval)
         # gain ratio of the last proposed step (Madsen et al. eq. 3.14b)
@@ -105,7 +121,13 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         G, Jr = _gram(J, r)
         norm2 = jnp.diag(G)
         live = norm2 > jnp.finfo(dt).tiny
-        new_scale = jnp.where(live, jax.lax.rsqrt(jnp.where(live, norm2, 1.0)), 0.0)  # an unused unknown gets no step
+        norm = jnp.where(live, jnp.sqrt(jnp.where(live, norm2, 1.0)), 0.0)
+        # Marquardt's scaling as in MINPACK: column norms that never decrease, floored at
+        # 1e-3 of the largest so that a nearly flat unknown (a sigmoid near its bound) is
+        # not amplified into a wild step; an unknown the residual ignores gets no step
+        norm = jnp.where(state.first, norm, jnp.maximum(norm, jnp.where(state.scale > 0, 1 / jnp.where(state.scale > 0, state.scale, 1.0), 0.0)))
+        norm = jnp.where(norm > 0, jnp.maximum(norm, 1e-3 * jnp.max(norm)), 0.0)
+        new_scale = jnp.where(norm > 0, 1 / jnp.where(norm > 0, norm, 1.0), 0.0)
         new_jtj = G * jnp.outer(new_scale, new_scale)
         new_jtr = Jr * new_scale
 
@@ -126,12 +148,12 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         z = jnp.where(jnp.all(jnp.isfinite(z)), z, 0.0)
         delta = z * scale
         flat_y = ravel_pytree(y)[0]
-        small_step = jnp.max(jnp.abs(delta)) <= self.atol + self.rtol * jnp.max(jnp.abs(flat_y))
+        small_step = jnp.all(jnp.abs(delta) <= self.atol + self.rtol * jnp.abs(flat_y))
         small_grad = jnp.max(jnp.abs(jtr)) <= jnp.finfo(dt).tiny
         terminate = (~state.first) & (small_step | small_grad | (f == 0))
         new_state = _LMState(optx.FunctionInfo.Eval(f), unravel(flat_y + delta), jtj, jtr, scale, z, mu, nu,
                              jnp.array(False), terminate)  # fmt: skip
-        return y, new_state, aux
+        return y, new_state
 
     def terminate(self, fn, y, args, options, state, tags):
         return state.terminate, optx.RESULTS.successful

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 
 from .solvers import is_least_squares
@@ -34,11 +35,12 @@ class StepRun:
     compile_s: float
     run_s: float
     history: list = field(default_factory=list)  # (seconds since the first step began, mean squared residual)
+    loss: float = float("nan")  # mean squared residual at y
 
 
 def _strong(tree):
     """Arrays without weak types, so the compiled step accepts its own outputs."""
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, x.dtype) + jnp.zeros((), x.dtype) if eqx.is_array(x) else x, tree)
+    return jax.tree_util.tree_map(lambda x: jax.device_put(np.asarray(x)) if eqx.is_array(x) else x, tree)  # NumPy: never weak
 
 
 def _loss_of(state, n: int):
@@ -49,10 +51,16 @@ def _loss_of(state, n: int):
 
 
 def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
-              progress: Callable[[int, int, float], None] | None = None) -> StepRun:  # fmt: skip
+              progress: Callable[[int, int, float], None] | None = None, jacobian: Callable | None = None) -> StepRun:  # fmt: skip
     """Minimise ``sum(residual(y, args)**2)`` with ``solver``, one compiled step per
     call; ``progress(step, max_steps, loss)`` after every step. ``history`` holds the mean
-    squared residual at the start and after every step, with its wall time."""
+    squared residual at the start and after every step, with its wall time.
+
+    ``jacobian(y) -> (J, r)``, if given, is the caller's compiled residual and Jacobian
+    (unknowns in ``ravel_pytree`` order, as ``LevenbergMarquardt.evaluate``): it gives the
+    start's loss, and a solver with an ``update`` half (our LM) then runs as
+    ``update(jacobian(trial point))``, so that the expensive pass is compiled once for the
+    solve and whatever else the caller needs it for (the standard errors)."""
     n = jax.eval_shape(residual, y0, args).size
     if is_least_squares(solver):
 
@@ -78,13 +86,36 @@ def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
         result = optx.RESULTS.where(finite, result, optx.RESULTS.nonfinite)
         return new_y, eqx.partition(new_state, eqx.is_array)[0], terminate, result, _loss_of(new_state, n)
 
-    def loss(y, a):
+    def mean_square(y, a):
         r = residual(y, a)
         return jnp.sum(r * r) / n
 
+    def update(y, dyn, J, r):
+        state = eqx.combine(dyn, static)
+        new_y, new_state = solver.update(y, state, J, r)
+        terminate, result = solver.terminate(fn, y, args, _OPTIONS, new_state, _TAGS)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves(new_y)]))
+        result = optx.RESULTS.where(finite, result, optx.RESULTS.nonfinite)
+        return new_y, eqx.partition(new_state, eqx.is_array)[0], terminate, result, _loss_of(new_state, n)
+
     y0 = _strong(y0)
-    step_c = jax.jit(step).lower(y0, dyn0, args).compile()
-    loss_c = jax.jit(loss).lower(y0, args).compile()
+    split = jacobian is not None and hasattr(solver, "update")
+    if split:
+        J0, r0 = jacobian(y0)
+        update_c = jax.jit(update).lower(y0, dyn0, J0, r0).compile()
+
+        def step_c(y, dyn, a):
+            J, r = jacobian(eqx.combine(dyn, static).y_eval)
+            return update_c(y, dyn, J, r)
+    else:
+        step_c = jax.jit(step).lower(y0, dyn0, args).compile()
+    if jacobian is None:
+        loss_c = jax.jit(mean_square).lower(y0, args).compile()
+    else:
+
+        def loss_c(y, a):
+            return float(np.sum(np.square(np.asarray(jacobian(y)[1], np.float64)))) / n
+
     compile_s = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -104,4 +135,4 @@ def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
     run_s = time.perf_counter() - t0
     if result == optx.RESULTS.successful and not bool(terminate):
         result = optx.RESULTS.nonlinear_max_steps_reached
-    return StepRun(y, result, steps, compile_s, run_s, history)
+    return StepRun(y, result, steps, compile_s, run_s, history, float(loss_c(y, args)))
