@@ -304,6 +304,7 @@ def _uncertainty(JTJ, rr: float, n: int, y, keys, start):
         undetermined.append(f"{kk} does not change the images here (it sits on a bound of its range, or the scene does not use it)")
     if eig.max() > 0 and eig.min() < 1e-8 * eig.max():
         undetermined.append(f"J^T J is near singular (condition {eig.max() / max(eig.min(), 1e-300):.1e}): some combination is not determined")
+    undetermined += _null_combinations(JTJ, keys, flat)
     for i in range(k):
         for j in range(i + 1, k):
             if np.isfinite(c[i, j]) and abs(c[i, j]) > 0.98:
@@ -313,6 +314,31 @@ def _uncertainty(JTJ, rr: float, n: int, y, keys, start):
         {f"{keys[i]}~{keys[j]}": float(c[i, j]) for i in range(k) for j in range(i + 1, k) if np.isfinite(c[i, j])},
         undetermined,
     )
+
+
+def _null_combinations(JTJ, keys, flat, rel: float = 1e-8) -> list[str]:
+    """The directions the images do not see, in words: eigenvectors of the correlation-
+    scaled ``JᵀJ`` (unknowns in their unconstrained coordinates: log for positive fields)
+    with eigenvalue below ``rel`` of the largest, listing the unknowns that move along them.
+    Pairs are left to the correlation test; an unknown with no effect at all is named apart."""
+    live = ~flat
+    if live.sum() < 3:
+        return []
+    d = np.sqrt(np.diag(JTJ)[live])
+    C = JTJ[np.ix_(live, live)] / np.outer(d, d)
+    w, V = np.linalg.eigh(C)
+    names = np.array(keys)[live]
+    out = []
+    for lam, v in zip(w, V.T):
+        if lam >= rel * w.max():
+            break
+        big = np.abs(v) >= 0.1 * np.abs(v).max()
+        if big.sum() <= 2:
+            continue
+        v = v * np.sign(v[np.argmax(np.abs(v))])
+        terms = " ".join(f"{c:+.2f}·{n}" for c, n in sorted(zip(v[big], names[big]), key=lambda t: -abs(t[0])))
+        out.append(f"the combination {terms} does not change the images (unconstrained coordinates; eigenvalue {lam:.1e} of the scaled J^T J)")
+    return out
 
 
 def loss_plot(history, path, title="loss against time") -> None:

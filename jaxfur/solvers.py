@@ -70,7 +70,8 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     posed where the images fix only a combination of unknowns. ``μ`` follows Nielsen's
     rule (K. Madsen, H. B. Nielsen, O. Tingleff, *Methods for non-linear least squares
     problems*, 2004, eq. 2.21 and Algorithm 3.16): ``μ·max(1/3, 1 − (2ρ − 1)³)`` after a
-    success with gain ratio ``ρ``, ``μ·ν, ν ← 2ν`` after a failure. Stops when every
+    success with gain ratio ``ρ``, ``μ·ν, ν ← 2ν`` after a failure; no unknown moves more
+    than ``max_step`` in one step (the gain ratio uses the step taken). Stops when every
     unknown's next step is below ``atol + rtol·|y_i|`` or the gradient vanishes.
     """
 
@@ -78,6 +79,7 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     atol: float = ATOL
     norm: Callable = optx.max_norm
     tau: float = 1e-3  # initial damping relative to the unit diagonal
+    max_step: float = 2.0  # the largest step of any unknown (unconstrained units: e^2 = 7.4x for a log)
 
     def init(self, fn, y, args, options, f_struct, aux_struct, tags):
         flat = ravel_pytree(y)[0]
@@ -114,7 +116,7 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         f_eval = 0.5 * jnp.sum(r * r)
         finite = jnp.isfinite(f_eval)
         # gain ratio of the last proposed step (Madsen et al. eq. 3.14b)
-        predicted = 0.5 * jnp.dot(state.z, state.mu * state.z - state.jtr)
+        predicted = -(jnp.dot(state.jtr, state.z) + 0.5 * jnp.dot(state.z, state.jtj @ state.z))
         rho = (state.f_info.f - f_eval) / jnp.where(predicted > 0, predicted, 1.0)
         accept = state.first | (finite & (f_eval < state.f_info.f) & (predicted > 0))
 
@@ -146,6 +148,10 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         L = jnp.linalg.cholesky(jtj + mu * jnp.eye(k, dtype=dt))
         z = -jax.scipy.linalg.cho_solve((L, True), jtr)
         z = jnp.where(jnp.all(jnp.isfinite(z)), z, 0.0)
+        # a step box: one wild step would push a sigmoid/exp into saturation, where the
+        # Jacobian vanishes and the solve stalls (seen on a dalmatian fit from the default)
+        longest = jnp.max(jnp.abs(z * scale))
+        z = z * jnp.minimum(1.0, self.max_step / jnp.where(longest > 0, longest, 1.0))
         delta = z * scale
         flat_y = ravel_pytree(y)[0]
         small_step = jnp.all(jnp.abs(delta) <= self.atol + self.rtol * jnp.abs(flat_y))

@@ -1,5 +1,3 @@
-import json
-
 import jax
 
 import jax.numpy as jnp
@@ -141,3 +139,18 @@ def test_stack_views_pads_with_black_lights(setup):
     np.testing.assert_array_equal(np.asarray(jaxfur.shade(gb, truth, padded, fu=0.3)), np.asarray(jaxfur.shade(gb, truth, one, fu=0.3)))
     with pytest.raises(ValueError, match="views must have one size"):
         stack_views([gb, scene_gbuffer(small_default_scene(20, 10))], [one, one])
+
+
+def test_names_a_combination_of_several_unknowns_the_images_do_not_determine():
+    """Fur radiance scales with Kd and Ks times the rho blend: scaling (Kd, Ks) up and both
+    rho down leaves every image unchanged, a null direction of four unknowns, which no
+    pairwise correlation shows; the report must name it."""
+    sc = small_default_scene(48, 36)
+    gb = scene_gbuffer(sc)
+    truth = jaxfur.preset("dalmatian")  # rho_reflect = rho_transmit = 0.5: inside their range
+    targets = jnp.stack([jaxfur.shade(gb, truth, sc.lights, fu=f) for f in (0.0, 1.0)])
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], truth, free=("Kd", "Ks", "rho_reflect", "rho_transmit"), max_steps=20)
+    combos = [u for u in res.undetermined if u.startswith("the combination")]
+    assert combos, res.undetermined
+    for name in ("dry.Kd", "wet.Kd", "rho_reflect", "rho_transmit"):
+        assert name in combos[0], combos[0]
