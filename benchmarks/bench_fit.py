@@ -20,6 +20,7 @@ All targets are the built-in dog rendered with the tiger preset (thesis Table 4.
 import argparse
 import dataclasses
 import os
+import re
 import sys
 import time
 
@@ -31,7 +32,6 @@ ap.add_argument("--max-steps", type=int, default=200)
 ap.add_argument("--seeds", type=int, default=5)
 args = ap.parse_args()
 
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
@@ -70,19 +70,21 @@ if "recovery" in PARTS:
     t0 = time.perf_counter()
     res = fit(gb, sc.lights, targets, [0.0, 1.0], jaxfur.WetDry.default(), DEFAULT_FREE)
     wall = time.perf_counter() - t0
-    flagged = " ".join(res.undetermined)
+    flagged = set(re.findall(r"[A-Za-z_.\[\]0-9]+", " ".join(res.undetermined).replace("·", " ")))
     print(f"\n## recovery: 256², {len(res.std_errors)} unknowns, default start, lm: {res.message}, {res.steps} steps, "
           f"wall {wall:.2f} s (compile {res.compile_s:.2f} s, solve {res.run_s:.2f} s), loss {res.loss:.1e}\n")  # fmt: skip
     print("| unknown | truth | fit | rel. error | std. error | reported |")
     print("|---|---:|---:|---:|---:|---|")
-    worst = 0.0
+    worst = worst_all = 0.0
     for k in res.std_errors:
         t, f = value(TRUTH, k), value(res.params, k)
         rel = abs(f - t) / abs(t)
         named = k in flagged
         worst = worst if named else max(worst, rel)
+        worst_all = max(worst_all, rel)
         print(f"| {k} | {t:.4g} | {f:.6g} | {rel:.1e} | {res.std_errors[k]:.1e} | {'not determined' if named else 'identifiable'} |")
-    print(f"\nworst relative error over the identifiable unknowns: {worst:.1e}; reported: {res.undetermined}")
+    print(f"\nworst relative error: {worst_all:.1e} over all unknowns, {worst:.1e} over those the report calls determined")
+    print("\nreported:\n" + "\n".join(f"- {line}" for line in res.undetermined))
 
 if "noise" in PARTS:
     sc, gb, targets = problem(256)
