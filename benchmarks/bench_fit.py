@@ -2,6 +2,7 @@
 
     python benchmarks/bench_fit.py [--parts recovery,noise,solvers] [--sizes 64,128,256,512]
                                    [--solvers lm,lm-qr,gn,bfgs,gd,adam] [--max-steps 200] [--seeds 5]
+                                   [--step-size 1024]
 
 All targets are the built-in dog rendered with the tiger preset (thesis Table 4.3), dry
 (fu = 0) and soaked (fu = 1), float32.
@@ -11,6 +12,10 @@ All targets are the built-in dog rendered with the tiger preset (thesis Table 4.
   ``fit`` call (compile, solve, standard errors) — run first, in a fresh process.
 - noise: 256², Gaussian noise sigma = 0.01 on the masked targets, free Kd, Ks, p, D
   (7 unknowns); per seed, the largest |error| / reported standard error.
+- step: the cost of one step at --step-size (default 1024²) for Adam (value and gradient)
+  and LM (residual and 6-column Jacobian, then the 6 x 6 solve), one and two targets:
+  the median step time of 8 steps after the first two (for scale: one Adam step of the
+  same shading in Mitsuba 3's LLVM backend took 69 ms at 1024² on this machine).
 - solvers: free Kd, Ks, p from a perturbed default; each solver's compile and run time,
   the wall time from the first step until the loss first falls to 1e-10 and 1e-14 (from
   the per-step history), the final loss and the worst relative parameter error. Adam gets
@@ -25,7 +30,8 @@ import sys
 import time
 
 ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-ap.add_argument("--parts", default="recovery,noise,solvers")
+ap.add_argument("--parts", default="recovery,noise,solvers,step")
+ap.add_argument("--step-size", type=int, default=1024, help="image size of the per-step cost part")
 ap.add_argument("--sizes", default="64,128,256,512")
 ap.add_argument("--solvers", default="lm,lm-qr,gn,bfgs,gd,adam")
 ap.add_argument("--max-steps", type=int, default=200)
@@ -126,3 +132,17 @@ if "solvers" in PARTS:
             ratios.append((n, reached["adam"] / reached["lm"]))
     for n, r in ratios:
         print(f"{n}²: Adam / LM wall time to loss 1e-10 = {r:.1f}x")
+
+if "step" in PARTS:
+    n = args.step_size
+    sc, gb, targets = problem(n)
+    base = jaxfur.WetDry.default()
+    start = jaxfur.WetDry(base.dry.replace(Kd=0.8, Ks=0.1, p=15.0), base.wet.replace(Kd=0.5, Ks=0.1, p=5.0))
+    print(f"\n## one step at {n}², free Kd, Ks, p\n")
+    print("| solver | targets | compile s | median step ms |")
+    print("|---|---:|---:|---:|")
+    for solver in ("adam", "lm"):
+        for k in (1, 2):
+            res = fit(gb, sc.lights, targets[-k:], [0.0, 1.0][-k:], start, ("Kd", "Ks", "p"), solver=solver, max_steps=10)
+            dt = np.diff([h[0] for h in res.history])[2:]
+            print(f"| {solver} | {k} | {res.compile_s:.2f} | {1e3 * np.median(dt):.1f} |", flush=True)

@@ -35,7 +35,7 @@ def _message(ok: bool, out_of_steps: bool, valid: str | None) -> str:
     return "the solver reached max_steps" if out_of_steps else "the solver failed (diverged or non-finite values)"
 
 
-def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver: str = "lm",
+def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver="lm",
               max_steps: int = 100, shard: bool = True, uncertainty: bool = True) -> BatchFitResult:  # fmt: skip
     """Many independent fits (e.g. one per animal) as one batched solve.
 

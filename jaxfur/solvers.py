@@ -214,8 +214,11 @@ class Adam(optx.AbstractMinimiser):
         return y, aux, {}
 
 
-def solver(name: str):
-    """The solver called ``name`` (one of ``SOLVERS``)."""
+def solver(name):
+    """The solver called ``name`` (one of ``SOLVERS``); an optimistix least-squares solver
+    or minimiser instance is passed through (e.g. ``optx.Dogleg(rtol, atol)``)."""
+    if isinstance(name, (optx.AbstractLeastSquaresSolver, optx.AbstractMinimiser)):
+        return name
     if name == "lm":
         return LevenbergMarquardt()
     if name == "lm-qr":

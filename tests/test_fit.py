@@ -154,3 +154,40 @@ def test_names_a_combination_of_several_unknowns_the_images_do_not_determine():
     assert combos, res.undetermined
     for name in ("dry.Kd", "wet.Kd", "rho_reflect", "rho_transmit"):
         assert name in combos[0], combos[0]
+
+
+def test_an_optimistix_solver_instance_can_be_given(setup):
+    import optimistix as optx
+
+    sc, gb, truth, targets, start = setup
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"), solver=optx.Dogleg(rtol=1e-6, atol=1e-8))
+    assert res.converged
+    for key in unknowns(("Kd", "Ks", "p")):
+        assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
+
+
+def test_recovers_the_default_free_set_and_names_the_combinations(setup):
+    """13 unknowns from the default start: every one recovered, and the report names what
+    the images fix only as a combination (l with rb, and D with l)."""
+    from jaxfur.fit import DEFAULT_FREE
+
+    sc, gb, truth, targets, start = setup
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], jaxfur.WetDry.default(), DEFAULT_FREE)
+    assert res.converged and len(res.std_errors) == 13
+    for key in res.std_errors:
+        assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
+    text = " ".join(res.undetermined)
+    assert "dry.l and dry.rb" in text and "wet.l and wet.rb" in text
+    assert any(u.startswith("the combination") and "·D " in u and "·dry.l" in u for u in res.undetermined), res.undetermined
+
+
+def test_baked_and_passed_data_give_the_same_fit(setup):
+    """bake folds the images into the program; passing them as arguments must not change
+    the iterates (float32 rounding aside)."""
+    sc, gb, truth, targets, start = setup
+    a = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"), bake=True)
+    b = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"), bake=False)
+    assert a.converged and b.converged
+    for key in unknowns(("Kd", "Ks", "p")):
+        assert _value(a.params, key) == pytest.approx(_value(b.params, key), rel=1e-5), key
+    assert a.loss < 1e-12 and b.loss < 1e-12
