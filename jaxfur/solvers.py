@@ -5,8 +5,8 @@ terminate`` under ``optimistix.least_squares``/``minimise``, or ``stepping.run_s
   many residuals (n = targets × 3 × h × w, ~4e5 at 256²). The Jacobian comes from one
   fused forward-mode pass and the damped step from the k × k normal equations; optimistix's
   stock LM linearises (``jax.linearize``), materialises the Jacobian from the linear
-  function and solves the ``(n + k) × k`` damped system by QR on every trial step, which
-  measured ~3× slower per step here (``benchmarks/bench_fit.py``).
+  function and solves the ``(n + k) × k`` damped system by QR on every trial step: 2–4×
+  slower per fit here (``benchmarks/bench_fit.py``).
 - ``lm-qr``: ``optimistix.LevenbergMarquardt`` as shipped, for comparison and for badly
   conditioned problems in float64.
 - ``gn``, ``bfgs``, ``gd``: optimistix's ``GaussNewton``, ``BFGS``, ``GradientDescent``.
@@ -142,7 +142,7 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         mu_up = state.mu * jnp.maximum(1 / 3, 1 - (2 * rho - 1) ** 3)
         mu = jnp.where(state.first, state.mu, jnp.where(accept, mu_up, state.mu * state.nu))
         nu = jnp.where(accept, jnp.asarray(2.0, dt), 2 * state.nu)
-        mu = jnp.clip(mu, 1e-7, 1 / jnp.finfo(dt).eps)
+        mu = jnp.clip(mu, _MIN_DAMPING, 1 / jnp.finfo(dt).eps)
 
         k = jtr.size
         L = jnp.linalg.cholesky(jtj + mu * jnp.eye(k, dtype=dt))
