@@ -9,7 +9,7 @@ from jaxtyping import Array, Float
 from ._io import write_atomic
 
 
-def srgb_encode(x: Float[Array, "..."]) -> Float[Array, "..."]:
+def srgb_encode(x: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
     """Linear [0, 1] -> sRGB-encoded [0, 1] (IEC 61966-2-1); values are clipped to [0, 1]."""
     x = jnp.clip(x, 0, 1)
     lo = 12.92 * x
@@ -17,7 +17,7 @@ def srgb_encode(x: Float[Array, "..."]) -> Float[Array, "..."]:
     return jnp.where(x <= 0.0031308, lo, hi)
 
 
-def srgb_decode(v: Float[Array, "..."]) -> Float[Array, "..."]:
+def srgb_decode(v: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
     """sRGB-encoded [0, 1] -> linear [0, 1] (IEC 61966-2-1)."""
     v = jnp.clip(v, 0, 1)
     lo = v / 12.92

@@ -148,3 +148,47 @@ def test_fit_batch_bad_manifest(tmp_path, capsys, text, message):
     err = capsys.readouterr().err
     assert re.search(message, err), err
     assert not (tmp_path / "o").exists()
+
+
+def test_targets_in_16_bit_and_palette_png_decode_like_8_bit(tmp_path):
+    """A user's photo may be 16-bit grey or a palette PNG: both are read, sRGB-decoded, and
+    agree with the 8-bit RGB file of the same picture."""
+    from PIL import Image
+
+    from jaxfur.cli_fit import load_target
+
+    rng = np.random.default_rng(1)
+    grey = rng.integers(0, 256, (6, 8), dtype=np.uint8)
+    Image.fromarray(np.repeat(grey[..., None], 3, -1)).save(tmp_path / "rgb.png")
+    Image.fromarray(grey.astype(np.uint16) * 257).save(tmp_path / "grey16.png")  # 16-bit, same values
+    Image.fromarray(np.repeat(grey[..., None], 3, -1)).convert("P", palette=Image.Palette.ADAPTIVE, colors=256).save(tmp_path / "pal.png")
+    ref = load_target(str(tmp_path / "rgb.png"), (6, 8), "--target")
+    assert ref.shape == (3, 6, 8)
+    np.testing.assert_allclose(load_target(str(tmp_path / "grey16.png"), (6, 8), "--target"), ref, atol=1e-6)
+    pal = load_target(str(tmp_path / "pal.png"), (6, 8), "--target")
+    assert np.abs(pal - ref).max() < 0.02  # an adaptive palette may merge near greys
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--solver", "newton"], "--solver 'newton': choose from lm, lm-qr"),
+    (["--max-steps", "0"], "--max-steps 0: expected 1 to 10000"),
+    (["--params", "Kd,ni"], "'ni' cannot be fitted"),
+    (["--params", "colour"], "'colour' cannot be fitted"),
+])  # fmt: skip
+def test_fit_bad_options_exit_2(tmp_path, capsys, extra, message):
+    (tmp_path / "s.toml").write_text(SCENE)
+    np.save(tmp_path / "t.npy", np.zeros((3, 36, 48), np.float32))
+    args = ["fit", "--scene", str(tmp_path / "s.toml"), "--target", f"{tmp_path / 't.npy'}:fu=0", "--out", str(tmp_path / "o")]
+    assert main(args + extra) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_fit_bad_targets_exit_2(tmp_path, capsys):
+    (tmp_path / "s.toml").write_text(SCENE)
+    bad = np.zeros((3, 36, 48), np.float32)
+    bad[1, 2, 3] = np.nan
+    np.save(tmp_path / "nan.npy", bad)
+    base = ["fit", "--scene", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")]
+    for spec, message in [(f"{tmp_path / 'nan.npy'}:fu=0", "1 NaN/Inf values"), (f"{tmp_path / 'missing.png'}:fu=0", "not found")]:
+        assert main(base + ["--target", spec]) == 2
+        assert message in capsys.readouterr().err
