@@ -45,6 +45,8 @@ def _common(p) -> None:
     p.add_argument("--start", metavar="JSON", help="starting parameters (default: WetDry.default())")
     p.add_argument("--truth", metavar="JSON", help="true parameters, to report the parameter error")
     p.add_argument("--max-steps", type=int, default=100)
+    p.add_argument("--space", choices=("linear", "lab"), default="linear",
+                   help="loss space: linear RGB (default) or CIE L*a*b*/100 (perceptually even)")  # fmt: skip
 
 
 @dataclass
@@ -165,11 +167,12 @@ def fit_command(args) -> int:
         progress_bar(step, n, f"fit [{args.solver}]", t0, f"loss {loss:.3e}")
 
     res = fit(gb, lights, images, [t.fu for t in targets], start, free, solver=args.solver, max_steps=args.max_steps,
-              progress=progress, fit_fu=[t.fit_fu for t in targets])  # fmt: skip
+              progress=progress, fit_fu=[t.fit_fu for t in targets], space=args.space)  # fmt: skip
     if res.steps < args.max_steps:
         print(file=sys.stderr)
     report = res.report(truth)
     report["solver"] = args.solver
+    report["space"] = args.space
     report["targets"] = [{"image": t.image, "fu": t.fu, "fu_fitted": t.fit_fu, "scene": k} for t, k in zip(targets, keys)]
     report["command"] = _command_line()
     _write_json(os.path.join(args.out, "report.json"), report)
@@ -246,9 +249,9 @@ def fit_batch_command(args) -> int:
     except ValueError as e:
         raise UsageError(f"the fits' scenes use different maps (wetness, tangent, drying): {e}") from None
     print(f"fit-batch: {len(entries)} fits x {fus.shape[1]} targets, {gbs[0].shape[1]}x{gbs[0].shape[0]}, {jax.device_count()} device(s)", file=sys.stderr)
-    res = fit_batch(gb, lights, images, fus, start, free, solver=args.solver, max_steps=args.max_steps)
+    res = fit_batch(gb, lights, images, fus, start, free, solver=args.solver, max_steps=args.max_steps, space=args.space)
     os.makedirs(args.out, exist_ok=True)
-    summary = {"solver": args.solver, "compile_seconds": res.compile_s, "run_seconds": res.run_s, "devices": jax.device_count(),
+    summary = {"solver": args.solver, "space": args.space, "compile_seconds": res.compile_s, "run_seconds": res.run_s, "devices": jax.device_count(),
                "command": _command_line(), "fits": {}}  # fmt: skip
     for (name, scene, targets, truth_path), r in zip(entries, res.fits):
         truth = WetDry.load(truth_path) if truth_path else truth_all

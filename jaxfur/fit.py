@@ -18,6 +18,7 @@ import numpy as np
 import optimistix as optx
 from jax.flatten_util import ravel_pytree
 
+from .colour import linear_to_lab
 from .gbuffer import GBuffer, Light
 from .params import FIELDS, WET_FIELDS, FurParams, WetDry
 from .shading import shade
@@ -104,19 +105,38 @@ def unpack(y: dict, base: WetDry, xp=jnp) -> WetDry:
     return WetDry(base.dry.replace(**dry_changes), base.wet.replace(**wet_changes))
 
 
-def image_residual(gb: GBuffer, wd: WetDry, lights, targets, fus, mask, per_view: bool = False):
+SPACES = ("linear", "lab")
+
+
+def to_space(images, space: str):
+    """Linear ``(..., 3, h, w)`` images in the loss space: ``linear`` RGB, or CIE L*a*b*
+    divided by 100 (``lab``: a residual of 0.01 is one ΔE*ab unit, perceptually even)."""
+    if space == "linear":
+        return images
+    if space == "lab":
+        flat = jnp.reshape(jnp.asarray(images), (-1, *images.shape[-3:]))
+        return jnp.reshape(jax.vmap(linear_to_lab)(flat) / 100, images.shape)
+    raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
+
+
+def image_residual(gb: GBuffer, wd: WetDry, lights, targets, fus, mask, per_view: bool = False, space: str = "linear"):
     """``(shade - target) * mask`` of every target through ``vmap``: an ``(n, 3, h, w)``
     array in the dtype of the unknowns (float64 when x64 is on), as optimistix requires.
     With ``per_view`` the G-buffer, the mask and the lights (see ``stack_views``) carry a
-    leading target axis.
+    leading target axis. ``targets`` are in the loss ``space`` (``to_space``).
 
     Not flattened on purpose: optimistix takes any pytree of residuals, and on XLA CPU a
     ``reshape(-1)`` of the vmapped image de-fuses the shading kernel (25 ms instead of
     4.8 ms at 2 × 256², forward; 13.5 vs 7.6 ms for a 6-column Jacobian)."""
+
+    def one(g, t, f, k, li):
+        img = shade(g, wd, li, fu=f)
+        return ((linear_to_lab(img) / 100 if space == "lab" else img) - t) * k
+
     if per_view:
-        r = jax.vmap(lambda g, t, f, k, li: (shade(g, wd, li, fu=f) - t) * k)(gb, targets, fus, mask, tuple(lights))
+        r = jax.vmap(one)(gb, targets, fus, mask, tuple(lights))
     else:
-        r = jax.vmap(lambda t, f: (shade(gb, wd, lights, fu=f) - t) * mask)(targets, fus)
+        r = jax.vmap(lambda t, f: one(gb, t, f, mask, lights))(targets, fus)
     return r.astype(jnp.result_type(float))
 
 
@@ -182,7 +202,7 @@ class FitResult:
 
 
 def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver="lm",
-        max_steps: int = 100, mask=None, progress=None, fit_fu=None, bake: bool = True) -> FitResult:  # fmt: skip
+        max_steps: int = 100, mask=None, progress=None, fit_fu=None, bake: bool = True, space: str = "linear") -> FitResult:  # fmt: skip
     """Fit ``free`` fields to ``targets`` (``(n, 3, h, w)`` linear images at wetness ``fus``).
 
     All targets share the G-buffer and ``lights``, or each has its own (several views or
@@ -198,7 +218,8 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     constants: XLA then precomputes what does not depend on the unknowns. LM steps run
     1.6× faster at 256² and 3.7× at 1024² (0.5 s instead of 1.9 s), Adam steps 1.3×, but
     compile time grows with the image (LM at 1024²: ~18 s instead of ~5 s).
-    ``bake=False`` passes them as arguments: quick to compile, slow to run.
+    ``bake=False`` passes them as arguments: quick to compile, slow to run. ``space``:
+    the residual in linear RGB (default) or in CIE L*a*b* / 100 (``lab``, see ``to_space``).
     """
     targets = np.asarray(targets, np.float32)  # checks on the host: no XLA dispatch before the solve
     fus = np.asarray(fus, np.float32)
@@ -234,12 +255,14 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     def target_fus(y, given):
         return jnp.stack([jax.nn.sigmoid(y[f"fu[{i}]"]).astype(given.dtype) if on else given[i] for i, on in enumerate(fit_fu)])
 
-    data = (gbuffer, jnp.asarray(targets), jnp.asarray(fus), jnp.asarray(m))
+    if space not in SPACES:
+        raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
+    data = (gbuffer, jnp.asarray(to_space(targets, space)), jnp.asarray(fus), jnp.asarray(m))
     args = None if bake else data  # baked: the residual closes over the data
 
     def residual(y, a):
         gb, tg, fu, mm = data if bake else a
-        return image_residual(gb, unpack(y, start), lights, tg, target_fus(y, fu), mm, per_view)
+        return image_residual(gb, unpack(y, start), lights, tg, target_fus(y, fu), mm, per_view, space)
 
     t0 = time.perf_counter()
     jac = _jacobian_fn(residual, y0, args)  # the solve's Jacobian (our LM), the standard errors'

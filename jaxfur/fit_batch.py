@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from .fit import DEFAULT_FREE, FitResult, _gram_at, _uncertainty, image_residual, pack, unknowns, unpack
+from .fit import DEFAULT_FREE, SPACES, FitResult, _gram_at, _uncertainty, image_residual, pack, to_space, unknowns, unpack
 from .gbuffer import GBuffer
 from .params import FurParams, WetDry
 from .solvers import solver as make_solver
@@ -36,7 +36,7 @@ def _message(ok: bool, out_of_steps: bool, valid: str | None) -> str:
 
 
 def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver="lm",
-              max_steps: int = 100, shard: bool = True, uncertainty: bool = True) -> BatchFitResult:  # fmt: skip
+              max_steps: int = 100, shard: bool = True, uncertainty: bool = True, space: str = "linear") -> BatchFitResult:  # fmt: skip
     """Many independent fits (e.g. one per animal) as one batched solve.
 
     ``gbuffers`` has a leading batch axis on every plane (``(b, 3, h, w)``), ``targets`` is
@@ -46,6 +46,7 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
     ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before JAX starts; on several
     GPUs or hosts, JAX's own distributed runtime). With ``uncertainty`` each fit also gets
     its standard errors and correlations (one Jacobian per fit, after the solve).
+    ``space``: the loss space, as in ``fit``.
     """
     from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
@@ -60,6 +61,8 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
         raise ValueError(f"targets are {targets.shape[-1]}x{targets.shape[-2]} but the G-buffers {gbuffers.normal.shape[-1]}x{gbuffers.normal.shape[-2]}")
     if not bool(jnp.isfinite(targets).all()):
         raise ValueError("a target image holds NaN or Inf pixels")
+    if space not in SPACES:
+        raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
     masks = gbuffers.mask.astype(jnp.float32)
     if bool((masks.reshape(b, -1).sum(1) == 0).any()):
         raise ValueError(f"fit {int(np.argmax(np.asarray(masks.reshape(b, -1).sum(1)) == 0))} has an empty mask: no pixel to fit")
@@ -70,7 +73,7 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
 
     def residual(y, args):
         gb, tg, fu = args
-        return image_residual(gb, unpack(y, start), lights, tg, fu, gb.mask.astype(jnp.float32))
+        return image_residual(gb, unpack(y, start), lights, tg, fu, gb.mask.astype(jnp.float32), space=space)
 
     def one(gb, tg, fu):
         sol = optx.least_squares(residual, opt, y0, (gb, tg, fu), max_steps=max_steps, throw=False)
@@ -78,7 +81,7 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
         ok = sol.result == optx.RESULTS.successful
         return sol.value, jnp.mean(r * r), sol.stats["num_steps"], ok, sol.result == optx.RESULTS.nonlinear_max_steps_reached
 
-    args = (gbuffers, targets, fus)
+    args = (gbuffers, to_space(targets, space), fus)
     devices = jax.devices()
     if shard and len(devices) > 1:
         if b % len(devices):
@@ -101,7 +104,7 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
         except ValueError as e:
             valid, p, yi = str(e), start, y0
         params.append(p)
-        args_i = (jax.tree_util.tree_map(lambda x: x[i], gbuffers), targets[i], fus[i])
+        args_i = jax.tree_util.tree_map(lambda x: x[i], args)
         if uncertainty:
             JTJ, rr = _gram_at(residual, yi, args_i, keys)
             se, corr, und = _uncertainty(JTJ, rr, int(3 * float(masks[i].sum()) * targets.shape[1]), yi, keys, start)

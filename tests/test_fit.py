@@ -191,3 +191,20 @@ def test_baked_and_passed_data_give_the_same_fit(setup):
     for key in unknowns(("Kd", "Ks", "p")):
         assert _value(a.params, key) == pytest.approx(_value(b.params, key), rel=1e-5), key
     assert a.loss < 1e-12 and b.loss < 1e-12
+
+
+def test_fits_in_cielab(setup):
+    """The loss in L*a*b* / 100: the same recovery; at the truth every residual is zero."""
+    from jaxfur.fit import image_residual, to_space
+
+    sc, gb, truth, targets, start = setup
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"), space="lab")
+    assert res.converged
+    for key in unknowns(("Kd", "Ks", "p")):
+        assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
+    lab = to_space(targets, "lab")
+    assert float(lab[:, 0].max()) <= 1.0 and float(lab[:, 0].min()) >= 0.0  # L*/100
+    r = image_residual(gb, truth, sc.lights, lab, jnp.array([0.0, 1.0]), gb.mask.astype(jnp.float32), space="lab")
+    assert float(jnp.abs(r).max()) < 1e-6
+    with pytest.raises(ValueError, match="unknown loss space 'xyz'"):
+        fit(gb, sc.lights, targets, [0.0, 1.0], start, space="xyz")
