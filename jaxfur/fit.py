@@ -186,6 +186,7 @@ class FitResult:
             "compile_seconds": self.compile_s, "run_seconds": self.run_s,
             "std_errors": self.std_errors, "correlations": self.correlations, "undetermined": self.undetermined,
             "params": self.params.to_dict(), "fu": self.fus,
+            "history": [[round(t, 6), v] for t, v in self.history],  # (seconds, loss) per step
         }  # fmt: skip
         if truth is not None:
             err = {}

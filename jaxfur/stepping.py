@@ -124,13 +124,14 @@ def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
     while steps < max_steps:
         new_y, dyn, terminate, result, value = step_c(y, dyn, args)
         steps += 1
+        terminate, ok, value = jax.device_get((terminate, result == optx.RESULTS.successful, value))  # one sync
         history.append((time.perf_counter() - t0, float(value)))
         if progress is not None:
             progress(steps, max_steps, history[-1][1])
-        if result != optx.RESULTS.successful:
+        if not ok:
             break  # keep the last finite iterate
         y = new_y
-        if bool(terminate):
+        if terminate:
             break
     run_s = time.perf_counter() - t0
     if result == optx.RESULTS.successful and not bool(terminate):
