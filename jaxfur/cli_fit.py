@@ -44,7 +44,7 @@ def _common(p) -> None:
     p.add_argument("--params", dest="free", help=_FIELDS_HELP)
     p.add_argument("--start", metavar="JSON", help="starting parameters (default: WetDry.default())")
     p.add_argument("--truth", metavar="JSON", help="true parameters, to report the parameter error")
-    p.add_argument("--max-steps", type=int, default=100)
+    p.add_argument("--max-steps", type=int, default=100, help="solver steps at most (default: 100)")
     p.add_argument("--space", choices=("linear", "lab"), default="linear",
                    help="loss space: linear RGB (default) or CIE L*a*b*/100 (perceptually even)")  # fmt: skip
 
@@ -126,6 +126,15 @@ def _settings(args):
     return free, start, truth
 
 
+def _make_out(path: str) -> None:
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise UsageError(f"--out {path}: exists and is not a folder")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--out {path}: cannot create the folder ({e.strerror})") from None
+
+
 def _write_json(path, obj) -> None:
     from ._io import write_atomic
 
@@ -160,7 +169,7 @@ def fit_command(args) -> int:
             gb, lights = stack_views([gbs[k] for k in keys], [scenes[k].lights for k in keys])
         except ValueError as e:
             raise UsageError(f"--target ... :scene=: {e}") from None
-    os.makedirs(args.out, exist_ok=True)
+    _make_out(args.out)
     t0 = time.perf_counter()
 
     def progress(step, n, loss):
@@ -250,7 +259,7 @@ def fit_batch_command(args) -> int:
         raise UsageError(f"the fits' scenes use different maps (wetness, tangent, drying): {e}") from None
     print(f"fit-batch: {len(entries)} fits x {fus.shape[1]} targets, {gbs[0].shape[1]}x{gbs[0].shape[0]}, {jax.device_count()} device(s)", file=sys.stderr)
     res = fit_batch(gb, lights, images, fus, start, free, solver=args.solver, max_steps=args.max_steps, space=args.space)
-    os.makedirs(args.out, exist_ok=True)
+    _make_out(args.out)
     summary = {"solver": args.solver, "space": args.space, "compile_seconds": res.compile_s, "run_seconds": res.run_s, "devices": jax.device_count(),
                "command": _command_line(), "fits": {}}  # fmt: skip
     for (name, scene, targets, truth_path), r in zip(entries, res.fits):

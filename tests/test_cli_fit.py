@@ -192,3 +192,12 @@ def test_fit_bad_targets_exit_2(tmp_path, capsys):
     for spec, message in [(f"{tmp_path / 'nan.npy'}:fu=0", "1 NaN/Inf values"), (f"{tmp_path / 'missing.png'}:fu=0", "not found")]:
         assert main(base + ["--target", spec]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_fit_out_must_be_a_folder(tmp_path, capsys):
+    (tmp_path / "s.toml").write_text(SCENE)
+    np.save(tmp_path / "t.npy", np.zeros((3, 36, 48), np.float32))
+    (tmp_path / "file").write_text("x")
+    args = ["fit", "--scene", str(tmp_path / "s.toml"), "--target", f"{tmp_path / 't.npy'}:fu=0", "--out", str(tmp_path / "file")]
+    assert main(args) == 2
+    assert "exists and is not a folder" in capsys.readouterr().err
