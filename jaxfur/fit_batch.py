@@ -10,7 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from .fit import DEFAULT_FREE, SPACES, FitResult, _gram_at, _uncertainty, image_residual, pack, to_space, unknowns, unpack
+from .fit import FitResult
+from .identifiability import gram_at, identify
+from .residuals import SPACES, image_residual, to_space
+from .unknowns import DEFAULT_FREE, pack, unknowns, unpack
 from .gbuffer import GBuffer
 from .params import FurParams, WetDry
 from .solvers import solver as make_solver
@@ -106,8 +109,8 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
         params.append(p)
         args_i = jax.tree_util.tree_map(lambda x: x[i], args)
         if uncertainty:
-            JTJ, rr = _gram_at(residual, yi, args_i, keys)
-            se, corr, und = _uncertainty(JTJ, rr, int(3 * float(masks[i].sum()) * targets.shape[1]), yi, keys, start)
+            JTJ, rr = gram_at(residual, yi, args_i, keys)
+            se, corr, und = identify(JTJ, rr, int(3 * float(masks[i].sum()) * targets.shape[1]), yi, keys, start)
         else:
             se, corr, und = {}, {}, []
         good = bool(ok[i]) and valid is None

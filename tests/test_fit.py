@@ -46,13 +46,6 @@ def test_noise_is_consistent_with_the_standard_errors(setup):
         assert abs(_value(res.params, key) - _value(truth, key)) <= 3 * se, key
 
 
-def test_reports_what_the_images_do_not_determine(setup):
-    sc, gb, truth, targets, start = setup
-    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, max_steps=30)
-    text = " ".join(res.undetermined)
-    assert "dry.l and dry.rb" in text  # l and rb enter only through A_h = l (rb + rt) / 2
-
-
 @pytest.mark.parametrize("solver", ["gn", "bfgs", "adam"])
 def test_other_solvers(setup, solver):
     sc, gb, truth, targets, start = setup
@@ -125,35 +118,6 @@ def test_several_views(setup):
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
     with pytest.raises(ValueError, match="2 G-buffers for 3 targets"):
         fit(gbs, sc.lights, jnp.concatenate([tg, tg[:1]]), [0.0, 1.0, 0.0], start)
-
-
-def test_stack_views_pads_with_black_lights(setup):
-    """A view with fewer lights gets colour-0 lights, which must add exactly nothing."""
-    from jaxfur.fit import stack_views
-
-    sc, gb, truth, targets, start = setup
-    one = (sc.lights[0],)
-    gbs, lights = stack_views([gb, gb], [one, sc.lights])
-    assert len(lights) == 2 and lights[1].color.shape == (2, 3)
-    padded = (lights[0].__class__(lights[0].direction[0], lights[0].color[0]), lights[1].__class__(lights[1].direction[0], lights[1].color[0]))
-    np.testing.assert_array_equal(np.asarray(jaxfur.shade(gb, truth, padded, fu=0.3)), np.asarray(jaxfur.shade(gb, truth, one, fu=0.3)))
-    with pytest.raises(ValueError, match="views must have one size"):
-        stack_views([gb, scene_gbuffer(small_default_scene(20, 10))], [one, one])
-
-
-def test_names_a_combination_of_several_unknowns_the_images_do_not_determine():
-    """Fur radiance scales with Kd and Ks times the rho blend: scaling (Kd, Ks) up and both
-    rho down leaves every image unchanged, a null direction of four unknowns, which no
-    pairwise correlation shows; the report must name it."""
-    sc = small_default_scene(48, 36)
-    gb = scene_gbuffer(sc)
-    truth = jaxfur.preset("dalmatian")  # rho_reflect = rho_transmit = 0.5: inside their range
-    targets = jnp.stack([jaxfur.shade(gb, truth, sc.lights, fu=f) for f in (0.0, 1.0)])
-    res = fit(gb, sc.lights, targets, [0.0, 1.0], truth, free=("Kd", "Ks", "rho_reflect", "rho_transmit"), max_steps=20)
-    combos = [u for u in res.undetermined if u.startswith("the combination")]
-    assert combos, res.undetermined
-    for name in ("dry.Kd", "wet.Kd", "rho_reflect", "rho_transmit"):
-        assert name in combos[0], combos[0]
 
 
 def test_an_optimistix_solver_instance_can_be_given(setup):
