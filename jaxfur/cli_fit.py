@@ -258,7 +258,15 @@ def fit_batch_command(args) -> int:
     except ValueError as e:
         raise UsageError(f"the fits' scenes use different maps (wetness, tangent, drying): {e}") from None
     print(f"fit-batch: {len(entries)} fits x {fus.shape[1]} targets, {gbs[0].shape[1]}x{gbs[0].shape[0]}, {jax.device_count()} device(s)", file=sys.stderr)
-    res = fit_batch(gb, lights, images, fus, start, free, solver=args.solver, max_steps=args.max_steps, space=args.space)
+    t0 = time.perf_counter()
+
+    def progress(step, n, losses, done):
+        progress_bar(step, n, f"fit-batch [{args.solver}]", t0, f"{done}/{len(losses)} done, worst loss {float(np.max(losses)):.3e}")
+
+    res = fit_batch(gb, lights, images, fus, start, free, solver=args.solver, max_steps=args.max_steps, space=args.space,
+                    progress=progress)  # fmt: skip
+    if int(res.steps.max()) < args.max_steps:
+        print(file=sys.stderr)
     _make_out(args.out)
     summary = {"solver": args.solver, "space": args.space, "compile_seconds": res.compile_s, "run_seconds": res.run_s, "devices": jax.device_count(),
                "command": _command_line(), "fits": {}}  # fmt: skip

@@ -2,21 +2,20 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from .fit import FitResult
-from .identifiability import gram_at, identify
+from .identifiability import gram, identify, jacobian_fn
 from .residuals import SPACES, image_residual, to_space
 from .unknowns import DEFAULT_FREE, pack, unknowns, unpack
 from .gbuffer import GBuffer
 from .params import FurParams, WetDry
 from .solvers import solver as make_solver
+from .stepping import run_steps_batched
 
 
 @dataclass
@@ -39,17 +38,19 @@ def _message(ok: bool, out_of_steps: bool, valid: str | None) -> str:
 
 
 def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE, *, solver="lm",
-              max_steps: int = 100, shard: bool = True, uncertainty: bool = True, space: str = "linear") -> BatchFitResult:  # fmt: skip
+              max_steps: int = 100, shard: bool = True, uncertainty: bool = True, space: str = "linear",
+              progress=None) -> BatchFitResult:  # fmt: skip
     """Many independent fits (e.g. one per animal) as one batched solve.
 
     ``gbuffers`` has a leading batch axis on every plane (``(b, 3, h, w)``), ``targets`` is
-    ``(b, n, 3, h, w)``, ``fus`` ``(b, n)``; ``lights`` are shared. The batch runs as ``vmap``
-    of ``optimistix.least_squares``; with ``shard`` and several JAX devices the batch axis
+    ``(b, n, 3, h, w)``, ``fus`` ``(b, n)``; ``lights`` are shared. With ``shard`` and several JAX devices the batch axis
     is split over them with ``jax.sharding`` (on CPUs:
     ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before JAX starts; on several
     GPUs or hosts, JAX's own distributed runtime). With ``uncertainty`` each fit also gets
     its standard errors and correlations (one Jacobian per fit, after the solve).
-    ``space``: the loss space, as in ``fit``.
+    ``space``: the loss space, as in ``fit``. The fits advance together, one compiled
+    ``vmap``ped step per call (``stepping.run_steps_batched``); ``progress(step, max_steps,
+    losses, n_done)`` after every step.
     """
     from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
@@ -78,26 +79,21 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
         gb, tg, fu = args
         return image_residual(gb, unpack(y, start), lights, tg, fu, gb.mask.astype(jnp.float32), space=space)
 
-    def one(gb, tg, fu):
-        sol = optx.least_squares(residual, opt, y0, (gb, tg, fu), max_steps=max_steps, throw=False)
-        r = residual(sol.value, (gb, tg, fu))
-        ok = sol.result == optx.RESULTS.successful
-        return sol.value, jnp.mean(r * r), sol.stats["num_steps"], ok, sol.result == optx.RESULTS.nonlinear_max_steps_reached
-
     args = (gbuffers, to_space(targets, space), fus)
     devices = jax.devices()
+    sharding = None
     if shard and len(devices) > 1:
         if b % len(devices):
             raise ValueError(f"fit_batch: batch of {b} fits is not divisible by {len(devices)} devices")
-        mesh = Mesh(np.array(devices), ("batch",))
-        args = jax.tree_util.tree_map(lambda x: jax.device_put(x, NamedSharding(mesh, P("batch"))), args)
-    t0 = time.perf_counter()
-    compiled = jax.jit(jax.vmap(one)).lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    y, losses, steps, ok, out_of_steps = jax.block_until_ready(compiled(*args))
-    run_s = time.perf_counter() - t0
+        sharding = NamedSharding(Mesh(np.array(devices), ("batch",)), P("batch"))
+        args = jax.device_put(args, sharding)
+    run = run_steps_batched(opt, residual, y0, args, max_steps=max_steps, progress=progress, sharding=sharding)
+    y, compile_s, run_s, steps = run.y, run.compile_s, run.run_s, run.steps
+    ok, out_of_steps = run.converged, ~run.converged & ~run.failed
+    losses = run.history[-1][1]
     params, fits = [], []
+    slice_ = lambda i: jax.tree_util.tree_map(lambda x: x[i], args)  # noqa: E731
+    jac = jacobian_fn(residual, y0, slice_(0)) if uncertainty else None  # one compile for every fit
     for i in range(b):
         yi = {k: v[i] for k, v in y.items()}
         valid = None
@@ -107,13 +103,13 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
         except ValueError as e:
             valid, p, yi = str(e), start, y0
         params.append(p)
-        args_i = jax.tree_util.tree_map(lambda x: x[i], args)
         if uncertainty:
-            JTJ, rr = gram_at(residual, yi, args_i, keys)
+            JTJ, rr = gram(*jac(yi, slice_(i)), yi, keys)
             se, corr, und = identify(JTJ, rr, int(3 * float(masks[i].sum()) * targets.shape[1]), yi, keys, start)
         else:
             se, corr, und = {}, {}, []
         good = bool(ok[i]) and valid is None
         fits.append(FitResult(p, float(losses[i]), int(steps[i]), good, _message(bool(ok[i]), bool(out_of_steps[i]), valid),
-                              compile_s, run_s, se, corr, und, [], [float(f) for f in fus[i]]))  # fmt: skip
+                              compile_s, run_s, se, corr, und, [(t, float(h[i])) for t, h in run.history[: steps[i] + 1]],
+                              [float(f) for f in fus[i]]))  # fmt: skip
     return BatchFitResult(params, np.asarray(losses), np.asarray(steps), np.array([f.converged for f in fits]), compile_s, run_s, fits)

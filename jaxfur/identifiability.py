@@ -11,14 +11,14 @@ from jax.flatten_util import ravel_pytree
 from .unknowns import dtheta_du, field_of, from_u, unpack
 
 def jacobian_fn(residual, y0, args):
-    """``y -> (J, r)``: the residual and its forward-mode Jacobian (unknowns in
-    ``ravel_pytree`` order), compiled ahead of time for these ``args``."""
+    """``(y, a=args) -> (J, r)``: the residual and its forward-mode Jacobian (unknowns in
+    ``ravel_pytree`` order), compiled ahead of time for arguments shaped like ``args``."""
     from .solvers import LevenbergMarquardt
 
     flat0, _ = ravel_pytree(y0)
     compiled = jax.jit(lambda y, a: LevenbergMarquardt.evaluate(lambda q, b: (residual(q, b), None), y, a)[:2]).lower(y0, args).compile()
     dt = flat0.dtype
-    return lambda y: compiled({k: jnp.asarray(v, dt) for k, v in y.items()}, args)
+    return lambda y, a=args: compiled({k: jnp.asarray(v, dt) for k, v in y.items()}, a)
 
 
 def gram(J, r, y, keys):
@@ -29,11 +29,6 @@ def gram(J, r, y, keys):
     J = np.asarray(J, np.float64).reshape(-1, J.shape[-1])[:, idx]
     r = np.asarray(r, np.float64).reshape(-1)
     return J.T @ J, float(r @ r)
-
-
-def gram_at(residual, y, args, keys):
-    """``JᵀJ`` (float64) and ``|r|²`` at ``y``, from one jitted forward-mode Jacobian."""
-    return gram(*jacobian_fn(residual, y, args)(y), y, keys)
 
 
 def identify(JTJ, rr: float, n: int, y, keys, start):

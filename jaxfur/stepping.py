@@ -137,3 +137,96 @@ def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
     if result == optx.RESULTS.successful and not bool(terminate):
         result = optx.RESULTS.nonlinear_max_steps_reached
     return StepRun(y, result, steps, compile_s, run_s, history, float(loss_c(y, args)))
+
+
+@dataclass
+class BatchStepRun:
+    y: object  # the unknowns, with a leading batch axis
+    converged: object  # (b,) bool: the solver's stopping test was met
+    failed: object  # (b,) bool: a step went non-finite or the solver failed (y is the last finite iterate)
+    steps: object  # (b,) int: the steps each fit took
+    compile_s: float
+    run_s: float
+    history: list = field(default_factory=list)  # (seconds, (b,) mean squared residuals) per step
+
+
+def run_steps_batched(solver, residual: Callable, y0, args, *, max_steps: int,
+                      progress: Callable[[int, int, object, int], None] | None = None, sharding=None) -> BatchStepRun:  # fmt: skip
+    """Many independent solves from the same start ``y0``, ``args`` with a leading batch
+    axis: ``vmap`` of one solver step per call, so a batch reports progress per step too
+    (``progress(step, max_steps, losses, n_done)``). A fit that has stopped (converged or
+    failed) is frozen while the others go on, as under optimistix's vmapped ``while_loop``.
+    ``sharding`` (a ``jax.sharding.Sharding`` of the batch axis) places the batch on devices."""
+    import numpy as np
+
+    b = jax.tree_util.tree_leaves(args)[0].shape[0]
+    args0 = jax.tree_util.tree_map(lambda x: x[0], args)
+    n = jax.eval_shape(residual, y0, args0).size
+    if is_least_squares(solver):
+
+        def fn(y, a):
+            return residual(y, a), None
+    else:
+
+        def fn(y, a):
+            r = residual(y, a)
+            return 0.5 * jnp.sum(r * r), None
+
+    t0 = time.perf_counter()
+    out_struct = jax.eval_shape(lambda: fn(y0, args0)[0])
+    dyn0, static = eqx.partition(_strong(solver.init(fn, y0, args0, _OPTIONS, out_struct, None, _TAGS)), eqx.is_array)
+
+    def batch(tree):
+        out = jax.tree_util.tree_map(lambda x: jnp.repeat(jnp.asarray(x)[None], b, axis=0), tree)
+        return out if sharding is None else jax.device_put(out, sharding)
+
+    def one(y, dyn, a):
+        state = eqx.combine(dyn, static)
+        new_y, new_state, _ = solver.step(fn, y, a, _OPTIONS, state, _TAGS)
+        terminate, result = solver.terminate(fn, y, a, _OPTIONS, new_state, _TAGS)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves(new_y)]))
+        ok = finite & (result == optx.RESULTS.successful)
+        return new_y, eqx.partition(new_state, eqx.is_array)[0], terminate, ok, _loss_of(new_state, n)
+
+    def step(y, dyn, a, done, failed, steps, last):
+        new_y, new_dyn, terminate, ok, loss = jax.vmap(one)(y, dyn, a)
+        loss = jnp.where(done, last, loss)  # a stopped fit keeps its last loss
+
+        def keep(new, old, where):
+            return jax.tree_util.tree_map(lambda u, v: jnp.where(jnp.reshape(where, (b,) + (1,) * (u.ndim - 1)), v, u), new, old)
+
+        y = keep(new_y, y, done | ~ok)  # a failed step keeps the last finite iterate
+        dyn = keep(new_dyn, dyn, done)
+        steps = steps + (~done).astype(steps.dtype)
+        failed = failed | (~done & ~ok)
+        done = done | terminate | ~ok
+        return y, dyn, done, failed, steps, loss
+
+    def mean_square(y, a):
+        r = jax.vmap(residual)(y, a)
+        return jnp.sum(jnp.reshape(r * r, (b, -1)), axis=1) / n
+
+    yb, dynb = batch(y0), batch(dyn0)
+    flags = batch(jnp.zeros((), bool))
+    steps0 = batch(jnp.zeros((), jnp.int32))
+    loss_c = jax.jit(mean_square).lower(yb, args).compile()
+    t1 = time.perf_counter()
+    loss0 = loss_c(yb, args)
+    t_first = time.perf_counter() - t1
+    step_c = jax.jit(step).lower(yb, dynb, args, flags, flags, steps0, loss0).compile()
+    compile_s = time.perf_counter() - t0 - t_first
+
+    t0 = time.perf_counter() - t_first
+    history = [(0.0, np.asarray(loss0))]
+    y, dyn, done, failed, steps, loss = yb, dynb, flags, flags, steps0, loss0
+    for i in range(max_steps):
+        y, dyn, done, failed, steps, loss = step_c(y, dyn, args, done, failed, steps, loss)
+        done_h, loss_h = jax.device_get((done, loss))
+        history.append((time.perf_counter() - t0, np.asarray(loss_h)))
+        if progress is not None:
+            progress(i + 1, max_steps, history[-1][1], int(done_h.sum()))
+        if done_h.all():
+            break
+    run_s = time.perf_counter() - t0
+    done, failed, steps = (np.asarray(v) for v in jax.device_get((done, failed, steps)))
+    return BatchStepRun(y, done & ~failed, failed, steps, compile_s, run_s, history)

@@ -128,7 +128,9 @@ def test_fit_batch_command(tmp_path, capsys):
         assert rep["parameter_error"]["wet.Ks"]["rel_error"] < 1e-3 and "wet.Ks" in rep["std_errors"]
         fitted = jaxfur.WetDry.load(tmp_path / "out" / name / "params.json")
         assert float(fitted.wet.Ks) == pytest.approx(float(t.wet.Ks), rel=1e-3)
-    assert "2/2 fits converged" in capsys.readouterr().out
+    out = capsys.readouterr()
+    assert "2/2 fits converged" in out.out
+    assert "fit-batch [lm] [" in out.err and "2/2 done" in out.err  # a progress bar per batched step
 
 
 @pytest.mark.parametrize("text, message", [

@@ -52,3 +52,25 @@ def test_a_non_finite_step_is_reported_and_the_last_finite_iterate_kept():
     run = run_steps(solver("gd"), blows_up, {"a": jnp.array(0.5)}, None, max_steps=20)
     assert run.result != optx.RESULTS.successful
     assert jnp.isfinite(run.y["a"])
+
+
+def test_batched_steps_match_single_runs():
+    """Three exponential fits at once: each ends where its own run ends, stopped fits stay
+    put while the others go on, and the steps are counted per fit."""
+    import numpy as np
+
+    from jaxfur.stepping import run_steps_batched
+
+    (t, _), y0 = exp_problem()
+    datas = [a * jnp.exp(-k * t) + c for a, k, c in ((2.5, 1.3, 0.5), (1.0, 0.2, -0.3), (0.7, 3.0, 0.0))]
+    args = (jnp.stack([t] * 3), jnp.stack(datas))
+    calls = []
+    run = run_steps_batched(solver("lm"), exp_decay, y0, args, max_steps=100, progress=lambda *c: calls.append(c))
+    assert run.converged.all() and not run.failed.any()
+    for i, d in enumerate(datas):
+        single = run_steps(solver("lm"), exp_decay, y0, (t, d), max_steps=100)
+        assert run.steps[i] == single.steps
+        for k in y0:
+            assert float(run.y[k][i]) == pytest.approx(float(single.y[k]), rel=1e-9)
+    assert len(calls) == int(np.max(run.steps)) and calls[-1][3] == 3
+    assert len(run.history) == int(np.max(run.steps)) + 1 and run.history[0][1].shape == (3,)
