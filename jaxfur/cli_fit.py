@@ -24,11 +24,14 @@ _FIELDS_HELP = "comma-separated fields to fit (default: l,rb,Kd,Ks,p,rho_reflect
 def add_parsers(sub) -> None:
     f = sub.add_parser("fit", help="fit dry/wet fur parameters to target images",
                        description="Fit FurParams fields (dry and wet, tied where the SPEC shares them) to target images; "
-                       "writes params.json, report.json and loss.png into --out. Targets: IMAGE:fu=F[:scene=S.toml] "
-                       "(fu=? fits the wetness; scene= gives that target its own camera and lights: several views).")  # fmt: skip
+                       "writes params.json, report.json and loss.png into --out. Targets: IMAGE:fu=F[:scene=S.toml][:mask=M.png] "
+                       "(fu=? fits the wetness; scene= gives that target its own camera and lights: several views; "
+                       "mask= fits only its white pixels).")  # fmt: skip
     f.add_argument("--scene", metavar="TOML", help="scene whose G-buffer and lights the targets show (default: the built-in dog)")
-    f.add_argument("--target", action="append", required=True, metavar="IMG:fu=F[:scene=S]",
+    f.add_argument("--target", action="append", required=True, metavar="IMG:fu=F[:scene=S][:mask=M]",
                    help="a target image (PNG/JPG sRGB, or .npy linear (3, h, w)) and its wetness; repeatable")  # fmt: skip
+    f.add_argument("--mask", metavar="IMG", help="fit only where this image is white (> 0.5), for every target; "
+                   "a target's own :mask=M.png wins")  # fmt: skip
     f.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     _common(f)
     b = sub.add_parser("fit-batch", help="many independent fits (one per animal) as one batched solve",
@@ -55,13 +58,14 @@ class Target:
     fu: float
     fit_fu: bool
     scene: str | None
+    mask: str | None = None
 
 
-_OPTION = re.compile(r"^(fu|scene)=(.*)$")
+_OPTION = re.compile(r"^(fu|scene|mask)=(.*)$")
 
 
 def parse_target(spec: str, base: str | None = None) -> Target:
-    """``IMAGE:fu=F[:scene=S]``; relative paths against ``base`` (a manifest's folder)."""
+    """``IMAGE:fu=F[:scene=S][:mask=M]``; relative paths against ``base`` (a manifest's folder)."""
     parts = spec.split(":")
     opts = {}
     while len(parts) > 1 and _OPTION.match(parts[-1]):
@@ -84,8 +88,8 @@ def parse_target(spec: str, base: str | None = None) -> Target:
     def resolve(path):
         return path if base is None or os.path.isabs(path) else os.path.join(base, path)
 
-    scene = opts.get("scene")
-    return Target(resolve(":".join(parts)), fu, fit_fu, resolve(scene) if scene else None)
+    scene, mask = opts.get("scene"), opts.get("mask")
+    return Target(resolve(":".join(parts)), fu, fit_fu, resolve(scene) if scene else None, resolve(mask) if mask else None)
 
 
 def load_target(path: str, shape, where: str):
@@ -109,6 +113,20 @@ def load_target(path: str, shape, where: str):
     if img.shape[1:] != tuple(shape):
         raise UsageError(f"{where} {path}: image is {img.shape[2]}x{img.shape[1]}, the scene renders {shape[1]}x{shape[0]}")
     return img
+
+
+def load_mask(path: str, shape, where: str):
+    """A mask image (any PNG/JPG; white = fit this pixel) as a ``(h, w)`` bool array."""
+    import numpy as np
+
+    from .scene import load_image
+
+    img = load_image(path, colour=False, where=f"{where} {path}").mean(axis=-1) > 0.5
+    if img.shape != tuple(shape):
+        raise UsageError(f"{where} {path}: mask is {img.shape[1]}x{img.shape[0]}, the scene renders {shape[1]}x{shape[0]}")
+    if not img.any():
+        raise UsageError(f"{where} {path}: the mask is black everywhere: no pixel to fit")
+    return np.asarray(img)
 
 
 def _settings(args):
@@ -175,14 +193,19 @@ def fit_command(args) -> int:
     def progress(step, n, loss):
         progress_bar(step, n, f"fit [{args.solver}]", t0, f"loss {loss:.3e}")
 
+    mask = None
+    if args.mask or any(t.mask for t in targets):
+        mask = np.stack([load_mask(t.mask or args.mask, gbs[k].shape, "--target ...:mask=" if t.mask else "--mask")
+                         if (t.mask or args.mask) else np.ones(gbs[k].shape, bool) for t, k in zip(targets, keys)])  # fmt: skip
     res = fit(gb, lights, images, [t.fu for t in targets], start, free, solver=args.solver, max_steps=args.max_steps,
-              progress=progress, fit_fu=[t.fit_fu for t in targets], space=args.space)  # fmt: skip
+              progress=progress, fit_fu=[t.fit_fu for t in targets], space=args.space, mask=mask)  # fmt: skip
     if res.steps < args.max_steps:
         print(file=sys.stderr)
     report = res.report(truth)
     report["solver"] = args.solver
     report["space"] = args.space
-    report["targets"] = [{"image": t.image, "fu": t.fu, "fu_fitted": t.fit_fu, "scene": k} for t, k in zip(targets, keys)]
+    report["targets"] = [{"image": t.image, "fu": t.fu, "fu_fitted": t.fit_fu, "scene": k, "mask": t.mask or args.mask}
+                         for t, k in zip(targets, keys)]  # fmt: skip
     report["command"] = _command_line()
     _write_json(os.path.join(args.out, "report.json"), report)
     loss_plot(res.history, os.path.join(args.out, "loss.png"), title=f"{args.solver}")
@@ -221,8 +244,8 @@ def _manifest(path):
         if not isinstance(specs, list) or not specs or not all(isinstance(s, str) for s in specs):
             raise UsageError(f"{where} ({name}): targets must be a list of 'IMAGE:fu=F' strings")
         targets = [parse_target(s, base) for s in specs]
-        if any(t.fit_fu or t.scene for t in targets):
-            raise UsageError(f"{where} ({name}): a batch fit needs every fu given and one scene per fit (no fu=? or :scene=)")
+        if any(t.fit_fu or t.scene or t.mask for t in targets):
+            raise UsageError(f"{where} ({name}): a batch fit needs every fu given and one scene per fit (no fu=?, :scene= or :mask=)")
         resolve = lambda p: None if p is None else (p if os.path.isabs(p) else os.path.join(base, p))  # noqa: E731
         fits.append((name, resolve(e.get("scene")), targets, resolve(e.get("truth"))))
     if len({len(f[2]) for f in fits}) > 1:

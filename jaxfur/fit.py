@@ -66,7 +66,8 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
 
     All targets share the G-buffer and ``lights``, or each has its own (several views or
     lightings: ``gbuffer, lights = stack_views([gb1, gb2], [lights1, lights2])``); the
-    residual is ``(shade - target) * mask`` of every target, through ``vmap``.
+    residual is ``(shade - target) * mask`` of every target, through ``vmap``; ``mask``
+    (``(h, w)``, or ``(n, h, w)``: one per target) narrows the G-buffer's own mask.
     ``fit_fu[i]`` makes target ``i``'s wetness an unknown too (starting from ``fus[i]``,
     kept in (0, 1) by a sigmoid: a target that is exactly dry or soaked is better given
     than fitted, as the solver would chase the bound). ``solver`` is a name of
@@ -92,7 +93,12 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
         raise ValueError(f"{targets.shape[0]} targets but {fus.shape} wetness values")
     if not np.isfinite(targets).all():
         raise ValueError("a target image holds NaN or Inf pixels")
-    m = np.asarray(gbuffer.mask if mask is None else mask, np.float32)
+    m = np.asarray(gbuffer.mask, np.float32)  # (h, w), or (n, h, w) with several views
+    if mask is not None:  # the user's mask narrows the object's: (h, w) for all targets, or (n, h, w)
+        user = np.asarray(mask, np.float32)
+        if user.shape not in (hw, (targets.shape[0], *hw)):
+            raise ValueError(f"mask has shape {user.shape}; expected {hw} or {(targets.shape[0], *hw)}")
+        m = m * user  # broadcasts (h, w) against (n, h, w) either way
     if float(m.sum()) == 0:
         raise ValueError("the mask is empty: no pixel to fit")
     fit_fu = [False] * targets.shape[0] if fit_fu is None else [bool(v) for v in fit_fu]
@@ -141,7 +147,7 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
         params, ok, y = start, False, y0
     JTJ, rr = gram(*jac(y), y, keys)
     loss = rr / n_res
-    se, corr, undetermined = identify(JTJ, rr, int(3 * float(m.sum()) * (1 if per_view else targets.shape[0])), y, keys, start)
+    se, corr, undetermined = identify(JTJ, rr, int(3 * float(m.sum()) * (1 if m.ndim == 3 else targets.shape[0])), y, keys, start)
     fitted_fus = [float(1 / (1 + np.exp(-np.float64(y[f"fu[{i}]"])))) if on else float(fus[i]) for i, on in enumerate(fit_fu)]
     return FitResult(params, loss, int(num_steps), ok, message, compile_s, run_s, se, corr, undetermined, history, fitted_fus)
 

@@ -28,7 +28,7 @@ def image_residual(gb: GBuffer, wd: WetDry, lights, targets, fus, mask, per_view
     """``(shade - target) * mask`` of every target through ``vmap``: an ``(n, 3, h, w)``
     array in the dtype of the unknowns (float64 when x64 is on), as optimistix requires.
     With ``per_view`` the G-buffer, the mask and the lights (see ``stack_views``) carry a
-    leading target axis. ``targets`` are in the loss ``space`` (``to_space``).
+    leading target axis; a mask of shape ``(n, h, w)`` is one per target in any case. ``targets`` are in the loss ``space`` (``to_space``).
 
     Not flattened on purpose: optimistix takes any pytree of residuals, and on XLA CPU a
     ``reshape(-1)`` of the vmapped image de-fuses the shading kernel (25 ms instead of
@@ -40,6 +40,8 @@ def image_residual(gb: GBuffer, wd: WetDry, lights, targets, fus, mask, per_view
 
     if per_view:
         r = jax.vmap(one)(gb, targets, fus, mask, tuple(lights))
+    elif mask.ndim == 3:  # one mask per target
+        r = jax.vmap(lambda t, f, k: one(gb, t, f, k, lights))(targets, fus, mask)
     else:
         r = jax.vmap(lambda t, f: one(gb, t, f, mask, lights))(targets, fus)
     return r.astype(jnp.result_type(float))

@@ -203,3 +203,34 @@ def test_fit_out_must_be_a_folder(tmp_path, capsys):
     args = ["fit", "--scene", str(tmp_path / "s.toml"), "--target", f"{tmp_path / 't.npy'}:fu=0", "--out", str(tmp_path / "file")]
     assert main(args) == 2
     assert "exists and is not a folder" in capsys.readouterr().err
+
+
+def test_fit_mask_leaves_out_what_the_model_does_not_show(tmp_path, setup):
+    """A photo with something in front of the animal (here: the right half painted
+    grey): without a mask the fit is pulled off, with one it recovers the truth."""
+    from PIL import Image
+
+    sc, gb, truth, targets, start = setup
+    (tmp_path / "s.toml").write_text(SCENE)
+    bad = np.asarray(targets).copy()
+    bad[:, :, :, 24:] = 0.3
+    for i in range(2):
+        np.save(tmp_path / f"t{i}.npy", bad[i])
+    white = np.zeros((36, 48), np.uint8)
+    white[:, :24] = 255
+    Image.fromarray(white).save(tmp_path / "m.png")
+    truth.save(tmp_path / "truth.json")
+    common = ["fit", "--scene", str(tmp_path / "s.toml"), "--params", "Kd,Ks", "--truth", str(tmp_path / "truth.json"),
+              "--target", f"{tmp_path / 't0.npy'}:fu=0", "--target", f"{tmp_path / 't1.npy'}:fu=1"]  # fmt: skip
+    main(common + ["--out", str(tmp_path / "plain")])
+    plain = json.loads((tmp_path / "plain" / "report.json").read_text())
+    assert max(e["rel_error"] for e in plain["parameter_error"].values()) > 0.05
+    assert main(common + ["--mask", str(tmp_path / "m.png"), "--out", str(tmp_path / "masked")]) == 0
+    masked = json.loads((tmp_path / "masked" / "report.json").read_text())
+    assert max(e["rel_error"] for e in masked["parameter_error"].values()) < 1e-3
+    assert masked["targets"][0]["mask"].endswith("m.png")
+    # a mask of the wrong size, or black everywhere
+    Image.fromarray(np.zeros((10, 10), np.uint8)).save(tmp_path / "small.png")
+    Image.fromarray(np.zeros((36, 48), np.uint8)).save(tmp_path / "black.png")
+    assert main(common + ["--mask", str(tmp_path / "small.png"), "--out", str(tmp_path / "x")]) == 2
+    assert main(common[:-2] + ["--target", f"{tmp_path / 't1.npy'}:fu=1:mask={tmp_path / 'black.png'}", "--out", str(tmp_path / "x")]) == 2

@@ -172,3 +172,20 @@ def test_fits_in_cielab(setup):
     assert float(jnp.abs(r).max()) < 1e-6
     with pytest.raises(ValueError, match="unknown loss space 'xyz'"):
         fit(gb, sc.lights, targets, [0.0, 1.0], start, space="xyz")
+
+
+def test_per_target_masks_and_bad_mask_shape(setup):
+    """A mask per target narrows each target's pixels; a wrong-shaped mask is refused."""
+    sc, gb, truth, targets, start = setup
+    bad = np.asarray(targets).copy()
+    bad[0, :, :, 30:] = 0.5  # the dry target is spoiled on the right, the wet one on the left
+    bad[1, :, :, :10] = 0.5
+    m = np.ones((2, 36, 48), bool)
+    m[0, :, 30:] = False
+    m[1, :, :10] = False
+    res = fit(gb, sc.lights, bad, [0.0, 1.0], start, free=("Kd", "Ks", "p"), mask=m)
+    assert res.converged
+    for key in unknowns(("Kd", "Ks", "p")):
+        assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
+    with pytest.raises(ValueError, match="mask has shape \\(36, 40\\)"):
+        fit(gb, sc.lights, targets, [0.0, 1.0], start, mask=np.ones((36, 40), bool))
