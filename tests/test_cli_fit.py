@@ -234,3 +234,30 @@ def test_fit_mask_leaves_out_what_the_model_does_not_show(tmp_path, setup):
     Image.fromarray(np.zeros((36, 48), np.uint8)).save(tmp_path / "black.png")
     assert main(common + ["--mask", str(tmp_path / "small.png"), "--out", str(tmp_path / "x")]) == 2
     assert main(common[:-2] + ["--target", f"{tmp_path / 't1.npy'}:fu=1:mask={tmp_path / 'black.png'}", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_fit_in_float32_as_users_run_it(tmp_path, setup):
+    """The test session runs with x64 on (for the references); users do not. A fresh
+    process fits in float32 end to end, by the command line, from 8-bit PNG targets."""
+    import os
+    import subprocess
+    import sys
+
+    from jaxfur.colour import save_png
+
+    sc, gb, truth, targets, start = setup
+    (tmp_path / "s.toml").write_text(SCENE)
+    for i in range(2):
+        save_png(tmp_path / f"t{i}.png", np.asarray(targets[i]))
+    truth.save(tmp_path / "truth.json")
+    code = ("import sys, jax; from jaxfur.cli import main; assert not jax.config.jax_enable_x64; "
+            "sys.exit(main(sys.argv[1:]))")  # fmt: skip
+    args = ["fit", "--scene", str(tmp_path / "s.toml"), "--params", "Kd,Ks,p", "--truth", str(tmp_path / "truth.json"),
+            "--target", f"{tmp_path / 't0.png'}:fu=0", "--target", f"{tmp_path / 't1.png'}:fu=1", "--out", str(tmp_path / "o")]  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_ENABLE_X64", "XLA_FLAGS")}
+    r = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    report = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert report["converged"]
+    for k, e in report["parameter_error"].items():  # 8-bit targets: quantisation bounds the error
+        assert e["rel_error"] < 5e-3 and e["abs_error"] <= 4 * report["std_errors"][k] + 1e-6, k
