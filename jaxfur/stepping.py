@@ -43,6 +43,14 @@ def _strong(tree):
     return jax.tree_util.tree_map(lambda x: jax.device_put(np.asarray(x)) if eqx.is_array(x) else x, tree)  # NumPy: never weak
 
 
+def _objective(solver, residual):
+    """``fn(y, args) -> (out, aux)`` as optimistix wants it: the residuals for a
+    least-squares solver, ``0.5 * sum r^2`` for a minimiser."""
+    if is_least_squares(solver):
+        return lambda y, a: (residual(y, a), None)
+    return lambda y, a: (0.5 * jnp.sum(residual(y, a) ** 2), None)
+
+
 def _loss_of(state, n: int):
     info = state.f_info
     if isinstance(info, optx.FunctionInfo.ResidualJac):
@@ -62,15 +70,7 @@ def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
     ``update(jacobian(trial point))``, so that the expensive pass is compiled once for the
     solve and whatever else the caller needs it for (the standard errors)."""
     n = jax.eval_shape(residual, y0, args).size
-    if is_least_squares(solver):
-
-        def fn(y, a):
-            return residual(y, a), None
-    else:
-
-        def fn(y, a):
-            r = residual(y, a)
-            return 0.5 * jnp.sum(r * r), None
+    fn = _objective(solver, residual)
 
     t0 = time.perf_counter()
     out_struct = jax.eval_shape(lambda: fn(y0, args)[0])
@@ -100,8 +100,9 @@ def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
 
     y0 = _strong(y0)
     split = jacobian is not None and hasattr(solver, "update")
+    r0 = None
     if split:
-        J0, r0 = jacobian(y0)
+        J0, r0 = jacobian(y0)  # also the start's loss, below
         update_c = jax.jit(update).lower(y0, dyn0, J0, r0).compile()
 
         def step_c(y, dyn, a):
@@ -119,7 +120,8 @@ def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
     compile_s = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    history = [(0.0, float(loss_c(y0, args)))]
+    start = loss_c(y0, args) if r0 is None else float(np.sum(np.square(np.asarray(r0, np.float64)))) / n
+    history = [(0.0, float(start))]
     y, dyn, result, steps, terminate = y0, dyn0, optx.RESULTS.successful, 0, False
     while steps < max_steps:
         new_y, dyn, terminate, result, value = step_c(y, dyn, args)
@@ -157,20 +159,10 @@ def run_steps_batched(solver, residual: Callable, y0, args, *, max_steps: int,
     (``progress(step, max_steps, losses, n_done)``). A fit that has stopped (converged or
     failed) is frozen while the others go on, as under optimistix's vmapped ``while_loop``.
     ``sharding`` (a ``jax.sharding.Sharding`` of the batch axis) places the batch on devices."""
-    import numpy as np
-
     b = jax.tree_util.tree_leaves(args)[0].shape[0]
     args0 = jax.tree_util.tree_map(lambda x: x[0], args)
     n = jax.eval_shape(residual, y0, args0).size
-    if is_least_squares(solver):
-
-        def fn(y, a):
-            return residual(y, a), None
-    else:
-
-        def fn(y, a):
-            r = residual(y, a)
-            return 0.5 * jnp.sum(r * r), None
+    fn = _objective(solver, residual)
 
     t0 = time.perf_counter()
     out_struct = jax.eval_shape(lambda: fn(y0, args0)[0])
