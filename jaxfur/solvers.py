@@ -30,11 +30,12 @@ SOLVERS = ("lm", "lm-qr", "gn", "bfgs", "gd", "adam")
 # step-size tolerances in the unconstrained coordinates: float32 residuals stop improving
 # well before 1e-8
 RTOL, ATOL = 1e-6, 1e-8
-_MIN_DAMPING = 1e-7  # relative to the unit diagonal of the scaled J^T J
+_MIN_DAMPING = 10.0  # times k * eps: the least damping, relative to the unit diagonal of the scaled J^T J
 
 
 class _LMState(eqx.Module):
     f_info: optx.FunctionInfo.Eval  # 0.5 |r|^2 at the accepted iterate
+    r: Any  # the residuals at the accepted iterate (for an exact reduction, below)
     y_eval: Any  # the trial point the next step evaluates
     jtj: Float[Array, "k k"]  # column-scaled J^T J at the accepted iterate
     jtr: Float[Array, " k"]  # column-scaled J^T r
@@ -66,8 +67,9 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     forward-mode pass (``jacfwd``: k tangents through the fused shading kernel), accepts
     the point if the loss fell, and solves the damped normal equations
     ``(JᵀJ + μ I) z = -Jᵀr`` of the k unknowns by Cholesky, with the Jacobian's columns
-    scaled to unit norm (Marquardt's scaling) and ``μ ≥ 1e-7``, which keeps float32 well
-    posed where the images fix only a combination of unknowns. ``μ`` follows Nielsen's
+    scaled to unit norm (Marquardt's scaling) and ``μ ≥ 10·k·eps``, raised further where
+    the Cholesky fails, which keeps float32 well posed where the images fix only a
+    combination of unknowns. ``μ`` follows Nielsen's
     rule (K. Madsen, H. B. Nielsen, O. Tingleff, *Methods for non-linear least squares
     problems*, 2004, eq. 2.21 and Algorithm 3.16): ``μ·max(1/3, 1 − (2ρ − 1)³)`` after a
     success with gain ratio ``ρ``, ``μ·ν, ν ← 2ν`` after a failure; no unknown moves more
@@ -85,7 +87,8 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         flat = ravel_pytree(y)[0]
         k, dt = flat.size, flat.dtype
         z = jnp.zeros((k,), dt)
-        return _LMState(optx.FunctionInfo.Eval(jnp.array(jnp.inf, dt)), y, jnp.zeros((k, k), dt), z, jnp.ones((k,), dt),
+        r0 = jnp.zeros(f_struct.shape, f_struct.dtype)
+        return _LMState(optx.FunctionInfo.Eval(jnp.array(jnp.inf, dt)), r0, y, jnp.zeros((k, k), dt), z, jnp.ones((k,), dt),
                         z, jnp.array(self.tau, dt), jnp.array(2.0, dt), jnp.array(True), jnp.array(False))  # fmt: skip
 
     def step(self, fn, y, args, options, state, tags):
@@ -115,10 +118,14 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         dt = flat_eval.dtype
         f_eval = 0.5 * jnp.sum(r * r)
         finite = jnp.isfinite(f_eval)
-        # gain ratio of the last proposed step (Madsen et al. eq. 3.14b)
+        # gain ratio of the last proposed step (Madsen et al. eq. 3.14b). The actual
+        # reduction as 0.5 sum (r_old - r)(r_old + r), not f_old - f: near the solution
+        # the difference of two float32 sums of 1e5-1e6 squares is rounding noise, which
+        # rejects good steps until the damping stalls the solve short of the minimum
+        actual = 0.5 * jnp.sum((state.r - r) * (state.r + r))
         predicted = -(jnp.dot(state.jtr, state.z) + 0.5 * jnp.dot(state.z, state.jtj @ state.z))
-        rho = (state.f_info.f - f_eval) / jnp.where(predicted > 0, predicted, 1.0)
-        accept = state.first | (finite & (f_eval < state.f_info.f) & (predicted > 0))
+        rho = actual / jnp.where(predicted > 0, predicted, 1.0)
+        accept = state.first | (finite & (actual > 0) & (predicted > 0))
 
         G, Jr = _gram(J, r)
         norm2 = jnp.diag(G)
@@ -142,22 +149,29 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         mu_up = state.mu * jnp.maximum(1 / 3, 1 - (2 * rho - 1) ** 3)
         mu = jnp.where(state.first, state.mu, jnp.where(accept, mu_up, state.mu * state.nu))
         nu = jnp.where(accept, jnp.asarray(2.0, dt), 2 * state.nu)
-        mu = jnp.clip(mu, _MIN_DAMPING, 1 / jnp.finfo(dt).eps)
-
         k = jtr.size
-        L = jnp.linalg.cholesky(jtj + mu * jnp.eye(k, dtype=dt))
-        z = -jax.scipy.linalg.cho_solve((L, True), jtr)
-        z = jnp.where(jnp.all(jnp.isfinite(z)), z, 0.0)
+        eps = jnp.finfo(dt).eps
+        mu = jnp.clip(mu, _MIN_DAMPING * k * eps, 1 / eps)
+        # Cholesky of J^T J + mu I. Where the images fix only a combination of unknowns,
+        # J^T J is singular up to rounding and a small mu can leave it indefinite in float32:
+        # then damp harder (x1e3, x1e6) rather than take no step, which would read as converged
+        z, solved = jnp.zeros_like(jtr), jnp.array(False)
+        for boost in (1.0, 1e3, 1e6):
+            L = jnp.linalg.cholesky(jtj + jnp.minimum(mu * boost, 1 / eps) * jnp.eye(k, dtype=dt))
+            z_try = -jax.scipy.linalg.cho_solve((L, True), jtr)
+            ok = jnp.all(jnp.isfinite(z_try)) & ~solved
+            z, mu, solved = jnp.where(ok, z_try, z), jnp.where(ok, jnp.minimum(mu * boost, 1 / eps), mu), solved | ok
         # a step box: one wild step would push a sigmoid/exp into saturation, where the
         # Jacobian vanishes and the solve stalls (seen on a dalmatian fit from the default)
         longest = jnp.max(jnp.abs(z * scale))
         z = z * jnp.minimum(1.0, self.max_step / jnp.where(longest > 0, longest, 1.0))
         delta = z * scale
         flat_y = ravel_pytree(y)[0]
-        small_step = jnp.all(jnp.abs(delta) <= self.atol + self.rtol * jnp.abs(flat_y))
+        small_step = solved & jnp.all(jnp.abs(delta) <= self.atol + self.rtol * jnp.abs(flat_y))
         small_grad = jnp.max(jnp.abs(jtr)) <= jnp.finfo(dt).tiny
         terminate = (~state.first) & (small_step | small_grad | (f == 0))
-        new_state = _LMState(optx.FunctionInfo.Eval(f), unravel(flat_y + delta), jtj, jtr, scale, z, mu, nu,
+        r_acc = jnp.where(accept, r, state.r)
+        new_state = _LMState(optx.FunctionInfo.Eval(f), r_acc, unravel(flat_y + delta), jtj, jtr, scale, z, mu, nu,
                              jnp.array(False), terminate)  # fmt: skip
         return y, new_state
 
