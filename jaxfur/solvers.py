@@ -5,7 +5,7 @@ terminate`` under ``optimistix.least_squares``/``minimise``, or ``stepping.run_s
   many residuals (n = targets × 3 × h × w, ~4e5 at 256²). The Jacobian comes from one
   fused forward-mode pass and the damped step from the k × k normal equations; optimistix's
   stock LM linearises (``jax.linearize``), materialises the Jacobian from the linear
-  function and solves the ``(n + k) × k`` damped system by QR on every trial step: 2.2–6×
+  function and solves the ``(n + k) × k`` damped system by QR on every trial step: 2.7–4.8×
   the run time of ``lm`` at 64²–512² here (``benchmarks/bench_fit.py``).
 - ``lm-qr``: ``optimistix.LevenbergMarquardt`` as shipped, for comparison and for badly
   conditioned problems in float64.

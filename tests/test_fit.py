@@ -189,3 +189,39 @@ def test_per_target_masks_and_bad_mask_shape(setup):
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
     with pytest.raises(ValueError, match="mask has shape \\(36, 40\\)"):
         fit(gb, sc.lights, targets, [0.0, 1.0], start, mask=np.ones((36, 40), bool))
+
+
+def test_float32_lm_does_not_stop_short_on_a_degenerate_problem():
+    """Regression: in float32, with the 13 default unknowns (l, rb, D only fixed as
+    combinations) and a small step box, J^T J + mu I went indefinite, the Cholesky failed,
+    the zero step read as converged at loss 6e-7. A fresh process without x64."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(
+        """
+        import dataclasses, jax, numpy as np
+        import jaxfur
+        from jaxfur.fit import DEFAULT_FREE, fit
+        from jaxfur.render import scene_gbuffer
+        from jaxfur.scene import load_scene
+        from jaxfur.solvers import LevenbergMarquardt
+        assert not jax.config.jax_enable_x64
+        sc = load_scene(None)
+        sc.camera = dataclasses.replace(sc.camera, width=64, height=64)
+        gb = scene_gbuffer(sc)
+        truth = jaxfur.preset("tiger")
+        tg = np.stack([np.asarray(jaxfur.shade(gb, truth, sc.lights, fu=f)) for f in (0.0, 1.0)])
+        res = fit(gb, sc.lights, tg, [0.0, 1.0], jaxfur.WetDry.default(), DEFAULT_FREE, solver=LevenbergMarquardt(max_step=0.5))
+        assert res.converged and res.loss < 1e-12, (res.message, res.loss)
+        print("ok")
+        """
+    )
+    import os
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_ENABLE_X64", "XLA_FLAGS")}
+    r = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.strip().endswith("ok")
