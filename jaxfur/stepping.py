@@ -35,7 +35,6 @@ class StepRun:
     compile_s: float
     run_s: float
     history: list = field(default_factory=list)  # (seconds since the first step began, mean squared residual)
-    loss: float = float("nan")  # mean squared residual at y
 
 
 def _strong(tree):
@@ -49,6 +48,16 @@ def _objective(solver, residual):
     if is_least_squares(solver):
         return lambda y, a: (residual(y, a), None)
     return lambda y, a: (0.5 * jnp.sum(residual(y, a) ** 2), None)
+
+
+def _after_step(solver, fn, y, a, new_y, new_state, n: int):
+    """What every step returns besides the iterate: the state's arrays, the stopping test
+    (as optimistix's own loop: the old iterate with the new state), the result (non-finite
+    iterates fail) and the loss."""
+    terminate, result = solver.terminate(fn, y, a, _OPTIONS, new_state, _TAGS)
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves(new_y)]))
+    result = optx.RESULTS.where(finite, result, optx.RESULTS.nonfinite)
+    return eqx.partition(new_state, eqx.is_array)[0], terminate, result, _loss_of(new_state, n)
 
 
 def _loss_of(state, n: int):
@@ -78,25 +87,16 @@ def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
     dyn0, static = eqx.partition(_strong(state0), eqx.is_array)
 
     def step(y, dyn, a):
-        state = eqx.combine(dyn, static)
-        new_y, new_state, _ = solver.step(fn, y, a, _OPTIONS, state, _TAGS)
-        # as optimistix's own loop: terminate looks at the old iterate and the new state
-        terminate, result = solver.terminate(fn, y, a, _OPTIONS, new_state, _TAGS)
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves(new_y)]))
-        result = optx.RESULTS.where(finite, result, optx.RESULTS.nonfinite)
-        return new_y, eqx.partition(new_state, eqx.is_array)[0], terminate, result, _loss_of(new_state, n)
+        new_y, new_state, _ = solver.step(fn, y, a, _OPTIONS, eqx.combine(dyn, static), _TAGS)
+        return new_y, *_after_step(solver, fn, y, a, new_y, new_state, n)
 
     def mean_square(y, a):
         r = residual(y, a)
         return jnp.sum(r * r) / n
 
     def update(y, dyn, J, r):
-        state = eqx.combine(dyn, static)
-        new_y, new_state = solver.update(y, state, J, r)
-        terminate, result = solver.terminate(fn, y, args, _OPTIONS, new_state, _TAGS)
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves(new_y)]))
-        result = optx.RESULTS.where(finite, result, optx.RESULTS.nonfinite)
-        return new_y, eqx.partition(new_state, eqx.is_array)[0], terminate, result, _loss_of(new_state, n)
+        new_y, new_state = solver.update(y, eqx.combine(dyn, static), J, r)
+        return new_y, *_after_step(solver, fn, y, args, new_y, new_state, n)
 
     y0 = _strong(y0)
     split = jacobian is not None and hasattr(solver, "update")
@@ -110,18 +110,16 @@ def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
             return update_c(y, dyn, J, r)
     else:
         step_c = jax.jit(step).lower(y0, dyn0, args).compile()
-    if jacobian is None:
-        loss_c = jax.jit(mean_square).lower(y0, args).compile()
-    else:
-
-        def loss_c(y, a):
-            return float(np.sum(np.square(np.asarray(jacobian(y)[1], np.float64)))) / n
-
+    mean_square_c = jax.jit(mean_square).lower(y0, args).compile() if jacobian is None else None
     compile_s = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    start = loss_c(y0, args) if r0 is None else float(np.sum(np.square(np.asarray(r0, np.float64)))) / n
-    history = [(0.0, float(start))]
+    if mean_square_c is not None:
+        start = float(mean_square_c(y0, args))
+    else:
+        r0 = jacobian(y0)[1] if r0 is None else r0
+        start = float(np.sum(np.square(np.asarray(r0, np.float64)))) / n
+    history = [(0.0, start)]
     y, dyn, result, steps, terminate = y0, dyn0, optx.RESULTS.successful, 0, False
     while steps < max_steps:
         new_y, dyn, terminate, result, value = step_c(y, dyn, args)
@@ -138,7 +136,7 @@ def run_steps(solver, residual: Callable, y0, args, *, max_steps: int,
     run_s = time.perf_counter() - t0
     if result == optx.RESULTS.successful and not bool(terminate):
         result = optx.RESULTS.nonlinear_max_steps_reached
-    return StepRun(y, result, steps, compile_s, run_s, history, float(loss_c(y, args)))
+    return StepRun(y, result, steps, compile_s, run_s, history)
 
 
 @dataclass
@@ -173,12 +171,9 @@ def run_steps_batched(solver, residual: Callable, y0, args, *, max_steps: int,
         return out if sharding is None else jax.device_put(out, sharding)
 
     def one(y, dyn, a):
-        state = eqx.combine(dyn, static)
-        new_y, new_state, _ = solver.step(fn, y, a, _OPTIONS, state, _TAGS)
-        terminate, result = solver.terminate(fn, y, a, _OPTIONS, new_state, _TAGS)
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in jax.tree_util.tree_leaves(new_y)]))
-        ok = finite & (result == optx.RESULTS.successful)
-        return new_y, eqx.partition(new_state, eqx.is_array)[0], terminate, ok, _loss_of(new_state, n)
+        new_y, new_state, _ = solver.step(fn, y, a, _OPTIONS, eqx.combine(dyn, static), _TAGS)
+        new_dyn, terminate, result, loss = _after_step(solver, fn, y, a, new_y, new_state, n)
+        return new_y, new_dyn, terminate, result == optx.RESULTS.successful, loss
 
     def step(y, dyn, a, done, failed, steps, last):
         new_y, new_dyn, terminate, ok, loss = jax.vmap(one)(y, dyn, a)
