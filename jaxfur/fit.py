@@ -17,11 +17,11 @@ import optimistix as optx
 
 from .gbuffer import GBuffer
 from .identifiability import gram, identify, jacobian_fn
-from .params import FurParams, WetDry
+from .params import WetDry
 from .residuals import SPACES, image_residual, stack_views, to_space  # noqa: F401  (re-exported)
 from .solvers import SOLVERS, solver as make_solver  # noqa: F401  (SOLVERS: re-exported)
 from .stepping import run_steps
-from .unknowns import DEFAULT_FREE, field_of, to_u, pack, unknowns, unpack  # noqa: F401  (re-exported)
+from .unknowns import DEFAULT_FREE, field_of, from_u, pack, to_u, unknowns, unpack, unpack_checked  # noqa: F401  (re-exported)
 
 @dataclass
 class FitResult:
@@ -118,10 +118,8 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     n_res = targets.size
 
     def target_fus(y, given):
-        return jnp.stack([jax.nn.sigmoid(y[f"fu[{i}]"]).astype(given.dtype) if on else given[i] for i, on in enumerate(fit_fu)])
+        return jnp.stack([from_u("fu[", y[f"fu[{i}]"]).astype(given.dtype) if on else given[i] for i, on in enumerate(fit_fu)])
 
-    if space not in SPACES:
-        raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
     data = (gbuffer, jnp.asarray(to_space(targets, space)), jnp.asarray(fus), jnp.asarray(m))
     args = None if bake else data  # baked: the residual closes over the data
 
@@ -138,9 +136,7 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     ok = bool(result == optx.RESULTS.successful)
     message = "converged" if ok else str(optx.RESULTS[result])
     try:
-        y = {k: np.asarray(v) for k, v in y.items()}
-        params = unpack(y, start, np)
-        params = WetDry(FurParams(**params.dry.to_dict()), FurParams(**params.wet.to_dict()))  # validate
+        params = unpack_checked(y, start)
     except ValueError as e:
         # the iterate diverged past what float can represent: report it, keep the start
         message = f"the solution leaves the model ({e}); the reported parameters are the start"
@@ -148,7 +144,7 @@ def fit(gbuffer: GBuffer, lights, targets, fus, start: WetDry, free=DEFAULT_FREE
     JTJ, rr = gram(*jac(y), y, keys)
     loss = rr / n_res
     se, corr, undetermined = identify(JTJ, rr, int(3 * float(m.sum()) * (1 if m.ndim == 3 else targets.shape[0])), y, keys, start)
-    fitted_fus = [float(1 / (1 + np.exp(-np.float64(y[f"fu[{i}]"])))) if on else float(fus[i]) for i, on in enumerate(fit_fu)]
+    fitted_fus = [float(from_u("fu[", np.float64(y[f"fu[{i}]"]), np)) if on else float(fus[i]) for i, on in enumerate(fit_fu)]
     return FitResult(params, loss, int(num_steps), ok, message, compile_s, run_s, se, corr, undetermined, history, fitted_fus)
 
 

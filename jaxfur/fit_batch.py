@@ -10,11 +10,11 @@ import numpy as np
 
 from .fit import FitResult
 from .identifiability import gram, identify, jacobian_fn
-from .residuals import SPACES, image_residual, to_space
-from .unknowns import DEFAULT_FREE, pack, unknowns, unpack
 from .gbuffer import GBuffer
-from .params import FurParams, WetDry
+from .params import WetDry
+from .residuals import image_residual, to_space
 from .solvers import solver as make_solver
+from .unknowns import DEFAULT_FREE, pack, unknowns, unpack, unpack_checked
 from .stepping import run_steps_batched
 
 
@@ -65,8 +65,6 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
         raise ValueError(f"targets are {targets.shape[-1]}x{targets.shape[-2]} but the G-buffers {gbuffers.normal.shape[-1]}x{gbuffers.normal.shape[-2]}")
     if not bool(jnp.isfinite(targets).all()):
         raise ValueError("a target image holds NaN or Inf pixels")
-    if space not in SPACES:
-        raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
     masks = gbuffers.mask.astype(jnp.float32)
     if bool((masks.reshape(b, -1).sum(1) == 0).any()):
         raise ValueError(f"fit {int(np.argmax(np.asarray(masks.reshape(b, -1).sum(1)) == 0))} has an empty mask: no pixel to fit")
@@ -98,8 +96,7 @@ def fit_batch(gbuffers: GBuffer, lights, targets, fus, start: WetDry, free=DEFAU
         yi = {k: v[i] for k, v in y.items()}
         valid = None
         try:
-            p = unpack(yi, start)
-            p = WetDry(FurParams(**p.dry.to_dict()), FurParams(**p.wet.to_dict()))
+            p = unpack_checked(yi, start)
         except ValueError as e:
             valid, p, yi = str(e), start, y0
         params.append(p)

@@ -55,11 +55,14 @@ def stack_views(gbuffers, lights) -> tuple[GBuffer, tuple]:
     gbuffers, lights = list(gbuffers), [tuple(li) for li in lights]
     if len(gbuffers) != len(lights) or not gbuffers:
         raise ValueError(f"stack_views: {len(gbuffers)} G-buffers and {len(lights)} light sets; expected one of each per view")
+    def maps(g):
+        return [f for f in ("mask", "wetness", "skin", "tangent_map", "drying") if getattr(g, f) is not None]
+
+    want = maps(gbuffers[0])
     for i, (g, li) in enumerate(zip(gbuffers, lights)):
         if g.shape != gbuffers[0].shape:
             raise ValueError(f"view {i} is {g.shape[1]}x{g.shape[0]}, view 0 is {gbuffers[0].shape[1]}x{gbuffers[0].shape[0]}: views must have one size")
-        have = [f for f in ("mask", "wetness", "skin", "tangent_map", "drying") if getattr(g, f) is not None]
-        want = [f for f in ("mask", "wetness", "skin", "tangent_map", "drying") if getattr(gbuffers[0], f) is not None]
+        have = maps(g)
         if have != want:
             raise ValueError(f"view {i} has the maps {have}, view 0 {want}: views must use the same maps")
         if not li:

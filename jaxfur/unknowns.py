@@ -92,3 +92,12 @@ def unpack(y: dict, base: WetDry, xp=jnp) -> WetDry:
         else:  # shared
             dry_changes[k] = wet_changes[k] = v
     return WetDry(base.dry.replace(**dry_changes), base.wet.replace(**wet_changes))
+
+
+def unpack_checked(y: dict, base: WetDry) -> WetDry:
+    """``unpack`` on the host (NumPy) and validated as ``FurParams``: a ``ValueError`` names
+    the field when an iterate has left what float can represent."""
+    from .params import FurParams
+
+    wd = unpack({k: np.asarray(v) for k, v in y.items()}, base, np)
+    return WetDry(FurParams(**wd.dry.to_dict()), FurParams(**wd.wet.to_dict()))
