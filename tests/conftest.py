@@ -66,3 +66,16 @@ def small_default_scene(width=80, height=60):
     sc = load_scene(None)
     sc.camera = dataclasses.replace(sc.camera, width=width, height=height)
     return sc
+
+
+@pytest.fixture(scope="session")
+def tiger_fit_problem():
+    """The fitting tests' scene: the built-in dog at 48x36 and the tiger preset rendered
+    dry and soaked; ``(scene, gbuffer, truth, targets)``."""
+    from jaxfur.render import scene_gbuffer
+
+    sc = small_default_scene(48, 36)
+    gb = scene_gbuffer(sc)
+    truth = jaxfur.preset("tiger")
+    targets = jnp.stack([jaxfur.shade(gb, truth, sc.lights, fu=f) for f in (0.0, 1.0)])
+    return sc, gb, truth, targets

@@ -11,7 +11,6 @@ from jaxfur.cli_fit import parse_target
 from jaxfur.render import scene_gbuffer
 from jaxfur.scene import load_scene
 
-from conftest import small_default_scene
 
 SCENE = "[camera]\nwidth = 48\nheight = 36\n"
 SIDE = "[camera]\nwidth = 48\nheight = 36\neye = [0.3, 1.2, 4.2]\n"
@@ -19,14 +18,8 @@ RIM = "[camera]\nwidth = 48\nheight = 36\n[[lights]]\ndirection = [-0.6, 0.5, -0
 
 
 @pytest.fixture(scope="module")
-def setup():
-    import jax.numpy as jnp
-
-    sc = small_default_scene(48, 36)
-    gb = scene_gbuffer(sc)
-    truth = jaxfur.preset("tiger")
-    targets = jnp.stack([jaxfur.shade(gb, truth, sc.lights, fu=f) for f in (0.0, 1.0)])
-    return sc, gb, truth, targets, jaxfur.WetDry.default()
+def setup(tiger_fit_problem):
+    return (*tiger_fit_problem, jaxfur.WetDry.default())
 
 
 def test_parse_target():

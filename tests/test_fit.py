@@ -8,18 +8,13 @@ import jaxfur
 from jaxfur.fit import fit, unknowns
 from jaxfur.render import scene_gbuffer
 
-from conftest import small_default_scene
 
 
 @pytest.fixture(scope="module")
-def setup():
-    sc = small_default_scene(48, 36)
-    gb = scene_gbuffer(sc)
-    truth = jaxfur.preset("tiger")
-    targets = jnp.stack([jaxfur.shade(gb, truth, sc.lights, fu=f) for f in (0.0, 1.0)])
+def setup(tiger_fit_problem):
     base = jaxfur.WetDry.default()
     start = jaxfur.WetDry(base.dry.replace(Kd=0.8, Ks=0.1, p=15.0), base.wet.replace(Kd=0.5, Ks=0.1, p=5.0))
-    return sc, gb, truth, targets, start
+    return (*tiger_fit_problem, start)
 
 
 def _value(wd, key):

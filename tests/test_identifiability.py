@@ -11,12 +11,8 @@ from conftest import small_default_scene
 
 
 @pytest.fixture(scope="module")
-def setup():
-    sc = small_default_scene(48, 36)
-    gb = scene_gbuffer(sc)
-    truth = jaxfur.preset("tiger")
-    targets = jnp.stack([jaxfur.shade(gb, truth, sc.lights, fu=f) for f in (0.0, 1.0)])
-    return sc, gb, truth, targets, jaxfur.WetDry.default()
+def setup(tiger_fit_problem):
+    return (*tiger_fit_problem, jaxfur.WetDry.default())
 
 
 def test_reports_what_the_images_do_not_determine(setup):
