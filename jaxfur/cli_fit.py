@@ -187,16 +187,18 @@ def fit_command(args) -> int:
             gb, lights = stack_views([gbs[k] for k in keys], [scenes[k].lights for k in keys])
         except ValueError as e:
             raise UsageError(f"--target ... :scene=: {e}") from None
-    _make_out(args.out)
+
+    def mask_of(t, k):
+        path = t.mask or args.mask
+        return load_mask(path, gbs[k].shape, "--target ...:mask=" if t.mask else "--mask") if path else np.ones(gbs[k].shape, bool)
+
+    mask = np.stack([mask_of(t, k) for t, k in zip(targets, keys)]) if args.mask or any(t.mask for t in targets) else None
+    _make_out(args.out)  # after every input is read: a bad one leaves no folder behind
     t0 = time.perf_counter()
 
     def progress(step, n, loss):
         progress_bar(step, n, f"fit [{args.solver}]", t0, f"loss {loss:.3e}")
 
-    mask = None
-    if args.mask or any(t.mask for t in targets):
-        mask = np.stack([load_mask(t.mask or args.mask, gbs[k].shape, "--target ...:mask=" if t.mask else "--mask")
-                         if (t.mask or args.mask) else np.ones(gbs[k].shape, bool) for t, k in zip(targets, keys)])  # fmt: skip
     res = fit(gb, lights, images, [t.fu for t in targets], start, free, solver=args.solver, max_steps=args.max_steps,
               progress=progress, fit_fu=[t.fit_fu for t in targets], space=args.space, mask=mask)  # fmt: skip
     if res.steps < args.max_steps:

@@ -10,6 +10,7 @@ from jax.flatten_util import ravel_pytree
 
 from .unknowns import dtheta_du, field_of, from_u, unpack
 
+
 def jacobian_fn(residual, y0, args):
     """``(y, a=args) -> (J, r)``: the residual and its forward-mode Jacobian (unknowns in
     ``ravel_pytree`` order), compiled ahead of time for arguments shaped like ``args``."""

@@ -226,6 +226,7 @@ def test_fit_mask_leaves_out_what_the_model_does_not_show(tmp_path, setup):
     Image.fromarray(np.zeros((10, 10), np.uint8)).save(tmp_path / "small.png")
     Image.fromarray(np.zeros((36, 48), np.uint8)).save(tmp_path / "black.png")
     assert main(common + ["--mask", str(tmp_path / "small.png"), "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()  # refused before any output folder is made
     assert main(common[:-2] + ["--target", f"{tmp_path / 't1.npy'}:fu=1:mask={tmp_path / 'black.png'}", "--out", str(tmp_path / "x")]) == 2
 
 
