@@ -20,7 +20,9 @@ def machine() -> str:
     except OSError:
         pass
     devs = jax.devices()
-    return f"{cpu}, {os.cpu_count()} cores, JAX {jax.__version__} on {devs[0].platform} x{len(devs)}"
+    return (
+        f"{cpu}, {os.cpu_count()} cores, JAX {jax.__version__} on {devs[0].platform} x{len(devs)}"
+    )
 
 
 def timed(fn, *args, repeats=7):

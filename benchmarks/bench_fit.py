@@ -29,7 +29,9 @@ import re
 import sys
 import time
 
-ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap = argparse.ArgumentParser(
+    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+)
 ap.add_argument("--parts", default="recovery,noise,solvers,step")
 ap.add_argument("--step-size", type=int, default=1024, help="image size of the per-step cost part")
 ap.add_argument("--sizes", default="64,128,256,512")
@@ -41,9 +43,11 @@ args = ap.parse_args()
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-import jaxfur  # noqa: E402
 from _common import machine  # noqa: E402
-from jaxfur.fit import DEFAULT_FREE, fit, unknowns  # noqa: E402
+
+import jaxfur  # noqa: E402
+from jaxfur.fitting import DEFAULT_FREE, fit  # noqa: E402
+from jaxfur.fitting._unknowns import unknowns  # noqa: E402
 from jaxfur.render import scene_gbuffer  # noqa: E402
 from jaxfur.scene import load_scene  # noqa: E402
 
@@ -77,8 +81,10 @@ if "recovery" in PARTS:
     res = fit(gb, sc.lights, targets, [0.0, 1.0], jaxfur.WetDry.default(), DEFAULT_FREE)
     wall = time.perf_counter() - t0
     flagged = set(re.findall(r"[A-Za-z_.\[\]0-9]+", " ".join(res.undetermined).replace("·", " ")))
-    print(f"\n## recovery: 256², {len(res.std_errors)} unknowns, default start, lm: {res.message}, {res.steps} steps, "
-          f"wall {wall:.2f} s (compile {res.compile_s:.2f} s, solve {res.run_s:.2f} s), loss {res.loss:.1e}\n")  # fmt: skip
+    print(
+        f"\n## recovery: 256², {len(res.std_errors)} unknowns, default start, lm: {res.message}, {res.steps} steps, "
+        f"wall {wall:.2f} s (compile {res.compile_s:.2f} s, solve {res.run_s:.2f} s), loss {res.loss:.1e}\n"
+    )
     print("| unknown | truth | fit | rel. error | std. error | reported |")
     print("|---|---:|---:|---:|---:|---|")
     worst = worst_all = 0.0
@@ -88,8 +94,12 @@ if "recovery" in PARTS:
         named = k in flagged
         worst = worst if named else max(worst, rel)
         worst_all = max(worst_all, rel)
-        print(f"| {k} | {t:.4g} | {f:.6g} | {rel:.1e} | {res.std_errors[k]:.1e} | {'not determined' if named else 'identifiable'} |")
-    print(f"\nworst relative error: {worst_all:.1e} over all unknowns, {worst:.1e} over those the report calls determined")
+        print(
+            f"| {k} | {t:.4g} | {f:.6g} | {rel:.1e} | {res.std_errors[k]:.1e} | {'not determined' if named else 'identifiable'} |"
+        )
+    print(
+        f"\nworst relative error: {worst_all:.1e} over all unknowns, {worst:.1e} over those the report calls determined"
+    )
     print("\nreported:\n" + "\n".join(f"- {line}" for line in res.undetermined))
 
 if "noise" in PARTS:
@@ -101,20 +111,33 @@ if "noise" in PARTS:
     print("|---:|---:|---:|---:|")
     zs = []
     for seed in range(args.seeds):
-        noisy = targets + 0.01 * np.random.default_rng(seed).normal(size=targets.shape).astype(np.float32) * mask
+        noisy = (
+            targets
+            + 0.01
+            * np.random.default_rng(seed).normal(size=targets.shape).astype(np.float32)
+            * mask
+        )
         res = fit(gb, sc.lights, noisy, [0.0, 1.0], jaxfur.WetDry.default(), free)
-        z = [abs(value(res.params, k) - value(TRUTH, k)) / res.std_errors[k] for k in res.std_errors]
+        z = [
+            abs(value(res.params, k) - value(TRUTH, k)) / res.std_errors[k] for k in res.std_errors
+        ]
         zs += z
         print(f"| {seed} | {res.loss:.3e} | {max(z):.2f} | {sum(v <= 3 for v in z)}/{len(z)} |")
     zs = np.array(zs)
-    print(f"\nall seeds: {np.mean(zs <= 3) * 100:.0f} % within 3 std. errors, {np.mean(zs <= 1) * 100:.0f} % within 1 (Gaussian: 99.7 %, 68 %)")
+    print(
+        f"\nall seeds: {np.mean(zs <= 3) * 100:.0f} % within 3 std. errors, {np.mean(zs <= 1) * 100:.0f} % within 1 (Gaussian: 99.7 %, 68 %)"
+    )
 
 if "solvers" in PARTS:
     base = jaxfur.WetDry.default()
-    start = jaxfur.WetDry(base.dry.replace(Kd=0.8, Ks=0.1, p=15.0), base.wet.replace(Kd=0.5, Ks=0.1, p=5.0))
+    start = jaxfur.WetDry(
+        base.dry.replace(Kd=0.8, Ks=0.1, p=15.0), base.wet.replace(Kd=0.5, Ks=0.1, p=5.0)
+    )
     free = ("Kd", "Ks", "p")
     print("\n## solvers x sizes: free Kd, Ks, p (6 unknowns) from a perturbed default\n")
-    print("| image | solver | steps | compile s | run s | s to loss 1e-10 | s to 1e-14 | final loss | worst rel. error |")
+    print(
+        "| image | solver | steps | compile s | run s | s to loss 1e-10 | s to 1e-14 | final loss | worst rel. error |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     ratios = []
     for n in (int(s) for s in args.sizes.split(",")):
@@ -122,12 +145,20 @@ if "solvers" in PARTS:
         reached = {}
         for solver in args.solvers.split(","):
             steps = args.max_steps * (5 if solver == "adam" else 1)
-            res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free, solver=solver, max_steps=steps)
-            worst = max(abs(value(res.params, k) - value(TRUTH, k)) / value(TRUTH, k) for k in unknowns(free))
+            res = fit(
+                gb, sc.lights, targets, [0.0, 1.0], start, free, solver=solver, max_steps=steps
+            )
+            worst = max(
+                abs(value(res.params, k) - value(TRUTH, k)) / value(TRUTH, k)
+                for k in unknowns(free)
+            )
             t10, t14 = first_time_below(res.history, 1e-10), first_time_below(res.history, 1e-14)
             reached[solver] = t10
-            print(f"| {n}² | {solver} | {res.steps} | {res.compile_s:.2f} | {res.run_s:.3f} | {t10:.3f} | {t14:.3f} | "
-                  f"{res.loss:.2e} | {worst:.1e} |", flush=True)  # fmt: skip
+            print(
+                f"| {n}² | {solver} | {res.steps} | {res.compile_s:.2f} | {res.run_s:.3f} | {t10:.3f} | {t14:.3f} | "
+                f"{res.loss:.2e} | {worst:.1e} |",
+                flush=True,
+            )
         if "lm" in reached and "adam" in reached:
             ratios.append((n, reached["adam"] / reached["lm"]))
     for n, r in ratios:
@@ -137,12 +168,25 @@ if "step" in PARTS:
     n = args.step_size
     sc, gb, targets = problem(n)
     base = jaxfur.WetDry.default()
-    start = jaxfur.WetDry(base.dry.replace(Kd=0.8, Ks=0.1, p=15.0), base.wet.replace(Kd=0.5, Ks=0.1, p=5.0))
+    start = jaxfur.WetDry(
+        base.dry.replace(Kd=0.8, Ks=0.1, p=15.0), base.wet.replace(Kd=0.5, Ks=0.1, p=5.0)
+    )
     print(f"\n## one step at {n}², free Kd, Ks, p\n")
     print("| solver | targets | compile s | median step ms |")
     print("|---|---:|---:|---:|")
     for solver in ("adam", "lm"):
         for k in (1, 2):
-            res = fit(gb, sc.lights, targets[-k:], [0.0, 1.0][-k:], start, ("Kd", "Ks", "p"), solver=solver, max_steps=10)
+            res = fit(
+                gb,
+                sc.lights,
+                targets[-k:],
+                [0.0, 1.0][-k:],
+                start,
+                ("Kd", "Ks", "p"),
+                solver=solver,
+                max_steps=10,
+            )
             dt = np.diff([h[0] for h in res.history])[2:]
-            print(f"| {solver} | {k} | {res.compile_s:.2f} | {1e3 * np.median(dt):.1f} |", flush=True)
+            print(
+                f"| {solver} | {k} | {res.compile_s:.2f} | {1e3 * np.median(dt):.1f} |", flush=True
+            )

@@ -13,7 +13,9 @@ import statistics
 import sys
 import time
 
-ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap = argparse.ArgumentParser(
+    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+)
 ap.add_argument("--size", type=int, default=1024)
 ap.add_argument("--repeats", type=int, default=9)
 args = ap.parse_args()
@@ -22,18 +24,29 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-import jaxfur  # noqa: E402
 from _common import machine  # noqa: E402
-from jaxfur.gl import GLShader, gl_context  # noqa: E402
+
+import jaxfur  # noqa: E402
+from jaxfur.gl import (
+    GLShader,  # noqa: E402
+    gl_context,  # noqa: E402
+)
 
 n = args.size
 ctx = gl_context()
-print(f"# bench_gl: {n}x{n}, 2 lights, float32; {machine()}; GL: {ctx.info['GL_RENDERER']}; median of {args.repeats}")
-print("| parameters | JAX ms | GLSL render ms | GLSL render+read ms | JAX / GLSL render | max abs diff | mean abs diff |")
+print(
+    f"# bench_gl: {n}x{n}, 2 lights, float32; {machine()}; GL: {ctx.info['GL_RENDERER']}; median of {args.repeats}"
+)
+print(
+    "| parameters | JAX ms | GLSL render ms | GLSL render+read ms | JAX / GLSL render | max abs diff | mean abs diff |"
+)
 print("|---|---:|---:|---:|---:|---:|---:|")
 gb, lights = jaxfur.analytic_scene("sphere", n)
 mask = np.asarray(gb.mask)
-for label, params in (("default (every term)", jaxfur.FurParams()), ("tiger, fu=0.5", jaxfur.preset("tiger").at(0.5))):
+for label, params in (
+    ("default (every term)", jaxfur.FurParams()),
+    ("tiger, fu=0.5", jaxfur.preset("tiger").at(0.5)),
+):
     gl = GLShader(gb, params, lights)
     jx = lambda: jax.block_until_ready(jaxfur.shade(gb, params, lights))  # noqa: E731
 
@@ -52,6 +65,9 @@ for label, params in (("default (every term)", jaxfur.FurParams()), ("tiger, fu=
             ts[k].append(time.perf_counter() - t0)
     med = {k: statistics.median(v) for k, v in ts.items()}
     d = np.abs(np.asarray(jx(), np.float64) - gl.render())[:, mask]
-    print(f"| {label} | {med['jax'] * 1e3:.1f} | {med['gl'] * 1e3:.1f} | {med['gl_read'] * 1e3:.1f} | "
-          f"{med['jax'] / med['gl']:.2f}x | {d.max():.2e} | {d.mean():.2e} |", flush=True)  # fmt: skip
+    print(
+        f"| {label} | {med['jax'] * 1e3:.1f} | {med['gl'] * 1e3:.1f} | {med['gl_read'] * 1e3:.1f} | "
+        f"{med['jax'] / med['gl']:.2f}x | {d.max():.2e} | {d.mean():.2e} |",
+        flush=True,
+    )
     gl.release()

@@ -12,7 +12,9 @@ import argparse
 import os
 import sys
 
-ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap = argparse.ArgumentParser(
+    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+)
 ap.add_argument("--size", type=int, default=1024)
 ap.add_argument("--repeats", type=int, default=5)
 args = ap.parse_args()
@@ -21,8 +23,9 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-import jaxfur  # noqa: E402
 from _common import machine, timed_interleaved  # noqa: E402
+
+import jaxfur  # noqa: E402
 
 n = args.size
 print(f"# bench_grad: {n}x{n}, 2 lights, float32; {machine()}")

@@ -15,7 +15,9 @@ import statistics
 import sys
 import time
 
-ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap = argparse.ArgumentParser(
+    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+)
 ap.add_argument("--repeats", type=int, default=15)
 args = ap.parse_args()
 
@@ -23,15 +25,21 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-import jaxfur  # noqa: E402
 from _common import machine  # noqa: E402
-from jaxfur.gl import gl_context  # noqa: E402
-from jaxfur.gl.raster import GBufferPass  # noqa: E402
-from jaxfur.gl.realtime import RealtimeRenderer  # noqa: E402
-from jaxfur.render import downsample, scene_gbuffer  # noqa: E402
+
+import jaxfur  # noqa: E402
+from jaxfur.gl import (
+    GBufferPass,  # noqa: E402
+    RealtimeRenderer,  # noqa: E402
+    gl_context,  # noqa: E402
+)
+from jaxfur.render import scene_gbuffer  # noqa: E402
+from jaxfur.render._render import downsample  # noqa: E402
 from jaxfur.scene import load_scene  # noqa: E402
 
-print(f"# bench_render: default animal, 2 lights; {machine()}; GL: {gl_context().info['GL_RENDERER']}; median of {args.repeats}")
+print(
+    f"# bench_render: default animal, 2 lights; {machine()}; GL: {gl_context().info['GL_RENDERER']}; median of {args.repeats}"
+)
 base = load_scene(None)
 
 
@@ -72,7 +80,10 @@ for n in (512, 1024):
 
     t_jx = median_time(jax_path, n=max(5, args.repeats // 3))
     gp.release()
-    print(f"| {n}x{n} | {t_gl * 1e3:.1f} | {1 / t_gl:.1f} | {t_jx * 1e3:.1f} | {t_jx / t_gl:.2f}x |", flush=True)
+    print(
+        f"| {n}x{n} | {t_gl * 1e3:.1f} | {1 / t_gl:.1f} | {t_jx * 1e3:.1f} | {t_jx / t_gl:.2f}x |",
+        flush=True,
+    )
 
 print("\n| backend | SSAA | frame ms | max abs err vs 8x | mean abs err vs 8x |")
 print("|---|---:|---:|---:|---:|")
@@ -90,7 +101,11 @@ for backend in ("gl", "jax"):
         else:
             gb = scene_gbuffer(sc, s)
             img = downsample(np.asarray(jaxfur.shade(gb, sc.fur, sc.lights, fu=0.5)), s)
-            t = median_time(lambda: downsample(np.asarray(jaxfur.shade(scene_gbuffer(sc, s), sc.fur, sc.lights, fu=0.5)), s),
-                            n=max(5, args.repeats // 3))  # fmt: skip
+            t = median_time(
+                lambda: downsample(
+                    np.asarray(jaxfur.shade(scene_gbuffer(sc, s), sc.fur, sc.lights, fu=0.5)), s
+                ),
+                n=max(5, args.repeats // 3),
+            )
         d = np.abs(img - ref)
         print(f"| {backend} | {s} | {t * 1e3:.1f} | {d.max():.2e} | {d.mean():.2e} |", flush=True)

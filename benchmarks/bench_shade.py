@@ -15,24 +15,32 @@ import math
 import os
 import sys
 
-ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+ap = argparse.ArgumentParser(
+    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+)
 ap.add_argument("--size", type=int, default=1024)
 ap.add_argument("--repeats", type=int, default=7)
 ap.add_argument("--host-devices", type=int, default=1)
 args = ap.parse_args()
 if args.host_devices > 1:
-    os.environ["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={args.host_devices} " + os.environ.get("XLA_FLAGS", "")
+    os.environ["XLA_FLAGS"] = (
+        f"--xla_force_host_platform_device_count={args.host_devices} "
+        + os.environ.get("XLA_FLAGS", "")
+    )
 
 import jax  # noqa: E402
 
-jax.config.update("jax_enable_x64", True)  # for the float64 reference; variants pick dtypes explicitly
+jax.config.update(
+    "jax_enable_x64", True
+)  # for the float64 reference; variants pick dtypes explicitly
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-import jaxfur  # noqa: E402
 from _common import machine, timed_interleaved  # noqa: E402
 from numpy_fur import shade_numpy  # noqa: E402
+
+import jaxfur  # noqa: E402
 
 n = args.size
 print(f"# bench_shade: {n}x{n}, 2 lights; {machine()}; median of {args.repeats}")
@@ -40,7 +48,15 @@ scene64 = jaxfur.analytic_scene("sphere", n, dtype=jnp.float64)
 lights = scene64.lights
 mask = np.asarray(scene64.gbuffer.mask)
 to_hw3 = lambda a: np.ascontiguousarray(np.asarray(a, np.float32).transpose(1, 2, 0))  # noqa: E731
-hw3 = [to_hw3(x) for x in (scene64.gbuffer.normal, scene64.gbuffer.tangent, scene64.gbuffer.view, scene64.gbuffer.albedo)]
+hw3 = [
+    to_hw3(x)
+    for x in (
+        scene64.gbuffer.normal,
+        scene64.gbuffer.tangent,
+        scene64.gbuffer.view,
+        scene64.gbuffer.albedo,
+    )
+]
 np_lights = [(np.asarray(l.direction), np.asarray(l.color)) for l in lights]
 
 
@@ -54,14 +70,18 @@ def variant(params, dtype, general=False):
 
 SETS = {
     "default (every term)": jaxfur.FurParams(),
-    "lean: dalmatian rho, ni=inf, rho_surface=0": jaxfur.preset("dalmatian").dry.replace(ni=math.inf, rho_surface=0.0),
+    "lean: dalmatian rho, ni=inf, rho_surface=0": jaxfur.preset("dalmatian").dry.replace(
+        ni=math.inf, rho_surface=0.0
+    ),
 }
 print("| parameters | variant | first call ms | run ms | vs NumPy | max abs err | mean abs err |")
 print("|---|---|---:|---:|---:|---:|---:|")
 for label, params in SETS.items():
     pd = {k: float(getattr(params, k)) for k in jaxfur.FIELDS}
     fns = {
-        "NumPy float32 (baseline)": lambda pd=pd: shade_numpy(*hw3, pd, np_lights).transpose(2, 0, 1),
+        "NumPy float32 (baseline)": lambda pd=pd: shade_numpy(*hw3, pd, np_lights).transpose(
+            2, 0, 1
+        ),
         "JAX float32, general path": variant(params, jnp.float32, general=True),
         "JAX float32, specialised": variant(params, jnp.float32),
         "JAX float64": variant(params, jnp.float64),
@@ -74,4 +94,7 @@ for label, params in SETS.items():
     for name, (first, run, out) in res.items():
         d = np.abs(np.asarray(out, np.float64) - ref)[:, mask]
         first_ms = "-" if name.startswith("NumPy") else f"{first * 1e3:.0f}"
-        print(f"| {label} | {name} | {first_ms} | {run * 1e3:.1f} | {t_np / run:.1f}x | {d.max():.2e} | {d.mean():.2e} |", flush=True)
+        print(
+            f"| {label} | {name} | {first_ms} | {run * 1e3:.1f} | {t_np / run:.1f}x | {d.max():.2e} | {d.mean():.2e} |",
+            flush=True,
+        )

@@ -1,42 +1,62 @@
-"""jaxfur: differentiable Dry and Wet Fake Fur shading in JAX.
+"""jaxfur: differentiable Dry and Wet Fake Fur shading in JAX, with a GLSL twin.
 
-Data flow: scene -> mesh -> G-buffer -> shade/opacity -> image -> residuals -> fit ->
-params -> GLSL. Everything public is
-here; the GLSL twin is ``jaxfur.gl`` (``shade_gl``, ``RealtimeRenderer`` in
-``jaxfur.gl.realtime``).
+The subpackages follow the data flow, each importing only those before it:
+
+    io       atomic file output (nothing half-written)
+    model    parameters, G-buffer, the equations (docs/model.md), ``shade``
+    scene    camera, meshes, the built-in animal, textures and maps, scene files, images
+    gl       the GLSL twin: G-buffer pass, shading pass, realtime renderer
+    render   a scene to an image on either backend; parity
+    fitting  residuals, solvers, fits, standard errors, calibration
+    cli      the ``jaxfur`` command
+
+The names below are the public API, re-exported from the subpackages on first use:
+``import jaxfur`` imports no JAX module, creates no array and starts no backend, so a
+command's ``--help`` is instant and ``XLA_FLAGS`` set after the import still count.
 """
 
-from .analytic import AnalyticScene, DEFAULT_LIGHTS, analytic_scene, camera_rays
-from .camera import Camera
-from .calibrate import Calibration, calibrate
-from .colour import linear_to_lab, save_npy, save_png, srgb_decode, srgb_encode, srgb_to_lab, to_uint8
-from .features import Features
-from .fit import DEFAULT_FREE, FitResult, fit, stack_views
-from .fit_batch import BatchFitResult, fit_batch
-from .gbuffer import GBuffer, Light
-from .hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_hair, psi_specular, specular_base
-from .opacity import A_h, alpha_f, opacity
-from .params import FIELDS, WET_FIELDS, FurParams, WetDry
-from .mesh import Mesh, MeshError, builtin_mesh, load_mesh
-from .presets import PRESET_ALBEDO, PRESETS, preset
-from .render import SSAA_FACTORS, parity, render_scene, scene_gbuffer
-from .scene import Scene, SceneError, load_scene
-from .shading import shade
-from .solvers import SOLVERS, Adam, LevenbergMarquardt
-from .sharding import shard_rows
-from .tangents import comb_tangent, decode_tangent_map
-from .wetness import local_wetness, wetness_level
+from importlib import import_module as _import_module
+from importlib.metadata import PackageNotFoundError as _PackageNotFoundError
+from importlib.metadata import version as _version
 
-__version__ = "0.1.0"
+try:
+    __version__ = _version("jaxfur")
+except _PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
-__all__ = [
-    "DEFAULT_FREE", "SOLVERS", "Adam", "BatchFitResult", "FitResult", "LevenbergMarquardt", "fit", "fit_batch", "stack_views", "Calibration", "calibrate", "linear_to_lab", "srgb_to_lab",
-    "Camera", "Mesh", "MeshError", "SSAA_FACTORS", "Scene", "SceneError", "builtin_mesh", "load_mesh",
-    "load_scene", "parity", "render_scene", "scene_gbuffer",
-    "A_h", "AnalyticScene", "DEFAULT_LIGHTS", "FIELDS", "Features", "FurParams", "GBuffer",
-    "K_dihedral", "Light", "PRESETS", "PRESET_ALBEDO", "WET_FIELDS", "WetDry", "alpha_f",
-    "analytic_scene", "camera_rays", "comb_tangent", "decode_tangent_map", "f_dir",
-    "f_surface", "local_wetness", "opacity", "preset", "psi_diffuse", "psi_hair",
-    "psi_specular", "save_npy", "save_png", "shade", "specular_base", "srgb_decode",
-    "shard_rows", "srgb_encode", "to_uint8", "wetness_level",
-]  # fmt: skip
+# subpackage -> the public names it re-exports (tests/test_api.py checks this table
+# against each subpackage's own imports).
+_API = {
+    "model": (
+        "FIELDS", "WET_FIELDS", "FurParams", "WetDry", "PRESETS", "PRESET_ALBEDO", "preset",
+        "GBuffer", "Light", "comb_tangent", "decode_tangent_map", "K_dihedral", "f_dir",
+        "f_surface", "psi_diffuse", "psi_hair", "psi_specular", "specular_base", "A_h",
+        "alpha_f", "opacity", "local_wetness", "wetness_level", "Features", "shade",
+        "linear_to_lab", "srgb_decode", "srgb_encode", "srgb_to_lab", "to_uint8", "shard_rows",
+    ),
+    "scene": (
+        "Camera", "Mesh", "MeshError", "builtin_mesh", "load_mesh", "AnalyticScene",
+        "analytic_scene", "camera_rays", "default_lights", "SceneError", "Scene", "load_scene",
+        "load_image", "save_npy", "save_png",
+    ),
+    "render": ("SSAA_FACTORS", "parity", "render_scene", "scene_gbuffer"),
+    "fitting": (
+        "DEFAULT_FREE", "SOLVERS", "Adam", "LevenbergMarquardt", "FitResult", "fit",
+        "stack_views", "BatchFitResult", "fit_batch", "Calibration", "calibrate",
+    ),
+}  # fmt: skip
+_WHERE = {name: sub for sub, names in _API.items() for name in names}
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    sub = _WHERE.get(name)
+    if sub is None:
+        raise AttributeError(f"module 'jaxfur' has no attribute {name!r}")
+    value = getattr(_import_module(f"{__name__}.{sub}"), name)
+    globals()[name] = value  # later lookups skip __getattr__
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

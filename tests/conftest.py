@@ -49,12 +49,16 @@ def pixel_gbuffer(N, T, E, albedo=(0.5, 0.3, 0.2), dtype=jnp.float64, **extra):
 
 @pytest.fixture(scope="session")
 def sphere64():
-    return jaxfur.analytic_scene("sphere", 24, dtype=jnp.float64, wetness="height", tangent_map=True)
+    return jaxfur.analytic_scene(
+        "sphere", 24, dtype=jnp.float64, wetness="height", tangent_map=True
+    )
 
 
 @pytest.fixture(scope="session")
 def sphere32():
-    return jaxfur.analytic_scene("sphere", 24, dtype=jnp.float32, wetness="height", tangent_map=True)
+    return jaxfur.analytic_scene(
+        "sphere", 24, dtype=jnp.float32, wetness="height", tangent_map=True
+    )
 
 
 def small_default_scene(width=80, height=60):

@@ -44,7 +44,12 @@ CASES = {
     "p_1e-3_base_rounds_to_zero": ([(Z, Y, [0, -0.8, 0.6])], [0, 0.6, 0.8], {"p": 1e-3}, 0.15),
     # base near 1 raised to p = 1e4: the power is taken of 1 - base = sin^2 / (1 + base),
     # not of base, so float32 rounding is not amplified by p (it was: 1e-5 observed before)
-    "p_1e4": ([(Z, Y, [0, -0.8, 0.6]), (Z, Y, [0, 0.6, 0.8]), (Z, Y, [0, 0.61, 0.79])], [0, 0.6, 0.8], {"p": 1e4}, 2e-5),
+    "p_1e4": (
+        [(Z, Y, [0, -0.8, 0.6]), (Z, Y, [0, 0.6, 0.8]), (Z, Y, [0, 0.61, 0.79])],
+        [0, 0.6, 0.8],
+        {"p": 1e4},
+        2e-5,
+    ),
     "Ks_Kd_zero": ([(Z, X, A)], [0.2, 0.3, 0.9], {"Ks": 0.0, "Kd": 0.0}, 2e-5),
     "alpha_h_1e-9_ni_1": ([(Z, X, Z)], Z, {"D": 1e-9 / 0.054, "ni": 1.0}, 2e-5),
     "alpha_h_1e-9_ni_1e6": ([(Z, X, Z)], Z, {"D": 1e-3 / 0.054, "ni": 1e6}, 2e-5),

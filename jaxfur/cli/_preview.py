@@ -1,0 +1,127 @@
+"""``jaxfur preview``: the interactive window, or headless frames for fps measurements.
+
+Keys: Up/Down wetness +-0.05, D drying on/off, Left/Right orbit, P next preset,
+S screenshot (linear image to preview-NNN.png), Esc/Q quit. The title shows fps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from ..model._presets import PRESETS, preset
+from ..scene._file import Scene
+
+
+def _orbit(camera, angle: float):
+    eye, target = np.asarray(camera.eye), np.asarray(camera.target)
+    d = eye - target
+    c, s = math.cos(angle), math.sin(angle)
+    d = np.array([c * d[0] + s * d[2], d[1], -s * d[0] + c * d[2]])
+    return dataclasses.replace(camera, eye=tuple(float(x) for x in target + d))
+
+
+def offscreen_fps(scene: Scene, frames: int, ssaa: int = 1, drying: bool = False) -> float:
+    """Render ``frames`` frames headless (wetness sweeping 0 -> 1), return frames per second
+    (render only: no read-back; the first frame, which compiles, is not counted)."""
+    from ..gl._realtime import RealtimeRenderer
+
+    r = RealtimeRenderer(scene, ssaa=ssaa, drying=drying)
+    try:
+        r.draw()
+        r.ctx.finish()
+        t0 = time.perf_counter()
+        for i in range(frames):
+            r.set_fu(i / max(frames - 1, 1))
+            r.draw()
+        r.ctx.finish()
+        return frames / (time.perf_counter() - t0)
+    finally:
+        r.release()
+
+
+def _screenshot(r, camera, path: str) -> None:
+    """The current view, drawn offscreen (already sRGB-encoded: the renderer has srgb=True)."""
+    from PIL import Image
+
+    from ..io._atomic import write_atomic
+
+    r.draw(camera)
+    enc = r.read()
+    img = Image.fromarray(np.round(np.clip(enc, 0, 1).transpose(1, 2, 0) * 255).astype(np.uint8))
+    write_atomic(path, lambda tmp: img.save(tmp, format="PNG"))
+    print(f"wrote {path}")
+
+
+def run_window(
+    scene: Scene, ssaa: int = 1, drying: bool = False, max_frames: int | None = None
+) -> float:
+    """The interactive window; returns the mean fps. ``max_frames`` closes it after N frames."""
+    from ..gl._context import window_context
+    from ..gl._realtime import RealtimeRenderer
+
+    cam = scene.camera
+    glfw, window, ctx = window_context(cam.width, cam.height, "jaxfur")
+    state = {
+        "fu": scene.fu,
+        "drying": drying,
+        "preset": 0,
+        "orbit": 0.0,
+        "shot": 0,
+        "rebuild": False,
+    }
+    names = list(PRESETS)
+
+    def build():
+        return RealtimeRenderer(scene, ssaa=ssaa, drying=state["drying"], srgb=True, ctx=ctx)
+
+    r = build()
+
+    def on_key(_w, key, _sc, action, _mods):
+        if action not in (glfw.PRESS, glfw.REPEAT):
+            return
+        if key in (glfw.KEY_ESCAPE, glfw.KEY_Q):
+            glfw.set_window_should_close(window, True)
+        elif key in (glfw.KEY_UP, glfw.KEY_DOWN):
+            state["fu"] = min(1.0, max(0.0, state["fu"] + (0.05 if key == glfw.KEY_UP else -0.05)))
+        elif key in (glfw.KEY_LEFT, glfw.KEY_RIGHT):
+            state["orbit"] += 0.1 if key == glfw.KEY_RIGHT else -0.1
+        elif key == glfw.KEY_D:
+            state["drying"], state["rebuild"] = not state["drying"], True
+        elif key == glfw.KEY_P:
+            state["preset"] = (state["preset"] + 1) % len(names)
+            scene.fur, state["rebuild"] = preset(names[state["preset"]]), True
+        elif key == glfw.KEY_S:
+            state["shot"] += 1
+            _screenshot(r, _orbit(cam, state["orbit"]), f"preview-{state['shot']:03d}.png")
+
+    glfw.set_key_callback(window, on_key)
+    frames, t0, last = 0, time.perf_counter(), time.perf_counter()
+    try:
+        while not glfw.window_should_close(window):
+            if state["rebuild"]:
+                r.release()
+                r, state["rebuild"] = build(), False
+            r.set_fu(state["fu"])
+            r.draw(_orbit(cam, state["orbit"]), target=ctx.screen)
+            glfw.swap_buffers(window)
+            glfw.poll_events()
+            frames += 1
+            now = time.perf_counter()
+            if now - last > 0.5:
+                fps = frames / (now - t0)
+                glfw.set_window_title(
+                    window,
+                    f"jaxfur  fu={state['fu']:.2f}{' drying' if state['drying'] else ''}  {names[state['preset']]}  {fps:.1f} fps",
+                )
+                last = now
+            if max_frames is not None and frames >= max_frames:
+                break
+        return frames / (time.perf_counter() - t0)
+    finally:
+        r.release()
+        glfw.destroy_window(window)
+        glfw.terminate()

@@ -1,0 +1,154 @@
+"""The realtime renderer: G-buffer pass, shading pass and SSAA resolve, all on the GPU.
+
+Nothing leaves GL between passes: the shading pass reads the G-buffer pass's packed render
+targets (``GBUFFER_PACKED``), the resolve pass box-filters the SSAA samples and, for a
+window, encodes sRGB. ``preview`` and the fps benchmarks use this; ``parity`` compares
+its image with JAX shading the read-back G-buffer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..model._features import Features
+from ..model._gbuffer import GBuffer
+from ..model._params import check_fu
+from ..scene._camera import Camera
+from ..scene._file import Scene
+from ._context import gl_context
+from ._program import fragment_source, shader_source, vertex_source
+from ._raster import GBufferPass
+from ._shade import inverts_wetness, set_fur_uniforms, set_lights
+
+
+def _features(scene: Scene, drying: bool) -> Features:
+    """The scene's Features, from a 1x1 stand-in G-buffer with the same optional planes."""
+    z3, z1 = jnp.zeros((3, 1, 1)), jnp.zeros((1, 1))
+    stand_in = GBuffer(
+        z3,
+        z3,
+        z3,
+        z3,
+        mask=jnp.ones((1, 1), bool),
+        wetness=z1 if scene.wetness_map is not None else None,
+        tangent_map=z3 if scene.tangent_map is not None else None,
+        drying=z1 if scene.drying_map is not None else None,
+    )
+    return Features.of(stand_in, scene.fur, len(scene.lights), drying)
+
+
+class RealtimeRenderer:
+    def __init__(
+        self, scene: Scene, *, ssaa: int = 1, drying: bool = False, srgb: bool = False, ctx=None
+    ):
+        if ssaa not in (1, 2, 4, 8):
+            raise ValueError(f"ssaa = {ssaa}; allowed: 1, 2, 4, 8")
+        ctx = self.ctx = ctx or gl_context()
+        self.scene, self.ssaa, self.drying, self.srgb = scene, ssaa, drying, srgb
+        self.gpass = GBufferPass(
+            scene.mesh,
+            scene.camera,
+            scene.albedo,
+            wetness=scene.wetness_map,
+            tangent_map=scene.tangent_map,
+            drying=scene.drying_map,
+            lift=scene.lift,
+            scale=ssaa,
+            ctx=ctx,
+        )
+        self.features = _features(scene, drying)
+        f = self.features
+        extra = ["GBUFFER_PACKED"]
+        if inverts_wetness(f, scene.drying_map is not None):
+            extra.append("INVERT_WETNESS")
+        self.shade_prog = ctx.program(
+            vertex_shader=vertex_source(), fragment_shader=fragment_source(f, tuple(extra))
+        )
+        t = self.gpass.targets
+        self.bindings = {
+            "gb_normal": t[0],
+            "gb_tangent": t[1],
+            "gb_view": t[2],
+            "gb_albedo": t[3],
+            "gb_wetness": t[4] if (f.drying and scene.drying_map is not None) else t[3],
+        }
+        if len(t) == 5:
+            self.bindings["gb_tangent_map"] = t[4]
+        w, h = self.gpass.size
+        self.samples = ctx.texture((w, h), 4, dtype="f4")
+        self.samples.filter = (ctx.NEAREST, ctx.NEAREST)
+        self.shade_fbo = ctx.framebuffer(color_attachments=[self.samples])
+        header = f"#version 330 core\n#define SSAA {ssaa}\n" + (
+            "#define ENCODE_SRGB\n" if srgb else ""
+        )
+        self.resolve_prog = ctx.program(
+            vertex_shader=vertex_source(), fragment_shader=header + shader_source("resolve.frag")
+        )
+        self.out = ctx.texture((scene.camera.width, scene.camera.height), 4, dtype="f4")
+        self.out_fbo = ctx.framebuffer(color_attachments=[self.out])
+        self.empty = ctx.vertex_array(self.shade_prog, [])
+        self.empty_resolve = ctx.vertex_array(self.resolve_prog, [])
+        self.set_fur(scene.fur, scene.fu)
+        set_lights(self.shade_prog, scene.lights)
+
+    def set_fur(self, fur, fu: float | None = None) -> None:
+        """New parameters (same structure) and/or a new global wetness."""
+        new = _features(dataclasses.replace(self.scene, fur=fur), self.drying)
+        if new != self.features:
+            raise ValueError(
+                "set_fur: the new parameters need another program (make a new renderer)"
+            )
+        self.scene.fur = fur
+        set_fur_uniforms(self.shade_prog, fur, None if fu is None else float(check_fu(fu)))
+
+    def set_fu(self, fu: float) -> None:
+        if "fu" in self.shade_prog:
+            self.shade_prog["fu"].value = float(check_fu(fu))
+
+    def draw(self, camera: Camera | None = None, target=None) -> None:
+        """G-buffer, shading and resolve passes, into ``target`` (default: the offscreen image)."""
+        ctx = self.ctx
+        self.gpass.draw(camera)
+        for unit, (name, tex) in enumerate(self.bindings.items()):
+            tex.use(unit)
+            if name in self.shade_prog:
+                self.shade_prog[name].value = unit
+        self.shade_fbo.use()
+        self.empty.render(mode=ctx.TRIANGLES, vertices=3)
+        self.samples.use(0)
+        self.resolve_prog["samples"].value = 0
+        (target or self.out_fbo).use()
+        self.empty_resolve.render(mode=ctx.TRIANGLES, vertices=3)
+
+    def read(self) -> np.ndarray:
+        """The last offscreen image, ``(3, h, w)`` float32 (linear unless ``srgb``)."""
+        w, h = self.scene.camera.width, self.scene.camera.height
+        raw = np.frombuffer(self.out_fbo.read(components=4, dtype="f4"), np.float32).reshape(
+            h, w, 4
+        )[::-1]
+        return np.ascontiguousarray(raw[..., :3].transpose(2, 0, 1))
+
+    def read_samples(self) -> np.ndarray:
+        """The shaded SSAA samples before the resolve, ``(3, s h, s w)``."""
+        w, h = self.gpass.size
+        raw = np.frombuffer(self.shade_fbo.read(components=4, dtype="f4"), np.float32).reshape(
+            h, w, 4
+        )[::-1]
+        return np.ascontiguousarray(raw[..., :3].transpose(2, 0, 1))
+
+    def release(self) -> None:
+        self.gpass.release()
+        for obj in (
+            self.samples,
+            self.shade_fbo,
+            self.out,
+            self.out_fbo,
+            self.empty,
+            self.empty_resolve,
+            self.shade_prog,
+            self.resolve_prog,
+        ):
+            obj.release()

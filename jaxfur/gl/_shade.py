@@ -1,0 +1,162 @@
+"""Rendering a G-buffer with the GLSL twin: textures in, a linear float32 image out."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..model._features import Features
+from ..model._gbuffer import GBuffer, Light
+from ..model._params import FIELDS, FurParams, WetDry, check_fu
+from ._context import gl_context
+from ._program import fragment_source, vertex_source
+
+
+def _interleaved(x) -> bytes:
+    a = np.asarray(x, np.float32)
+    a = a.transpose(1, 2, 0) if a.ndim == 3 else a
+    return np.ascontiguousarray(a).tobytes()
+
+
+def fur_uniforms(prefix: str, p: FurParams) -> dict[str, float]:
+    """The one mapping from FurParams fields to uniforms: ``dry.Ks``, ``wet.Ks``, ..."""
+    out = {}
+    for name in FIELDS:
+        v = np.asarray(getattr(p, name), np.float64)
+        if v.ndim:
+            raise ValueError(
+                f"the GL renderer takes uniform parameters; FurParams.{name} has shape {v.shape}"
+            )
+        out[f"{prefix}.{name}"] = float(v)
+    return out
+
+
+def set_fur_uniforms(prog, params, fu: float | None = None) -> None:
+    """The ``dry.*`` (and, for a WetDry, ``wet.*``) uniforms, and ``fu`` when given."""
+    u = (
+        fur_uniforms("dry", params.dry) | fur_uniforms("wet", params.wet)
+        if isinstance(params, WetDry)
+        else fur_uniforms("dry", params)
+    )
+    if fu is not None:
+        u["fu"] = float(fu)
+    for name, value in u.items():
+        if name in prog:
+            prog[name].value = value
+
+
+def set_lights(prog, lights: Sequence[Light]) -> None:
+    """The light uniforms ``light_dir[i]``, ``light_color[i]`` of the shading pass."""
+    for key, attr in (("light_dir", "direction"), ("light_color", "color")):
+        if lights and key in prog:
+            data = np.stack([np.asarray(getattr(l, attr), np.float32) for l in lights])
+            prog[key].write(np.ascontiguousarray(data).tobytes())
+
+
+def inverts_wetness(f: Features, has_drying_map: bool) -> bool:
+    """Drying without a drying map drives the inverted wetness map (done in the shader)."""
+    return f.drying and not has_drying_map
+
+
+class GLShader:
+    """A compiled program with the G-buffer uploaded as textures; ``render`` re-draws it.
+
+    Render-only timing (``render(read=False)`` then ``finish()``) is what the benchmarks
+    compare with the JAX kernel.
+    """
+
+    def __init__(
+        self,
+        gbuffer: GBuffer,
+        params,
+        lights: Sequence[Light],
+        *,
+        fu=None,
+        drying=False,
+        features=None,
+    ):
+        if isinstance(params, WetDry):
+            if fu is None:
+                raise ValueError(
+                    "shade_gl: params is a WetDry; pass the global wetness fu in [0, 1]"
+                )
+            fu = float(check_fu(fu))
+        elif not isinstance(params, FurParams):
+            raise ValueError(
+                f"shade_gl: params must be a FurParams or a WetDry, got {type(params).__name__}"
+            )
+        elif fu is not None:
+            raise ValueError(
+                "shade_gl: fu applies to a WetDry; a FurParams is already at one wetness"
+            )
+        lights = tuple(lights)
+        f = features or Features.of(gbuffer, params, len(lights), drying)
+        self.features, self.shape = f, gbuffer.shape
+        ctx = self.ctx = gl_context()
+        h, w = gbuffer.shape
+        extra = ("INVERT_WETNESS",) if inverts_wetness(f, gbuffer.drying is not None) else ()
+        self.prog = ctx.program(
+            vertex_shader=vertex_source(), fragment_shader=fragment_source(f, extra)
+        )
+        textures = {
+            "gb_normal": gbuffer.normal,
+            "gb_tangent": gbuffer.tangent,
+            "gb_view": gbuffer.view,
+            "gb_albedo": gbuffer.albedo,
+        }
+        if f.skin:
+            textures["gb_skin"] = gbuffer.skin
+        if f.tangent_map:
+            textures["gb_tangent_map"] = gbuffer.tangent_map
+        if f.local_wetness:
+            m = gbuffer.drying if f.drying and gbuffer.drying is not None else gbuffer.wetness
+            textures["gb_wetness"] = m
+        if f.mask:
+            textures["gb_mask"] = np.asarray(gbuffer.mask, np.float32)
+        self.textures = []
+        for unit, (name, data) in enumerate(textures.items()):
+            comps = 3 if np.ndim(data) == 3 else 1
+            tex = ctx.texture((w, h), comps, _interleaved(data), dtype="f4")
+            tex.filter = (ctx.NEAREST, ctx.NEAREST)
+            tex.use(unit)
+            self.textures.append((unit, tex))
+            if name in self.prog:
+                self.prog[name].value = unit
+        set_fur_uniforms(self.prog, params, fu)
+        set_lights(self.prog, lights)
+        self.fbo = ctx.framebuffer(color_attachments=[ctx.texture((w, h), 4, dtype="f4")])
+        self.vao = ctx.vertex_array(self.prog, [])
+
+    def render(self, read: bool = True) -> np.ndarray | None:
+        """Draw; with ``read`` return the ``(3, h, w)`` linear float32 image."""
+        for unit, tex in self.textures:
+            tex.use(unit)
+        self.fbo.use()
+        self.vao.render(mode=self.ctx.TRIANGLES, vertices=3)
+        if not read:
+            return None
+        h, w = self.shape
+        raw = np.frombuffer(self.fbo.read(components=4, dtype="f4"), np.float32).reshape(h, w, 4)
+        return np.ascontiguousarray(raw[..., :3].transpose(2, 0, 1))
+
+    def finish(self) -> None:
+        self.ctx.finish()
+
+    def release(self) -> None:
+        for _, tex in self.textures:
+            tex.release()
+        self.fbo.release()
+        self.vao.release()
+        self.prog.release()
+
+
+def shade_gl(
+    gbuffer: GBuffer, params, lights: Sequence[Light], *, fu=None, drying=False, features=None
+) -> np.ndarray:
+    """``shade`` through the GLSL twin: ``(3, h, w)`` linear float32 radiance."""
+    s = GLShader(gbuffer, params, lights, fu=fu, drying=drying, features=features)
+    try:
+        return s.render()
+    finally:
+        s.release()

@@ -1,0 +1,65 @@
+"""sRGB transfer functions and CIELAB (SPEC 6: linear everywhere else, sRGB only at 8 bits)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+
+def srgb_encode(x: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
+    """Linear [0, 1] -> sRGB-encoded [0, 1] (IEC 61966-2-1); values are clipped to [0, 1]."""
+    x = jnp.clip(x, 0, 1)
+    lo = 12.92 * x
+    hi = 1.055 * jnp.power(jnp.maximum(x, 0.0031308), 1 / 2.4) - 0.055
+    return jnp.where(x <= 0.0031308, lo, hi)
+
+
+def srgb_decode(v: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
+    """sRGB-encoded [0, 1] -> linear [0, 1] (IEC 61966-2-1)."""
+    v = jnp.clip(v, 0, 1)
+    lo = v / 12.92
+    hi = jnp.power((jnp.maximum(v, 0.04045) + 0.055) / 1.055, 2.4)
+    return jnp.where(v <= 0.04045, lo, hi)
+
+
+def to_uint8(linear: Float[Array | np.ndarray, "3 h w"]) -> np.ndarray:
+    """Planar linear RGB -> ``(h, w, 3)`` uint8 sRGB. Raises on NaN/Inf."""
+    arr = np.asarray(linear, dtype=np.float32)
+    if arr.ndim != 3 or arr.shape[0] != 3:
+        raise ValueError(f"expected a planar (3, h, w) image, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"image holds {int((~np.isfinite(arr)).sum())} non-finite values")
+    enc = np.asarray(srgb_encode(jnp.asarray(arr)))
+    return np.round(enc.transpose(1, 2, 0) * 255).astype(np.uint8)
+
+
+# -- CIE L*a*b* (D65), differentiable: for the photo calibration and as a fitting loss space
+
+# linear sRGB -> XYZ (IEC 61966-2-1, D65 white)
+_RGB_TO_XYZ = (
+    (0.4124564, 0.3575761, 0.1804375),
+    (0.2126729, 0.7151522, 0.0721750),
+    (0.0193339, 0.1191920, 0.9503041),
+)
+D65_WHITE = (0.95047, 1.00000, 1.08883)
+_DELTA = 6 / 29
+
+
+def _lab_f(t):
+    # t^(1/3) above delta^3, the linear toe below; the cube root never sees t <= delta^3,
+    # so its infinite slope at 0 cannot reach a gradient (double where)
+    cube = t > _DELTA**3
+    return jnp.where(cube, jnp.cbrt(jnp.where(cube, t, 1.0)), t / (3 * _DELTA**2) + 4 / 29)
+
+
+def linear_to_lab(rgb: Float[Array, "3 *hw"], white=D65_WHITE) -> Float[Array, "3 *hw"]:  # noqa: F821
+    """Planar linear sRGB -> planar CIE L*a*b* (L* in [0, 100]) under a D65 white."""
+    xyz = [sum(_RGB_TO_XYZ[i][j] * rgb[j] for j in range(3)) / white[i] for i in range(3)]
+    fx, fy, fz = (_lab_f(v) for v in xyz)
+    return jnp.stack([116 * fy - 16, 500 * (fx - fy), 200 * (fy - fz)])
+
+
+def srgb_to_lab(srgb: Float[Array, "3 *hw"]) -> Float[Array, "3 *hw"]:  # noqa: F821
+    """Planar sRGB-encoded values in [0, 1] -> CIE L*a*b* (D65)."""
+    return linear_to_lab(srgb_decode(srgb))

@@ -1,0 +1,83 @@
+"""Which terms a scene uses, decided at trace time so unused work is never traced.
+
+``Features`` is a frozen (hashable) dataclass passed to the jitted shader as a static
+argument: each flag removes a term from the compiled program. ``Features.of`` derives it
+from the inputs: structural flags from which G-buffer fields and how many lights exist,
+value flags (``rho_surface == 0``, ``ni == inf``, ...) from parameter values *when they
+are concrete*. Under a user's ``jit``/``grad``/``vmap`` the parameters are traced and
+every value flag takes its general setting, so gradients are always complete.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ._concrete import concrete
+from ._params import WetDry
+
+
+@dataclasses.dataclass(frozen=True)
+class Features:
+    n_lights: int
+    tangent_map: bool = False  # decode GBuffer.tangent_map (SPEC 4)
+    local_wetness: bool = False  # per-pixel fu from a wetness/drying map (SPEC 5.2)
+    drying: bool = False  # drive the drying map instead of the wetness map
+    wet_dry: bool = False  # params is a WetDry: apply 3.20
+    skin: bool = False  # separate skin colour (else the albedo)
+    mask: bool = False  # zero the pixels outside GBuffer.mask
+    specular: bool = True  # some Ks != 0: evaluate (3.2)
+    directional: bool = True  # rho_reflect != rho_transmit somewhere: evaluate K (3.4)
+    surface_shadow: bool = True  # rho_surface != 0: evaluate (3.6)
+    hair_shadow: bool = True  # s != 0: hair-on-hair shadow of (3.18)
+    finite_ni: bool = True  # some ni finite; False = Poisson limit everywhere
+    convention: str = "goldman"  # sign of the specular lobe (FurParams.specular)
+
+    @classmethod
+    def of(cls, gbuffer, params, n_lights: int, drying: bool = False) -> Features:
+        """The smallest program that computes the same image for these inputs."""
+        sets = (params.dry, params.wet) if isinstance(params, WetDry) else (params,)
+        has_map = gbuffer.wetness is not None or gbuffer.drying is not None
+
+        def all_values(name, pred):
+            # True only if the field is concrete in every set and pred holds everywhere.
+            for p in sets:
+                v = concrete(getattr(p, name))
+                if v is None or not pred(v):
+                    return False
+            return True
+
+        def differ(a, b):
+            for p in sets:
+                va, vb = concrete(getattr(p, a)), concrete(getattr(p, b))
+                if va is None or vb is None or not np.array_equal(*np.broadcast_arrays(va, vb)):
+                    return True
+            return False
+
+        return cls(
+            n_lights=n_lights,
+            tangent_map=gbuffer.tangent_map is not None,
+            local_wetness=isinstance(params, WetDry) and has_map,
+            drying=bool(drying) and isinstance(params, WetDry) and has_map,
+            wet_dry=isinstance(params, WetDry),
+            skin=gbuffer.skin is not None,
+            mask=gbuffer.mask is not None,
+            specular=not all_values("Ks", lambda v: (v == 0).all()),
+            directional=differ("rho_reflect", "rho_transmit"),
+            surface_shadow=not all_values("rho_surface", lambda v: (v == 0).all()),
+            hair_shadow=not all_values("s", lambda v: (v == 0).all()),
+            finite_ni=not all_values("ni", lambda v: np.isinf(v).all()),
+            convention=sets[0].specular,
+        )
+
+    def general(self) -> Features:
+        """The same structure with every value-based term switched on (the general path)."""
+        return dataclasses.replace(
+            self,
+            specular=True,
+            directional=True,
+            surface_shadow=True,
+            hair_shadow=True,
+            finite_ni=True,
+        )

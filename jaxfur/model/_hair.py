@@ -1,0 +1,85 @@
+"""Light reflected by the reference hair (thesis 3.1.1, equations 3.1-3.8).
+
+Each function takes the per-pixel geometric quantities (sines, cosines, cross products)
+that ``shading.py`` computes once per pixel and per light, so nothing is computed twice.
+The GLSL twins in ``shaders/hair.glsl`` carry the same names.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax import Array
+
+from ._safe import Vec3, dot, eps, safe_div, safe_pow, smoothstep37
+
+
+def psi_diffuse(Kd: Array, sin_TL: Array) -> Array:
+    return Kd * sin_TL  # (3.1)
+
+
+def specular_base(
+    cos_TL: Array, cos_TE: Array, sin_TL: Array, sin_TE: Array, convention: str
+) -> tuple[Array, Array]:
+    """The base of (3.2) and ``1 - base``.
+
+    ``"goldman"`` is (3.2) as written: ``(T.L)(T.E) + sin(T,L) sin(T,E) = cos(theta_L -
+    theta_E)`` of the angles to the hair, largest where ``T.E = T.L``. ``"mirror"`` is
+    ``-(T.L)(T.E) + sin sin = -cos(theta_L + theta_E)`` (LeBlanc, thesis ch. 2), largest on
+    the mirror cone ``T.E = -T.L``. ``1 - base = sin^2 / (1 + base)`` of the same angle,
+    free of the cancellation of ``1 - cos`` near the highlight, where ``base^p`` with a
+    large ``p`` is most sensitive. The base is clamped to [0, 1] only against round-off
+    at the top (the exact value is a cosine); below 0 there is no lobe (``max(0, .)``).
+    """
+    tt = cos_TL * cos_TE
+    ss = sin_TL * sin_TE
+    if convention == "goldman":
+        base, sine = tt + ss, sin_TL * cos_TE - cos_TL * sin_TE
+    else:
+        base, sine = ss - tt, sin_TL * cos_TE + cos_TL * sin_TE
+    base = jnp.minimum(base, 1)
+    one_minus = sine * sine / (1 + jnp.maximum(base, 0))
+    return base, jnp.minimum(one_minus, 1)
+
+
+def psi_specular(Ks: Array, p: Array, base: Array, one_minus_base: Array) -> Array:
+    return Ks * safe_pow(base, one_minus_base, p)  # (3.2), 0 where base <= 0
+
+
+def K_dihedral(cTL: Vec3, cTE: Vec3, sin_TL: Array, sin_TE: Array) -> Array:
+    """``K = (T x L).(T x E) / (|T x L| |T x E|)`` (3.4), the cosine of the dihedral angle.
+
+    Computed from the cross products (accurate near parallel, unlike
+    ``L.E - (T.L)(T.E)``). Undefined where ``T`` is parallel to ``L`` or ``E``; there
+    ``K = 0`` (front and back scattering weighted equally). "Parallel" means
+    ``sin(T,L) sin(T,E) <= eps``: the cross products carry an absolute rounding error of
+    ~eps, so below that K would be rounding noise (and would differ between float32 and
+    float64). Clamped to [-1, 1] against round-off.
+    """
+    den = sin_TL * sin_TE
+    K = safe_div(dot(cTL, cTE), den, den > eps(den), 0)
+    return jnp.clip(K, -1, 1)
+
+
+def f_dir(K: Array, rho_reflect: Array, rho_transmit: Array) -> Array:
+    return (1 + K) / 2 * rho_reflect + (1 - K) / 2 * rho_transmit  # (3.5)
+
+
+def f_surface(NL: Array, rho_surface: Array, wmin: Array, wmax: Array) -> Array:
+    return 1 + rho_surface * (smoothstep37(NL, wmin, wmax) - 1)  # (3.6, 3.7)
+
+
+def psi_hair(
+    f_dir_: Array,
+    f_surface_: Array,
+    psi_d: Array,
+    albedo: Vec3,
+    psi_s: Array,
+    specular_color=(1.0, 1.0, 1.0),
+) -> Vec3:
+    """``f_dir f_surface (psi_diffuse albedo + psi_specular specular_color)`` (3.8).
+
+    The diffuse term takes the albedo's colour, the specular term does not (thesis 3.2.1:
+    the air-water surface reflects colourless light).
+    """
+    w = f_dir_ * f_surface_
+    return tuple(w * (psi_d * albedo[c] + psi_s * specular_color[c]) for c in range(3))

@@ -1,0 +1,282 @@
+"""Fur parameters (SPEC 1), the dry/wet pair and the wetness function (3.20).
+
+``FurParams`` is an equinox Module whose fields are JAX arrays: scalars for a uniform fur,
+or any shape that broadcasts against the image (``(h, w)`` for per-pixel parameters after a
+texture lookup). Construction validates concrete values and names the offending field and
+the allowed range; traced values (inside ``jit``/``grad``) are not inspected.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import equinox as eqx
+import jax
+import numpy as np
+from jaxtyping import Array, Float
+
+from ..io._atomic import write_atomic
+from ._concrete import as_float as _as_float
+from ._concrete import concrete
+
+Scalar = Float[Array, "*#hw"]
+
+# Parameters the wetness function (3.20) varies; all others are shared by dry and wet.
+WET_FIELDS = ("l", "rb", "Kd", "Ks", "p")
+FIELDS = (
+    "l",
+    "rb",
+    "rt",
+    "D",
+    "ni",
+    "Kd",
+    "Ks",
+    "p",
+    "rho_reflect",
+    "rho_transmit",
+    "rho_surface",
+    "wmin",
+    "wmax",
+    "s",
+    "Kdskin",
+)
+
+# field -> (low, high, low inclusive, high inclusive, human description)
+_RANGES: dict[str, tuple[float, float, bool, bool, str]] = {
+    "l": (0.0, math.inf, False, False, "hair length in mm, > 0 (and > rb)"),
+    "rb": (0.0, math.inf, False, False, "base radius in mm, > 0"),
+    "rt": (0.0, math.inf, True, False, "tip radius in mm, >= 0 (and <= rb)"),
+    "D": (0.0, math.inf, True, False, "density in hairs/mm^2, >= 0"),
+    "ni": (1.0, math.inf, True, True, "hairs per reference region, >= 1 (inf = Poisson limit)"),
+    "Kd": (0.0, math.inf, True, False, "hair diffuse coefficient, >= 0"),
+    "Ks": (0.0, math.inf, True, False, "hair specular coefficient, >= 0"),
+    "p": (0.0, math.inf, False, False, "specular exponent, > 0"),
+    "rho_reflect": (0.0, 1.0, True, True, "forward scattering factor in [0, 1]"),
+    "rho_transmit": (0.0, 1.0, True, True, "backward scattering factor in [0, 1]"),
+    "rho_surface": (0.0, 1.0, True, True, "surface-shadow weight in [0, 1]"),
+    "wmin": (-1.0, 1.0, True, True, "shadow start cosine in [-1, 1] (and <= wmax)"),
+    "wmax": (-1.0, 1.0, True, True, "shadow end cosine in [-1, 1] (and >= wmin)"),
+    "s": (0.0, 1.0, True, True, "hair-on-hair shadow density in [0, 1]"),
+    "Kdskin": (0.0, math.inf, True, False, "skin diffuse coefficient, >= 0"),
+}
+
+
+def _param(default: float):
+    return eqx.field(default=default, converter=_as_float)
+
+
+def _check_range(name: str, value: np.ndarray) -> None:
+    low, high, low_inc, high_inc, what = _RANGES[name]
+    if np.isnan(value).any():
+        raise ValueError(f"FurParams.{name} is NaN; allowed: {what}")
+    v = value[np.isfinite(value)] if name == "ni" else value
+    if name != "ni" and not np.isfinite(value).all():
+        raise ValueError(
+            f"FurParams.{name} = {value.flat[np.argmax(~np.isfinite(value))]}; allowed: {what}"
+        )
+    bad_low = v < low if low_inc else v <= low
+    bad_high = v > high if high_inc else v >= high
+    bad = bad_low | bad_high
+    if bad.any():
+        raise ValueError(f"FurParams.{name} = {v[bad].flat[0]:g} is out of range; allowed: {what}")
+
+
+class FurParams(eqx.Module):
+    """The reference hair of one region (SPEC 1); defaults are the SPEC dry column.
+
+    ``specular`` selects the sign of the specular lobe: ``"goldman"`` is (3.2) as written
+    (peak where ``T.E = T.L``), ``"mirror"`` is LeBlanc's ``cos(phi + theta - pi)`` of the
+    thesis' chapter 2 (peak on the mirror cone ``T.E = -T.L``). It is static: changing it
+    changes the traced program, not a value.
+    """
+
+    l: Scalar = _param(2.40)  # hair length, mm
+    rb: Scalar = _param(0.030)  # base radius, mm
+    rt: Scalar = _param(0.015)  # tip radius, mm
+    D: Scalar = _param(5.0)  # density, hairs / mm^2 (= 500 / cm^2, Table 4.1)
+    ni: Scalar = _param(10.0)  # hairs in the reference region
+    Kd: Scalar = _param(1.00)
+    Ks: Scalar = _param(0.15)
+    p: Scalar = _param(10.0)
+    rho_reflect: Scalar = _param(1.00)
+    rho_transmit: Scalar = _param(0.02)
+    rho_surface: Scalar = _param(0.5)
+    wmin: Scalar = _param(-0.1)
+    wmax: Scalar = _param(0.3)
+    s: Scalar = _param(0.5)
+    Kdskin: Scalar = _param(1.00)
+    specular: str = eqx.field(default="goldman", static=True)  # "goldman" | "mirror"
+
+    def __check_init__(self):
+        if self.specular not in ("goldman", "mirror"):
+            raise ValueError(
+                f"FurParams.specular = {self.specular!r}; allowed: 'goldman' or 'mirror'"
+            )
+        values = {}
+        for name in FIELDS:
+            v = concrete(getattr(self, name))
+            if v is not None:
+                _check_range(name, v)
+                values[name] = v
+        _check_order(
+            values, "rt", "rb", "rt <= rb (thesis 3.1.2: tip no wider than base)", strict=False
+        )
+        _check_order(
+            values, "rb", "l", "l > rb (thesis 3.1.2: hairs longer than wide)", strict=True
+        )
+        _check_order(values, "wmin", "wmax", "wmin <= wmax (3.7)", strict=False)
+
+    # -- conveniences -------------------------------------------------------------------
+    def replace(self, **changes) -> FurParams:
+        unknown = set(changes) - set(FIELDS) - {"specular"}
+        if unknown:
+            raise ValueError(f"FurParams has no field(s) {sorted(unknown)}; fields: {FIELDS}")
+        kw = {name: getattr(self, name) for name in FIELDS}
+        kw["specular"] = self.specular
+        kw.update(changes)
+        return FurParams(**kw)
+
+    def astype(self, dtype) -> FurParams:
+        return jax.tree_util.tree_map(lambda x: x.astype(dtype), self)
+
+    def to_dict(self) -> dict:
+        out = {}
+        for name in FIELDS:
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            out[name] = float(v) if v.ndim == 0 else v.tolist()
+        out["specular"] = self.specular
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "FurParams") -> FurParams:
+        if not isinstance(d, dict):
+            raise ValueError(
+                f"{where}: expected an object of FurParams fields, got {type(d).__name__}"
+            )
+        unknown = set(d) - set(FIELDS) - {"specular"}
+        if unknown:
+            raise ValueError(
+                f"{where}: unknown field(s) {sorted(unknown)}; allowed: {list(FIELDS)} and 'specular'"
+            )
+        kw = {k: (math.inf if v in ("inf", "Infinity") else v) for k, v in d.items()}
+        return cls(**kw)
+
+
+def _check_order(values, lo: str, hi: str, rule: str, strict: bool) -> None:
+    if lo not in values or hi not in values:
+        return
+    a, b = np.broadcast_arrays(values[lo], values[hi])
+    bad = a >= b if strict else a > b
+    if bad.any():
+        i = np.argmax(bad)
+        raise ValueError(
+            f"FurParams.{lo} = {a.flat[i]:g} and FurParams.{hi} = {b.flat[i]:g} violate {rule}"
+        )
+
+
+def check_fu(fu, where: str = "fu"):
+    """Validate a wetness factor: ValueError if concrete and outside [0, 1], else error_if."""
+    fu = _as_float(fu)
+    v = concrete(fu)
+    if v is not None:
+        if not np.isfinite(v).all() or (v < 0).any() or (v > 1).any():
+            bad = v[~(np.isfinite(v) & (v >= 0) & (v <= 1))].flat[0]
+            raise ValueError(f"{where} = {bad:g} is outside [0, 1] (0 = dry, 1 = fully wet)")
+        return fu
+    return eqx.error_if(
+        fu, ~((fu >= 0) & (fu <= 1)), f"{where} outside [0, 1] (0 = dry, 1 = fully wet)"
+    )
+
+
+class WetDry(eqx.Module):
+    """Dry and fully-wet parameter sets; ``at(fu)`` is the wetness function (3.20).
+
+    Only ``l, rb, Kd, Ks, p`` vary with wetness; every other field is shared (the SPEC
+    ties them), so ``wet`` must agree with ``dry`` on those.
+    """
+
+    dry: FurParams
+    wet: FurParams
+
+    def __check_init__(self):
+        if self.dry.specular != self.wet.specular:
+            raise ValueError(
+                f"WetDry: dry.specular = {self.dry.specular!r} but wet.specular = "
+                f"{self.wet.specular!r}; the convention is shared"
+            )
+        for name in FIELDS:
+            if name in WET_FIELDS:
+                continue
+            a, b = concrete(getattr(self.dry, name)), concrete(getattr(self.wet, name))
+            if a is not None and b is not None and not np.array_equal(*np.broadcast_arrays(a, b)):
+                raise ValueError(
+                    f"WetDry: field {name} differs between dry ({a.flat[0]:g}) and wet "
+                    f"({b.flat[0]:g}); only {WET_FIELDS} vary with wetness (3.20)"
+                )
+
+    @classmethod
+    def default(cls) -> WetDry:
+        """The SPEC dry and wet columns (thesis Tables 4.1 and 4.2)."""
+        dry = FurParams()
+        wet = dry.replace(l=2.448, rb=0.036, Kd=0.70, Ks=0.195, p=7.3)
+        return cls(dry, wet)
+
+    def at(self, fu) -> FurParams:
+        """``V_p = V_dry + fu (V_wet - V_dry)`` for ``l, rb, Kd, Ks, p`` (3.20).
+
+        ``fu`` is a scalar or any shape broadcasting against the parameters (a per-pixel
+        local wetness from a wetness map); it must lie in [0, 1].
+        """
+        return self.interpolate(check_fu(fu))
+
+    def interpolate(self, fu) -> FurParams:
+        """``at(fu)`` without the range check, for callers that validated ``fu``."""
+        changes = {
+            name: getattr(self.dry, name) + fu * (getattr(self.wet, name) - getattr(self.dry, name))
+            for name in WET_FIELDS
+        }
+        return self.dry.replace(**changes)
+
+    def astype(self, dtype) -> WetDry:
+        return WetDry(self.dry.astype(dtype), self.wet.astype(dtype))
+
+    # -- JSON: {"dry": {...}, "wet": {...}} ---------------------------------------------
+    def to_dict(self) -> dict:
+        return {"dry": self.dry.to_dict(), "wet": self.wet.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "params") -> WetDry:
+        if not isinstance(d, dict) or set(d) != {"dry", "wet"}:
+            keys = sorted(d) if isinstance(d, dict) else type(d).__name__
+            raise ValueError(
+                f"{where}: expected an object with exactly 'dry' and 'wet', got {keys}"
+            )
+        return cls(
+            FurParams.from_dict(d["dry"], f"{where}.dry"),
+            FurParams.from_dict(d["wet"], f"{where}.wet"),
+        )
+
+    def save(self, path) -> None:
+        """Write the JSON atomically (a temporary file renamed over ``path``)."""
+        text = json.dumps(self.to_dict(), indent=2, allow_nan=True)
+
+        def write(tmp):
+            with open(tmp, "w") as f:
+                f.write(text + "\n")
+
+        write_atomic(path, write)
+
+    @classmethod
+    def load(cls, path) -> WetDry:
+        try:
+            with open(path) as f:
+                d = json.load(f)
+        except OSError as e:
+            raise ValueError(f"{path}: cannot read parameter file ({e.strerror})") from None
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: not valid JSON ({e})") from None
+        try:
+            return cls.from_dict(d, where=str(path))
+        except (TypeError, ValueError) as e:
+            raise ValueError(str(e) if str(path) in str(e) else f"{path}: {e}") from None

@@ -1,0 +1,196 @@
+"""The per-pixel Dry and Wet Fake Fur model: skin, shadows and the blend (3.16-3.19)."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._features import Features
+from ._gbuffer import GBuffer, Light
+from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_specular, specular_base
+from ._opacity import A_h, alpha_f
+from ._params import FurParams, WetDry, check_fu
+from ._safe import dot, normalize, sin_between
+from ._tangents import hair_frame
+from ._wetness import local_wetness
+
+# Up to this many lights the light loop is unrolled (one fused kernel); beyond, lax.scan.
+_UNROLL_LIGHTS = 16
+
+
+def shade(
+    gbuffer: GBuffer,
+    params: FurParams | WetDry,
+    lights: Sequence[Light],
+    *,
+    fu=None,
+    drying: bool = False,
+    features: Features | None = None,
+) -> Float[Array, "3 h w"]:
+    """Linear RGB radiance ``lambda`` of (3.19), summed over ``lights``, shape ``(3, h, w)``.
+
+    ``params`` is a ``FurParams``, or a ``WetDry`` with the global wetness ``fu`` in [0, 1]
+    (3.20); then the G-buffer's wetness map (or, with ``drying=True``, its drying map or
+    the inverted wetness map) gives each pixel its local wetness (SPEC 5.2).
+    The computation runs in the G-buffer's dtype. ``features`` overrides the automatic
+    choice of terms (``Features.of``); ``Features.of(...).general()`` is the general path.
+    """
+    if not isinstance(gbuffer, GBuffer):
+        raise ValueError(f"shade: gbuffer must be a GBuffer, got {type(gbuffer).__name__}")
+    if isinstance(params, WetDry):
+        if fu is None:
+            raise ValueError("shade: params is a WetDry; pass the global wetness fu in [0, 1]")
+        fu = check_fu(fu)
+        if fu.ndim != 0:
+            raise ValueError(
+                f"shade: fu must be a scalar, got shape {tuple(fu.shape)} (use a wetness map for per-pixel wetness)"
+            )
+    elif isinstance(params, FurParams):
+        if fu is not None:
+            raise ValueError("shade: fu applies to a WetDry; a FurParams is already at one wetness")
+        fu = jnp.zeros(())
+    else:
+        raise ValueError(
+            f"shade: params must be a FurParams or a WetDry, got {type(params).__name__}"
+        )
+    lights = tuple(lights)
+    for i, light in enumerate(lights):
+        if not isinstance(light, Light):
+            raise ValueError(f"shade: lights[{i}] must be a Light, got {type(light).__name__}")
+    if features is None:
+        features = Features.of(gbuffer, params, len(lights), drying)
+    elif features.n_lights != len(lights):
+        raise ValueError(
+            f"shade: features.n_lights = {features.n_lights} but {len(lights)} lights were given"
+        )
+    dt = gbuffer.dtype
+    if lights:
+        dirs = jnp.stack([jnp.asarray(light.direction, dt) for light in lights])
+        colors = jnp.stack([jnp.asarray(light.color, dt) for light in lights])
+    else:
+        dirs = colors = jnp.zeros((0, 3), dt)
+    return _shade(gbuffer, params.astype(dt), dirs, colors, jnp.asarray(fu, dt), features)
+
+
+@eqx.filter_jit
+def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
+    # the bool mask stays outside the custom_jvp (it has no tangent)
+    unmasked = (
+        gb
+        if gb.mask is None
+        else eqx.tree_at(lambda g: g.mask, gb, None, is_leaf=lambda x: x is None)
+    )
+    out = _radiance(f, unmasked, params, dirs, colors, fu)
+    return jnp.where(gb.mask, out, 0) if f.mask else out
+
+
+# Two layouts of the same equations, chosen by what XLA's CPU backend compiles best:
+#
+# - value: every intermediate has the output's shape (3, h, w), because the G-buffer planes
+#   are broadcast over the colour channel *before* any arithmetic, so the whole model is one
+#   fused kernel (30 ms at 1024^2, 2 lights). Broadcasting per-pixel *results* instead
+#   makes XLA materialise each transcendental in its own pass over memory (36 ms); a stack
+#   or a multi-output kernel is worse still (up to 1 s).
+# - derivatives (JVP, and reverse mode through its transpose): per-pixel (h, w)
+#   intermediates, broadcast over channels only at the end; the channel-first layout
+#   would triple every tangent and residual (reverse mode 400 ms vs 220 ms, one JVP
+#   180 ms vs 95 ms).
+# The custom_jvp below gives each its layout; tests check that both agree.
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _radiance(f: Features, gb: GBuffer, params, dirs, colors, fu):
+    return _radiance_impl(f, gb, params, dirs, colors, fu, channels_first=True)
+
+
+@_radiance.defjvp
+def _radiance_jvp(f, primals, tangents):
+    return jax.jvp(lambda *a: _radiance_impl(f, *a, channels_first=False), primals, tangents)
+
+
+def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_first: bool):
+    """lambda of (3.19) summed over the lights, before the mask."""
+    dt = gb.dtype
+    h, w = gb.shape
+
+    def per_channel(x):
+        if x is None or not channels_first:
+            return x
+        return jnp.broadcast_to(x[:, None], (x.shape[0], 3, h, w))
+
+    N, T, E = hair_frame(
+        per_channel(gb.normal),
+        per_channel(gb.tangent),
+        per_channel(gb.view),
+        per_channel(gb.tangent_map) if f.tangent_map else None,
+    )
+    if f.wet_dry:
+        if f.local_wetness:
+            maps = [
+                m if m is None or not channels_first else jnp.broadcast_to(m, (3, h, w))
+                for m in (gb.wetness, gb.drying)
+            ]
+            fu = local_wetness(fu, *maps, f.drying)
+        P = params.interpolate(fu)  # (3.20); fu validated in shade()
+    else:
+        P = params
+    sin_TE, cTE = sin_between(T, E)
+    cos_TE = dot(T, E)
+    DA = P.D * A_h(P.l, P.rb, P.rt)
+    aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, f.finite_ni)  # alpha_f(E), (3.15)
+    if not f.directional:
+        fd = P.rho_reflect  # K drops out of (3.5) when rho_reflect == rho_transmit
+
+    def light_terms(L):
+        """Per-pixel scalars of one light: hair diffuse, hair specular, skin weights."""
+        L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
+        sin_TL, cTL = sin_between(T, L)
+        NL = dot(N, L)
+        aL = alpha_f(sin_TL, NL, DA, P.ni, f.finite_ni)  # alpha_f(L_i)
+        w_hair = (
+            aE * (1 - P.s * aL) if f.hair_shadow else aE
+        )  # alpha_f(E) [1 - s alpha_f(L)], (3.18)
+        if f.directional:
+            w_hair = w_hair * f_dir(
+                K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit
+            )
+        else:
+            w_hair = w_hair * fd
+        if f.surface_shadow:
+            w_hair = w_hair * f_surface(NL, P.rho_surface, P.wmin, P.wmax)
+        w_skin = (1 - aE) * (1 - aL)  # [1 - alpha_f(E)] [1 - alpha_f(L)], (3.17)
+        diffuse = w_hair * psi_diffuse(P.Kd, sin_TL)
+        if f.specular:
+            spec = w_hair * psi_specular(
+                P.Ks, P.p, *specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, f.convention)
+            )
+        else:
+            spec = None
+        return diffuse, spec, w_skin
+
+    # (3.19): the light colour, albedo and skin carry the channel axis
+    alb = gb.albedo
+    skin3 = (gb.skin if f.skin else alb) * P.Kdskin  # psi_skin (3.16)
+    out = jnp.zeros((3, *gb.shape), dt)
+
+    def add(out, terms, I):
+        diffuse, spec, w_skin = terms
+        hair = diffuse * alb + spec if spec is not None else diffuse * alb
+        return out + I[:, None, None] * (hair + w_skin * skin3)
+
+    if f.n_lights <= _UNROLL_LIGHTS:
+        for i in range(f.n_lights):
+            out = add(out, light_terms(dirs[i]), colors[i])
+    else:
+
+        def body(out, x):
+            L, I = x
+            return add(out, light_terms(L), I), None
+
+        out, _ = jax.lax.scan(body, out, (dirs, colors))
+    return out

@@ -1,0 +1,96 @@
+"""Scene -> image on either backend: the GL G-buffer, then JAX or GLSL shading, then SSAA."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model._gbuffer import GBuffer
+from ..scene._file import Scene
+
+SSAA_FACTORS = (1, 2, 4, 8)
+
+
+def _check_ssaa(ssaa: int) -> None:
+    if ssaa not in SSAA_FACTORS:
+        raise ValueError(f"ssaa = {ssaa}; allowed samples per pixel axis: {SSAA_FACTORS}")
+
+
+def scene_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
+    """The scene's G-buffer, rasterised at ``ssaa`` x the camera resolution."""
+    from ..gl._raster import rasterize
+
+    _check_ssaa(ssaa)
+    return rasterize(
+        scene.mesh,
+        scene.camera,
+        scene.albedo,
+        wetness=scene.wetness_map,
+        tangent_map=scene.tangent_map,
+        drying=scene.drying_map,
+        lift=scene.lift,
+        scale=ssaa,
+    )
+
+
+def downsample(img: np.ndarray, ssaa: int) -> np.ndarray:
+    """Box filter ``(3, s h, s w) -> (3, h, w)``: the mean of each pixel's ``s x s`` samples."""
+    if ssaa == 1:
+        return np.asarray(img)
+    c, H, W = img.shape
+    return np.asarray(img).reshape(c, H // ssaa, ssaa, W // ssaa, ssaa).mean(axis=(2, 4))
+
+
+def shade_with(backend: str, gb: GBuffer, fur, lights, fu, drying: bool) -> np.ndarray:
+    """Shade a G-buffer on ``backend`` ("jax" or "gl"): ``(3, h, w)`` linear float32."""
+    if backend == "jax":
+        from ..model._shading import shade
+
+        return np.asarray(shade(gb, fur, lights, fu=fu, drying=drying))
+    if backend == "gl":
+        from ..gl._shade import shade_gl
+
+        return shade_gl(gb, fur, lights, fu=fu, drying=drying)
+    raise ValueError(f"backend = {backend!r}; expected 'jax' or 'gl'")
+
+
+def shade_gbuffer(gb: GBuffer, scene: Scene, backend: str, fu: float, drying: bool) -> np.ndarray:
+    return shade_with(backend, gb, scene.fur, scene.lights, fu, drying)
+
+
+def render_scene(
+    scene: Scene, backend: str = "jax", fu: float | None = None, drying: bool = False, ssaa: int = 1
+) -> np.ndarray:
+    """The linear float32 ``(3, h, w)`` image of ``scene`` at wetness ``fu`` (default: the scene's)."""
+    gb = scene_gbuffer(scene, ssaa)
+    return downsample(
+        shade_gbuffer(gb, scene, backend, scene.fu if fu is None else fu, drying), ssaa
+    ).astype(np.float32)
+
+
+def parity(scene: Scene, fu: float | None = None, drying: bool = False, ssaa: int = 1) -> dict:
+    """The realtime GLSL renderer against JAX shading its read-back G-buffer: max/mean abs
+    error and the share of samples over 1e-4, over the covered samples (before the SSAA
+    resolve, which is the same box filter on both sides)."""
+    import dataclasses
+
+    from ..gl._realtime import RealtimeRenderer
+
+    _check_ssaa(ssaa)
+    fu = scene.fu if fu is None else fu
+    r = RealtimeRenderer(dataclasses.replace(scene, fu=fu), ssaa=ssaa, drying=drying)
+    try:
+        r.draw()
+        b = r.read_samples().astype(np.float64)
+        gb = r.gpass.read()
+    finally:
+        r.release()
+    a = shade_gbuffer(gb, scene, "jax", fu, drying).astype(np.float64)
+    m = np.asarray(gb.mask)
+    if not m.any():
+        raise ValueError(f"{scene.name}: the camera sees no part of the mesh; nothing to compare")
+    d = np.abs(a - b)[:, m]
+    return {
+        "max_abs_error": float(d.max()),
+        "mean_abs_error": float(d.mean()),
+        "frac_over_1e-4": float((d > 1e-4).mean()),
+    }

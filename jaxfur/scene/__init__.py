@@ -1,0 +1,19 @@
+"""Scenes: what the model is given. Camera, meshes (the trimesh boundary), the built-in
+animal, breed textures and maps, analytic scenes, TOML scene files and image files.
+"""
+
+from ._analytic import AnalyticScene as AnalyticScene
+from ._analytic import analytic_scene as analytic_scene
+from ._analytic import camera_rays as camera_rays
+from ._analytic import default_lights as default_lights
+from ._camera import Camera as Camera
+from ._errors import SceneError as SceneError
+from ._file import Scene as Scene
+from ._file import load_scene as load_scene
+from ._images import load_image as load_image
+from ._images import save_npy as save_npy
+from ._images import save_png as save_png
+from ._mesh import Mesh as Mesh
+from ._mesh import MeshError as MeshError
+from ._mesh import builtin_mesh as builtin_mesh
+from ._mesh import load_mesh as load_mesh

@@ -1,0 +1,55 @@
+"""A pinhole camera: look-at view and perspective projection matrices (OpenGL conventions)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Camera:
+    eye: tuple[float, float, float] = (2.5, 1.5, 3.7)
+    target: tuple[float, float, float] = (0.25, 0.55, 0.0)
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    fov_y: float = 30.0
+    width: int = 512
+    height: int = 384
+
+    def __post_init__(self):
+        if not (0 < self.fov_y < 180):
+            raise ValueError(f"camera.fov_y = {self.fov_y}; expected degrees in (0, 180)")
+        if not (1 <= self.width <= 8192 and 1 <= self.height <= 8192):
+            raise ValueError(f"camera size {self.width}x{self.height}; expected 1..8192 pixels")
+        fwd = np.subtract(self.target, self.eye)
+        if np.linalg.norm(fwd) == 0:
+            raise ValueError("camera.eye equals camera.target")
+        if np.linalg.norm(np.cross(fwd, self.up)) < 1e-9 * np.linalg.norm(fwd):
+            raise ValueError("camera.up is parallel to the viewing direction")
+
+    def view(self) -> np.ndarray:
+        eye = np.asarray(self.eye, np.float64)
+        f = np.subtract(self.target, eye)
+        f /= np.linalg.norm(f)
+        r = np.cross(f, self.up)
+        r /= np.linalg.norm(r)
+        u = np.cross(r, f)
+        m = np.eye(4)
+        m[0, :3], m[1, :3], m[2, :3] = r, u, -f
+        m[:3, 3] = -m[:3, :3] @ eye
+        return m
+
+    def projection(self, near: float = 0.05, far: float = 100.0) -> np.ndarray:
+        t = 1 / np.tan(np.radians(self.fov_y) / 2)
+        a = self.width / self.height
+        return np.array(
+            [
+                [t / a, 0, 0, 0],
+                [0, t, 0, 0],
+                [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
+                [0, 0, -1, 0],
+            ]
+        )
+
+    def view_proj(self) -> np.ndarray:
+        return self.projection() @ self.view()

@@ -1,0 +1,96 @@
+"""Triangle meshes: the trimesh boundary (OBJ/PLY files) and the built-in animal."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class MeshError(ValueError):
+    """A mesh file that cannot be used; the message names the file and the problem."""
+
+
+@dataclass(frozen=True)
+class Mesh:
+    positions: np.ndarray  # (n, 3) float32
+    normals: np.ndarray  # (n, 3) float32, unit
+    uvs: np.ndarray | None  # (n, 2) float32 or None
+    faces: np.ndarray  # (m, 3) uint32
+    combs: np.ndarray | None = None  # (n, 3) per-vertex combing direction, or None
+
+    def with_comb(self, comb) -> Mesh:
+        c = np.broadcast_to(np.asarray(comb, np.float32), self.positions.shape).copy()
+        return Mesh(self.positions, self.normals, self.uvs, self.faces, c)
+
+
+def builtin_mesh(name: str) -> Mesh:
+    from ._animal import dachshund
+
+    if name != "dachshund":
+        raise MeshError(f"unknown built-in mesh {name!r}; built-in meshes: dachshund")
+    a = dachshund()
+    return Mesh(a.positions, a.normals, a.uvs, a.faces, a.combs)
+
+
+def _planar_uvs(p: np.ndarray) -> np.ndarray:
+    """Procedural mapping for meshes without UVs: a projection on the two widest axes."""
+    lo, hi = p.min(0), p.max(0)
+    ax = np.argsort(hi - lo)[::-1][:2]
+    return ((p[:, ax] - lo[ax]) / np.maximum(hi[ax] - lo[ax], 1e-12)).astype(np.float32)
+
+
+def load_mesh(path, need_uvs: bool = False) -> Mesh:
+    """Load an OBJ/PLY with trimesh; clear errors for missing, corrupt or degenerate meshes.
+
+    Without UVs: an error if a texture map needs them (``need_uvs``), else a procedural
+    planar mapping. Degenerate (zero-area) triangles are dropped; a mesh with none left,
+    or with non-finite vertices, is an error.
+    """
+    import trimesh
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise MeshError(f"{path}: mesh file not found")
+    try:
+        m = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # trimesh raises many types for bad files
+        raise MeshError(f"{path}: cannot read mesh ({type(e).__name__}: {e})") from None
+    if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
+        raise MeshError(f"{path}: no triangles in the file")
+    v = np.asarray(m.vertices, np.float64)
+    if not np.isfinite(v).all():
+        raise MeshError(f"{path}: vertices hold NaN or Inf")
+    f = np.asarray(m.faces, np.int64)
+    area = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1) / 2
+    scale = max(np.ptp(v, axis=0).max(), 1e-30)
+    good = area > 1e-12 * scale**2
+    if not good.any():
+        raise MeshError(f"{path}: all {len(f)} triangles are degenerate (zero area)")
+    f = f[good]
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, uses = np.unique(edges, axis=0, return_counts=True)
+    if (uses > 2).any():
+        raise MeshError(
+            f"{path}: non-manifold: {int((uses > 2).sum())} edge(s) shared by more than two triangles"
+        )
+    uv = getattr(m.visual, "uv", None)
+    if uv is not None and len(uv) == len(v):
+        uv = np.asarray(uv, np.float32)
+        e1, e2 = uv[f[:, 1]] - uv[f[:, 0]], uv[f[:, 2]] - uv[f[:, 0]]
+        uva = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        if need_uvs and not (uva > 0).any():
+            raise MeshError(
+                f"{path}: every triangle has zero UV area; the texture maps cannot be applied"
+            )
+    else:
+        if need_uvs:
+            raise MeshError(
+                f"{path}: the mesh has no UV coordinates, but the scene gives texture maps"
+            )
+        uv = _planar_uvs(v)
+    mm = trimesh.Trimesh(v, f, process=False)
+    n = np.array(mm.vertex_normals, np.float64)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    return Mesh(v.astype(np.float32), n.astype(np.float32), uv, f.astype(np.uint32))

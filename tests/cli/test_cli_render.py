@@ -1,0 +1,153 @@
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from jaxfur.cli import main
+
+
+def test_render_default_is_the_dog(tmp_path, capsys):
+    out = tmp_path / "fur.png"
+    assert main(["render", "--out", str(out), "--width", "64", "--height", "48"]) == 0
+    img = np.asarray(Image.open(out))
+    assert img.shape == (48, 64, 3) and img.dtype == np.uint8
+    assert img.sum() > 0 and img[0, 0].sum() == 0  # an animal on black
+    assert "wrote" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("backend", ["jax", "gl"])
+def test_render_strip_linear_ssaa(tmp_path, backend):
+    out, lin = tmp_path / "strip.png", tmp_path / "strip.npy"
+    args = [
+        "render",
+        "--out",
+        str(out),
+        "--linear",
+        str(lin),
+        "--width",
+        "32",
+        "--height",
+        "24",
+        "--strip",
+        "3",
+        "--backend",
+        backend,
+        "--ssaa",
+        "2",
+        "--preset",
+        "tiger",
+    ]
+    assert main(args) == 0
+    a = np.load(lin)
+    assert a.shape == (3, 24, 96) and a.dtype == np.float32 and np.isfinite(a).all()
+    enc = np.where(a <= 0.0031308, 12.92 * a, 1.055 * np.clip(a, 0.0031308, 1) ** (1 / 2.4) - 0.055)
+    assert (
+        np.abs(
+            np.round(np.clip(enc, 0, 1) * 255).transpose(1, 2, 0) - np.asarray(Image.open(out))
+        ).max()
+        <= 1
+    )
+
+
+def test_render_analytic(tmp_path):
+    out = tmp_path / "a.png"
+    args = [
+        "render",
+        "--analytic",
+        "sphere",
+        "--width",
+        "16",
+        "--out",
+        str(out),
+        "--wetness-map",
+        "height",
+        "--tangent-map",
+        "--fu",
+        "0.5",
+    ]
+    assert main(args) == 0
+    img = np.asarray(Image.open(out))
+    assert img.shape == (16, 16, 3) and img[8, 8].sum() > 0 and img[0, 0].sum() == 0
+
+
+def test_render_params_json(tmp_path):
+    import jaxfur
+
+    path = tmp_path / "p.json"
+    jaxfur.preset("dalmatian").save(path)
+    assert (
+        main(
+            [
+                "render",
+                "--out",
+                str(tmp_path / "a.png"),
+                "--width",
+                "16",
+                "--height",
+                "12",
+                "--params",
+                str(path),
+                "--fu",
+                "1",
+            ]
+        )
+        == 0
+    )
+
+
+def test_parity_json(capsys):
+    assert main(["parity", "--json", "--fu", "0.5"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert set(res) == {"max_abs_error", "mean_abs_error", "frac_over_1e-4"}
+    assert res["max_abs_error"] <= 1e-4
+
+
+def test_animate(tmp_path):
+    out = tmp_path / "w.gif"
+    scene = tmp_path / "s.toml"
+    scene.write_text("[camera]\nwidth = 32\nheight = 24\n")
+    assert (
+        main(["animate", "--scene", str(scene), "--frames", "3", "--out", str(out), "--drying"])
+        == 0
+    )
+    gif = Image.open(out)
+    assert gif.n_frames == 3
+    sheet = np.asarray(Image.open(tmp_path / "w_sheet.png"))
+    assert sheet.shape == (48, 96, 3)
+    assert sheet[24:, :32].max() == 0  # the first difference image is empty
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--fu", "1.5"], "outside [0, 1]"),
+        (["--preset", "wolf"], "unknown preset"),
+        (["--width", "0"], "1 to 8192"),
+        (["--strip", "1"], "--strip"),
+        (["--out", "/nonexistent/dir/x.png"], "does not exist"),
+        (["--params", "/nonexistent.json"], "cannot read"),
+        (["--scene", "/nonexistent.toml"], "scene file not found"),
+        (["--float64", "--backend", "gl"], "--float64"),
+    ],
+)
+def test_bad_input_exit_2(tmp_path, capsys, args, message):
+    argv = ["render", "--width", "8", "--height", "8"] + (
+        args if "--out" in args else args + ["--out", str(tmp_path / "x.png")]
+    )
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_list_presets(capsys):
+    assert main(["render", "--list-presets"]) == 0
+    assert "dalmatian" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("cmd", ["render", "parity", "animate"])
+def test_help_exits_cleanly(cmd):
+    with pytest.raises(SystemExit) as e:
+        main([cmd, "--help"])
+    assert e.value.code == 0

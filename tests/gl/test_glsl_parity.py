@@ -1,0 +1,125 @@
+"""The GLSL twin against the JAX model, pixel for pixel (float32 both)."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import pixel_gbuffer
+from stability_cases import CASES
+
+import jaxfur
+from jaxfur import FurParams, Light, WetDry
+from jaxfur.gl import gl_context, shade_gl
+from jaxfur.gl._program import fragment_source
+
+BOUND = 1e-4  # max abs error on covered pixels (values are O(1))
+
+
+def _parity(gb, params, lights, **kw):
+    a = np.asarray(jaxfur.shade(gb, params, lights, **kw), np.float64)
+    b = shade_gl(gb, params, lights, **kw).astype(np.float64)
+    assert b.shape == a.shape and np.isfinite(b).all()
+    m = np.asarray(gb.mask) if gb.mask is not None else np.ones(gb.shape, bool)
+    return np.abs(a - b)[:, m].max()
+
+
+def test_context_is_a_real_gl_context():
+    ctx = gl_context()
+    assert ctx.version_code >= 330
+    assert gl_context() is ctx  # one context per process
+
+
+@pytest.mark.parametrize("fu", [0.0, 0.5, 1.0])
+@pytest.mark.parametrize("name", list(jaxfur.PRESETS))
+def test_presets_at_wetness_levels(sphere32, name, fu):
+    gb, lights = sphere32
+    assert _parity(gb, jaxfur.preset(name), lights, fu=fu) <= BOUND
+
+
+@pytest.mark.parametrize("drying", [False, True])
+def test_wetness_and_drying_maps(drying):
+    gb, lights = jaxfur.analytic_scene("patch", 40, wetness="height", tangent_map=True)
+    assert _parity(gb, WetDry.default(), lights, fu=0.6, drying=drying) <= BOUND
+
+
+def test_explicit_drying_map_and_skin():
+    gb, lights = jaxfur.analytic_scene("sphere", 32, wetness="height")
+    rng = np.random.default_rng(1)
+    gb = jaxfur.GBuffer(
+        gb.normal,
+        gb.tangent,
+        gb.view,
+        gb.albedo,
+        gb.mask,
+        gb.wetness,
+        skin=jnp.asarray(rng.uniform(0, 1, (3, 32, 32)), jnp.float32),
+        drying=jnp.asarray(rng.uniform(0, 1, (32, 32)), jnp.float32),
+    )
+    assert _parity(gb, WetDry.default(), lights, fu=0.3, drying=True) <= BOUND
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        FurParams(specular="mirror"),
+        FurParams(ni=math.inf),
+        FurParams(Ks=0.0, Kd=0.0),
+        FurParams(rho_surface=0.0, s=0.0),
+        FurParams(p=1e4),
+        FurParams(p=1e-3),
+        FurParams(D=1e3, ni=1.0),
+        FurParams(D=1e-6, ni=1e6),
+        FurParams(wmin=0.2, wmax=0.2),
+    ],
+    ids=[
+        "mirror",
+        "ni_inf",
+        "Ks_Kd_0",
+        "no_shadows",
+        "p_1e4",
+        "p_1e-3",
+        "alpha_ge_1",
+        "alpha_tiny",
+        "wmin_eq_wmax",
+    ],
+)
+def test_extreme_parameters_on_the_sphere(sphere32, params):
+    gb, lights = sphere32
+    assert _parity(gb, params, lights) <= BOUND
+
+
+# Cases of the stability suite that sit on a discontinuity of the model itself (float32
+# rounding decides the side, in either backend): excluded from the parity bound.
+_DISCONTINUOUS = {"p_1e-3_base_rounds_to_zero"}
+
+
+@pytest.mark.parametrize("name", [n for n in CASES if n not in _DISCONTINUOUS])
+def test_stiff_cases(name):
+    pix, L, ov, _ = CASES[name]
+    N, T, E = zip(*pix)
+    gb = pixel_gbuffer(N, T, E, dtype=jnp.float32)
+    assert _parity(gb, FurParams(**ov), [Light(tuple(L), (1.0, 0.9, 0.7))]) <= BOUND
+
+
+@pytest.mark.parametrize("n", [0, 1, 20])
+def test_any_number_of_lights(n):
+    rng = np.random.default_rng(n)
+    gb, _ = jaxfur.analytic_scene("sphere", 24)
+    lights = [Light(tuple(rng.normal(size=3)), tuple(rng.uniform(0, 1, 3))) for _ in range(n)]
+    assert _parity(gb, FurParams(), lights) <= BOUND
+
+
+def test_defines_leave_out_unused_terms():
+    gb, lights = jaxfur.analytic_scene("sphere", 8)
+    lean = jaxfur.Features.of(gb, jaxfur.preset("dalmatian").dry.replace(ni=math.inf, Ks=0.0), 2)
+    src = fragment_source(lean)
+    for flag in ("SPECULAR", "DIRECTIONAL", "FINITE_NI", "WET_DRY", "TANGENT_MAP"):
+        assert f"#define {flag}\n" not in src
+    assert "#define SURFACE_SHADOW\n" in src and "#define N_LIGHTS 2\n" in src
+
+
+def test_per_pixel_parameters_are_refused():
+    gb, lights = jaxfur.analytic_scene("sphere", 8)
+    with pytest.raises(ValueError, match="uniform parameters"):
+        shade_gl(gb, FurParams(Ks=np.full((8, 8), 0.2)), lights)

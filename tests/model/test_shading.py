@@ -1,0 +1,251 @@
+import inspect
+
+import jax
+import jax.numpy as jnp
+import jaxtyping
+import numpy as np
+import pytest
+from conftest import pixel_gbuffer, unit
+from hypothesis import given
+from hypothesis import strategies as st
+from reference import shade_pixel
+
+import jaxfur
+from jaxfur import Features, FurParams, Light, WetDry, shade
+
+vec = st.tuples(*[st.floats(-1, 1) for _ in range(3)]).filter(lambda v: 0.2 < np.linalg.norm(v))
+
+
+def _sin(a, b):
+    return np.linalg.norm(np.cross(unit(a), unit(b)))
+
+
+def _pdict(p: FurParams):
+    return {n: float(getattr(p, n)) for n in jaxfur.FIELDS}
+
+
+# -- hand computations -------------------------------------------------------------------
+
+
+def test_hand_case_front_light():
+    """N = z, T = x (hair lying flat), E = L = z: every quantity by hand.
+
+    sin(T,L) = sin(T,E) = 1, T.L = T.E = 0, L.E = 1 -> K = 1, f_dir = rho_reflect = 1.
+    N.L = 1 > wmax -> f_surface = 1. psi_diffuse = Kd = 1, base = 0 + 1 = 1 -> psi_spec = Ks.
+    A_h = 2.4 * 0.045 / 2 = 0.054, alpha_h = 5 * 0.054 * 1 / 10 = 0.027,
+    alpha_f = 1 - 0.973^10. lambda = aE (1 - 0.5 aL) (albedo + 0.15) + (1 - aE)^2 albedo.
+    """
+    a = 1 - 0.973**10
+    alb = np.array([0.5, 0.3, 0.2])
+    expect = a * (1 - 0.5 * a) * (alb + 0.15) + (1 - a) ** 2 * alb
+    gb = pixel_gbuffer([0, 0, 1], [1, 0, 0], [0, 0, 1], albedo=alb)
+    out = shade(gb, FurParams().astype(jnp.float64), [Light((0.0, 0.0, 1.0))])
+    np.testing.assert_allclose(np.asarray(out)[:, 0, 0], expect, rtol=1e-12)
+
+
+def test_hand_case_back_light():
+    """L = -E through the hair plane: K = -1, f_dir = rho_transmit; N.L = -1 < wmin ->
+    f_surface = 1 - rho_surface = 0.5; L.N < 0 -> alpha_f(L) = 1 (skin unlit, hair at 1 - s)."""
+    gb = pixel_gbuffer([0, 0, 1], [1, 0, 0], [0, 0, 1], albedo=(1.0, 1.0, 1.0))
+    p = FurParams().astype(jnp.float64)
+    out = shade(gb, p, [Light((0.0, 0.0, -1.0))])
+    aE = 1 - 0.973**10
+    # sin(T, L) = 1, T.L = 0: base = 0 + 1 * 1 = 1 -> spec = Ks
+    expect = aE * (1 - 0.5) * 0.02 * 0.5 * (1.0 + 0.15)
+    np.testing.assert_allclose(np.asarray(out)[:, 0, 0], expect, rtol=1e-12)
+
+
+def test_specular_conventions_peak_where_the_docs_say():
+    """goldman peaks at T.E = T.L, mirror at T.E = -T.L (SPEC 1)."""
+    T = unit([1, 0, 0.0])
+    L = unit([0.6, 0, 0.8])
+    E_same = unit([0.6, 0.0, 0.8])  # T.E = T.L
+    E_mirror = unit([-0.6, 0.0, 0.8])  # T.E = -T.L
+    p = FurParams(Kd=0.0, Ks=1.0, p=50.0, rho_transmit=1.0, rho_surface=0.0, D=1e3).astype(
+        jnp.float64
+    )
+    for conv, peak, off in (("goldman", E_same, E_mirror), ("mirror", E_mirror, E_same)):
+        q = p.replace(specular=conv)
+        gb = pixel_gbuffer([[0, 0, 1]] * 2, [T] * 2, [peak, off])
+        out = np.asarray(shade(gb, q, [Light(tuple(L))]))
+        assert out[0, 0, 0] > 10 * out[0, 0, 1], conv
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+@given(N=vec, T=vec, E=vec, L=vec, data=st.data())
+def test_matches_reference_float64(mirror, N, T, E, L, data):
+    N, T, E, L = map(unit, (N, T, E, L))
+    # non-degenerate: K defined, E above the surface
+    if _sin(T, L) < 0.05 or _sin(T, E) < 0.05 or np.dot(E, N) < 0.05:
+        return
+    draw = lambda lo, hi: data.draw(st.floats(lo, hi))  # noqa: E731
+    rb = draw(0.01, 0.1)
+    p = FurParams(
+        l=draw(1.0, 5.0),
+        rb=rb,
+        rt=rb * draw(0, 1),
+        D=draw(0.5, 20),
+        ni=draw(1, 100),
+        Kd=draw(0, 1),
+        Ks=draw(0, 1),
+        p=draw(0.5, 50),
+        rho_reflect=draw(0, 1),
+        rho_transmit=draw(0, 1),
+        rho_surface=draw(0, 1),
+        wmin=-0.2,
+        wmax=draw(-0.1, 0.6),
+        s=draw(0, 1),
+        Kdskin=draw(0, 1),
+        specular="mirror" if mirror else "goldman",
+    ).astype(jnp.float64)
+    alb, I = [0.6, 0.4, 0.2], [1.0, 0.8, 0.5]
+    gb = pixel_gbuffer(N, T, E, albedo=alb)
+    out = np.asarray(shade(gb, p, [Light(tuple(L), tuple(I))]))[:, 0, 0]
+    ref = shade_pixel(N, T, E, alb, _pdict(p), [(L, I)], mirror=mirror)
+    np.testing.assert_allclose(out, ref, rtol=1e-9, atol=1e-12)
+
+
+def test_many_lights_sum_and_scan_path():
+    """Radiance is additive over lights (3.19); > 16 lights take the lax.scan path."""
+    rng = np.random.default_rng(0)
+    gb = pixel_gbuffer([[0, 0, 1]] * 3, [[1, 0, 0.2], [0, 1, 0.1], [1, 1, 0]], [[0, 0.3, 1]] * 3)
+    p = FurParams().astype(jnp.float64)
+    lights = [Light(tuple(rng.normal(size=3)), tuple(rng.uniform(0, 1, 3))) for _ in range(20)]
+    total = np.asarray(shade(gb, p, lights))
+    parts = sum(np.asarray(shade(gb, p, [light])) for light in lights)
+    np.testing.assert_allclose(total, parts, rtol=1e-12)
+
+
+def test_zero_lights_give_black():
+    gb = pixel_gbuffer([0, 0, 1], [1, 0, 0], [0, 0, 1])
+    out = shade(gb, FurParams(), [])
+    assert out.shape == (3, 1, 1) and float(jnp.abs(out).max()) == 0
+
+
+def test_mask_zeroes_uncovered_pixels():
+    gb = pixel_gbuffer([[0, 0, 1]] * 2, [[1, 0, 0]] * 2, [[0, 0, 1]] * 2, mask=[True, False])
+    out = np.asarray(shade(gb, FurParams(), [Light((0, 0, 1.0))]))
+    assert (out[:, 0, 0] > 0).all() and (out[:, 0, 1] == 0).all()
+
+
+def test_separate_skin_colour():
+    """With aE < 1 the skin shows through: changing the skin changes only the skin term."""
+    N, T, E, L = [0, 0, 1], [1, 0, 0], [0, 0, 1], (0.0, 0.0, 1.0)
+    p = FurParams().astype(jnp.float64)
+    a = np.asarray(shade(pixel_gbuffer(N, T, E), p, [Light(L)]))[:, 0, 0]
+    b = np.asarray(shade(pixel_gbuffer(N, T, E, skin=[0.0, 0.0, 0.0]), p, [Light(L)]))[:, 0, 0]
+    aE = 1 - 0.973**10
+    np.testing.assert_allclose(a - b, (1 - aE) ** 2 * np.array([0.5, 0.3, 0.2]), rtol=1e-12)
+
+
+# -- wet / dry ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fu", [0.0, 0.4, 1.0])
+def test_wetdry_without_map_equals_params_at_fu(sphere64, fu):
+    gb = jaxfur.GBuffer(
+        sphere64.gbuffer.normal,
+        sphere64.gbuffer.tangent,
+        sphere64.gbuffer.view,
+        sphere64.gbuffer.albedo,
+    )
+    wd = WetDry.default().astype(jnp.float64)
+    a = shade(gb, wd, sphere64.lights, fu=fu)
+    b = shade(gb, wd.at(fu), sphere64.lights)
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-15)
+
+
+def test_wetness_map_pixels_follow_local_wetness():
+    """A map pixel of value 150/255 (onset 0.5) at fu = 0.75 is at local wetness
+    1 - 0.25 / 0.5 = 0.5 (SPEC 5.2); black follows fu; white stays dry until fu = 1."""
+    k = 3
+    N, T, E = [[0, 0, 1]] * k, [[1, 0, 0.3]] * k, [[0, 0.4, 1]] * k
+    m = [150 / 255, 0.0, 1.0]
+    gb = pixel_gbuffer(N, T, E, wetness=m)
+    wd = WetDry.default().astype(jnp.float64)
+    light = [Light((0.3, 0.2, 1.0))]
+    out = np.asarray(shade(gb, wd, light, fu=0.75))
+    plain = pixel_gbuffer(N, T, E)
+    for i, local in enumerate([0.5, 0.75, 0.0]):
+        ref = np.asarray(shade(plain, wd.at(local), light))[:, 0, i]
+        np.testing.assert_allclose(out[:, 0, i], ref, rtol=1e-10)
+    # drying: the drying map defaults to the inverted wetness map. Pixel 1 (wetness map 0,
+    # drying map 1 = white) stays wet until fully dry; pixel 2 (drying map 0) dries first.
+    out_d = np.asarray(shade(gb, wd, light, fu=0.75, drying=True))
+    for i, local in [(1, 1.0), (2, 0.75)]:
+        ref = np.asarray(shade(plain, wd.at(local), light))[:, 0, i]
+        np.testing.assert_allclose(out_d[:, 0, i], ref, rtol=1e-10)
+
+
+def test_wet_fur_is_darker_and_shinier_at_full_wetness(sphere64):
+    """Thesis 3.2.1: diffuse falls (Kd -30 %), specular rises; in the default scene the
+    summed radiance over the sphere falls."""
+    wd = WetDry.default().astype(jnp.float64)
+    dry = shade(sphere64.gbuffer, wd, sphere64.lights, fu=0.0)
+    wet = shade(sphere64.gbuffer, wd, sphere64.lights, fu=1.0)
+    assert float(wet.sum()) < float(dry.sum())
+
+
+# -- argument errors -----------------------------------------------------------------------
+
+
+def test_argument_errors(sphere32):
+    gb, lights = sphere32
+    with pytest.raises(ValueError, match="pass the global wetness"):
+        shade(gb, WetDry.default(), lights)
+    with pytest.raises(ValueError, match="fu applies to a WetDry"):
+        shade(gb, FurParams(), lights, fu=0.5)
+    with pytest.raises(ValueError, match="outside \\[0, 1\\]"):
+        shade(gb, WetDry.default(), lights, fu=1.5)
+    # wrong types: the test-time jaxtyping hook would catch these first; the library's own
+    # message is what users without the hook see
+    raw = inspect.unwrap(shade)
+    with pytest.raises(ValueError, match="lights\\[0\\]"):
+        raw(gb, FurParams(), [(0, 0, 1)])
+    with pytest.raises(ValueError, match="FurParams or a WetDry"):
+        raw(gb, {"Kd": 1}, lights)
+
+
+def test_gbuffer_shape_errors():
+    # Shape errors: ValueError naming the field; under the test-time jaxtyping hook the
+    # named-axis check fires first, with its own message naming the field.
+    z = jnp.zeros((3, 4, 5))
+    shape_error = (ValueError, jaxtyping.TypeCheckError)
+    with pytest.raises(shape_error, match="view"):
+        jaxfur.GBuffer(z, z, jnp.zeros((3, 4, 4)), z)
+    with pytest.raises(shape_error, match="normal"):
+        jaxfur.GBuffer(jnp.zeros((4, 5, 3)), z, z, z)
+    with pytest.raises(ValueError, match="GBuffer.wetness holds"):
+        jaxfur.GBuffer(z, z, z, z, wetness=jnp.full((4, 5), 2.0))
+    with pytest.raises(ValueError, match="Light.direction"):
+        Light((0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="Light.color"):
+        Light((0.0, 0.0, 1.0), (1.0, -1.0, 0.0))
+
+
+def test_shade_inside_user_jit_and_vmap(sphere32):
+    gb, lights = sphere32
+    wd = WetDry.default()
+    direct = shade(gb, wd, lights, fu=0.3)
+    jitted = jax.jit(lambda fu: shade(gb, wd, lights, fu=fu))(0.3)
+    np.testing.assert_allclose(np.asarray(jitted), np.asarray(direct), rtol=2e-6, atol=1e-7)
+    many = jax.vmap(lambda fu: shade(gb, wd, lights, fu=fu))(
+        jnp.array([0.0, 0.3, 1.0], jnp.float32)
+    )
+    np.testing.assert_allclose(np.asarray(many[1]), np.asarray(direct), rtol=2e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("preset", ["brown_dachshund", "dalmatian", "tiger"])
+def test_value_and_derivative_layouts_agree(sphere32, sphere64, preset):
+    """The value is computed channel-first, derivatives per pixel (shading.py): same numbers."""
+    from jaxfur.model._shading import _radiance_impl
+
+    for (gb, lights), tol in ((sphere32, 2e-6), (sphere64, 1e-13)):
+        wd = jaxfur.preset(preset).astype(gb.dtype)
+        f = Features.of(gb, wd, 2)
+        dirs = jnp.stack([jnp.asarray(l.direction, gb.dtype) for l in lights])
+        cols = jnp.stack([jnp.asarray(l.color, gb.dtype) for l in lights])
+        fu = jnp.asarray(0.7, gb.dtype)
+        a = _radiance_impl(f, gb, wd, dirs, cols, fu, channels_first=True)
+        b = _radiance_impl(f, gb, wd, dirs, cols, fu, channels_first=False)
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=tol, atol=tol)

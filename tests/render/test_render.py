@@ -1,0 +1,86 @@
+"""Parity of the GLSL renderer with JAX on the GL G-buffer of the default animal."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from conftest import small_default_scene
+from PIL import Image
+
+import jaxfur
+from jaxfur.render import parity, render_scene
+from jaxfur.render._render import downsample
+from jaxfur.scene import load_scene
+
+BOUND = 1e-4
+
+
+@pytest.fixture(scope="module")
+def dog():
+    return small_default_scene()
+
+
+@pytest.mark.parametrize("fu", [0.0, 0.5, 1.0])
+@pytest.mark.parametrize("name", list(jaxfur.PRESETS))
+def test_parity_presets(dog, name, fu):
+    dog.fur = jaxfur.preset(name)
+    res = parity(dog, fu=fu)
+    assert res["max_abs_error"] <= BOUND and res["frac_over_1e-4"] == 0.0
+
+
+@pytest.mark.parametrize("drying", [False, True])
+def test_parity_maps(tmp_path, drying):
+    rng = np.random.default_rng(0)
+    tm = rng.integers(0, 256, (32, 32, 3), dtype=np.uint8)
+    Image.fromarray(tm).save(tmp_path / "tm.png")
+    Image.fromarray(rng.integers(0, 256, (32, 32), dtype=np.uint8)).save(tmp_path / "dry.png")
+    (tmp_path / "s.toml").write_text(
+        '[mesh]\nalbedo = "basset"\ntangent_map = "tm.png"\nwetness_map = "height"\ndrying_map = "dry.png"\n'
+        "[camera]\nwidth = 80\nheight = 60\n[fur]\npreset = 'basset'\n"
+    )
+    sc = load_scene(tmp_path / "s.toml")
+    assert parity(sc, fu=0.4, drying=drying)["max_abs_error"] <= BOUND
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        dict(ni=math.inf),
+        dict(Ks=0.0, Kd=0.0),
+        dict(p=1e4),
+        dict(p=1e-3),
+        dict(D=1e3, ni=1.0),
+        dict(wmin=0.2, wmax=0.2),
+        dict(rho_surface=0.0, s=0.0),
+        dict(specular="mirror"),
+    ],
+)
+def test_parity_extremes(dog, params):
+    base = jaxfur.WetDry.default()
+    dog.fur = jaxfur.WetDry(base.dry.replace(**params), base.wet.replace(**params))
+    assert parity(dog, fu=0.5)["max_abs_error"] <= BOUND
+
+
+def test_ssaa_is_the_box_filter_of_the_big_image(dog):
+    dog.fur = jaxfur.preset("tiger")
+    a = render_scene(dog, "jax", fu=0.3, ssaa=2)
+    big = dataclasses.replace(dog, camera=dataclasses.replace(dog.camera, width=160, height=120))
+    b = downsample(render_scene(big, "jax", fu=0.3), 2)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    assert a.shape == (3, 60, 80)
+    with pytest.raises(ValueError, match="ssaa"):
+        render_scene(dog, "jax", ssaa=3)
+
+
+def test_backends_agree_after_ssaa(dog):
+    dog.fur = jaxfur.preset("dalmatian")
+    np.testing.assert_allclose(
+        render_scene(dog, "jax", ssaa=2), render_scene(dog, "gl", ssaa=2), atol=BOUND
+    )
+
+
+def test_wet_default_is_darker(dog):
+    dog.fur = jaxfur.preset("brown_dachshund")
+    dry, wet = render_scene(dog, "gl", fu=0.0), render_scene(dog, "gl", fu=1.0)
+    assert wet.sum() < dry.sum()
