@@ -16,13 +16,6 @@ command's ``--help`` is instant and ``XLA_FLAGS`` set after the import still cou
 """
 
 from importlib import import_module as _import_module
-from importlib.metadata import PackageNotFoundError as _PackageNotFoundError
-from importlib.metadata import version as _version
-
-try:
-    __version__ = _version("jaxfur")
-except _PackageNotFoundError:  # a source tree that was never installed
-    __version__ = "0+unknown"
 
 # subpackage -> the public names it re-exports (tests/test_api.py checks this table
 # against each subpackage's own imports).
@@ -49,7 +42,19 @@ _WHERE = {name: sub for sub, names in _API.items() for name in names}
 __all__ = sorted(_WHERE)
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jaxfur")
+    except PackageNotFoundError:  # a source tree that was never installed
+        return "0+unknown"
+
+
 def __getattr__(name: str):
+    if name == "__version__":  # read from the package metadata on first use
+        globals()[name] = value = _version()
+        return value
     sub = _WHERE.get(name)
     if sub is None:
         raise AttributeError(f"module 'jaxfur' has no attribute {name!r}")
