@@ -43,13 +43,14 @@ def test_batched_fits_sharded_over_two_host_devices():
     code = textwrap.dedent(
         """
         import sys
-        sys.path.insert(0, "tests")
+        sys.path[:0] = ["tests/fitting", "tests"]
         import jax, jax.numpy as jnp, jaxfur
         from jaxfur.fitting import fit_batch
         from test_fit_batch import _batch_problem
         assert jax.device_count() == 2
         sc, gbs, targets, truths = _batch_problem()
-        res = fit_batch(gbs, sc.lights, targets, jnp.array([[0.0, 1.0]] * 2), jaxfur.WetDry.default(), free=("Ks",))
+        res = fit_batch(gbs, sc.lights, targets, jnp.array([[0.0, 1.0]] * 2),
+                        jaxfur.WetDry.default(), free=("Ks",))
         assert res.converged.all(), res
         for p, t in zip(res.params, truths):
             assert abs(float(p.wet.Ks) - float(t.wet.Ks)) < 1e-3 * float(t.wet.Ks)
@@ -59,7 +60,7 @@ def test_batched_fits_sharded_over_two_host_devices():
     env = dict(
         os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu"
     )
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     r = subprocess.run(
         [sys.executable, "-c", code], env=env, cwd=root, capture_output=True, text=True, timeout=600
     )

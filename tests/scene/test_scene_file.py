@@ -95,7 +95,8 @@ def test_obj_mesh_with_texture_and_maps(tmp_path):
     Image.fromarray(np.full((4, 4), 100, np.uint8)).save(tmp_path / "wet.png")
     (tmp_path / "s.toml").write_text(
         '[mesh]\npath = "quad.obj"\nalbedo = "fur.png"\nwetness_map = "wet.png"\n'
-        "[camera]\neye = [0.5, 0.5, 2.0]\ntarget = [0.5, 0.5, 0.0]\nwidth = 16\nheight = 16\n[fur]\ncomb = [0, -1, 0]\n"
+        "[camera]\neye = [0.5, 0.5, 2.0]\ntarget = [0.5, 0.5, 0.0]\nwidth = 16\nheight = 16\n"
+        "[fur]\ncomb = [0, -1, 0]\n"
     )
     sc = load_scene(tmp_path / "s.toml")
     assert sc.albedo.shape == (5, 7, 3)
@@ -143,7 +144,7 @@ def _scene(tmp_path, mesh_lines):
 def test_the_readme_example_scene_loads():
     import pathlib
 
-    p = pathlib.Path(__file__).parent.parent / "examples" / "wet_dachshund.toml"
+    p = pathlib.Path(__file__).parents[2] / "examples" / "wet_dachshund.toml"
     sc = load_scene(p)
     assert (
         sc.fu == 0.5 and len(sc.lights) == 2 and (sc.camera.width, sc.camera.height) == (512, 384)
