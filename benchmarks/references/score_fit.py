@@ -1,0 +1,152 @@
+"""Fit quality against a strand reference: CIE ΔE*ab per pixel and after a blur, per region.
+
+    python benchmarks/references/score_fit.py --reference DIR/NAME.npy --scene DIR/NAME.toml
+        (--fitted FIT.npy | --params FITDIR/params.json|report.json) [--fu F] [--json OUT]
+
+The fitted image is ``--fitted`` (linear (3, h, w)), or jaxfur's render of the scene with
+the fitted parameters (``params.json``, or the ``params`` of a ``report.json`` when the fit
+wrote no ``params.json``) at the scene's ``fu``. Regions, over jaxfur's object mask:
+
+- ``silhouette``: the mask's outer band, 3 px wide;
+- ``lit``: the key light (the scene's first) at ``N.L > 0.2``, outside the band;
+- ``shadowed``: the key light at ``N.L <= 0`` (lit by the fill only), outside the band;
+- ``highlights``: the brightest 5 % of the blurred reference (luminance) in the mask.
+
+``blurred`` is ΔE between both images after a Gaussian blur (σ = 3 px) normalised within
+the mask (the black background never bleeds in). Floors: ``noise`` is ΔE between the
+reference and the reference plus its Monte Carlo error estimate (``NAME.noise.npy``, half
+the difference of the even and odd render passes); ``texture`` is ΔE between the reference
+and its own blur: what a perfectly smooth image would score per pixel at best.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+SIGMA = 3.0
+BAND = 3
+HIGHLIGHT_FRACTION = 0.05
+KEY_LIT_COS = 0.2
+
+
+def delta_e(a, b) -> np.ndarray:
+    """CIE76 ΔE*ab of two planar linear sRGB images (3, h, w) -> (h, w)."""
+    import jaxfur
+
+    la = np.asarray(jaxfur.linear_to_lab(np.asarray(a, np.float64)))
+    lb = np.asarray(jaxfur.linear_to_lab(np.asarray(b, np.float64)))
+    return np.sqrt(((la - lb) ** 2).sum(axis=0))
+
+
+def masked_blur(img, mask, sigma: float = SIGMA) -> np.ndarray:
+    """Gaussian blur of (3, h, w) within ``mask``: blur(img m) / blur(m) there, 0 outside."""
+    from scipy.ndimage import gaussian_filter
+
+    m = mask.astype(np.float64)
+    w = gaussian_filter(m, sigma, mode="constant")
+    out = np.stack([gaussian_filter(c * m, sigma, mode="constant") for c in img])
+    return np.where(mask, out / np.maximum(w, 1e-12), 0.0)
+
+
+def regions(mask, normal, key_dir, reference) -> dict:
+    from scipy.ndimage import binary_erosion
+
+    band = mask & ~binary_erosion(mask, iterations=BAND)
+    L = np.asarray(key_dir, np.float64)
+    NL = np.einsum("chw,c->hw", np.asarray(normal, np.float64), L / np.linalg.norm(L))
+    lum = np.einsum("chw,c->hw", masked_blur(reference, mask), [0.2126, 0.7152, 0.0722])
+    high = mask & (lum >= np.quantile(lum[mask], 1 - HIGHLIGHT_FRACTION))
+    return {
+        "all": mask,
+        "lit": mask & ~band & (NL > KEY_LIT_COS),
+        "shadowed": mask & ~band & (NL <= 0),
+        "silhouette": band,
+        "highlights": high,
+    }
+
+
+def score(reference, fitted, mask, normal, key_dir, noise=None) -> dict:
+    """Mean ΔE per region, per pixel and blurred, plus the reference's floors."""
+    reference = np.asarray(reference, np.float64)
+    fitted = np.asarray(fitted, np.float64)
+    reg = regions(mask, normal, key_dir, reference)
+    de = delta_e(reference, fitted)
+    blur_ref = masked_blur(reference, mask)
+    de_blur = delta_e(blur_ref, masked_blur(fitted, mask))
+    texture = delta_e(reference, blur_ref)
+    noise_de = None if noise is None else delta_e(reference, reference + np.asarray(noise))
+    noise_blur = (
+        None
+        if noise is None
+        else delta_e(blur_ref, masked_blur(reference + np.asarray(noise), mask))
+    )
+    out = {}
+    for name, r in reg.items():
+        row = {
+            "pixels": int(r.sum()),
+            "dE": float(de[r].mean()) if r.any() else None,
+            "dE_blurred": float(de_blur[r].mean()) if r.any() else None,
+            "texture_floor": float(texture[r].mean()) if r.any() else None,
+        }
+        if noise_de is not None and r.any():
+            row["noise_floor"] = float(noise_de[r].mean())
+            row["noise_floor_blurred"] = float(noise_blur[r].mean())
+        out[name] = row
+    lum = np.einsum("chw,c->hw", reference, [0.2126, 0.7152, 0.0722])
+    out["light_outside_mask"] = float(lum[~mask].sum() / max(lum.sum(), 1e-30))
+    return out
+
+
+def _fitted_render(scene, params_path: str, fu: float | None):
+    import dataclasses
+
+    import jaxfur
+
+    with open(params_path) as fh:
+        d = json.load(fh)
+    wd = jaxfur.WetDry.from_dict(d["params"] if "params" in d and "dry" not in d else d)
+    return np.asarray(jaxfur.render_scene(dataclasses.replace(scene, fur=wd), fu=fu))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--reference", required=True, help="reference NAME.npy (linear)")
+    p.add_argument("--scene", required=True, help="its jaxfur scene NAME.toml")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--fitted", help="fitted linear image (3, h, w) .npy")
+    g.add_argument("--params", help="params.json or report.json of a fit")
+    p.add_argument("--fu", type=float, help="wetness to render the fit at (default: scene's)")
+    p.add_argument("--json", help="write the scores here")
+    p.add_argument("--save-fitted", help="write the fitted render here (.npy)")
+    a = p.parse_args(argv)
+
+    import jaxfur
+
+    scene = jaxfur.load_scene(a.scene)
+    gb = jaxfur.scene_gbuffer(scene)
+    ref = np.load(a.reference).astype(np.float64)
+    fitted = (np.load(a.fitted) if a.fitted else _fitted_render(scene, a.params, a.fu)).astype(
+        np.float64
+    )
+    if a.save_fitted:
+        jaxfur.save_npy(a.save_fitted, fitted)
+    noise_path = a.reference[: -len(".npy")] + ".noise.npy"
+    noise = np.load(noise_path) if os.path.exists(noise_path) else None
+    res = score(ref, fitted, np.asarray(gb.mask), gb.normal, scene.lights[0].direction, noise)
+    res["reference"], res["scene"] = a.reference, a.scene
+    res["fitted"] = a.fitted or a.params
+    text = json.dumps(res, indent=2)
+    if a.json:
+        with open(a.json, "w") as fh:
+            fh.write(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
