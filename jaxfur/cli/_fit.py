@@ -3,32 +3,36 @@
 A target is ``IMAGE:fu=F`` (``fu=?`` or ``fu=?F`` fits the wetness, from F), optionally
 ``:scene=S.toml`` for a target seen from another camera or under other lights than
 ``--scene`` (several views: each scene gives its G-buffer and lights). A batch manifest
-(TOML) lists independent fits, one per animal, solved as one vmapped solve.
+(TOML) lists independent fits, one per animal, solved as one vmapped solve (``_batch``).
+
+Every check that can be made before solving is made before solving: options, the output
+folder (not created until the results are written), parameter files, scenes, targets and
+masks (sizes from the file headers), outputs against inputs, memory. A fit that does not
+converge removes an earlier run's ``params.json`` from its folder.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import sys
 import time
-import tomllib
 from dataclasses import dataclass
 
-from ._util import UsageError, progress_bar
+from ._util import UsageError, add_max_pixels, progress_bar
 
 _FIELDS_HELP = "comma-separated fields to fit (default: l,rb,Kd,Ks,p,rho_reflect,rho_transmit,D)"
+FIT_FILES = ("params.json", "report.json", "loss.png")
 
 
 def add_parsers(sub) -> None:
     f = sub.add_parser(
         "fit",
         help="fit dry/wet fur parameters to target images",
-        description="Fit FurParams fields (dry and wet, tied where the SPEC shares them) to target images; "
-        "writes params.json, report.json and loss.png into --out. Targets: IMAGE:fu=F[:scene=S.toml][:mask=M.png] "
-        "(fu=? fits the wetness; scene= gives that target its own camera and lights: several views; "
-        "mask= fits only its white pixels).",
+        description="Fit FurParams fields (dry and wet, tied where the SPEC shares them) to target "
+        "images; writes params.json, report.json and loss.png into --out. Targets: "
+        "IMAGE:fu=F[:scene=S.toml][:mask=M.png] (fu=? fits the wetness; scene= gives that target "
+        "its own camera and lights: several views; mask= fits only its white pixels).",
     )
     f.add_argument(
         "--scene",
@@ -53,8 +57,9 @@ def add_parsers(sub) -> None:
     b = sub.add_parser(
         "fit-batch",
         help="many independent fits (one per animal) as one batched solve",
-        description="Fit every entry of a TOML manifest ([[fit]] name, scene, targets, truth) in one vmapped "
-        "solve, sharded over all JAX devices; writes DIR/NAME/{params,report}.json and DIR/batch.json.",
+        description="Fit every entry of a TOML manifest ([[fit]] name, scene, targets, truth) in "
+        "one vmapped solve, sharded over all JAX devices; writes DIR/NAME/{params,report}.json "
+        "and DIR/batch.json.",
     )
     b.add_argument("manifest", metavar="MANIFEST.toml")
     b.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
@@ -79,6 +84,7 @@ def _common(p) -> None:
         default="linear",
         help="loss space: linear RGB (default) or CIE L*a*b*/100 (perceptually even)",
     )
+    add_max_pixels(p)
 
 
 @dataclass
@@ -95,6 +101,8 @@ _OPTION = re.compile(r"^(fu|scene|mask)=(.*)$")
 
 def parse_target(spec: str, base: str | None = None) -> Target:
     """``IMAGE:fu=F[:scene=S][:mask=M]``; relative paths against ``base`` (a manifest's folder)."""
+    import math
+
     parts = spec.split(":")
     opts = {}
     while len(parts) > 1 and _OPTION.match(parts[-1]):
@@ -104,7 +112,8 @@ def parse_target(spec: str, base: str | None = None) -> Target:
         opts[key] = value
     if "fu" not in opts:
         raise UsageError(
-            f"--target {spec!r}: expected IMAGE:fu=F (or fu=? to fit it, fu=?F to fit it from F), optionally :scene=S.toml"
+            f"--target {spec!r}: expected IMAGE:fu=F (or fu=? to fit it, fu=?F to fit it from F), "
+            "optionally :scene=S.toml"
         )
     value = opts["fu"]
     fit_fu = value.startswith("?")
@@ -113,15 +122,18 @@ def parse_target(spec: str, base: str | None = None) -> Target:
         fu = float(value)
     except ValueError:
         raise UsageError(f"--target {spec!r}: fu must be a number") from None
-    if not (0.0 <= fu <= 1.0):
+    if not (math.isfinite(fu) and 0.0 <= fu <= 1.0):
         raise UsageError(f"--target {spec!r}: fu = {fu:g} is outside [0, 1]")
+    image = ":".join(parts)
+    if not image or any(opts.get(k) == "" for k in ("scene", "mask")):
+        raise UsageError(f"--target {spec!r}: an empty file name")
 
     def resolve(path):
         return path if base is None or os.path.isabs(path) else os.path.join(base, path)
 
     scene, mask = opts.get("scene"), opts.get("mask")
     return Target(
-        resolve(":".join(parts)),
+        resolve(image),
         fu,
         fit_fu,
         resolve(scene) if scene else None,
@@ -130,104 +142,112 @@ def parse_target(spec: str, base: str | None = None) -> Target:
 
 
 def load_target(path: str, shape, where: str):
-    """A target as a linear ``(3, h, w)`` float32 array (sRGB images are decoded)."""
-    import numpy as np
-
-    from ..model._colour import srgb_decode
+    """A target of the scene's ``shape`` ``(h, w)`` as a linear ``(3, h, w)`` float32 array
+    (sRGB images are decoded; ``.npy`` files are linear); the size is checked before decoding."""
+    from ..io._input import read_npy
     from ..scene._images import load_image
 
-    if path.endswith(".npy"):
-        try:
-            img = np.load(path).astype(np.float32)
-        except (OSError, ValueError) as e:
-            raise UsageError(f"{where} {path}: cannot read ({e})") from None
-        if img.ndim != 3 or img.shape[0] != 3:
-            raise UsageError(
-                f"{where} {path}: expected a (3, h, w) linear image, got shape {img.shape}"
-            )
-        if not np.isfinite(img).all():
-            raise UsageError(f"{where} {path}: {int((~np.isfinite(img)).sum())} NaN/Inf values")
-    else:
-        img = np.asarray(
-            srgb_decode(load_image(path, colour=False, where=f"{where} {path}").transpose(2, 0, 1))
-        )
-    if img.shape[1:] != tuple(shape):
-        raise UsageError(
-            f"{where} {path}: image is {img.shape[2]}x{img.shape[1]}, the scene renders {shape[1]}x{shape[0]}"
-        )
-    return img
+    h, w = shape
+    if str(path).lower().endswith(".npy"):
+        return read_npy(path, where, shape=(3, h, w))
+    return load_image(path, colour=True, where=where, size=(w, h)).transpose(2, 0, 1).copy()
 
 
 def load_mask(path: str, shape, where: str):
-    """A mask image (any PNG/JPG; white = fit this pixel) as a ``(h, w)`` bool array."""
-    import numpy as np
-
+    """A mask image of ``shape`` ``(h, w)`` (any PNG/JPG; white = fit this pixel) as bool."""
     from ..scene._images import load_image
 
-    img = load_image(path, colour=False, where=f"{where} {path}").mean(axis=-1) > 0.5
-    if img.shape != tuple(shape):
-        raise UsageError(
-            f"{where} {path}: mask is {img.shape[1]}x{img.shape[0]}, the scene renders {shape[1]}x{shape[0]}"
-        )
+    h, w = shape
+    img = load_image(path, colour=False, where=where, size=(w, h)).mean(axis=-1) > 0.5
     if not img.any():
         raise UsageError(f"{where} {path}: the mask is black everywhere: no pixel to fit")
-    return np.asarray(img)
+    return img
 
 
-def _settings(args):
+def settings(args):
+    """``(free, n_unknowns_of_free, start, truth)`` from the common options, all checked."""
     from ..fitting._fit import DEFAULT_FREE
     from ..fitting._solvers import SOLVERS
+    from ..fitting._unknowns import unknowns
     from ..model._params import WetDry
+    from ..scene._params_file import load_params
 
     if args.solver not in SOLVERS:
         raise UsageError(f"--solver {args.solver!r}: choose from {', '.join(SOLVERS)}")
     if not (1 <= args.max_steps <= 10_000):
         raise UsageError(f"--max-steps {args.max_steps}: expected 1 to 10000")
-    free = tuple(x.strip() for x in args.free.split(",")) if args.free else DEFAULT_FREE
-    start = WetDry.load(args.start) if args.start else WetDry.default()
-    truth = WetDry.load(args.truth) if args.truth else None
-    return free, start, truth
-
-
-def _make_out(path: str) -> None:
-    if os.path.exists(path) and not os.path.isdir(path):
-        raise UsageError(f"--out {path}: exists and is not a folder")
+    free = tuple(x.strip() for x in args.free.split(",")) if args.free is not None else DEFAULT_FREE
+    if len(set(free)) != len(free):
+        raise UsageError(f"--params {args.free}: a field is given twice")
     try:
-        os.makedirs(path, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"--out {path}: cannot create the folder ({e.strerror})") from None
+        keys = unknowns(free)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    start = load_params(args.start, "--start") if args.start is not None else WetDry.default()
+    truth = load_params(args.truth, "--truth") if args.truth is not None else None
+    return free, len(keys), start, truth
 
 
-def _write_json(path, obj) -> None:
-    from ..io._atomic import write_atomic
-
-    write_atomic(path, lambda tmp: open(tmp, "w").write(json.dumps(obj, indent=2) + "\n"))
-
-
-def _command_line() -> str | None:
+def command_line() -> str | None:
     return "jaxfur " + " ".join(sys.argv[1:]) if os.path.basename(sys.argv[0]) == "jaxfur" else None
+
+
+def write_fit(folder, name: str | None, res, report) -> None:
+    """``params.json`` (converged) or no ``params.json`` (an earlier one removed), then the
+    report: a failed fit never leaves a stale ``params.json`` that reads as a success."""
+    from ..io._output import remove_stale, write_json
+
+    sub = folder if name is None else type(folder)(os.path.join(folder.path, name), folder.flag)
+    sub.create()
+    if res.converged:
+        write_json(sub.file("params.json"), res.params.to_dict())
+    else:
+        remove_stale(sub.file("params.json"))
+    write_json(sub.file("report.json"), report)
 
 
 def fit_command(args) -> int:
     import numpy as np
 
     from ..fitting._fit import fit, stack_views
+    from ..io._budget import check_memory, fit_bytes, max_pixels_override
+    from ..io._errors import InputError
+    from ..io._input import current_inputs
+    from ..io._output import check_outputs, output_folder
     from ..render._render import scene_gbuffer
     from ..scene._file import load_scene
     from ._plot import loss_plot
+    from ._util import gl_max_texture
 
-    free, start, truth = _settings(args)
+    folder = output_folder(args.out, "--out", FIT_FILES)
+    free, n_free, start, truth = settings(args)
     targets = [parse_target(s) for s in args.target]
-    scenes, gbs = {}, {}
-    for t in targets:
-        key = t.scene or args.scene
-        if key not in scenes:
-            scenes[key] = load_scene(key)
-            gbs[key] = scene_gbuffer(scenes[key])
+    mp, max_texture = max_pixels_override(args.max_pixels), gl_max_texture()
     keys = [t.scene or args.scene for t in targets]
-    images = np.stack(
-        [load_target(t.image, gbs[k].shape, "--target") for t, k in zip(targets, keys)]
+    scenes = {k: load_scene(k, max_pixels=mp, max_side=max_texture) for k in dict.fromkeys(keys)}
+    shape = {k: (s.camera.height, s.camera.width) for k, s in scenes.items()}
+    images = np.stack([load_target(t.image, shape[k], "--target") for t, k in zip(targets, keys)])
+    use_mask = args.mask is not None or any(t.mask for t in targets)
+    masks = []
+    for t, k in zip(targets, keys):
+        path = t.mask or args.mask
+        where = "--target ...:mask=" if t.mask else "--mask"
+        masks.append(load_mask(path, shape[k], where) if path else np.ones(shape[k], bool))
+    check_outputs([folder], current_inputs())
+    h, w = shape[keys[0]]
+    n_unknowns = n_free + sum(t.fit_fu for t in targets)
+    check_memory(
+        fit_bytes(h * w, len(targets), n_unknowns),
+        f"fit of {len(targets)} target(s) {w}x{h} with {n_unknowns} unknowns",
+        "the scene's camera size, the number of targets or of --params fields",
     )
+    gbs = {k: scene_gbuffer(s) for k, s in scenes.items()}
+    for t, k, m in zip(targets, keys, masks):
+        if not (np.asarray(gbs[k].mask) & m).any():
+            raise InputError(
+                f"--target {t.image}: no pixel to fit (the scene {k or 'default'} "
+                "shows no fur there, or the mask leaves out all of it)"
+            )
     if len(scenes) == 1:
         gb, lights = gbs[keys[0]], scenes[keys[0]].lights
     else:
@@ -235,40 +255,28 @@ def fit_command(args) -> int:
             gb, lights = stack_views([gbs[k] for k in keys], [scenes[k].lights for k in keys])
         except ValueError as e:
             raise UsageError(f"--target ... :scene=: {e}") from None
-
-    def mask_of(t, k):
-        path = t.mask or args.mask
-        return (
-            load_mask(path, gbs[k].shape, "--target ...:mask=" if t.mask else "--mask")
-            if path
-            else np.ones(gbs[k].shape, bool)
-        )
-
-    mask = (
-        np.stack([mask_of(t, k) for t, k in zip(targets, keys)])
-        if args.mask or any(t.mask for t in targets)
-        else None
-    )
-    _make_out(args.out)  # after every input is read: a bad one leaves no folder behind
     t0 = time.perf_counter()
 
     def progress(step, n, loss):
         progress_bar(step, n, f"fit [{args.solver}]", t0, f"loss {loss:.3e}")
 
-    res = fit(
-        gb,
-        lights,
-        images,
-        [t.fu for t in targets],
-        start,
-        free,
-        solver=args.solver,
-        max_steps=args.max_steps,
-        progress=progress,
-        fit_fu=[t.fit_fu for t in targets],
-        space=args.space,
-        mask=mask,
-    )
+    try:
+        res = fit(
+            gb,
+            lights,
+            images,
+            [t.fu for t in targets],
+            start,
+            free,
+            solver=args.solver,
+            max_steps=args.max_steps,
+            progress=progress,
+            fit_fu=[t.fit_fu for t in targets],
+            space=args.space,
+            mask=np.stack(masks) if use_mask else None,
+        )
+    except ValueError as e:  # fit's own checks of its inputs, made before it solves
+        raise InputError(str(e)) from None
     if res.steps < args.max_steps:
         print(file=sys.stderr)
     report = res.report(truth)
@@ -284,166 +292,19 @@ def fit_command(args) -> int:
         }
         for t, k in zip(targets, keys)
     ]
-    report["command"] = _command_line()
-    _write_json(os.path.join(args.out, "report.json"), report)
-    loss_plot(res.history, os.path.join(args.out, "loss.png"), title=f"{args.solver}")
-    if res.converged:
-        res.params.save(os.path.join(args.out, "params.json"))
+    report["command"] = command_line()
+    write_fit(folder, None, res, report)
+    loss_plot(res.history, folder.file("loss.png"), title=f"{args.solver}")
     print(
-        f"{res.message}: loss {res.loss:.3e} after {res.steps} steps (compile {res.compile_s:.2f} s, run {res.run_s:.2f} s); wrote {args.out}"
+        f"{res.message}: loss {res.loss:.3e} after {res.steps} steps "
+        f"(compile {res.compile_s:.2f} s, run {res.run_s:.2f} s); wrote {args.out}"
     )
     for line in res.undetermined:
         print(f"  not determined: {line}")
     return 0 if res.converged else 1
 
 
-_MANIFEST_KEYS = {"name", "scene", "targets", "truth"}
-
-
-def _manifest(path):
-    try:
-        with open(path, "rb") as fh:
-            d = tomllib.load(fh)
-    except FileNotFoundError:
-        raise UsageError(f"manifest {path} not found") from None
-    except tomllib.TOMLDecodeError as e:
-        raise UsageError(f"manifest {path}: {e}") from None
-    if set(d) - {"fit"} or not isinstance(d.get("fit"), list) or not d["fit"]:
-        raise UsageError(
-            f"manifest {path}: expected [[fit]] tables only (keys {sorted(_MANIFEST_KEYS)}), got {sorted(d)}"
-        )
-    base = os.path.dirname(os.path.abspath(path))
-    fits, names = [], set()
-    for i, e in enumerate(d["fit"]):
-        where = f"manifest {path}: fit {i}"
-        if set(e) - _MANIFEST_KEYS:
-            raise UsageError(
-                f"{where}: unknown key(s) {sorted(set(e) - _MANIFEST_KEYS)}; allowed {sorted(_MANIFEST_KEYS)}"
-            )
-        name = e.get("name")
-        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name in names:
-            raise UsageError(
-                f"{where}: name {name!r} must be a unique folder name (letters, digits, _ . -)"
-            )
-        names.add(name)
-        specs = e.get("targets")
-        if not isinstance(specs, list) or not specs or not all(isinstance(s, str) for s in specs):
-            raise UsageError(f"{where} ({name}): targets must be a list of 'IMAGE:fu=F' strings")
-        targets = [parse_target(s, base) for s in specs]
-        if any(t.fit_fu or t.scene or t.mask for t in targets):
-            raise UsageError(
-                f"{where} ({name}): a batch fit needs every fu given and one scene per fit (no fu=?, :scene= or :mask=)"
-            )
-        resolve = lambda p: (
-            None if p is None else (p if os.path.isabs(p) else os.path.join(base, p))
-        )  # noqa: E731
-        fits.append((name, resolve(e.get("scene")), targets, resolve(e.get("truth"))))
-    if len({len(f[2]) for f in fits}) > 1:
-        raise UsageError(
-            f"manifest {path}: every fit needs the same number of targets, got {[len(f[2]) for f in fits]}"
-        )
-    return fits
-
-
 def fit_batch_command(args) -> int:
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
+    from ._batch import fit_batch_command as run
 
-    from ..fitting._batch import fit_batch
-    from ..model._params import WetDry
-    from ..render._render import scene_gbuffer
-    from ..scene._file import load_scene
-
-    free, start, truth_all = _settings(args)
-    entries = _manifest(args.manifest)
-    scenes = [load_scene(scene) for _, scene, _, _ in entries]
-    gbs = [scene_gbuffer(s) for s in scenes]
-    for (name, *_), g in zip(entries, gbs):
-        if g.shape != gbs[0].shape:
-            raise UsageError(
-                f"fit {name}: its scene renders {g.shape[1]}x{g.shape[0]}, the first {gbs[0].shape[1]}x{gbs[0].shape[0]}: one size per batch"
-            )
-    lights = scenes[0].lights
-    for (name, *_), s in zip(entries, scenes):
-        if len(s.lights) != len(lights) or any(
-            not np.allclose(a.direction, b.direction) or not np.allclose(a.color, b.color)
-            for a, b in zip(s.lights, lights)
-        ):
-            raise UsageError(
-                f"fit {name}: its scene's lights differ from the first fit's; a batch shares one lighting"
-            )
-    images = np.stack(
-        [
-            np.stack([load_target(t.image, gbs[0].shape, f"fit {name}: target") for t in targets])
-            for name, _, targets, _ in entries
-        ]
-    )
-    fus = np.array([[t.fu for t in targets] for _, _, targets, _ in entries], np.float32)
-    try:
-        gb = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *gbs)
-    except ValueError as e:
-        raise UsageError(
-            f"the fits' scenes use different maps (wetness, tangent, drying): {e}"
-        ) from None
-    print(
-        f"fit-batch: {len(entries)} fits x {fus.shape[1]} targets, {gbs[0].shape[1]}x{gbs[0].shape[0]}, {jax.device_count()} device(s)",
-        file=sys.stderr,
-    )
-    t0 = time.perf_counter()
-
-    def progress(step, n, losses, done):
-        progress_bar(
-            step,
-            n,
-            f"fit-batch [{args.solver}]",
-            t0,
-            f"{done}/{len(losses)} done, worst loss {float(np.max(losses)):.3e}",
-        )
-
-    res = fit_batch(
-        gb,
-        lights,
-        images,
-        fus,
-        start,
-        free,
-        solver=args.solver,
-        max_steps=args.max_steps,
-        space=args.space,
-        progress=progress,
-    )
-    if int(res.steps.max()) < args.max_steps:
-        print(file=sys.stderr)
-    _make_out(args.out)
-    summary = {
-        "solver": args.solver,
-        "space": args.space,
-        "compile_seconds": res.compile_s,
-        "run_seconds": res.run_s,
-        "devices": jax.device_count(),
-        "command": _command_line(),
-        "fits": {},
-    }
-    for (name, scene, targets, truth_path), r in zip(entries, res.fits):
-        truth = WetDry.load(truth_path) if truth_path else truth_all
-        out = os.path.join(args.out, name)
-        os.makedirs(out, exist_ok=True)
-        report = r.report(truth)
-        report["targets"] = [{"image": t.image, "fu": t.fu, "scene": scene} for t in targets]
-        _write_json(os.path.join(out, "report.json"), report)
-        if r.converged:
-            r.params.save(os.path.join(out, "params.json"))
-        summary["fits"][name] = {
-            "converged": r.converged,
-            "message": r.message,
-            "loss": r.loss,
-            "steps": r.steps,
-        }
-        print(f"  {name}: {r.message}, loss {r.loss:.3e} after {r.steps} steps")
-    _write_json(os.path.join(args.out, "batch.json"), summary)
-    n_ok = int(res.converged.sum())
-    print(
-        f"{n_ok}/{len(entries)} fits converged (compile {res.compile_s:.2f} s, run {res.run_s:.2f} s); wrote {args.out}"
-    )
-    return 0 if n_ok == len(entries) else 1
+    return run(args)

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
-from ..io._atomic import write_atomic
+from ..io._output import write_image
 
 
 def loss_plot(history, path, title="loss against time") -> None:
-    """A small PNG of log10(loss) against wall time (PIL only: no plotting dependency)."""
+    """A small PNG of log10(loss) against wall time at ``path`` (a path or ``io.OutputFile``)."""
     W, H, pad = 480, 300, 40
     img = Image.new("RGB", (W, H), "white")
     d = ImageDraw.Draw(img)
@@ -25,4 +25,4 @@ def loss_plot(history, path, title="loss against time") -> None:
         d.line(pts, fill=(200, 60, 20), width=2)
         d.text((pad, 8), f"{title}: log10 loss {l1:.2f} .. {l0:.2f} over {t1:.2f} s", fill="black")
     d.rectangle([pad, pad, W - pad, H - pad], outline="black")
-    write_atomic(path, lambda tmp: img.save(tmp, format="PNG"))
+    write_image(path, img)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 
 import numpy as np
@@ -43,17 +44,19 @@ def offscreen_fps(scene: Scene, frames: int, ssaa: int = 1, drying: bool = False
         r.release()
 
 
-def _screenshot(r, camera, path: str) -> None:
-    """The current view, drawn offscreen (already sRGB-encoded: the renderer has srgb=True)."""
-    from PIL import Image
+def _screenshot(r, camera, n: int) -> int:
+    """The current view, drawn offscreen (already sRGB-encoded: the renderer has srgb=True),
+    to the first ``preview-NNN.png`` from ``n`` on that does not exist; returns its number."""
+    from ..io._output import write_image
 
-    from ..io._atomic import write_atomic
-
+    while os.path.lexists(f"preview-{n:03d}.png"):
+        n += 1
     r.draw(camera)
     enc = r.read()
-    img = Image.fromarray(np.round(np.clip(enc, 0, 1).transpose(1, 2, 0) * 255).astype(np.uint8))
-    write_atomic(path, lambda tmp: img.save(tmp, format="PNG"))
-    print(f"wrote {path}")
+    img = np.round(np.clip(enc, 0, 1).transpose(1, 2, 0) * 255).astype(np.uint8)
+    write_image(f"preview-{n:03d}.png", img)
+    print(f"wrote preview-{n:03d}.png")
+    return n
 
 
 def run_window(
@@ -95,8 +98,7 @@ def run_window(
             state["preset"] = (state["preset"] + 1) % len(names)
             scene.fur, state["rebuild"] = preset(names[state["preset"]]), True
         elif key == glfw.KEY_S:
-            state["shot"] += 1
-            _screenshot(r, _orbit(cam, state["orbit"]), f"preview-{state['shot']:03d}.png")
+            state["shot"] = _screenshot(r, _orbit(cam, state["orbit"]), state["shot"] + 1)
 
     glfw.set_key_callback(window, on_key)
     frames, t0, last = 0, time.perf_counter(), time.perf_counter()
@@ -115,7 +117,8 @@ def run_window(
                 fps = frames / (now - t0)
                 glfw.set_window_title(
                     window,
-                    f"jaxfur  fu={state['fu']:.2f}{' drying' if state['drying'] else ''}  {names[state['preset']]}  {fps:.1f} fps",
+                    f"jaxfur  fu={state['fu']:.2f}{' drying' if state['drying'] else ''}  "
+                    f"{names[state['preset']]}  {fps:.1f} fps",
                 )
                 last = now
             if max_frames is not None and frames >= max_frames:

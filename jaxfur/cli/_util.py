@@ -1,14 +1,37 @@
-"""What the command-line modules share: the usage error, the progress bar, path checks."""
+"""What the command-line modules share: the usage error, one-line argument errors, the
+progress bar, and the checks every command makes before work (GL size, memory)."""
 
 from __future__ import annotations
 
-import os
+import argparse
 import sys
 import time
 
+from ..io._errors import InputError
 
-class UsageError(Exception):
-    """Bad input: printed as one line, exit code 2."""
+
+class UsageError(InputError):
+    """Bad input on the command line: printed as one line, exit code 2."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with one-line errors (``jaxfur render: error: ...``) raised as
+    ``UsageError``, so ``main`` reports them like every other bad input."""
+
+    def error(self, message: str):
+        e = UsageError(f"{message} (see {self.prog} --help)")
+        e.prog = self.prog
+        raise e
+
+
+def add_max_pixels(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--max-pixels",
+        type=int,
+        metavar="N",
+        help="largest image read, in pixels (default: textures max(4096^2, 4x the samples "
+        "rendered), photographs 8192^2; or JAXFUR_MAX_PIXELS)",
+    )
 
 
 def progress_bar(i: int, n: int, what: str, t0: float, extra: str = "") -> None:
@@ -16,13 +39,38 @@ def progress_bar(i: int, n: int, what: str, t0: float, extra: str = "") -> None:
     if n > 1:
         done = int(30 * i / n)
         print(
-            f"\r{what} [{'#' * done}{'.' * (30 - done)}] {i}/{n} {extra} {time.perf_counter() - t0:.1f}s",
+            f"\r{what} [{'#' * done}{'.' * (30 - done)}] {i}/{n} {extra} "
+            f"{time.perf_counter() - t0:.1f}s",
             end="\n" if i == n else "",
             file=sys.stderr,
             flush=True,
         )
 
 
-def check_out(path, flag) -> None:
-    if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):
-        raise UsageError(f"{flag} {path}: directory does not exist")
+def gl_max_texture() -> int:
+    """The GL context's largest texture / render-buffer / viewport side (llvmpipe: 16384)."""
+    from ..gl._context import gl_context
+
+    info = gl_context().info
+    sides = [info.get("GL_MAX_TEXTURE_SIZE"), info.get("GL_MAX_RENDERBUFFER_SIZE")]
+    sides += list(info.get("GL_MAX_VIEWPORT_DIMS") or ())
+    return min(int(s) for s in sides if s)
+
+
+def check_size(value, flag: str, hi: int = 8192) -> None:
+    if value is not None and not (1 <= value <= hi):
+        raise UsageError(f"{flag} {value}: expected 1 to {hi} pixels")
+
+
+def check_fu(value, flag: str = "--fu") -> None:
+    import math
+
+    if value is not None and not (math.isfinite(value) and 0.0 <= value <= 1.0):
+        raise UsageError(f"{flag} {value}: outside [0, 1] (0 = dry, 1 = fully wet)")
+
+
+def check_preset(name) -> None:
+    from ..model._presets import PRESETS
+
+    if name is not None and name not in PRESETS:
+        raise UsageError(f"--preset {name!r}: unknown preset; known presets: {', '.join(PRESETS)}")

@@ -6,35 +6,81 @@
     [[lights]]  direction, color
     [fur]       preset = "tiger" | params = "fits/x/params.json"; fu; comb; lift
 
-Relative paths are relative to the scene file. An unknown section or key is an error that
-names it; an empty (or absent) scene is the built-in wet-dog default.
+Every key has a type and a range (``SCENE_KEYS``, a typed key table: a new key is one
+entry); relative paths are relative to the scene file. An unknown section or key, a value
+of the wrong type (``width = true``, ``width = 64.5``, ``width = "64"``), a non-finite or
+out-of-range value is an error naming the file, the key and what is allowed. An empty (or
+absent) scene is the built-in wet-dog default. Every file is read through ``jaxfur.io``.
 """
 
 from __future__ import annotations
 
 import functools
 import os
-import tomllib
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..io._budget import LLVMPIPE_MAX_TEXTURE, texture_limit
+from ..io._keys import Float, Int, Path, Str, Vec, check_table, show
 from ..model._gbuffer import Light
-from ..model._params import WetDry, check_fu
-from ..model._presets import PRESET_ALBEDO, preset
+from ..model._params import WetDry
+from ..model._presets import PRESET_ALBEDO, PRESETS, preset
+from ..model._tangents import DEFAULT_LIFT, TANGENT_MAP_MIN_LENGTH
+from ._animal import builtin_mesh
 from ._camera import Camera
 from ._errors import SceneError
 from ._images import load_image
-from ._mesh import Mesh, builtin_mesh, load_mesh
+from ._mesh import Mesh, load_mesh
+from ._params_file import load_params
 from ._textures import BREEDS, PRESET_TEXTURE, breed_albedo, height_wetness_map
 
 ATLAS_SIZE = 512
-_KEYS = {
-    "mesh": {"path", "builtin", "albedo", "tangent_map", "wetness_map", "drying_map"},
-    "camera": {"eye", "target", "up", "fov_y", "width", "height"},
-    "lights": {"direction", "color"},
-    "fur": {"preset", "params", "fu", "comb", "lift"},
+CAMERA_MAX_SIDE = 8192  # Camera's own limit (scene/_camera.py)
+LIFT_MAX = 10.0  # lift = 10: hairs 84 degrees off the skin; beyond, numerically standing up
+LIGHT_MAX = 1e4  # a light colour component (linear RGB intensity)
+
+
+@functools.cache
+def _breed(name: str) -> np.ndarray:
+    return breed_albedo(name, ATLAS_SIZE)
+
+
+@functools.cache
+def _height_map() -> np.ndarray:
+    return height_wetness_map(ATLAS_SIZE)
+
+
+# built-in data maps by name (the built-in mesh only): name -> (h, w) map in [0, 1]
+NAMED_MAPS = {"height": _height_map}
+
+SCENE_KEYS = {
+    "mesh": {
+        "path": Path("a mesh file name (.obj, .ply, .stl, .off)"),
+        "builtin": Str(("dachshund",)),
+        "albedo": Path("an sRGB image file name", names=BREEDS),
+        "tangent_map": Path("an image file name"),
+        "wetness_map": Path("a grey image file name", names=tuple(NAMED_MAPS)),
+        "drying_map": Path("a grey image file name", names=tuple(NAMED_MAPS)),
+    },
+    "camera": {
+        "eye": Vec(3),
+        "target": Vec(3),
+        "up": Vec(3, nonzero=True),
+        "fov_y": Float(0.0, 180.0, lo_open=True, hi_open=True),
+        "width": Int(1, CAMERA_MAX_SIDE),
+        "height": Int(1, CAMERA_MAX_SIDE),
+    },
+    "lights": {"direction": Vec(3, nonzero=True), "color": Vec(3, 0.0, LIGHT_MAX)},
+    "fur": {
+        "preset": Str(tuple(PRESETS)),
+        "params": Path("a parameter JSON file name"),
+        "fu": Float(0.0, 1.0),
+        "comb": Vec(3),
+        "lift": Float(0.0, LIFT_MAX),
+    },
 }
+_MAPS = ("albedo", "tangent_map", "wetness_map", "drying_map")
 # (direction toward the light, colour) of the default scene; Light objects per call.
 _DEFAULT_SCENE_LIGHTS = (
     ((0.4, 0.8, 0.6), (1.0, 0.96, 0.9)),
@@ -49,7 +95,7 @@ class Scene:
     lights: tuple[Light, ...]
     fur: WetDry
     fu: float = 0.0
-    lift: float = 0.15
+    lift: float = DEFAULT_LIFT
     albedo: np.ndarray = field(default=None)  # (h, w, 3) linear, or (3,) uniform
     tangent_map: np.ndarray | None = None
     wetness_map: np.ndarray | None = None
@@ -57,148 +103,157 @@ class Scene:
     name: str = "default"
 
 
-@functools.cache
-def _breed(name: str) -> np.ndarray:
-    return breed_albedo(name, ATLAS_SIZE)
+def load_scene(
+    path=None,
+    *,
+    width: int | None = None,
+    height: int | None = None,
+    ssaa: int = 1,
+    max_pixels: int | None = None,
+    max_side: int = LLVMPIPE_MAX_TEXTURE,
+) -> Scene:
+    """Parse a scene file (or ``None``: the built-in default).
+
+    Arguments
+    ---------
+    path: the TOML file, or ``None``.
+    width, height: override the camera's size (the command line's ``--width/--height``).
+    ssaa: samples per pixel axis the scene is rendered with (for the texture limit).
+    max_pixels: the largest texture or map in pixels (default: ``io.texture_limit``,
+        ``max(4096², 4 x the samples rendered)``).
+    max_side: the largest texture side (the GL maximum texture size).
+
+    Returns
+    -------
+    The ``Scene``. Raises ``SceneError`` (an ``InputError``) naming the file and the key.
+    """
+    if path is None:
+        d, where, base = {}, "default scene", "."
+    else:
+        from ..io._input import read_toml
+
+        path = os.fspath(path)
+        d, where = read_toml(path, "scene file"), path
+        base = os.path.dirname(os.path.abspath(path))
+    return scene_from_dict(
+        d,
+        where,
+        base,
+        width=width,
+        height=height,
+        ssaa=ssaa,
+        max_pixels=max_pixels,
+        max_side=max_side,
+    )
 
 
-@functools.cache
-def _height_map() -> np.ndarray:
-    return height_wetness_map(ATLAS_SIZE)
+def _camera(cam: dict, where: str, width, height) -> Camera:
+    if width is not None:
+        cam["width"] = width
+    if height is not None:
+        cam["height"] = height
+    try:
+        return Camera(**cam)
+    except ValueError as e:
+        raise SceneError(f"{where}: [camera] {e}") from None
 
 
-def _vec3(v, where):
-    a = np.asarray(v, dtype=np.float64) if isinstance(v, (list, tuple)) else None
-    if a is None or a.shape != (3,) or not np.isfinite(a).all():
-        raise SceneError(f"{where}: expected a list of 3 numbers, got {v!r}")
-    return tuple(float(x) for x in a)
+def _lights(d: dict, where: str) -> tuple[Light, ...]:
+    if "lights" not in d:
+        return tuple(Light(direction=dd, color=c) for dd, c in _DEFAULT_SCENE_LIGHTS)
+    table = d["lights"]
+    if not isinstance(table, list) or not all(isinstance(x, dict) for x in table):
+        raise SceneError(f"{where}: lights = {show(table)}: expected [[lights]] tables")
+    lights = []
+    for i, L in enumerate(table):
+        v = check_table(L, SCENE_KEYS["lights"], f"{where}: lights[{i}]", sep=".")
+        if "direction" not in v:
+            raise SceneError(f"{where}: lights[{i}] needs a direction")
+        lights.append(Light(v["direction"], v.get("color", (1.0, 1.0, 1.0))))
+    return tuple(lights)
 
 
-def _check_keys(d: dict, section: str, where: str):
-    if not isinstance(d, dict):
-        raise SceneError(f"{where}: [{section}] must be a table")
-    unknown = sorted(set(d) - _KEYS[section])
+def scene_from_dict(
+    d: dict,
+    where: str,
+    base: str,
+    *,
+    width=None,
+    height=None,
+    ssaa: int = 1,
+    max_pixels=None,
+    max_side=LLVMPIPE_MAX_TEXTURE,
+) -> Scene:
+    """A scene from a parsed TOML dict (``load_scene`` without the file); same arguments."""
+    unknown = sorted(set(d) - set(SCENE_KEYS))
     if unknown:
         raise SceneError(
-            f"{where}: unknown key(s) {unknown} in [{section}]; allowed: {sorted(_KEYS[section])}"
+            f"{where}: unknown section(s) {', '.join(unknown)}; "
+            f"allowed: {', '.join(sorted(SCENE_KEYS))}"
         )
-
-
-def load_scene(path=None) -> Scene:
-    """Parse a scene file (or ``None``: the built-in default)."""
-    if path is None:
-        return scene_from_dict({}, where="default scene", base=".")
-    path = os.fspath(path)
-    try:
-        with open(path, "rb") as f:
-            d = tomllib.load(f)
-    except FileNotFoundError:
-        raise SceneError(f"{path}: scene file not found") from None
-    except tomllib.TOMLDecodeError as e:
-        raise SceneError(f"{path}: not valid TOML ({e})") from None
-    return scene_from_dict(d, where=path, base=os.path.dirname(os.path.abspath(path)))
-
-
-def scene_from_dict(d: dict, where: str, base: str) -> Scene:
-    unknown = sorted(set(d) - set(_KEYS))
-    if unknown:
-        raise SceneError(f"{where}: unknown section(s) {unknown}; allowed: {sorted(_KEYS)}")
-    m, cam, fur = d.get("mesh", {}), d.get("camera", {}), d.get("fur", {})
-    for section, table in (("mesh", m), ("camera", cam), ("fur", fur)):
-        _check_keys(table, section, where)
+    m, cam, fur = (
+        check_table(d.get(s, {}), SCENE_KEYS[s], f"{where}: [{s}]")
+        for s in ("mesh", "camera", "fur")
+    )
     rel = lambda p: p if os.path.isabs(p) else os.path.join(base, p)  # noqa: E731
     # fur
     if "preset" in fur and "params" in fur:
         raise SceneError(f"{where}: [fur] gives both preset and params; choose one")
-    try:
-        wd = (
-            WetDry.load(rel(fur["params"]))
-            if "params" in fur
-            else preset(fur.get("preset", "brown_dachshund"))
-        )
-        # the built-in animal defaults to half wet (the "wet-dog default"); other meshes to dry
-        fu_default = 0.5 if "path" not in m else 0.0
-        fu = float(check_fu(fur.get("fu", fu_default), where=f"{where}: [fur] fu"))
-    except ValueError as e:
-        raise SceneError(str(e) if str(e).startswith(where) else f"{where}: [fur] {e}") from None
-    lift = float(fur.get("lift", 0.15))
-    # camera
-    try:
-        camera = Camera(
-            **{
-                k: (_vec3(v, f"{where}: [camera] {k}") if k in ("eye", "target", "up") else v)
-                for k, v in cam.items()
-            }
-        )
-    except (TypeError, ValueError) as e:
-        raise SceneError(f"{where}: [camera] {e}") from None
-    # lights
-    lights = []
-    for i, L in enumerate(d.get("lights", [])):
-        _check_keys(L, "lights", f"{where}: lights[{i}]")
-        if "direction" not in L:
-            raise SceneError(f"{where}: lights[{i}] needs a direction")
-        try:
-            lights.append(
-                Light(
-                    _vec3(L["direction"], f"{where}: lights[{i}].direction"),
-                    _vec3(L.get("color", [1, 1, 1]), f"{where}: lights[{i}].color"),
-                )
-            )
-        except ValueError as e:
-            raise SceneError(f"{where}: lights[{i}]: {e}") from None
-    if "lights" not in d:
-        lights = [Light(direction=dd, color=c) for dd, c in _DEFAULT_SCENE_LIGHTS]
-    lights = tuple(lights)
+    if "params" in fur:
+        wd = load_params(rel(fur["params"]), f"{where}: [fur] params")
+    else:
+        wd = preset(fur.get("preset", "brown_dachshund"))
+    # the built-in animal defaults to half wet (the "wet-dog default"); other meshes to dry
+    fu = fur.get("fu", 0.5 if "path" not in m else 0.0)
+    camera = _camera(cam, where, width, height)
+    lights = _lights(d, where)
     # mesh and textures
     if "path" in m and "builtin" in m:
         raise SceneError(f"{where}: [mesh] gives both path and builtin; choose one")
-    maps = {k: m[k] for k in ("albedo", "tangent_map", "wetness_map", "drying_map") if k in m}
-    file_maps = [k for k, v in maps.items() if not (v in BREEDS or v == "height")]
-    if "path" in m:
-        mesh = load_mesh(rel(m["path"]), need_uvs=bool(file_maps) or maps.get("albedo") in BREEDS)
-        if "comb" in fur:
-            mesh = mesh.with_comb(_vec3(fur["comb"], f"{where}: [fur] comb"))
-        elif mesh.combs is None:
-            mesh = mesh.with_comb((0.0, -1.0, 0.0))
-        builtin = False
-    else:
+    maps = {k: m[k] for k in _MAPS if k in m}
+    builtin = "path" not in m
+    named = {k: v for k, v in maps.items() if v in SCENE_KEYS["mesh"][k].names}
+    for k, v in named.items():
+        if builtin:
+            continue
+        raise SceneError(
+            f"{where}: [mesh] {k} = {show(v)} is built in for the built-in mesh only; give an image"
+        )
+    if builtin:
         mesh = builtin_mesh(m.get("builtin", "dachshund"))
-        if "comb" in fur:
-            mesh = mesh.with_comb(_vec3(fur["comb"], f"{where}: [fur] comb"))
-        builtin = True
-    default_texture = (
-        PRESET_TEXTURE.get(fur.get("preset", "brown_dachshund"), "brown_dachshund")
-        if builtin
-        else None
-    )
-    albedo_spec = maps.get("albedo", default_texture)
-    if albedo_spec is None:
-        albedo = np.asarray(PRESET_ALBEDO.get(fur.get("preset", ""), (0.35, 0.2, 0.09)), np.float32)
-    elif albedo_spec in BREEDS:
-        if not builtin:
-            raise SceneError(
-                f"{where}: [mesh] albedo = {albedo_spec!r} is a built-in breed texture; it fits only the built-in mesh"
-            )
-        albedo = _breed(albedo_spec)
     else:
-        albedo = load_image(rel(albedo_spec), colour=True, where=f"{where}: [mesh] albedo")
+        need_uvs = len(maps) > len(named)  # a texture or map from a file
+        mesh = load_mesh(rel(m["path"]), need_uvs=need_uvs, what=f"{where}: [mesh] path")
+        if mesh.combs is None and "comb" not in fur:
+            mesh = mesh.with_comb((0.0, -1.0, 0.0))
+    if "comb" in fur:
+        mesh = mesh.with_comb(fur["comb"])
+    limit = texture_limit(camera.width * camera.height * ssaa * ssaa, max_pixels, max_side)
+
+    def image(key, colour):
+        return load_image(
+            rel(maps[key]), colour=colour, where=f"{where}: [mesh] {key}", limit=limit
+        )
+
+    preset_name = fur.get("preset", "brown_dachshund")
+    if "albedo" in maps and "albedo" not in named:
+        albedo = image("albedo", colour=True)
+    elif builtin:  # a breed texture: the one named, or the preset's
+        albedo = _breed(maps.get("albedo", PRESET_TEXTURE.get(preset_name, "brown_dachshund")))
+    else:  # a mesh file without a texture: the preset's uniform colour
+        albedo = np.asarray(PRESET_ALBEDO.get(fur.get("preset", ""), (0.35, 0.2, 0.09)), np.float32)
 
     def data_map(key):
         v = maps.get(key)
         if v is None:
             return None
-        if v == "height":
-            if not builtin:
-                raise SceneError(
-                    f"{where}: [mesh] {key} = 'height' needs the built-in mesh; give an image"
-                )
-            return _height_map()
-        img = load_image(rel(v), colour=False, where=f"{where}: [mesh] {key}")
-        return img if key == "tangent_map" else img.mean(-1)
+        if key in named:
+            return NAMED_MAPS[v]()
+        return image(key, colour=False).mean(-1)
 
-    tangent_map = data_map("tangent_map")
-    if tangent_map is not None and np.linalg.norm(2 * tangent_map - 1, axis=-1).max() < 0.02:
+    tangent_map = image("tangent_map", colour=False) if "tangent_map" in maps else None
+    decoded = None if tangent_map is None else np.linalg.norm(2 * tangent_map - 1, axis=-1)
+    if decoded is not None and decoded.max() <= TANGENT_MAP_MIN_LENGTH:  # all fall back
         raise SceneError(
             f"{where}: [mesh] tangent_map decodes to zero everywhere (mid-grey); see SPEC 4"
         )
@@ -211,7 +266,7 @@ def scene_from_dict(d: dict, where: str, base: str) -> Scene:
         lights=lights,
         fur=wd,
         fu=fu,
-        lift=lift,
+        lift=fur.get("lift", DEFAULT_LIFT),
         albedo=albedo,
         tangent_map=tangent_map,
         wetness_map=wetness,

@@ -126,8 +126,8 @@ def test_animate(tmp_path):
         (["--width", "0"], "1 to 8192"),
         (["--strip", "1"], "--strip"),
         (["--out", "/nonexistent/dir/x.png"], "does not exist"),
-        (["--params", "/nonexistent.json"], "cannot read"),
-        (["--scene", "/nonexistent.toml"], "scene file not found"),
+        (["--params", "/nonexistent.json"], "--params /nonexistent.json: file not found"),
+        (["--scene", "/nonexistent.toml"], "scene file /nonexistent.toml: file not found"),
         (["--float64", "--backend", "gl"], "--float64"),
     ],
 )

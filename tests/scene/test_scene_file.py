@@ -3,6 +3,7 @@ import pytest
 from PIL import Image
 
 import jaxfur
+from jaxfur.io import InputError
 from jaxfur.scene import MeshError, SceneError, load_mesh, load_scene
 
 FULL = """
@@ -57,16 +58,16 @@ def test_full_scene(tmp_path):
 @pytest.mark.parametrize(
     "text,match",
     [
-        ("[mesh]\ncolour = 1\n", "unknown key.*colour.*\\[mesh\\]"),
+        ("[mesh]\ncolour = 1\n", "\\[mesh\\]: unknown key\\(s\\) colour; allowed: albedo"),
         ("[render]\nx = 1\n", "unknown section.*render"),
-        ("[fur]\nfu = 1.5\n", "fu = 1.5 is outside"),
-        ("[fur]\npreset = 'wolf'\n", "unknown preset"),
+        ("[fur]\nfu = 1.5\n", "\\[fur\\] fu = 1.5: expected a number in \\[0, 1\\]"),
+        ("[fur]\npreset = 'wolf'\n", 'preset = "wolf": expected one of "brown_dachshund"'),
         ("[camera]\nfov_y = 0\n", "fov_y"),
-        ("[camera]\neye = [1, 2]\n", "list of 3 numbers"),
+        ("[camera]\neye = [1, 2]\n", "eye = \\[1, 2\\]: expected a list of 3 finite numbers"),
         ("[[lights]]\ncolor = [1, 1, 1]\n", "needs a direction"),
-        ("[[lights]]\ndirection = [0, 0, 0]\n", "non-zero"),
-        ("[mesh]\nalbedo = 'missing.png'\n", "missing.png not found"),
-        ("[mesh]\npath = 'nope.obj'\n", "nope.obj: mesh file not found"),
+        ("[[lights]]\ndirection = [0, 0, 0]\n", "lights\\[0\\].direction = .*not all zero"),
+        ("[mesh]\nalbedo = 'missing.png'\n", "\\[mesh\\] albedo .*missing.png: file not found"),
+        ("[mesh]\npath = 'nope.obj'\n", "\\[mesh\\] path .*nope.obj: file not found"),
         ("x = [", "not valid TOML"),
     ],
 )
@@ -127,7 +128,7 @@ def test_bad_images(tmp_path):
     Image.fromarray(np.full((4, 4, 3), 128, np.uint8)).save(tmp_path / "grey.png")
     Image.fromarray(np.full((4, 4), 40000, np.uint16)).save(tmp_path / "w16.png")
     Image.fromarray(np.zeros((4, 4), np.uint8)).convert("P").save(tmp_path / "pal.png")
-    with pytest.raises(SceneError, match="cannot read image"):
+    with pytest.raises(InputError, match="broken.png: cannot read image"):
         load_scene(_scene(tmp_path, 'albedo = "broken.png"'))
     with pytest.raises(SceneError, match="decodes to zero"):
         load_scene(_scene(tmp_path, 'tangent_map = "grey.png"'))
