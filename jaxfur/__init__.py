@@ -29,7 +29,7 @@ _API = {
     ),
     "scene": (
         "Camera", "Mesh", "MeshError", "builtin_mesh", "load_mesh", "AnalyticScene",
-        "analytic_scene", "camera_rays", "default_lights", "SceneError", "Scene", "load_scene",
+        "analytic_scene", "default_lights", "SceneError", "Scene", "load_scene",
         "load_image", "save_npy", "save_png",
     ),
     "render": ("SSAA_FACTORS", "parity", "render_scene", "scene_gbuffer"),

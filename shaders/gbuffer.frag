@@ -1,5 +1,6 @@
 // G-buffer pass: the planes of jaxfur.GBuffer, one render target each (alpha of the first
-// marks coverage). Prepended by the loader: #version, #defines, safe.glsl, tangents.glsl.
+// marks coverage). Prepended by the loader (jaxfur/gl/_program.py): #version, the generated
+// constants and map #defines, safe.glsl, tangents.glsl.
 uniform vec3 eye;
 uniform float lift;
 uniform sampler2D albedo_map;
@@ -23,12 +24,6 @@ layout(location = 3) out vec4 out_albedo_wetness;
 #if defined(HAS_TANGENT_MAP) || defined(HAS_DRYING)
 layout(location = 4) out vec4 out_tangent_map_drying;  // only when the scene has these maps
 #endif
-
-// comb_tangent of tangents.py: the combing direction on the tangent plane, lifted along N.
-vec3 comb_tangent(vec3 N, vec3 c, float lift_) {
-    vec3 t = normalize_or(c - dot(c, N) * N, N, 1e-3);
-    return normalize_or(t + lift_ * N, N, EPS);
-}
 
 void main() {
     vec3 N = normalize_or(v_normal, vec3(0.0, 0.0, 1.0), EPS);

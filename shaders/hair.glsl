@@ -1,8 +1,9 @@
-// Light reflected by the reference hair (3.1-3.8): twin of jaxfur/hair.py.
+// Light reflected by the reference hair (3.1-3.8): twin of jaxfur/model/_hair.py.
 
 float psi_diffuse(float Kd, float sin_TL) { return Kd * sin_TL; }  // (3.1)
 
-// The base of (3.2) and 1 - base = sin^2 / (1 + base) (see hair.py).
+// The base of (3.2) and 1 - base = sin^2 / (1 + base) (see _hair.py); MIRROR selects the
+// mirror-cone form (FurParams.specular).
 float specular_base(float cos_TL, float cos_TE, float sin_TL, float sin_TE, out float one_minus_base) {
     float tt = cos_TL * cos_TE;
     float ss = sin_TL * sin_TE;
@@ -34,4 +35,9 @@ float f_dir(float K, float rho_reflect, float rho_transmit) {
 
 float f_surface(float NL, float rho_surface, float wmin, float wmax) {
     return 1.0 + rho_surface * (smoothstep37(NL, wmin, wmax) - 1.0);  // (3.6, 3.7)
+}
+
+// (3.8): the diffuse term takes the albedo's colour, the specular term is white.
+vec3 psi_hair(float f_dir_, float f_surface_, float psi_d, vec3 albedo, float psi_s) {
+    return f_dir_ * f_surface_ * (psi_d * albedo + psi_s);
 }

@@ -1,6 +1,5 @@
-// Opacity of the fur layer (3.9-3.15): twin of jaxfur/opacity.py.
-
-const float C_SATURATE = 40.0;
+// Opacity of the fur layer (3.9-3.15): twin of jaxfur/model/_opacity.py. C_SATURATE is a
+// generated #define (the total coverage D A_h g beyond which alpha_f rounds to 1).
 
 float A_h(float l, float rb, float rt) { return l * (rb + rt) / 2.0; }  // (3.9)
 

@@ -1,11 +1,14 @@
 // SSAA resolve: the box filter of each pixel's SSAA x SSAA samples (render.downsample's
-// twin); with ENCODE_SRGB also the sRGB encoding for display (colour.srgb_encode's twin).
+// twin); with ENCODE_SRGB also the sRGB encoding for display (the twin of
+// jaxfur/model/_colour.py's srgb_encode, with its SRGB_* constants as generated #defines).
 uniform sampler2D samples;
 out vec4 frag;
 
 vec3 srgb_encode(vec3 x) {
     x = clamp(x, 0.0, 1.0);
-    return mix(12.92 * x, 1.055 * pow(max(x, vec3(0.0031308)), vec3(1.0 / 2.4)) - 0.055, step(vec3(0.0031308), x));
+    vec3 lo = SRGB_SLOPE * x;
+    vec3 hi = SRGB_SCALE * pow(max(x, vec3(SRGB_LINEAR_KNEE)), vec3(1.0 / SRGB_GAMMA)) - SRGB_OFFSET;
+    return mix(hi, lo, lessThanEqual(x, vec3(SRGB_LINEAR_KNEE)));
 }
 
 void main() {

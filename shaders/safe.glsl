@@ -1,8 +1,8 @@
-// Guarded primitives: the twins of jaxfur/_safe.py (values only; GLSL has no gradients).
-// Thresholds are the float32 ones the JAX code derives from its dtype.
-
-const float EPS = 1.1920929e-07;        // float32 machine epsilon
-const float SQRT_TINY = 1.0842022e-19;  // sqrt of the smallest normal float32
+// Guarded primitives: the twins of jaxfur/model/_safe.py (values only; GLSL has no
+// gradients). Thresholds are the float32 ones the JAX code derives from its dtype: EPS
+// (machine epsilon) and SQRT_TINY (sqrt of the smallest normal) are generated #defines
+// (jaxfur/gl/_program.py). normalize_or is the twin of _safe.normalize (GLSL reserves the
+// name); log1m and one_minus_exp_neg stand in for log1p and expm1, which GLSL lacks.
 
 float safe_sqrt(float x) { return x > SQRT_TINY ? sqrt(x) : 0.0; }
 

@@ -1,10 +1,9 @@
-// Skin, shadows and the blend (3.16-3.19): twin of _radiance_impl in jaxfur/shading.py.
-// Prepended by the loader: #version, the feature #defines (jaxfur/gl/program.py), then
-// safe.glsl, tangents.glsl, hair.glsl, opacity.glsl, wetness.glsl.
+// Skin, shadows and the blend (3.16-3.19): twin of _radiance_impl in jaxfur/model/_shading.py.
+// Prepended by the loader (jaxfur/gl/_program.py): #version, the generated constants and
+// feature #defines, then safe.glsl, tangents.glsl, hair.glsl, opacity.glsl, wetness.glsl.
 
 struct FurParams {
-    float l, rb, rt, D, ni, Kd, Ks, p;
-    float rho_reflect, rho_transmit, rho_surface, wmin, wmax, s, Kdskin;
+    FUR_PARAMS_FIELDS  // the fields of jaxfur.FurParams (generated)
 };
 
 uniform FurParams dry;  // the parameters (or the dry set of a WetDry)
@@ -25,8 +24,11 @@ uniform sampler2D gb_skin;
 #ifdef TANGENT_MAP
 uniform sampler2D gb_tangent_map;
 #endif
-#ifdef LOCAL_WETNESS
-uniform sampler2D gb_wetness;  // the wetness map, or with DRYING the drying map
+#ifdef WETNESS_MAP
+uniform sampler2D gb_wetness;
+#endif
+#ifdef DRYING_MAP
+uniform sampler2D gb_drying;
 #endif
 #if defined(MASK) && !defined(GBUFFER_PACKED)
 uniform sampler2D gb_mask;
@@ -40,24 +42,20 @@ out vec4 frag;
 #ifdef GBUFFER_PACKED
 #define MASK_OF(ij) texelFetch(gb_normal, ij, 0).a
 #define WETNESS_OF(ij) texelFetch(gb_wetness, ij, 0).a
+#define DRYING_OF(ij) texelFetch(gb_drying, ij, 0).a
 #else
 #define MASK_OF(ij) texelFetch(gb_mask, ij, 0).r
 #define WETNESS_OF(ij) texelFetch(gb_wetness, ij, 0).r
-#endif
-#ifdef INVERT_WETNESS
-#define MAP_OF(ij) (1.0 - WETNESS_OF(ij))  // drying without a drying map: the inverted wetness map
-#else
-#define MAP_OF(ij) WETNESS_OF(ij)
+#define DRYING_OF(ij) texelFetch(gb_drying, ij, 0).r
 #endif
 
-FurParams at_wetness(float w) {  // (3.20)
+// WetDry.interpolate: the wetness function (3.20) on the fields WET_FIELDS (generated).
+FurParams interpolate(float fu_) {
     FurParams P = dry;
 #ifdef WET_DRY
-    P.l = dry.l + w * (wet.l - dry.l);
-    P.rb = dry.rb + w * (wet.rb - dry.rb);
-    P.Kd = dry.Kd + w * (wet.Kd - dry.Kd);
-    P.Ks = dry.Ks + w * (wet.Ks - dry.Ks);
-    P.p = dry.p + w * (wet.p - dry.p);
+#define LERP_FIELD(name) P.name = dry.name + fu_ * (wet.name - dry.name);
+    WET_FIELDS(LERP_FIELD)
+#undef LERP_FIELD
 #endif
     return P;
 }
@@ -68,29 +66,33 @@ void main() {
     if (MASK_OF(ij) < 0.5) { frag = vec4(0.0); return; }
 #endif
     vec3 N, T, E;
-#ifdef TANGENT_MAP
-    vec3 tm = texelFetch(gb_tangent_map, ij, 0).rgb;
-    bool use_map = true;
-#else
     vec3 tm = vec3(0.0);
-    bool use_map = false;
+#ifdef TANGENT_MAP
+    tm = texelFetch(gb_tangent_map, ij, 0).rgb;
 #endif
     hair_frame(texelFetch(gb_normal, ij, 0).rgb, texelFetch(gb_tangent, ij, 0).rgb,
-               texelFetch(gb_view, ij, 0).rgb, tm, use_map, N, T, E);
+               texelFetch(gb_view, ij, 0).rgb, tm, N, T, E);
 #ifdef WET_DRY
+    float fu_local = fu;
 #ifdef LOCAL_WETNESS
-    FurParams P = at_wetness(local_wetness(fu, MAP_OF(ij)));
-#else
-    FurParams P = at_wetness(fu);
+    float wetness_map = 0.0, drying_map = 0.0;
+#ifdef WETNESS_MAP
+    wetness_map = WETNESS_OF(ij);
 #endif
+#ifdef DRYING_MAP
+    drying_map = DRYING_OF(ij);
+#endif
+    fu_local = local_wetness(fu, wetness_map, drying_map);  // SPEC 5.2
+#endif
+    FurParams P = interpolate(fu_local);  // (3.20)
 #else
     FurParams P = dry;
 #endif
     vec3 albedo = texelFetch(gb_albedo, ij, 0).rgb;
 #ifdef SKIN
-    vec3 psi_skin = P.Kdskin * texelFetch(gb_skin, ij, 0).rgb;  // (3.16)
+    vec3 psi_skin = texelFetch(gb_skin, ij, 0).rgb * P.Kdskin;  // (3.16)
 #else
-    vec3 psi_skin = P.Kdskin * albedo;
+    vec3 psi_skin = albedo * P.Kdskin;
 #endif
     vec3 cTE;
     float sin_TE = sin_between(T, E, cTE);
@@ -104,27 +106,31 @@ void main() {
         float sin_TL = sin_between(T, L, cTL);
         float NL = dot(N, L);
         float aL = alpha_f(sin_TL, NL, DA, P.ni);  // alpha_f(L_i)
+#ifdef DIRECTIONAL
+        float fd = f_dir(K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit);
+#else
+        float fd = P.rho_reflect;  // K drops out of (3.5) when rho_reflect == rho_transmit
+#endif
+#ifdef SURFACE_SHADOW
+        float fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax);
+#else
+        float fs = 1.0;
+#endif
+#ifdef SPECULAR
+        float one_minus_base;
+        float base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, one_minus_base);
+        float spec = psi_specular(P.Ks, P.p, base, one_minus_base);
+#else
+        float spec = 0.0;
+#endif
+        vec3 hair = psi_hair(fd, fs, psi_diffuse(P.Kd, sin_TL), albedo, spec);  // (3.8)
 #ifdef HAIR_SHADOW
         float w_hair = aE * (1.0 - P.s * aL);  // (3.18)
 #else
         float w_hair = aE;
 #endif
-#ifdef DIRECTIONAL
-        w_hair *= f_dir(K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit);
-#else
-        w_hair *= P.rho_reflect;
-#endif
-#ifdef SURFACE_SHADOW
-        w_hair *= f_surface(NL, P.rho_surface, P.wmin, P.wmax);
-#endif
         float w_skin = (1.0 - aE) * (1.0 - aL);  // (3.17)
-        vec3 hair = w_hair * psi_diffuse(P.Kd, sin_TL) * albedo;
-#ifdef SPECULAR
-        float one_minus_base;
-        float base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, one_minus_base);
-        hair += w_hair * psi_specular(P.Ks, P.p, base, one_minus_base);
-#endif
-        radiance += light_color[i] * (hair + w_skin * psi_skin);  // (3.19)
+        radiance += light_color[i] * (w_hair * hair + w_skin * psi_skin);  // (3.19)
     }
     frag = vec4(radiance, 1.0);
 }

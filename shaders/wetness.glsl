@@ -1,21 +1,40 @@
-// Wetness and drying maps (SPEC 5.2, Table 3.1): twin of jaxfur/wetness.py.
+// Wetness and drying maps (SPEC 5.2, Table 3.1): twin of jaxfur/model/_wetness.py.
+// Table 3.1 (TABLE_3_1_SIZE, TABLE_3_1_MAP_VALUES, TABLE_3_1_LEVELS) and WETNESS_FLOOR are
+// generated #defines (jaxfur/gl/_program.py); WETNESS_MAP / DRYING_MAP say which maps the
+// program reads (Features.wetness_map / drying_map).
 
 // w(m) of Table 3.1 as a sum of clipped ramps; m is the map value in [0, 1].
 float wetness_level(float m) {
+    float xs[TABLE_3_1_SIZE] = TABLE_3_1_MAP_VALUES;
+    float ys[TABLE_3_1_SIZE] = TABLE_3_1_LEVELS;
     float m255 = 255.0 * m;
-    return 1.0 - 0.25 * clamp(m255 / 100.0, 0.0, 1.0) - 0.25 * clamp((m255 - 100.0) / 50.0, 0.0, 1.0)
-               - 0.25 * clamp((m255 - 150.0) / 50.0, 0.0, 1.0) - 0.25 * clamp((m255 - 200.0) / 55.0, 0.0, 1.0);
+    float w = ys[0];
+    for (int i = 0; i + 1 < TABLE_3_1_SIZE; ++i)
+        w += (ys[i + 1] - ys[i]) * clamp((m255 - xs[i]) / (xs[i + 1] - xs[i]), 0.0, 1.0);
+    return w;
 }
 
-float ramp(float progress, float m) {
-    return clamp(1.0 - (1.0 - progress) / max(wetness_level(m), 1e-6), 0.0, 1.0);
+// SPEC 5.2's local wetness for one map: clamp(1 - (1 - fu) / max(w(m), eps), 0, 1).
+float map_wetness(float fu, float m) {
+    return clamp(1.0 - (1.0 - fu) / max(wetness_level(m), WETNESS_FLOOR), 0.0, 1.0);
 }
 
-// wetness_or_drying_map is the wetness map, or (with DRYING) the drying map.
-float local_wetness(float fu, float wetness_or_drying_map) {
+// Per-pixel wetness; with DRYING the drying map, by default the inverted wetness map.
+float local_wetness(float fu, float wetness_map, float drying_map) {
 #ifdef DRYING
-    return 1.0 - ramp(1.0 - fu, wetness_or_drying_map);
+#if !defined(DRYING_MAP) && defined(WETNESS_MAP)
+    drying_map = 1.0 - wetness_map;  // the default drying map
+#endif
+#if defined(DRYING_MAP) || defined(WETNESS_MAP)
+    return 1.0 - map_wetness(1.0 - fu, drying_map);
 #else
-    return ramp(fu, wetness_or_drying_map);
+    return fu;
+#endif
+#else
+#ifdef WETNESS_MAP
+    return map_wetness(fu, wetness_map);
+#else
+    return fu;
+#endif
 #endif
 }

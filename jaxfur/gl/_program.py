@@ -1,14 +1,29 @@
-"""Loading the GLSL twin from package data, with ``#define``s generated from ``Features``."""
+"""Loading the GLSL twin from package data, with ``#define``s generated from Python.
+
+Two kinds of define come from here, so that nothing the twins share is typed twice:
+
+- ``shared_constants``: the model's constants (thresholds, Table 3.1, the parameter
+  fields, the sRGB transfer), read from the modules that own them;
+- ``defines``: the terms a scene needs (``Features``), the same rule as the JAX kernel.
+
+Every program (G-buffer, shading, resolve) starts with ``header``.
+"""
 
 from __future__ import annotations
 
 import functools
 from importlib import resources
 
+import numpy as np
+
+from ..model import _colour, _opacity, _safe, _tangents, _wetness
 from ..model._features import Features
+from ..model._params import FIELDS, WET_FIELDS
 
 # The equation files, in dependency order, prepended to shading.frag.
 _LIBRARY = ("safe.glsl", "tangents.glsl", "hair.glsl", "opacity.glsl", "wetness.glsl")
+# ... and to gbuffer.frag.
+_GBUFFER_LIBRARY = ("safe.glsl", "tangents.glsl")
 
 
 def _shader_dir():
@@ -19,7 +34,62 @@ def _shader_dir():
 
 @functools.cache
 def shader_source(name: str) -> str:
+    """The text of ``shaders/<name>``."""
     return (_shader_dir() / name).read_text()
+
+
+def glsl_float(x: float) -> str:
+    """A GLSL float literal that parses to the float32 nearest ``x``, as JAX rounds it."""
+    return repr(float(x))  # repr always has a '.' or an exponent, and round-trips
+
+
+def shared_constants() -> dict[str, float | int | tuple | str]:
+    """The Python side of every constant the GLSL twin uses, by its ``#define`` name.
+
+    Values are the Python objects themselves (a float, an int, a tuple of floats or of field
+    names); ``constant_defines`` writes them as GLSL.
+    """
+    f32 = np.float32
+    return {
+        "EPS": _safe.eps(f32),
+        "SQRT_TINY": _safe.tiny(f32) ** 0.5,
+        "C_SATURATE": _opacity.C_SATURATE,
+        "TANGENT_MAP_MIN_LENGTH": _tangents.TANGENT_MAP_MIN_LENGTH,
+        "COMB_MIN_LENGTH": _tangents.COMB_MIN_LENGTH,
+        "TABLE_3_1_SIZE": len(_wetness.TABLE_3_1_MAP_VALUES),
+        "TABLE_3_1_MAP_VALUES": _wetness.TABLE_3_1_MAP_VALUES,
+        "TABLE_3_1_LEVELS": _wetness.TABLE_3_1_LEVELS,
+        "WETNESS_FLOOR": _wetness.WETNESS_FLOOR,
+        "FUR_PARAMS_FIELDS": FIELDS,
+        "WET_FIELDS": WET_FIELDS,
+        "SRGB_LINEAR_KNEE": _colour.SRGB_LINEAR_KNEE,
+        "SRGB_SLOPE": _colour.SRGB_SLOPE,
+        "SRGB_SCALE": _colour.SRGB_SCALE,
+        "SRGB_OFFSET": _colour.SRGB_OFFSET,
+        "SRGB_GAMMA": _colour.SRGB_GAMMA,
+    }
+
+
+def _glsl_value(name: str, v) -> str:
+    if name == "FUR_PARAMS_FIELDS":  # the members of struct FurParams
+        return "float " + ", ".join(v) + ";"
+    if name == "WET_FIELDS":  # an X-macro: WET_FIELDS(F) applies F to each field
+        return " ".join(f"F({field})" for field in v)
+    if isinstance(v, tuple):
+        return f"float[{len(v)}](" + ", ".join(glsl_float(x) for x in v) + ")"
+    if isinstance(v, int):
+        return str(v)
+    return glsl_float(v)
+
+
+@functools.cache
+def constant_defines() -> tuple[str, ...]:
+    """``#define`` lines for ``shared_constants``."""
+    out = []
+    for name, v in shared_constants().items():
+        head = "WET_FIELDS(F)" if name == "WET_FIELDS" else name
+        out.append(f"#define {head} {_glsl_value(name, v)}")
+    return tuple(out)
 
 
 def defines(f: Features) -> list[str]:
@@ -28,6 +98,8 @@ def defines(f: Features) -> list[str]:
         "TANGENT_MAP": f.tangent_map,
         "LOCAL_WETNESS": f.local_wetness,
         "DRYING": f.drying,
+        "WETNESS_MAP": f.wetness_map,
+        "DRYING_MAP": f.drying_map,
         "WET_DRY": f.wet_dry,
         "SKIN": f.skin,
         "MASK": f.mask,
@@ -42,14 +114,34 @@ def defines(f: Features) -> list[str]:
     return out + [f"#define {name}" for name, on in flags.items() if on]
 
 
+def header(flags: tuple[str, ...] = (), values: dict[str, int] | None = None) -> str:
+    """``#version``, the shared constants, then ``#define FLAG`` and ``#define NAME value``."""
+    lines = ["#version 330 core", *constant_defines()]
+    lines += [f"#define {name}" for name in flags]
+    lines += [f"#define {k} {v}" for k, v in (values or {}).items()]
+    return "\n".join(lines) + "\n"
+
+
 def fragment_source(f: Features, extra: tuple[str, ...] = ()) -> str:
-    """The shading pass; ``extra`` defines select the G-buffer layout (``GBUFFER_PACKED``,
-    ``INVERT_WETNESS``)."""
-    parts = ["#version 330 core", *defines(f), *(f"#define {d}" for d in extra)]
+    """The shading pass; ``extra`` flags select the G-buffer layout (``GBUFFER_PACKED``)."""
+    parts = [header(), *defines(f), *(f"#define {d}" for d in extra)]
     parts += [shader_source(name) for name in _LIBRARY]
     parts.append(shader_source("shading.frag"))
     return "\n".join(parts)
 
 
+def gbuffer_sources(flags: tuple[str, ...]) -> tuple[str, str]:
+    """Vertex and fragment source of the G-buffer pass with the given ``HAS_*`` flags."""
+    frag = header(flags) + "".join(shader_source(n) for n in _GBUFFER_LIBRARY)
+    return header() + shader_source("gbuffer.vert"), frag + shader_source("gbuffer.frag")
+
+
+def resolve_source(ssaa: int, srgb: bool) -> str:
+    """The SSAA resolve pass (with ``srgb``, also the sRGB encoding)."""
+    flags = ("ENCODE_SRGB",) if srgb else ()
+    return header(flags, {"SSAA": ssaa}) + shader_source("resolve.frag")
+
+
 def vertex_source() -> str:
-    return "#version 330 core\n" + shader_source("fullscreen.vert")
+    """The full-screen triangle of the shading and resolve passes."""
+    return header() + shader_source("fullscreen.vert")

@@ -11,10 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model._gbuffer import GBuffer
+from ..model._tangents import DEFAULT_LIFT
 from ..scene._camera import Camera
 from ..scene._mesh import Mesh
 from ._context import gl_context
-from ._program import shader_source
+from ._program import gbuffer_sources
 
 # Render-target format of the G-buffer: float32, as the JAX side reads it back. (float16
 # targets were measured too: 57.7 vs 58.7 ms a 1024^2 frame, not worth the precision.)
@@ -45,7 +46,7 @@ class GBufferPass:
         wetness=None,
         tangent_map=None,
         drying=None,
-        lift: float = 0.15,
+        lift: float = DEFAULT_LIFT,
         scale: int = 1,
         ctx=None,
     ):
@@ -61,11 +62,8 @@ class GBufferPass:
             "HAS_TANGENT_MAP": tangent_map is not None,
             "HAS_DRYING": drying is not None,
         }
-        header = "#version 330 core\n" + "".join(f"#define {k}\n" for k, on in flags.items() if on)
-        self.prog = ctx.program(
-            vertex_shader="#version 330 core\n" + shader_source("gbuffer.vert"),
-            fragment_shader=header + shader_source("safe.glsl") + shader_source("gbuffer.frag"),
-        )
+        vert, frag = gbuffer_sources(tuple(k for k, on in flags.items() if on))
+        self.prog = ctx.program(vertex_shader=vert, fragment_shader=frag)
         if np.ndim(albedo) == 1:
             albedo = np.broadcast_to(np.asarray(albedo, np.float32), (2, 2, 3))
         maps = {
@@ -165,7 +163,7 @@ def rasterize(
     wetness=None,
     tangent_map=None,
     drying=None,
-    lift: float = 0.15,
+    lift: float = DEFAULT_LIFT,
     scale: int = 1,
 ) -> GBuffer:
     """The G-buffer of ``mesh`` seen by ``camera``, at ``scale`` x the camera's resolution.

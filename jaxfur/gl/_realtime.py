@@ -19,9 +19,9 @@ from ..model._params import check_fu
 from ..scene._camera import Camera
 from ..scene._file import Scene
 from ._context import gl_context
-from ._program import fragment_source, shader_source, vertex_source
+from ._program import fragment_source, resolve_source, vertex_source
 from ._raster import GBufferPass
-from ._shade import inverts_wetness, set_fur_uniforms, set_lights
+from ._shade import set_fur_uniforms, set_lights
 
 
 def _features(scene: Scene, drying: bool) -> Features:
@@ -61,11 +61,8 @@ class RealtimeRenderer:
         )
         self.features = _features(scene, drying)
         f = self.features
-        extra = ["GBUFFER_PACKED"]
-        if inverts_wetness(f, scene.drying_map is not None):
-            extra.append("INVERT_WETNESS")
         self.shade_prog = ctx.program(
-            vertex_shader=vertex_source(), fragment_shader=fragment_source(f, tuple(extra))
+            vertex_shader=vertex_source(), fragment_shader=fragment_source(f, ("GBUFFER_PACKED",))
         )
         t = self.gpass.targets
         self.bindings = {
@@ -73,19 +70,18 @@ class RealtimeRenderer:
             "gb_tangent": t[1],
             "gb_view": t[2],
             "gb_albedo": t[3],
-            "gb_wetness": t[4] if (f.drying and scene.drying_map is not None) else t[3],
+            "gb_wetness": t[3],  # albedo + wetness map
         }
+        if f.drying_map:
+            self.bindings["gb_drying"] = t[4]  # tangent map + drying map
         if len(t) == 5:
             self.bindings["gb_tangent_map"] = t[4]
         w, h = self.gpass.size
         self.samples = ctx.texture((w, h), 4, dtype="f4")
         self.samples.filter = (ctx.NEAREST, ctx.NEAREST)
         self.shade_fbo = ctx.framebuffer(color_attachments=[self.samples])
-        header = f"#version 330 core\n#define SSAA {ssaa}\n" + (
-            "#define ENCODE_SRGB\n" if srgb else ""
-        )
         self.resolve_prog = ctx.program(
-            vertex_shader=vertex_source(), fragment_shader=header + shader_source("resolve.frag")
+            vertex_shader=vertex_source(), fragment_shader=resolve_source(ssaa, srgb)
         )
         self.out = ctx.texture((scene.camera.width, scene.camera.height), 4, dtype="f4")
         self.out_fbo = ctx.framebuffer(color_attachments=[self.out])

@@ -54,11 +54,6 @@ def set_lights(prog, lights: Sequence[Light]) -> None:
             prog[key].write(np.ascontiguousarray(data).tobytes())
 
 
-def inverts_wetness(f: Features, has_drying_map: bool) -> bool:
-    """Drying without a drying map drives the inverted wetness map (done in the shader)."""
-    return f.drying and not has_drying_map
-
-
 class GLShader:
     """A compiled program with the G-buffer uploaded as textures; ``render`` re-draws it.
 
@@ -95,10 +90,7 @@ class GLShader:
         self.features, self.shape = f, gbuffer.shape
         ctx = self.ctx = gl_context()
         h, w = gbuffer.shape
-        extra = ("INVERT_WETNESS",) if inverts_wetness(f, gbuffer.drying is not None) else ()
-        self.prog = ctx.program(
-            vertex_shader=vertex_source(), fragment_shader=fragment_source(f, extra)
-        )
+        self.prog = ctx.program(vertex_shader=vertex_source(), fragment_shader=fragment_source(f))
         textures = {
             "gb_normal": gbuffer.normal,
             "gb_tangent": gbuffer.tangent,
@@ -109,9 +101,10 @@ class GLShader:
             textures["gb_skin"] = gbuffer.skin
         if f.tangent_map:
             textures["gb_tangent_map"] = gbuffer.tangent_map
-        if f.local_wetness:
-            m = gbuffer.drying if f.drying and gbuffer.drying is not None else gbuffer.wetness
-            textures["gb_wetness"] = m
+        if f.wetness_map:
+            textures["gb_wetness"] = gbuffer.wetness
+        if f.drying_map:
+            textures["gb_drying"] = gbuffer.drying
         if f.mask:
             textures["gb_mask"] = np.asarray(gbuffer.mask, np.float32)
         self.textures = []

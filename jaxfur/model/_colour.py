@@ -6,21 +6,30 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+# IEC 61966-2-1: encoded = SLOPE x below LINEAR_KNEE, else SCALE x^(1/GAMMA) - OFFSET.
+# Shared with the resolve pass's srgb_encode (shaders/resolve.frag) as generated #defines.
+SRGB_LINEAR_KNEE = 0.0031308
+SRGB_SLOPE = 12.92
+SRGB_SCALE = 1.055
+SRGB_OFFSET = 0.055
+SRGB_GAMMA = 2.4
+_SRGB_ENCODED_KNEE = 0.04045  # SLOPE * LINEAR_KNEE, as the standard rounds it
+
 
 def srgb_encode(x: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
     """Linear [0, 1] -> sRGB-encoded [0, 1] (IEC 61966-2-1); values are clipped to [0, 1]."""
     x = jnp.clip(x, 0, 1)
-    lo = 12.92 * x
-    hi = 1.055 * jnp.power(jnp.maximum(x, 0.0031308), 1 / 2.4) - 0.055
-    return jnp.where(x <= 0.0031308, lo, hi)
+    lo = SRGB_SLOPE * x
+    hi = SRGB_SCALE * jnp.power(jnp.maximum(x, SRGB_LINEAR_KNEE), 1 / SRGB_GAMMA) - SRGB_OFFSET
+    return jnp.where(x <= SRGB_LINEAR_KNEE, lo, hi)
 
 
 def srgb_decode(v: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
     """sRGB-encoded [0, 1] -> linear [0, 1] (IEC 61966-2-1)."""
     v = jnp.clip(v, 0, 1)
-    lo = v / 12.92
-    hi = jnp.power((jnp.maximum(v, 0.04045) + 0.055) / 1.055, 2.4)
-    return jnp.where(v <= 0.04045, lo, hi)
+    lo = v / SRGB_SLOPE
+    hi = jnp.power((jnp.maximum(v, _SRGB_ENCODED_KNEE) + SRGB_OFFSET) / SRGB_SCALE, SRGB_GAMMA)
+    return jnp.where(v <= _SRGB_ENCODED_KNEE, lo, hi)
 
 
 def to_uint8(linear: Float[Array | np.ndarray, "3 h w"]) -> np.ndarray:

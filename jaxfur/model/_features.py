@@ -24,6 +24,8 @@ class Features:
     tangent_map: bool = False  # decode GBuffer.tangent_map (SPEC 4)
     local_wetness: bool = False  # per-pixel fu from a wetness/drying map (SPEC 5.2)
     drying: bool = False  # drive the drying map instead of the wetness map
+    wetness_map: bool = False  # local_wetness reads GBuffer.wetness
+    drying_map: bool = False  # local_wetness reads GBuffer.drying
     wet_dry: bool = False  # params is a WetDry: apply 3.20
     skin: bool = False  # separate skin colour (else the albedo)
     mask: bool = False  # zero the pixels outside GBuffer.mask
@@ -38,7 +40,13 @@ class Features:
     def of(cls, gbuffer, params, n_lights: int, drying: bool = False) -> Features:
         """The smallest program that computes the same image for these inputs."""
         sets = (params.dry, params.wet) if isinstance(params, WetDry) else (params,)
-        has_map = gbuffer.wetness is not None or gbuffer.drying is not None
+        wet_dry = isinstance(params, WetDry)
+        has_w, has_d = gbuffer.wetness is not None, gbuffer.drying is not None
+        drying = bool(drying) and wet_dry and (has_w or has_d)
+        # the maps local_wetness reads: drying uses the drying map, else the inverted
+        # wetness map (the default, SPEC 5.2); wetting uses the wetness map only
+        read_d = drying and has_d
+        read_w = wet_dry and has_w and not read_d
 
         def all_values(name, pred):
             # True only if the field is concrete in every set and pred holds everywhere.
@@ -58,9 +66,11 @@ class Features:
         return cls(
             n_lights=n_lights,
             tangent_map=gbuffer.tangent_map is not None,
-            local_wetness=isinstance(params, WetDry) and has_map,
-            drying=bool(drying) and isinstance(params, WetDry) and has_map,
-            wet_dry=isinstance(params, WetDry),
+            local_wetness=read_w or read_d,
+            drying=drying,
+            wetness_map=read_w,
+            drying_map=read_d,
+            wet_dry=wet_dry,
             skin=gbuffer.skin is not None,
             mask=gbuffer.mask is not None,
             specular=not all_values("Ks", lambda v: (v == 0).all()),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 from jax import Array
+from jax.typing import ArrayLike
 
 from ._safe import Vec3, dot, eps, safe_div, safe_pow, smoothstep37
 
@@ -18,7 +19,7 @@ def psi_diffuse(Kd: Array, sin_TL: Array) -> Array:
 
 
 def specular_base(
-    cos_TL: Array, cos_TE: Array, sin_TL: Array, sin_TE: Array, convention: str
+    cos_TL: Array, cos_TE: Array, sin_TL: Array, sin_TE: Array, *, convention: str
 ) -> tuple[Array, Array]:
     """The base of (3.2) and ``1 - base``.
 
@@ -69,17 +70,20 @@ def f_surface(NL: Array, rho_surface: Array, wmin: Array, wmax: Array) -> Array:
 
 
 def psi_hair(
-    f_dir_: Array,
-    f_surface_: Array,
-    psi_d: Array,
-    albedo: Vec3,
-    psi_s: Array,
-    specular_color=(1.0, 1.0, 1.0),
-) -> Vec3:
+    f_dir_: ArrayLike,
+    f_surface_: ArrayLike,
+    psi_d: ArrayLike,
+    albedo: Array,
+    psi_s: ArrayLike,
+    *,
+    specular_color=None,
+) -> Array:
     """``f_dir f_surface (psi_diffuse albedo + psi_specular specular_color)`` (3.8).
 
     The diffuse term takes the albedo's colour, the specular term does not (thesis 3.2.1:
-    the air-water surface reflects colourless light).
+    the air-water surface reflects colourless light; docs/model.md R4). ``albedo`` carries
+    the channel axis first (``(3, ...)``), the scalars broadcast against it; the specular
+    colour defaults to white (``None``: no multiplication).
     """
-    w = f_dir_ * f_surface_
-    return tuple(w * (psi_d * albedo[c] + psi_s * specular_color[c]) for c in range(3))
+    spec = psi_s if specular_color is None else psi_s * specular_color
+    return f_dir_ * f_surface_ * (psi_d * albedo + spec)

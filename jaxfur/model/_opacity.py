@@ -12,14 +12,14 @@ from ._tangents import hair_frame
 
 # Total coverage c = D A_h g beyond which alpha_f rounds to 1 even in float64
 # (1 - exp(-40) = 1 - 4e-18). Saturating there keeps d c / d(V.N) bounded.
-_C_SATURATE = 40.0
+C_SATURATE = 40.0
 
 
 def A_h(l: Array, rb: Array, rt: Array) -> Array:
     return l * (rb + rt) / 2  # (3.9)
 
 
-def alpha_f(sin_VT: Array, VN: Array, DA: Array, ni: Array, finite_ni: bool = True) -> Array:
+def alpha_f(sin_VT: Array, VN: Array, DA: Array, ni: Array, *, finite_ni: bool = True) -> Array:
     """``1 - (1 - alpha_h)^ni`` with ``alpha_h = D A_h g / ni``, ``g = sin(V,T) / V.N``.
 
     Equations 3.13-3.15, evaluated as SPEC 2 says: ``-expm1(ni log1p(-alpha_h))``, exact
@@ -35,7 +35,7 @@ def alpha_f(sin_VT: Array, VN: Array, DA: Array, ni: Array, finite_ni: bool = Tr
     """
     num = DA * sin_VT
     vn_ok = VN > tiny(VN) ** 0.5
-    limit = jnp.minimum(ni, _C_SATURATE) if finite_ni else _C_SATURATE
+    limit = jnp.minimum(ni, C_SATURATE) if finite_ni else C_SATURATE
     ok = vn_ok & (num < limit * jnp.where(vn_ok, VN, 0))
     c = safe_div(num, VN, ok, 0)  # D A_h g                                  (3.13, 3.14)
     if finite_ni:

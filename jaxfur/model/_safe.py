@@ -44,7 +44,7 @@ def cross(a: Vec3, b: Vec3) -> Vec3:
     )
 
 
-def safe_sqrt(x: Array, floor: float | None = None) -> Array:
+def safe_sqrt(x: Array, *, floor: float | None = None) -> Array:
     """``sqrt(x)`` for ``x > floor``, else 0; gradient 0 (not Inf) below the floor.
 
     The default floor is ``sqrt(tiny)`` (1e-19 in float32), so ``d sqrt / dx`` stays below

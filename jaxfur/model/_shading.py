@@ -12,7 +12,15 @@ from jaxtyping import Array, Float
 
 from ._features import Features
 from ._gbuffer import GBuffer, Light
-from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_specular, specular_base
+from ._hair import (
+    K_dihedral,
+    f_dir,
+    f_surface,
+    psi_diffuse,
+    psi_hair,
+    psi_specular,
+    specular_base,
+)
 from ._opacity import A_h, alpha_f
 from ._params import FurParams, WetDry, check_fu
 from ._safe import dot, normalize, sin_between
@@ -48,7 +56,8 @@ def shade(
         fu = check_fu(fu)
         if fu.ndim != 0:
             raise ValueError(
-                f"shade: fu must be a scalar, got shape {tuple(fu.shape)} (use a wetness map for per-pixel wetness)"
+                f"shade: fu must be a scalar, got shape {tuple(fu.shape)} "
+                "(use a wetness map for per-pixel wetness)"
             )
     elif isinstance(params, FurParams):
         if fu is not None:
@@ -133,55 +142,50 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
         if f.local_wetness:
             maps = [
                 m if m is None or not channels_first else jnp.broadcast_to(m, (3, h, w))
-                for m in (gb.wetness, gb.drying)
+                for m in (
+                    gb.wetness if f.wetness_map else None,
+                    gb.drying if f.drying_map else None,
+                )
             ]
-            fu = local_wetness(fu, *maps, f.drying)
+            fu = local_wetness(fu, *maps, drying=f.drying)  # SPEC 5.2
         P = params.interpolate(fu)  # (3.20); fu validated in shade()
     else:
         P = params
     sin_TE, cTE = sin_between(T, E)
     cos_TE = dot(T, E)
     DA = P.D * A_h(P.l, P.rb, P.rt)
-    aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, f.finite_ni)  # alpha_f(E), (3.15)
-    if not f.directional:
-        fd = P.rho_reflect  # K drops out of (3.5) when rho_reflect == rho_transmit
-
-    def light_terms(L):
-        """Per-pixel scalars of one light: hair diffuse, hair specular, skin weights."""
-        L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
-        sin_TL, cTL = sin_between(T, L)
-        NL = dot(N, L)
-        aL = alpha_f(sin_TL, NL, DA, P.ni, f.finite_ni)  # alpha_f(L_i)
-        w_hair = (
-            aE * (1 - P.s * aL) if f.hair_shadow else aE
-        )  # alpha_f(E) [1 - s alpha_f(L)], (3.18)
-        if f.directional:
-            w_hair = w_hair * f_dir(
-                K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit
-            )
-        else:
-            w_hair = w_hair * fd
-        if f.surface_shadow:
-            w_hair = w_hair * f_surface(NL, P.rho_surface, P.wmin, P.wmax)
-        w_skin = (1 - aE) * (1 - aL)  # [1 - alpha_f(E)] [1 - alpha_f(L)], (3.17)
-        diffuse = w_hair * psi_diffuse(P.Kd, sin_TL)
-        if f.specular:
-            spec = w_hair * psi_specular(
-                P.Ks, P.p, *specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, f.convention)
-            )
-        else:
-            spec = None
-        return diffuse, spec, w_skin
-
+    aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
     # (3.19): the light colour, albedo and skin carry the channel axis
     alb = gb.albedo
     skin3 = (gb.skin if f.skin else alb) * P.Kdskin  # psi_skin (3.16)
+
+    def light_terms(L):
+        """The bracket of (3.19) for one light of unit intensity, ``(3, h, w)``."""
+        L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
+        sin_TL, cTL = sin_between(T, L)
+        NL = dot(N, L)
+        aL = alpha_f(sin_TL, NL, DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(L_i)
+        # K drops out of (3.5) when rho_reflect == rho_transmit
+        fd = (
+            f_dir(K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit)
+            if f.directional
+            else P.rho_reflect
+        )
+        fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax) if f.surface_shadow else 1.0
+        if f.specular:
+            base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
+            spec = psi_specular(P.Ks, P.p, *base)
+        else:
+            spec = 0.0
+        hair = psi_hair(fd, fs, psi_diffuse(P.Kd, sin_TL), alb, spec)  # (3.8)
+        w_hair = aE * (1 - P.s * aL) if f.hair_shadow else aE  # alpha_f(E) [1 - s alpha_f(L)]
+        w_skin = (1 - aE) * (1 - aL)  # [1 - alpha_f(E)] [1 - alpha_f(L)], (3.17)
+        return w_hair * hair + w_skin * skin3
+
     out = jnp.zeros((3, *gb.shape), dt)
 
     def add(out, terms, I):
-        diffuse, spec, w_skin = terms
-        hair = diffuse * alb + spec if spec is not None else diffuse * alb
-        return out + I[:, None, None] * (hair + w_skin * skin3)
+        return out + I[:, None, None] * terms
 
     if f.n_lights <= _UNROLL_LIGHTS:
         for i in range(f.n_lights):

@@ -4,8 +4,8 @@ animal, breed textures and maps, analytic scenes, TOML scene files and image fil
 
 from ._analytic import AnalyticScene as AnalyticScene
 from ._analytic import analytic_scene as analytic_scene
-from ._analytic import camera_rays as camera_rays
 from ._analytic import default_lights as default_lights
+from ._animal import builtin_mesh as builtin_mesh
 from ._camera import Camera as Camera
 from ._errors import SceneError as SceneError
 from ._file import Scene as Scene
@@ -15,5 +15,4 @@ from ._images import save_npy as save_npy
 from ._images import save_png as save_png
 from ._mesh import Mesh as Mesh
 from ._mesh import MeshError as MeshError
-from ._mesh import builtin_mesh as builtin_mesh
 from ._mesh import load_mesh as load_mesh

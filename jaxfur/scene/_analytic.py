@@ -14,6 +14,8 @@ import numpy as np
 
 from ..model._gbuffer import GBuffer, Light
 from ..model._presets import PRESET_ALBEDO
+from ..model._tangents import COMB_MIN_LENGTH, DEFAULT_LIFT
+from ._camera import Camera
 
 # (direction toward the light, linear RGB colour); Light objects are made per call, so
 # importing the package creates no arrays.
@@ -42,30 +44,13 @@ def _unit(v):
     return v / n
 
 
-def camera_rays(eye, target, up, fov_y: float, width: int, height: int) -> np.ndarray:
-    """Unit ray directions ``(3, h, w)`` through pixel centres, row 0 at the top."""
-    if not (0 < fov_y < 180):
-        raise ValueError(f"fov_y = {fov_y}; expected degrees in (0, 180)")
-    eye = np.asarray(eye, np.float64)
-    fwd = _unit(np.asarray(target, np.float64) - eye)
-    right = np.cross(fwd, _unit(up))
-    if np.linalg.norm(right) < 1e-9:
-        raise ValueError("camera up is parallel to the viewing direction")
-    right = right / np.linalg.norm(right)
-    true_up = np.cross(right, fwd)
-    th = np.tan(np.radians(fov_y) / 2)
-    xs = (2 * (np.arange(width) + 0.5) / width - 1) * th * width / height
-    ys = (1 - 2 * (np.arange(height) + 0.5) / height) * th
-    X, Y = np.meshgrid(xs, ys)
-    d = X[None] * right[:, None, None] + Y[None] * true_up[:, None, None] + fwd[:, None, None]
-    return d / np.linalg.norm(d, axis=0, keepdims=True)
-
-
 def _comb(normal: np.ndarray, comb, lift: float) -> np.ndarray:
-    c = _unit(comb)[:, None, None]
+    """``model.comb_tangent``'s rule in float64 NumPy: ``normalize(c - (c.N) N + lift N)``,
+    ``T = N`` where the projection is shorter than ``COMB_MIN_LENGTH`` (docs/model.md R20)."""
+    c = np.asarray(comb, np.float64)[:, None, None]
     t = c - (c * normal).sum(0, keepdims=True) * normal
     n = np.linalg.norm(t, axis=0, keepdims=True)
-    t = np.where(n > 1e-6, t / np.maximum(n, 1e-300), normal)
+    t = np.where(n > COMB_MIN_LENGTH, t / np.maximum(n, COMB_MIN_LENGTH), normal)
     t = t + lift * normal
     return t / np.linalg.norm(t, axis=0, keepdims=True)
 
@@ -77,7 +62,7 @@ def analytic_scene(
     *,
     albedo=PRESET_ALBEDO["brown_dachshund"],
     comb=(0.0, -1.0, 0.0),
-    lift: float = 0.15,
+    lift: float = DEFAULT_LIFT,
     wetness: Literal["height"] | None = None,
     tangent_map: bool = False,
     lights=None,
@@ -103,14 +88,8 @@ def analytic_scene(
     else:
         raise ValueError(f"shape = {shape!r}; expected 'sphere' or 'patch'")
     o = np.asarray(eye, np.float64)
-    d = camera_rays(
-        o,
-        (0.0, 0.0, 0.0),
-        (0.0, 1.0, 0.0) if shape == "sphere" else (0.0, 0.0, 1.0),
-        fov_y,
-        width,
-        height,
-    )
+    up = (0.0, 1.0, 0.0) if shape == "sphere" else (0.0, 0.0, 1.0)
+    d = Camera(tuple(float(x) for x in o), (0.0, 0.0, 0.0), up, fov_y, width, height).rays()
     if shape == "sphere":
         b = np.einsum("i,ihw->hw", o, d)
         disc = b * b - (o @ o - 1)
@@ -127,7 +106,7 @@ def analytic_scene(
         height01 = (1 - P[1]) / 2
     normal = normal / np.linalg.norm(normal, axis=0, keepdims=True)
     view = np.where(mask, -d, normal)
-    tangent = _comb(normal, comb, lift)
+    tangent = _comb(normal, _unit(comb), lift)
     alb = np.broadcast_to(np.asarray(albedo, np.float64)[:, None, None], d.shape)
     fields = dict(mask=jnp.asarray(mask))
     if wetness == "height":

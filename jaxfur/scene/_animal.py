@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._mesh import Mesh, MeshError
+
 
 @dataclass(frozen=True)
 class Part:
@@ -36,15 +38,6 @@ PARTS = (
     Part("tail", (-1.1, 0.72, 0.0), (0.32, 0.035, 0.035), (-1.0, 0.0, 0.0), tilt=-0.5),
 )
 ATLAS = (4, 3)  # tiles across, down
-
-
-@dataclass(frozen=True)
-class AnimalMesh:
-    positions: np.ndarray  # (n, 3) float32
-    normals: np.ndarray  # (n, 3)
-    uvs: np.ndarray  # (n, 2), in [0, 1], v up
-    combs: np.ndarray  # (n, 3) combing direction per vertex
-    faces: np.ndarray  # (m, 3) uint32
 
 
 def _unit_sphere(part: Part, th, ph) -> np.ndarray:
@@ -91,8 +84,9 @@ def _ellipsoid(part: Part, tile: int, n_lat: int, n_lon: int):
     )
 
 
-def dachshund(n_lat: int = 24, n_lon: int = 48) -> AnimalMesh:
-    """The procedural dog: ~15k vertices, UVs in a 4x3 atlas (one tile per part)."""
+def dachshund(n_lat: int = 24, n_lon: int = 48) -> Mesh:
+    """The procedural dog: ~15k vertices, UVs in a 4x3 atlas (one tile per part), a combing
+    direction per vertex."""
     pos, nrm, uv, comb, faces = [], [], [], [], []
     offset = 0
     for tile, part in enumerate(PARTS):
@@ -100,7 +94,14 @@ def dachshund(n_lat: int = 24, n_lon: int = 48) -> AnimalMesh:
         pos.append(p), nrm.append(n), uv.append(t), comb.append(c), faces.append(f + offset)
         offset += len(p)
     cat = lambda xs, dt=np.float32: np.concatenate(xs).astype(dt)  # noqa: E731
-    return AnimalMesh(cat(pos), cat(nrm), cat(uv), cat(comb), cat(faces, np.uint32))
+    return Mesh(cat(pos), cat(nrm), cat(uv), cat(faces, np.uint32), cat(comb))
+
+
+def builtin_mesh(name: str) -> Mesh:
+    """The built-in mesh ``name`` (``"dachshund"``); ``MeshError`` for any other name."""
+    if name != "dachshund":
+        raise MeshError(f"unknown built-in mesh {name!r}; built-in meshes: dachshund")
+    return dachshund()
 
 
 def atlas_points(size: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,6 @@
-"""A pinhole camera: look-at view and perspective projection matrices (OpenGL conventions)."""
+"""A pinhole camera: the one look-at basis of the package, as view and projection matrices
+(OpenGL conventions, for the rasteriser) and as rays through pixel centres (for the
+analytic scenes)."""
 
 from __future__ import annotations
 
@@ -27,13 +29,28 @@ class Camera:
         if np.linalg.norm(np.cross(fwd, self.up)) < 1e-9 * np.linalg.norm(fwd):
             raise ValueError("camera.up is parallel to the viewing direction")
 
-    def view(self) -> np.ndarray:
-        eye = np.asarray(self.eye, np.float64)
-        f = np.subtract(self.target, eye)
+    def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit ``(right, up, forward)`` of the look-at frame, float64."""
+        f = np.subtract(self.target, self.eye).astype(np.float64)
         f /= np.linalg.norm(f)
         r = np.cross(f, self.up)
         r /= np.linalg.norm(r)
-        u = np.cross(r, f)
+        return r, np.cross(r, f), f
+
+    def rays(self) -> np.ndarray:
+        """Unit ray directions ``(3, height, width)`` through pixel centres, row 0 at the top
+        (the pixels ``view_proj`` rasterises), float64."""
+        r, u, f = self.basis()
+        th = np.tan(np.radians(self.fov_y) / 2)
+        xs = (2 * (np.arange(self.width) + 0.5) / self.width - 1) * th * self.width / self.height
+        ys = (1 - 2 * (np.arange(self.height) + 0.5) / self.height) * th
+        X, Y = np.meshgrid(xs, ys)
+        d = X[None] * r[:, None, None] + Y[None] * u[:, None, None] + f[:, None, None]
+        return d / np.linalg.norm(d, axis=0, keepdims=True)
+
+    def view(self) -> np.ndarray:
+        eye = np.asarray(self.eye, np.float64)
+        r, u, f = self.basis()
         m = np.eye(4)
         m[0, :3], m[1, :3], m[2, :3] = r, u, -f
         m[:3, 3] = -m[:3, :3] @ eye

@@ -1,15 +1,16 @@
-"""Triangle meshes: the trimesh boundary (OBJ/PLY files) and the built-in animal."""
+"""Triangle meshes: the ``Mesh`` record and the trimesh boundary (OBJ/PLY files); the
+built-in animal (``_animal.builtin_mesh``) is a ``Mesh`` too."""
 
 from __future__ import annotations
 
+import io
 import os
 from dataclasses import dataclass
 
 import numpy as np
 
-
-class MeshError(ValueError):
-    """A mesh file that cannot be used; the message names the file and the problem."""
+from ..io._input import read_mesh_bytes
+from ._errors import MeshError as MeshError
 
 
 @dataclass(frozen=True)
@@ -25,15 +26,6 @@ class Mesh:
         return Mesh(self.positions, self.normals, self.uvs, self.faces, c)
 
 
-def builtin_mesh(name: str) -> Mesh:
-    from ._animal import dachshund
-
-    if name != "dachshund":
-        raise MeshError(f"unknown built-in mesh {name!r}; built-in meshes: dachshund")
-    a = dachshund()
-    return Mesh(a.positions, a.normals, a.uvs, a.faces, a.combs)
-
-
 def _planar_uvs(p: np.ndarray) -> np.ndarray:
     """Procedural mapping for meshes without UVs: a projection on the two widest axes."""
     lo, hi = p.min(0), p.max(0)
@@ -41,20 +33,19 @@ def _planar_uvs(p: np.ndarray) -> np.ndarray:
     return ((p[:, ax] - lo[ax]) / np.maximum(hi[ax] - lo[ax], 1e-12)).astype(np.float32)
 
 
-def load_mesh(path, need_uvs: bool = False) -> Mesh:
+def load_mesh(path, need_uvs: bool = False, what: str = "mesh file") -> Mesh:
     """Load an OBJ/PLY with trimesh; clear errors for missing, corrupt or degenerate meshes.
 
     Without UVs: an error if a texture map needs them (``need_uvs``), else a procedural
     planar mapping. Degenerate (zero-area) triangles are dropped; a mesh with none left,
     or with non-finite vertices, is an error.
     """
-    import trimesh
+    import trimesh  # local: it pulls in scipy and networkx (~1 s), needed only for files
 
     path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise MeshError(f"{path}: mesh file not found")
+    data, kind = read_mesh_bytes(path, what)  # checked and logged; text formats UTF-8
     try:
-        m = trimesh.load(path, force="mesh", process=False)
+        m = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh", process=False)
     except Exception as e:  # trimesh raises many types for bad files
         raise MeshError(f"{path}: cannot read mesh ({type(e).__name__}: {e})") from None
     if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
@@ -73,7 +64,8 @@ def load_mesh(path, need_uvs: bool = False) -> Mesh:
     _, uses = np.unique(edges, axis=0, return_counts=True)
     if (uses > 2).any():
         raise MeshError(
-            f"{path}: non-manifold: {int((uses > 2).sum())} edge(s) shared by more than two triangles"
+            f"{path}: non-manifold: {int((uses > 2).sum())} edge(s) "
+            "shared by more than two triangles"
         )
     uv = getattr(m.visual, "uv", None)
     if uv is not None and len(uv) == len(v):

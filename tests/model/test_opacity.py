@@ -40,7 +40,11 @@ def test_poisson_limit():
     c = 0.37
     for finite_ni in (True, False):
         out = alpha_f(
-            jnp.asarray(1.0), jnp.asarray(1.0), jnp.asarray(c), jnp.asarray(math.inf), finite_ni
+            jnp.asarray(1.0),
+            jnp.asarray(1.0),
+            jnp.asarray(c),
+            jnp.asarray(math.inf),
+            finite_ni=finite_ni,
         )
         assert float(out) == pytest.approx(1 - math.exp(-c), rel=1e-14)
     # large finite ni converges to the limit

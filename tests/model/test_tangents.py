@@ -41,3 +41,23 @@ def test_lift_tilts_toward_normal():
     N = jnp.asarray([0, 0, 1.0]).reshape(3, 1)
     T = np.asarray(comb_tangent(N, jnp.asarray([1.0, 0, 0]), lift=1.0))[:, 0]
     np.testing.assert_allclose(T, [1 / np.sqrt(2), 0, 1 / np.sqrt(2)])
+
+
+def test_analytic_scenes_comb_by_the_same_rule():
+    """scene._analytic._comb (float64 NumPy) is comb_tangent's rule with its constant: the
+    same tangents, including projections just above and below COMB_MIN_LENGTH."""
+    from jaxfur.model._tangents import COMB_MIN_LENGTH
+    from jaxfur.scene._analytic import _comb
+
+    rng = np.random.default_rng(3)
+    c = np.array([0.0, -1.0, 0.0])
+    N = rng.normal(size=(3, 1, 40))
+    # the last four normals put the projection of c at 0.5, 2 x and 0.5 x the threshold, 0
+    for i, s in enumerate((2 * COMB_MIN_LENGTH, 0.5 * COMB_MIN_LENGTH, 0.0, 0.5)):
+        N[:, 0, -1 - i] = [s, -np.sqrt(1 - s * s), 0.0]
+    N /= np.linalg.norm(N, axis=0, keepdims=True)
+    for lift in (0.0, 0.15):
+        ref = np.asarray(comb_tangent(jnp.asarray(N), jnp.asarray(c), lift=lift))
+        np.testing.assert_allclose(_comb(N, c, lift), ref, atol=1e-12)
+    np.testing.assert_allclose(_comb(N, c, 0.0)[:, 0, -2], N[:, 0, -2])  # below: T = N
+    assert abs(np.dot(_comb(N, c, 0.0)[:, 0, -1], N[:, 0, -1])) < 1e-12  # above: in plane

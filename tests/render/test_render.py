@@ -36,7 +36,8 @@ def test_parity_maps(tmp_path, drying):
     Image.fromarray(tm).save(tmp_path / "tm.png")
     Image.fromarray(rng.integers(0, 256, (32, 32), dtype=np.uint8)).save(tmp_path / "dry.png")
     (tmp_path / "s.toml").write_text(
-        '[mesh]\nalbedo = "basset"\ntangent_map = "tm.png"\nwetness_map = "height"\ndrying_map = "dry.png"\n'
+        '[mesh]\nalbedo = "basset"\ntangent_map = "tm.png"\nwetness_map = "height"\n'
+        'drying_map = "dry.png"\n'
         "[camera]\nwidth = 80\nheight = 60\n[fur]\npreset = 'basset'\n"
     )
     sc = load_scene(tmp_path / "s.toml")
@@ -84,3 +85,18 @@ def test_wet_default_is_darker(dog):
     dog.fur = jaxfur.preset("brown_dachshund")
     dry, wet = render_scene(dog, "gl", fu=0.0), render_scene(dog, "gl", fu=1.0)
     assert wet.sum() < dry.sum()
+
+
+def test_analytic_rays_are_the_rasterisers_pixels():
+    """One look-at camera: Camera.rays() (the analytic scenes) pass through the pixel
+    centres that view_proj (the G-buffer pass) maps them to, row 0 at the top."""
+    cam = jaxfur.Camera(eye=(1.0, 2.0, 3.0), target=(0.2, 0.1, -0.3), fov_y=40.0, width=7, height=5)
+    d = cam.rays()
+    p = np.asarray(cam.eye)[:, None, None] + 2.0 * d
+    clip = np.einsum("ij,jhw->ihw", cam.view_proj(), np.concatenate([p, np.ones((1, 5, 7))]))
+    ndc = clip[:2] / clip[3]
+    col = (ndc[0] + 1) / 2 * 7 - 0.5
+    row = (1 - ndc[1]) / 2 * 5 - 0.5
+    rows, cols = np.mgrid[0:5, 0:7]
+    np.testing.assert_allclose(col, cols, atol=1e-9)
+    np.testing.assert_allclose(row, rows, atol=1e-9)
