@@ -26,7 +26,8 @@ def machine() -> str:
 
 
 def timed(fn, *args, repeats=7):
-    """(first-call seconds incl. trace+compile, median seconds of ``repeats`` later calls, result)."""
+    """(first-call seconds incl. trace+compile, median seconds of ``repeats`` later calls,
+    result)."""
     t0 = time.perf_counter()
     out = jax.block_until_ready(fn(*args))
     first = time.perf_counter() - t0

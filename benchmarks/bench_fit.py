@@ -1,8 +1,8 @@
 """Fitting: recovery, noise against the standard errors, and solvers x image sizes.
 
     python benchmarks/bench_fit.py [--parts recovery,noise,solvers] [--sizes 64,128,256,512]
-                                   [--solvers lm,lm-qr,gn,bfgs,gd,adam] [--max-steps 200] [--seeds 5]
-                                   [--step-size 1024]
+                                   [--solvers lm,lm-qr,gn,bfgs,gd,adam] [--max-steps 200]
+                                   [--seeds 5] [--step-size 1024]
 
 All targets are the built-in dog rendered with the tiger preset (thesis Table 4.3), dry
 (fu = 0) and soaked (fu = 1), float32.
@@ -82,8 +82,9 @@ if "recovery" in PARTS:
     wall = time.perf_counter() - t0
     flagged = set(re.findall(r"[A-Za-z_.\[\]0-9]+", " ".join(res.undetermined).replace("·", " ")))
     print(
-        f"\n## recovery: 256², {len(res.std_errors)} unknowns, default start, lm: {res.message}, {res.steps} steps, "
-        f"wall {wall:.2f} s (compile {res.compile_s:.2f} s, solve {res.run_s:.2f} s), loss {res.loss:.1e}\n"
+        f"\n## recovery: 256², {len(res.std_errors)} unknowns, default start, lm: {res.message}, "
+        f"{res.steps} steps, wall {wall:.2f} s (compile {res.compile_s:.2f} s, "
+        f"solve {res.run_s:.2f} s), loss {res.loss:.1e}\n"
     )
     print("| unknown | truth | fit | rel. error | std. error | reported |")
     print("|---|---:|---:|---:|---:|---|")
@@ -95,10 +96,12 @@ if "recovery" in PARTS:
         worst = worst if named else max(worst, rel)
         worst_all = max(worst_all, rel)
         print(
-            f"| {k} | {t:.4g} | {f:.6g} | {rel:.1e} | {res.std_errors[k]:.1e} | {'not determined' if named else 'identifiable'} |"
+            f"| {k} | {t:.4g} | {f:.6g} | {rel:.1e} | {res.std_errors[k]:.1e} | "
+            f"{'not determined' if named else 'identifiable'} |"
         )
     print(
-        f"\nworst relative error: {worst_all:.1e} over all unknowns, {worst:.1e} over those the report calls determined"
+        f"\nworst relative error: {worst_all:.1e} over all unknowns, {worst:.1e} over those the "
+        "report calls determined"
     )
     print("\nreported:\n" + "\n".join(f"- {line}" for line in res.undetermined))
 
@@ -125,7 +128,8 @@ if "noise" in PARTS:
         print(f"| {seed} | {res.loss:.3e} | {max(z):.2f} | {sum(v <= 3 for v in z)}/{len(z)} |")
     zs = np.array(zs)
     print(
-        f"\nall seeds: {np.mean(zs <= 3) * 100:.0f} % within 3 std. errors, {np.mean(zs <= 1) * 100:.0f} % within 1 (Gaussian: 99.7 %, 68 %)"
+        f"\nall seeds: {np.mean(zs <= 3) * 100:.0f} % within 3 std. errors, "
+        f"{np.mean(zs <= 1) * 100:.0f} % within 1 (Gaussian: 99.7 %, 68 %)"
     )
 
 if "solvers" in PARTS:
@@ -136,7 +140,8 @@ if "solvers" in PARTS:
     free = ("Kd", "Ks", "p")
     print("\n## solvers x sizes: free Kd, Ks, p (6 unknowns) from a perturbed default\n")
     print(
-        "| image | solver | steps | compile s | run s | s to loss 1e-10 | s to 1e-14 | final loss | worst rel. error |"
+        "| image | solver | steps | compile s | run s | s to loss 1e-10 | s to 1e-14 "
+        "| final loss | worst rel. error |"
     )
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     ratios = []
@@ -155,8 +160,8 @@ if "solvers" in PARTS:
             t10, t14 = first_time_below(res.history, 1e-10), first_time_below(res.history, 1e-14)
             reached[solver] = t10
             print(
-                f"| {n}² | {solver} | {res.steps} | {res.compile_s:.2f} | {res.run_s:.3f} | {t10:.3f} | {t14:.3f} | "
-                f"{res.loss:.2e} | {worst:.1e} |",
+                f"| {n}² | {solver} | {res.steps} | {res.compile_s:.2f} | {res.run_s:.3f} | "
+                f"{t10:.3f} | {t14:.3f} | {res.loss:.2e} | {worst:.1e} |",
                 flush=True,
             )
         if "lm" in reached and "adam" in reached:

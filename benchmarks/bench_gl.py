@@ -35,10 +35,12 @@ from jaxfur.gl import (
 n = args.size
 ctx = gl_context()
 print(
-    f"# bench_gl: {n}x{n}, 2 lights, float32; {machine()}; GL: {ctx.info['GL_RENDERER']}; median of {args.repeats}"
+    f"# bench_gl: {n}x{n}, 2 lights, float32; {machine()}; GL: {ctx.info['GL_RENDERER']}; "
+    f"median of {args.repeats}"
 )
 print(
-    "| parameters | JAX ms | GLSL render ms | GLSL render+read ms | JAX / GLSL render | max abs diff | mean abs diff |"
+    "| parameters | JAX ms | GLSL render ms | GLSL render+read ms | JAX / GLSL render "
+    "| max abs diff | mean abs diff |"
 )
 print("|---|---:|---:|---:|---:|---:|---:|")
 gb, lights = jaxfur.analytic_scene("sphere", n)
@@ -66,8 +68,9 @@ for label, params in (
     med = {k: statistics.median(v) for k, v in ts.items()}
     d = np.abs(np.asarray(jx(), np.float64) - gl.render())[:, mask]
     print(
-        f"| {label} | {med['jax'] * 1e3:.1f} | {med['gl'] * 1e3:.1f} | {med['gl_read'] * 1e3:.1f} | "
-        f"{med['jax'] / med['gl']:.2f}x | {d.max():.2e} | {d.mean():.2e} |",
+        f"| {label} | {med['jax'] * 1e3:.1f} | {med['gl'] * 1e3:.1f} | "
+        f"{med['gl_read'] * 1e3:.1f} | {med['jax'] / med['gl']:.2f}x | "
+        f"{d.max():.2e} | {d.mean():.2e} |",
         flush=True,
     )
     gl.release()

@@ -38,7 +38,8 @@ from jaxfur.render._render import downsample  # noqa: E402
 from jaxfur.scene import load_scene  # noqa: E402
 
 print(
-    f"# bench_render: default animal, 2 lights; {machine()}; GL: {gl_context().info['GL_RENDERER']}; median of {args.repeats}"
+    f"# bench_render: default animal, 2 lights; {machine()}; GL: "
+    f"{gl_context().info['GL_RENDERER']}; median of {args.repeats}"
 )
 base = load_scene(None)
 

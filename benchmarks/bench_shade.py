@@ -95,6 +95,7 @@ for label, params in SETS.items():
         d = np.abs(np.asarray(out, np.float64) - ref)[:, mask]
         first_ms = "-" if name.startswith("NumPy") else f"{first * 1e3:.0f}"
         print(
-            f"| {label} | {name} | {first_ms} | {run * 1e3:.1f} | {t_np / run:.1f}x | {d.max():.2e} | {d.mean():.2e} |",
+            f"| {label} | {name} | {first_ms} | {run * 1e3:.1f} | {t_np / run:.1f}x | "
+            f"{d.max():.2e} | {d.mean():.2e} |",
             flush=True,
         )

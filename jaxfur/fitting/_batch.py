@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
@@ -26,7 +28,8 @@ class BatchFitResult:
     converged: np.ndarray
     compile_s: float
     run_s: float
-    fits: list  # one FitResult per fit (standard errors and correlations each; times: the whole batch)
+    # one FitResult per fit (standard errors and correlations each; times: the whole batch)
+    fits: list
 
 
 def _message(ok: bool, out_of_steps: bool, valid: str | None) -> str:
@@ -59,8 +62,8 @@ def fit_batch(
     """Many independent fits (e.g. one per animal) as one batched solve.
 
     ``gbuffers`` has a leading batch axis on every plane (``(b, 3, h, w)``), ``targets`` is
-    ``(b, n, 3, h, w)``, ``fus`` ``(b, n)``; ``lights`` are shared. With ``shard`` and several JAX devices the batch axis
-    is split over them with ``jax.sharding`` (on CPUs:
+    ``(b, n, 3, h, w)``, ``fus`` ``(b, n)``; ``lights`` are shared. With ``shard`` and
+    several JAX devices the batch axis is split over them with ``jax.sharding`` (on CPUs:
     ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before JAX starts; on several
     GPUs or hosts, JAX's own distributed runtime). With ``uncertainty`` each fit also gets
     its standard errors and correlations (one Jacobian per fit, after the solve).
@@ -68,30 +71,31 @@ def fit_batch(
     ``vmap``ped step per call (``stepping.run_steps_batched``); ``progress(step, max_steps,
     losses, n_done)`` after every step.
     """
-    from jax.sharding import Mesh, NamedSharding
-    from jax.sharding import PartitionSpec as P
-
     targets = jnp.asarray(targets, jnp.float32)
     fus = jnp.asarray(fus, jnp.float32)
     b = targets.shape[0]
     if targets.ndim != 5 or fus.shape != targets.shape[:2]:
         raise ValueError(
-            f"targets {tuple(targets.shape)} and fus {tuple(fus.shape)}: expected (b, n, 3, h, w) and (b, n)"
+            f"targets {tuple(targets.shape)} and fus {tuple(fus.shape)}: expected (b, n, 3, h, w) "
+            "and (b, n)"
         )
     if gbuffers.normal.ndim != 4 or gbuffers.normal.shape[0] != b:
         raise ValueError(
-            f"gbuffers need a leading batch axis of {b}, got normal of shape {tuple(gbuffers.normal.shape)}"
+            f"gbuffers need a leading batch axis of {b}, got normal of shape "
+            f"{tuple(gbuffers.normal.shape)}"
         )
     if gbuffers.normal.shape[-2:] != targets.shape[-2:]:
         raise ValueError(
-            f"targets are {targets.shape[-1]}x{targets.shape[-2]} but the G-buffers {gbuffers.normal.shape[-1]}x{gbuffers.normal.shape[-2]}"
+            f"targets are {targets.shape[-1]}x{targets.shape[-2]} but the G-buffers "
+            f"{gbuffers.normal.shape[-1]}x{gbuffers.normal.shape[-2]}"
         )
     if not bool(jnp.isfinite(targets).all()):
         raise ValueError("a target image holds NaN or Inf pixels")
     masks = gbuffers.mask.astype(jnp.float32)
     if bool((masks.reshape(b, -1).sum(1) == 0).any()):
         raise ValueError(
-            f"fit {int(np.argmax(np.asarray(masks.reshape(b, -1).sum(1)) == 0))} has an empty mask: no pixel to fit"
+            f"fit {int(np.argmax(np.asarray(masks.reshape(b, -1).sum(1)) == 0))} has an empty "
+            "mask: no pixel to fit"
         )
     keys = unknowns(free)
     lights = tuple(lights)

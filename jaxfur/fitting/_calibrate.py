@@ -91,7 +91,8 @@ def calibrate(
     Ks_wet = float(base.dry.Ks) * (1 + delta_s)
     if Kd_wet < 0 or Ks_wet < 0:
         raise ValueError(
-            f"calibration gives a negative coefficient (Kd_wet = {Kd_wet:g}, Ks_wet = {Ks_wet:g}); check the patches"
+            f"calibration gives a negative coefficient (Kd_wet = {Kd_wet:g}, Ks_wet = {Ks_wet:g}); "
+            "check the patches"
         )
     wd = WetDry(base.dry, base.wet.replace(Kd=Kd_wet, Ks=Ks_wet))
     return Calibration(wd, L_dry, L_wet, delta_d, G_dry, G_wet, delta_s, len(pd))

@@ -8,14 +8,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from ._solvers import LevenbergMarquardt
 from ._unknowns import dtheta_du, field_of, from_u, unpack
 
 
 def jacobian_fn(residual, y0, args):
     """``(y, a=args) -> (J, r)``: the residual and its forward-mode Jacobian (unknowns in
     ``ravel_pytree`` order), compiled ahead of time for arguments shaped like ``args``."""
-    from ._solvers import LevenbergMarquardt
-
     flat0, _ = ravel_pytree(y0)
     compiled = (
         jax.jit(
@@ -66,18 +65,21 @@ def identify(JTJ, rr: float, n: int, y, keys, start):
     flat = np.diag(JTJ) <= 1e-12 * max(np.diag(JTJ).max(), 1e-300)
     for kk in np.array(keys)[flat]:
         undetermined.append(
-            f"{kk} does not change the images here (it sits on a bound of its range, or the scene does not use it)"
+            f"{kk} does not change the images here (it sits on a bound of its range, or the scene "
+            "does not use it)"
         )
     if eig.max() > 0 and eig.min() < 1e-8 * eig.max():
         undetermined.append(
-            f"J^T J is near singular (condition {eig.max() / max(eig.min(), 1e-300):.1e}): some combination is not determined"
+            f"J^T J is near singular (condition {eig.max() / max(eig.min(), 1e-300):.1e}): some "
+            "combination is not determined"
         )
     undetermined += null_combinations(JTJ, keys, flat)
     for i in range(k):
         for j in range(i + 1, k):
             if np.isfinite(c[i, j]) and abs(c[i, j]) > 0.98:
                 undetermined.append(
-                    f"{keys[i]} and {keys[j]} (correlation {c[i, j]:+.3f}): only a combination is determined"
+                    f"{keys[i]} and {keys[j]} (correlation {c[i, j]:+.3f}): "
+                    "only a combination is determined"
                 )
     return (
         {kk: float(s) for kk, s in zip(keys, se)},
@@ -115,6 +117,7 @@ def null_combinations(JTJ, keys, flat, rel: float = 1e-8) -> list[str]:
             f"{c:+.2f}·{n}" for c, n in sorted(zip(v[big], names[big]), key=lambda t: -abs(t[0]))
         )
         out.append(
-            f"the combination {terms} does not change the images (unconstrained coordinates; eigenvalue {lam:.1e} of the scaled J^T J)"
+            f"the combination {terms} does not change the images (unconstrained coordinates; "
+            f"eigenvalue {lam:.1e} of the scaled J^T J)"
         )
     return out

@@ -37,7 +37,8 @@ def image_residual(
     """``(shade - target) * mask`` of every target through ``vmap``: an ``(n, 3, h, w)``
     array in the dtype of the unknowns (float64 when x64 is on), as optimistix requires.
     With ``per_view`` the G-buffer, the mask and the lights (see ``stack_views``) carry a
-    leading target axis; a mask of shape ``(n, h, w)`` is one per target in any case. ``targets`` are in the loss ``space`` (``to_space``).
+    leading target axis; a mask of shape ``(n, h, w)`` is one per target in any case.
+    ``targets`` are in the loss ``space`` (``to_space``).
 
     Not flattened on purpose: optimistix takes any pytree of residuals, and on XLA CPU a
     ``reshape(-1)`` of the vmapped image de-fuses the shading kernel (25 ms instead of
@@ -64,7 +65,8 @@ def stack_views(gbuffers, lights) -> tuple[GBuffer, tuple]:
     gbuffers, lights = list(gbuffers), [tuple(li) for li in lights]
     if len(gbuffers) != len(lights) or not gbuffers:
         raise ValueError(
-            f"stack_views: {len(gbuffers)} G-buffers and {len(lights)} light sets; expected one of each per view"
+            f"stack_views: {len(gbuffers)} G-buffers and {len(lights)} light sets; "
+            "expected one of each per view"
         )
 
     def maps(g):
@@ -78,7 +80,8 @@ def stack_views(gbuffers, lights) -> tuple[GBuffer, tuple]:
     for i, (g, li) in enumerate(zip(gbuffers, lights)):
         if g.shape != gbuffers[0].shape:
             raise ValueError(
-                f"view {i} is {g.shape[1]}x{g.shape[0]}, view 0 is {gbuffers[0].shape[1]}x{gbuffers[0].shape[0]}: views must have one size"
+                f"view {i} is {g.shape[1]}x{g.shape[0]}, view 0 is "
+                f"{gbuffers[0].shape[1]}x{gbuffers[0].shape[0]}: views must have one size"
             )
         have = maps(g)
         if have != want:

@@ -159,7 +159,8 @@ def run_steps(
 class BatchStepRun:
     y: object  # the unknowns, with a leading batch axis
     converged: object  # (b,) bool: the solver's stopping test was met
-    failed: object  # (b,) bool: a step went non-finite or the solver failed (y is the last finite iterate)
+    # (b,) bool: a step went non-finite or the solver failed (y is the last finite iterate)
+    failed: object
     steps: object  # (b,) int: the steps each fit took
     compile_s: float
     run_s: float

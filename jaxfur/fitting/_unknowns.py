@@ -12,7 +12,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..model._params import FIELDS, WET_FIELDS, WetDry
+from ..model._params import FIELDS, WET_FIELDS, FurParams, WetDry
 
 DEFAULT_FREE = ("l", "rb", "Kd", "Ks", "p", "rho_reflect", "rho_transmit", "D")
 _POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin"}
@@ -63,7 +63,8 @@ def unknowns(free) -> list[str]:
     for name in free:
         if name not in FIELDS or name == "ni":
             raise ValueError(
-                f"--params: {name!r} cannot be fitted; choose from {[f for f in FIELDS if f != 'ni']}"
+                f"--params: {name!r} cannot be fitted; choose from "
+                f"{[f for f in FIELDS if f != 'ni']}"
             )
         out += [f"dry.{name}", f"wet.{name}"] if name in WET_FIELDS else [name]
     return out
@@ -101,7 +102,5 @@ def unpack(y: dict, base: WetDry, xp=jnp) -> WetDry:
 def unpack_checked(y: dict, base: WetDry) -> WetDry:
     """``unpack`` on the host (NumPy) and validated as ``FurParams``: a ``ValueError`` names
     the field when an iterate has left what float can represent."""
-    from ..model._params import FurParams
-
     wd = unpack({k: np.asarray(v) for k, v in y.items()}, base, np)
     return WetDry(FurParams(**wd.dry.to_dict()), FurParams(**wd.wet.to_dict()))

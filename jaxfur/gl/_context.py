@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import functools
+import os
+
+import moderngl
 
 
 class GLUnavailableError(RuntimeError):
@@ -12,8 +15,6 @@ class GLUnavailableError(RuntimeError):
 @functools.cache
 def gl_context():
     """A standalone moderngl context (EGL, OpenGL >= 3.3 core), created once per process."""
-    import moderngl
-
     try:
         ctx = moderngl.create_standalone_context(backend="egl", require=330)
     except Exception as e:  # moderngl raises plain Exceptions for driver/loader failures
@@ -30,12 +31,8 @@ def window_context(width: int, height: int, title: str):
     The preview's on-screen context (the offscreen one is ``gl_context``). Raises
     ``GLUnavailableError`` without a display or without the ``glfw`` package.
     """
-    import os
-
-    import moderngl
-
     try:
-        import glfw
+        import glfw  # optional (jaxfur[preview]): only the preview window needs it
     except ImportError:
         raise GLUnavailableError(
             "the preview window needs the glfw package: pip install 'jaxfur[preview]'"

@@ -8,6 +8,7 @@ that are concrete (NumPy or committed JAX arrays, Python numbers) and leave trac
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -23,8 +24,6 @@ def concrete(x) -> np.ndarray | None:
 
 def as_float(x) -> jax.Array:
     """``x`` as a floating JAX array, keeping an existing floating dtype."""
-    import jax.numpy as jnp
-
     if isinstance(x, (jax.Array, np.ndarray)) and jnp.issubdtype(x.dtype, jnp.inexact):
         return jnp.asarray(x)
     return jnp.asarray(x, dtype=jnp.result_type(float))

@@ -78,7 +78,8 @@ class GBuffer(eqx.Module):
             if v is not None and not ((v >= 0) & (v <= 1)).all():
                 bad = v[~((v >= 0) & (v <= 1))].flat[0]
                 raise ValueError(
-                    f"GBuffer.{name} holds {bad:g}; map values must lie in [0, 1] (8-bit value / 255)"
+                    f"GBuffer.{name} holds {bad:g}; map values must lie in [0, 1] "
+                    "(8-bit value / 255)"
                 )
 
     @property

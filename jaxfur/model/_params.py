@@ -157,7 +157,8 @@ class FurParams(eqx.Module):
         unknown = set(d) - set(FIELDS) - {"specular"}
         if unknown:
             raise ValueError(
-                f"{where}: unknown field(s) {sorted(unknown)}; allowed: {list(FIELDS)} and 'specular'"
+                f"{where}: unknown field(s) {sorted(unknown)}; "
+                f"allowed: {list(FIELDS)} and 'specular'"
             )
         kw = {k: (math.inf if v in ("inf", "Infinity") else v) for k, v in d.items()}
         return cls(**kw)

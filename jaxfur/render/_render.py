@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
+from ..gl._raster import rasterize
+from ..gl._realtime import RealtimeRenderer
+from ..gl._shade import shade_gl
 from ..model._gbuffer import GBuffer
+from ..model._shading import shade
 from ..scene._file import Scene
 
 SSAA_FACTORS = (1, 2, 4, 8)
@@ -17,8 +23,6 @@ def _check_ssaa(ssaa: int) -> None:
 
 def scene_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
     """The scene's G-buffer, rasterised at ``ssaa`` x the camera resolution."""
-    from ..gl._raster import rasterize
-
     _check_ssaa(ssaa)
     return rasterize(
         scene.mesh,
@@ -43,12 +47,8 @@ def downsample(img: np.ndarray, ssaa: int) -> np.ndarray:
 def shade_with(backend: str, gb: GBuffer, fur, lights, fu, drying: bool) -> np.ndarray:
     """Shade a G-buffer on ``backend`` ("jax" or "gl"): ``(3, h, w)`` linear float32."""
     if backend == "jax":
-        from ..model._shading import shade
-
         return np.asarray(shade(gb, fur, lights, fu=fu, drying=drying))
     if backend == "gl":
-        from ..gl._shade import shade_gl
-
         return shade_gl(gb, fur, lights, fu=fu, drying=drying)
     raise ValueError(f"backend = {backend!r}; expected 'jax' or 'gl'")
 
@@ -60,7 +60,8 @@ def shade_gbuffer(gb: GBuffer, scene: Scene, backend: str, fu: float, drying: bo
 def render_scene(
     scene: Scene, backend: str = "jax", fu: float | None = None, drying: bool = False, ssaa: int = 1
 ) -> np.ndarray:
-    """The linear float32 ``(3, h, w)`` image of ``scene`` at wetness ``fu`` (default: the scene's)."""
+    """The linear float32 ``(3, h, w)`` image of ``scene`` at wetness ``fu`` (default: the
+    scene's)."""
     gb = scene_gbuffer(scene, ssaa)
     return downsample(
         shade_gbuffer(gb, scene, backend, scene.fu if fu is None else fu, drying), ssaa
@@ -71,10 +72,6 @@ def parity(scene: Scene, fu: float | None = None, drying: bool = False, ssaa: in
     """The realtime GLSL renderer against JAX shading its read-back G-buffer: max/mean abs
     error and the share of samples over 1e-4, over the covered samples (before the SSAA
     resolve, which is the same box filter on both sides)."""
-    import dataclasses
-
-    from ..gl._realtime import RealtimeRenderer
-
     _check_ssaa(ssaa)
     fu = scene.fu if fu is None else fu
     r = RealtimeRenderer(dataclasses.replace(scene, fu=fu), ssaa=ssaa, drying=drying)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..io._budget import LLVMPIPE_MAX_TEXTURE, texture_limit
+from ..io._input import read_toml
 from ..io._keys import Float, Int, Path, Str, Vec, check_table, show
 from ..model._gbuffer import Light
 from ..model._params import WetDry
@@ -130,8 +131,6 @@ def load_scene(
     if path is None:
         d, where, base = {}, "default scene", "."
     else:
-        from ..io._input import read_toml
-
         path = os.fspath(path)
         d, where = read_toml(path, "scene file"), path
         base = os.path.dirname(os.path.abspath(path))

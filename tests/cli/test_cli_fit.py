@@ -13,7 +13,10 @@ from jaxfur.scene import load_scene
 
 SCENE = "[camera]\nwidth = 48\nheight = 36\n"
 SIDE = "[camera]\nwidth = 48\nheight = 36\neye = [0.3, 1.2, 4.2]\n"
-RIM = "[camera]\nwidth = 48\nheight = 36\n[[lights]]\ndirection = [-0.6, 0.5, -0.6]\ncolor = [1.0, 1.0, 1.0]\n"
+RIM = (
+    "[camera]\nwidth = 48\nheight = 36\n"
+    "[[lights]]\ndirection = [-0.6, 0.5, -0.6]\ncolor = [1.0, 1.0, 1.0]\n"
+)
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +117,8 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys):
 
 
 def _save_views(tmp_path, truth):
-    """Three targets: the front view dry, the side view wet, the front under a rim light at fu = 0.5."""
+    """Three targets: the front view dry, the side view wet, the front under a rim light at
+    fu = 0.5."""
     out = []
     for name, text, fu in (("front", SCENE, 0.0), ("side", SIDE, 1.0), ("rim", RIM, 0.5)):
         (tmp_path / f"{name}.toml").write_text(text)
@@ -166,7 +170,8 @@ def _manifest(tmp_path, truths, extra=""):
             )
         t.save(tmp_path / f"{name}_truth.json")
         text += (
-            f'[[fit]]\nname = "{name}"\nscene = "s.toml"\ntargets = ["{name}0.npy:fu=0", "{name}1.npy:fu=1"]\n'
+            f'[[fit]]\nname = "{name}"\nscene = "s.toml"\n'
+            f'targets = ["{name}0.npy:fu=0", "{name}1.npy:fu=1"]\n'
             f'truth = "{name}_truth.json"\n'
         )
     (tmp_path / "batch.toml").write_text(text)
@@ -204,7 +209,8 @@ def test_fit_batch_command(tmp_path, capsys):
         ('[[fit]]\nname = "a"\ntargets = ["x.npy:fu=?"]\n', "every fu given"),
         ('[[fit]]\nname = "a"\ntargets = "x.npy:fu=0"\n', "must be a list"),
         (
-            '[[fit]]\nname = "a"\ntargets = ["x.npy:fu=0"]\n[[fit]]\nname = "b"\ntargets = ["x.npy:fu=0", "y.npy:fu=1"]\n',
+            '[[fit]]\nname = "a"\ntargets = ["x.npy:fu=0"]\n'
+            '[[fit]]\nname = "b"\ntargets = ["x.npy:fu=0", "y.npy:fu=1"]\n',
             "same number of targets",
         ),
         ("[[fit\n", "manifest"),

@@ -245,7 +245,8 @@ def test_float32_lm_does_not_stop_short_on_a_degenerate_problem():
         gb = scene_gbuffer(sc)
         truth = jaxfur.preset("tiger")
         tg = np.stack([np.asarray(jaxfur.shade(gb, truth, sc.lights, fu=f)) for f in (0.0, 1.0)])
-        res = fit(gb, sc.lights, tg, [0.0, 1.0], jaxfur.WetDry.default(), DEFAULT_FREE, solver=LevenbergMarquardt(max_step=0.5))
+        res = fit(gb, sc.lights, tg, [0.0, 1.0], jaxfur.WetDry.default(), DEFAULT_FREE,
+                  solver=LevenbergMarquardt(max_step=0.5))
         assert res.converged and res.loss < 1e-12, (res.message, res.loss)
         print("ok")
         """
