@@ -245,7 +245,7 @@ def _check_declared(name: str, w: int, h: int, limit: PixelLimit | None, size) -
 
 
 @contextlib.contextmanager
-def _pil_open(path: str, what: str, limit: PixelLimit | None):
+def _pil_open(path: str, what: str):
     from PIL import Image, UnidentifiedImageError
 
     name = _name(path, what)
@@ -255,8 +255,8 @@ def _pil_open(path: str, what: str, limit: PixelLimit | None):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            if limit is not None:  # our limit replaces PIL's guard; checked before decoding
-                Image.MAX_IMAGE_PIXELS = None
+            Image.MAX_IMAGE_PIXELS = None  # our limit replaces PIL's guard: nothing is
+            # decoded here, and read_image checks the declared size before it decodes
             try:
                 im = Image.open(f)
             except Image.DecompressionBombError as e:
@@ -275,7 +275,7 @@ def _pil_open(path: str, what: str, limit: PixelLimit | None):
 
 def image_size(path, what: str = "") -> tuple[int, int]:
     """``(width, height)`` as the file declares them; nothing is decoded."""
-    with _pil_open(os.fspath(path), what, None) as im:
+    with _pil_open(os.fspath(path), what) as im:
         return im.size
 
 
@@ -308,7 +308,7 @@ def read_image(
     """
     path = os.fspath(path)
     name = _name(path, what)
-    with _pil_open(path, what, limit) as im:
+    with _pil_open(path, what) as im:
         _check_declared(name, *im.size, limit, size)
         try:
             im.load()
