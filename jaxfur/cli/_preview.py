@@ -30,8 +30,7 @@ def offscreen_fps(scene: Scene, frames: int, ssaa: int = 1, drying: bool = False
     (render only: no read-back; the first frame, which compiles, is not counted)."""
     from ..gl._realtime import RealtimeRenderer
 
-    r = RealtimeRenderer(scene, ssaa=ssaa, drying=drying)
-    try:
+    with RealtimeRenderer(scene, ssaa=ssaa, drying=drying) as r:
         r.draw()
         r.ctx.finish()
         t0 = time.perf_counter()
@@ -40,8 +39,6 @@ def offscreen_fps(scene: Scene, frames: int, ssaa: int = 1, drying: bool = False
             r.draw()
         r.ctx.finish()
         return frames / (time.perf_counter() - t0)
-    finally:
-        r.release()
 
 
 def _screenshot(r, camera, n: int) -> int:
@@ -66,6 +63,7 @@ def run_window(
     from ..gl._context import window_context
     from ..gl._realtime import RealtimeRenderer
 
+    scene = dataclasses.replace(scene)  # P swaps presets on this copy, not the caller's
     cam = scene.camera
     glfw, window, ctx = window_context(cam.width, cam.height, "jaxfur")
     state = {
@@ -126,5 +124,6 @@ def run_window(
         return frames / (time.perf_counter() - t0)
     finally:
         r.release()
+        ctx.release()
         glfw.destroy_window(window)
         glfw.terminate()

@@ -35,7 +35,25 @@ def _texture(ctx, img: np.ndarray, unit: int):
 
 
 class GBufferPass:
-    """Program, mesh buffers, texture maps and render targets of the G-buffer pass."""
+    """Program, mesh buffers, texture maps and render targets of the G-buffer pass.
+
+    Arguments
+    ---------
+    mesh, camera
+        What to draw and from where.
+    albedo
+        ``(h, w, 3)`` linear texture (row 0 at the top) or ``(3,)`` uniform colour.
+    wetness, tangent_map, drying
+        Optional ``(h, w)`` / ``(h, w, 3)`` maps, linear values in [0, 1].
+    lift
+        SPEC 4's lift of the combed tangent along ``N``.
+    scale
+        Render targets at ``scale`` x the camera's resolution (SSAA).
+    ctx
+        The moderngl context to use (default: ``gl_context()``).
+
+    Owns every GL object it makes: ``release()`` (or leaving a ``with`` block) frees them.
+    """
 
     def __init__(
         self,
@@ -50,20 +68,33 @@ class GBufferPass:
         scale: int = 1,
         ctx=None,
     ):
-        ctx = self.ctx = ctx or gl_context()
+        self.ctx = ctx or gl_context()
         self.camera, self.scale = camera, scale
         self.has = {
             "wetness": wetness is not None,
             "tangent_map": tangent_map is not None,
             "drying": drying is not None,
         }
+        self._owned = []  # every GL object made here, released in reverse order
+        try:
+            self._build(mesh, albedo, wetness, tangent_map, drying, lift)
+        except BaseException:
+            self.release()  # nothing half-made is left behind
+            raise
+
+    def _own(self, obj):
+        self._owned.append(obj)
+        return obj
+
+    def _build(self, mesh, albedo, wetness, tangent_map, drying, lift) -> None:
+        ctx = self.ctx
         flags = {
             "HAS_WETNESS": wetness is not None,
             "HAS_TANGENT_MAP": tangent_map is not None,
             "HAS_DRYING": drying is not None,
         }
         vert, frag = gbuffer_sources(tuple(k for k, on in flags.items() if on))
-        self.prog = ctx.program(vertex_shader=vert, fragment_shader=frag)
+        self.prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
         if np.ndim(albedo) == 1:
             albedo = np.broadcast_to(np.asarray(albedo, np.float32), (2, 2, 3))
         maps = {
@@ -74,37 +105,49 @@ class GBufferPass:
         }
         self.maps = []
         for unit, (name, img) in enumerate((k, v) for k, v in maps.items() if v is not None):
-            self.maps.append((unit, _texture(ctx, img, unit)))
+            self.maps.append((unit, self._own(_texture(ctx, img, unit))))
             if name in self.prog:
                 self.prog[name].value = unit
         if "lift" in self.prog:
             self.prog["lift"].value = float(lift)
         combs = mesh.combs if mesh.combs is not None else np.zeros_like(mesh.positions)
         uvs = mesh.uvs if mesh.uvs is not None else np.zeros((len(mesh.positions), 2), np.float32)
-        self.vbo = ctx.buffer(
-            np.hstack([mesh.positions, mesh.normals, uvs, combs]).astype("f4").tobytes()
-        )
-        self.ibo = ctx.buffer(np.ascontiguousarray(mesh.faces, np.uint32).tobytes())
-        self.vao = ctx.vertex_array(
-            self.prog,
-            [(self.vbo, "3f 3f 2f 3f", "in_position", "in_normal", "in_uv", "in_comb")],
-            self.ibo,
-            skip_errors=True,
+        vertices = np.hstack([mesh.positions, mesh.normals, uvs, combs]).astype("f4")
+        self.vbo = self._own(ctx.buffer(vertices.tobytes()))
+        self.ibo = self._own(ctx.buffer(np.ascontiguousarray(mesh.faces, np.uint32).tobytes()))
+        self.vao = self._own(
+            ctx.vertex_array(
+                self.prog,
+                [(self.vbo, "3f 3f 2f 3f", "in_position", "in_normal", "in_uv", "in_comb")],
+                self.ibo,
+                skip_errors=True,
+            )
         )
         w, h = self.size
         # the fifth target (tangent map + drying map) only when the scene has one of them
         self.n_targets = 5 if (tangent_map is not None or drying is not None) else 4
-        self.targets = [ctx.texture((w, h), 4, dtype=GBUFFER_DTYPE) for _ in range(self.n_targets)]
+        self.targets = [
+            self._own(ctx.texture((w, h), 4, dtype=GBUFFER_DTYPE)) for _ in range(self.n_targets)
+        ]
         for t in self.targets:
             t.filter = (ctx.NEAREST, ctx.NEAREST)
-        self.depth = ctx.depth_renderbuffer((w, h))
-        self.fbo = ctx.framebuffer(color_attachments=self.targets, depth_attachment=self.depth)
+        self.depth = self._own(ctx.depth_renderbuffer((w, h)))
+        self.fbo = self._own(
+            ctx.framebuffer(color_attachments=self.targets, depth_attachment=self.depth)
+        )
+
+    def __enter__(self) -> GBufferPass:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
     @property
     def size(self) -> tuple[int, int]:
         return self.camera.width * self.scale, self.camera.height * self.scale
 
     def draw(self, camera: Camera | None = None) -> None:
+        """Rasterise into the render targets (with ``camera``: from there, same image size)."""
         if camera is not None:
             if (camera.width, camera.height) != (self.camera.width, self.camera.height):
                 raise ValueError("GBufferPass.draw: the camera's image size cannot change")
@@ -121,6 +164,7 @@ class GBufferPass:
         ctx.disable(ctx.DEPTH_TEST)
 
     def read(self) -> GBuffer:
+        """The render targets as a planar ``GBuffer`` (row 0 at the top)."""
         w, h = self.size
         planes = [
             np.frombuffer(
@@ -142,17 +186,9 @@ class GBufferPass:
         )
 
     def release(self) -> None:
-        for obj in (
-            *self.targets,
-            self.depth,
-            self.fbo,
-            self.vao,
-            self.vbo,
-            self.ibo,
-            self.prog,
-            *(t for _, t in self.maps),
-        ):
-            obj.release()
+        """Free every GL object this pass made (safe to call twice)."""
+        while self._owned:
+            self._owned.pop().release()
 
 
 def rasterize(
@@ -165,13 +201,21 @@ def rasterize(
     drying=None,
     lift: float = DEFAULT_LIFT,
     scale: int = 1,
+    ctx=None,
 ) -> GBuffer:
     """The G-buffer of ``mesh`` seen by ``camera``, at ``scale`` x the camera's resolution.
 
-    Texture images are ``(h, w[, c])`` float arrays, row 0 at the top, linear values;
-    ``albedo`` may be ``(3,)`` for a uniform colour.
+    Arguments
+    ---------
+    mesh, camera, albedo, wetness, tangent_map, drying, lift, scale, ctx
+        As for ``GBufferPass``: texture images are ``(h, w[, c])`` float arrays, row 0 at
+        the top, linear values; ``albedo`` may be ``(3,)`` for a uniform colour.
+
+    Returns
+    -------
+    The planar ``GBuffer``; the pass's GL objects are released before returning.
     """
-    gp = GBufferPass(
+    with GBufferPass(
         mesh,
         camera,
         albedo,
@@ -180,12 +224,10 @@ def rasterize(
         drying=drying,
         lift=lift,
         scale=scale,
-    )
-    try:
+        ctx=ctx,
+    ) as gp:
         gp.draw()
         return gp.read()
-    finally:
-        gp.release()
 
 
 __all__ = ["GBufferPass", "rasterize"]

@@ -41,13 +41,48 @@ def _features(scene: Scene, drying: bool) -> Features:
 
 
 class RealtimeRenderer:
+    """G-buffer, shading and resolve passes of a scene, kept on the GPU between frames.
+
+    Arguments
+    ---------
+    scene
+        The scene; the renderer keeps its own copy (``set_fur`` changes the copy, never the
+        caller's scene).
+    ssaa
+        Samples per pixel axis (1, 2, 4, 8).
+    drying
+        Drive the drying map (SPEC 5.2).
+    srgb
+        Encode the resolved image as sRGB (for a window).
+    ctx
+        The moderngl context to use (default: ``gl_context()``).
+
+    Owns every GL object it makes: ``release()`` (or leaving a ``with`` block) frees them.
+    """
+
     def __init__(
         self, scene: Scene, *, ssaa: int = 1, drying: bool = False, srgb: bool = False, ctx=None
     ):
         if ssaa not in (1, 2, 4, 8):
             raise ValueError(f"ssaa = {ssaa}; allowed: 1, 2, 4, 8")
-        ctx = self.ctx = ctx or gl_context()
-        self.scene, self.ssaa, self.drying, self.srgb = scene, ssaa, drying, srgb
+        self.ctx = ctx or gl_context()
+        self.scene = dataclasses.replace(scene)  # ours: set_fur must not write into the caller's
+        self.ssaa, self.drying, self.srgb = ssaa, drying, srgb
+        self.features = _features(scene, drying)
+        self._owned = []  # every GL object made here (the G-buffer pass owns its own)
+        self.gpass = None
+        try:
+            self._build()
+        except BaseException:
+            self.release()  # nothing half-made is left behind
+            raise
+
+    def _own(self, obj):
+        self._owned.append(obj)
+        return obj
+
+    def _build(self) -> None:
+        ctx, scene, f, ssaa = self.ctx, self.scene, self.features, self.ssaa
         self.gpass = GBufferPass(
             scene.mesh,
             scene.camera,
@@ -59,10 +94,11 @@ class RealtimeRenderer:
             scale=ssaa,
             ctx=ctx,
         )
-        self.features = _features(scene, drying)
-        f = self.features
-        self.shade_prog = ctx.program(
-            vertex_shader=vertex_source(), fragment_shader=fragment_source(f, ("GBUFFER_PACKED",))
+        self.shade_prog = self._own(
+            ctx.program(
+                vertex_shader=vertex_source(),
+                fragment_shader=fragment_source(f, ("GBUFFER_PACKED",)),
+            )
         )
         t = self.gpass.targets
         self.bindings = {
@@ -77,18 +113,26 @@ class RealtimeRenderer:
         if len(t) == 5:
             self.bindings["gb_tangent_map"] = t[4]
         w, h = self.gpass.size
-        self.samples = ctx.texture((w, h), 4, dtype="f4")
+        self.samples = self._own(ctx.texture((w, h), 4, dtype="f4"))
         self.samples.filter = (ctx.NEAREST, ctx.NEAREST)
-        self.shade_fbo = ctx.framebuffer(color_attachments=[self.samples])
-        self.resolve_prog = ctx.program(
-            vertex_shader=vertex_source(), fragment_shader=resolve_source(ssaa, srgb)
+        self.shade_fbo = self._own(ctx.framebuffer(color_attachments=[self.samples]))
+        self.resolve_prog = self._own(
+            ctx.program(
+                vertex_shader=vertex_source(), fragment_shader=resolve_source(ssaa, self.srgb)
+            )
         )
-        self.out = ctx.texture((scene.camera.width, scene.camera.height), 4, dtype="f4")
-        self.out_fbo = ctx.framebuffer(color_attachments=[self.out])
-        self.empty = ctx.vertex_array(self.shade_prog, [])
-        self.empty_resolve = ctx.vertex_array(self.resolve_prog, [])
+        self.out = self._own(ctx.texture((scene.camera.width, scene.camera.height), 4, dtype="f4"))
+        self.out_fbo = self._own(ctx.framebuffer(color_attachments=[self.out]))
+        self.empty = self._own(ctx.vertex_array(self.shade_prog, []))
+        self.empty_resolve = self._own(ctx.vertex_array(self.resolve_prog, []))
         self.set_fur(scene.fur, scene.fu)
         set_lights(self.shade_prog, scene.lights)
+
+    def __enter__(self) -> RealtimeRenderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
     def set_fur(self, fur, fu: float | None = None) -> None:
         """New parameters (same structure) and/or a new global wetness."""
@@ -136,15 +180,8 @@ class RealtimeRenderer:
         return np.ascontiguousarray(raw[..., :3].transpose(2, 0, 1))
 
     def release(self) -> None:
-        self.gpass.release()
-        for obj in (
-            self.samples,
-            self.shade_fbo,
-            self.out,
-            self.out_fbo,
-            self.empty,
-            self.empty_resolve,
-            self.shade_prog,
-            self.resolve_prog,
-        ):
-            obj.release()
+        """Free every GL object this renderer made (safe to call twice)."""
+        while self._owned:
+            self._owned.pop().release()
+        if self.gpass is not None:
+            self.gpass.release()

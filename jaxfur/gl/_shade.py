@@ -57,8 +57,16 @@ def set_lights(prog, lights: Sequence[Light]) -> None:
 class GLShader:
     """A compiled program with the G-buffer uploaded as textures; ``render`` re-draws it.
 
-    Render-only timing (``render(read=False)`` then ``finish()``) is what the benchmarks
-    compare with the JAX kernel.
+    Arguments
+    ---------
+    gbuffer, params, lights, fu, drying, features
+        As for ``jaxfur.shade``.
+    ctx
+        The moderngl context to use (default: ``gl_context()``, the process's one).
+
+    Owns its program, textures, render target and vertex array: ``release()`` (or leaving a
+    ``with GLShader(...) as s:`` block) frees them. Render-only timing
+    (``render(read=False)`` then ``finish()``) is what the benchmarks compare with JAX.
     """
 
     def __init__(
@@ -70,7 +78,9 @@ class GLShader:
         fu=None,
         drying=False,
         features=None,
+        ctx=None,
     ):
+        self._owned = []  # every GL object made here, released in reverse order
         if isinstance(params, WetDry):
             if fu is None:
                 raise ValueError(
@@ -88,9 +98,19 @@ class GLShader:
         lights = tuple(lights)
         f = features or Features.of(gbuffer, params, len(lights), drying)
         self.features, self.shape = f, gbuffer.shape
-        ctx = self.ctx = gl_context()
+        self.ctx = ctx or gl_context()
+        try:
+            self._build(gbuffer, params, lights, fu)
+        except BaseException:
+            self.release()  # nothing half-made is left behind
+            raise
+
+    def _build(self, gbuffer: GBuffer, params, lights, fu) -> None:
+        ctx, f = self.ctx, self.features
         h, w = gbuffer.shape
-        self.prog = ctx.program(vertex_shader=vertex_source(), fragment_shader=fragment_source(f))
+        self.prog = self._own(
+            ctx.program(vertex_shader=vertex_source(), fragment_shader=fragment_source(f))
+        )
         textures = {
             "gb_normal": gbuffer.normal,
             "gb_tangent": gbuffer.tangent,
@@ -110,7 +130,7 @@ class GLShader:
         self.textures = []
         for unit, (name, data) in enumerate(textures.items()):
             comps = 3 if np.ndim(data) == 3 else 1
-            tex = ctx.texture((w, h), comps, _interleaved(data), dtype="f4")
+            tex = self._own(ctx.texture((w, h), comps, _interleaved(data), dtype="f4"))
             tex.filter = (ctx.NEAREST, ctx.NEAREST)
             tex.use(unit)
             self.textures.append((unit, tex))
@@ -118,8 +138,19 @@ class GLShader:
                 self.prog[name].value = unit
         set_fur_uniforms(self.prog, params, fu)
         set_lights(self.prog, lights)
-        self.fbo = ctx.framebuffer(color_attachments=[ctx.texture((w, h), 4, dtype="f4")])
-        self.vao = ctx.vertex_array(self.prog, [])
+        self.target = self._own(ctx.texture((w, h), 4, dtype="f4"))
+        self.fbo = self._own(ctx.framebuffer(color_attachments=[self.target]))
+        self.vao = self._own(ctx.vertex_array(self.prog, []))
+
+    def _own(self, obj):
+        self._owned.append(obj)
+        return obj
+
+    def __enter__(self) -> GLShader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
     def render(self, read: bool = True) -> np.ndarray | None:
         """Draw; with ``read`` return the ``(3, h, w)`` linear float32 image."""
@@ -137,19 +168,24 @@ class GLShader:
         self.ctx.finish()
 
     def release(self) -> None:
-        for _, tex in self.textures:
-            tex.release()
-        self.fbo.release()
-        self.vao.release()
-        self.prog.release()
+        """Free every GL object this shader made (safe to call twice)."""
+        while self._owned:
+            self._owned.pop().release()
 
 
 def shade_gl(
     gbuffer: GBuffer, params, lights: Sequence[Light], *, fu=None, drying=False, features=None
 ) -> np.ndarray:
-    """``shade`` through the GLSL twin: ``(3, h, w)`` linear float32 radiance."""
-    s = GLShader(gbuffer, params, lights, fu=fu, drying=drying, features=features)
-    try:
+    """``shade`` through the GLSL twin: ``(3, h, w)`` linear float32 radiance.
+
+    Arguments
+    ---------
+    gbuffer, params, lights, fu, drying, features
+        As for ``jaxfur.shade``; the parameters must be uniform (scalars).
+
+    Returns
+    -------
+    The image, read back from a ``GLShader`` that is released before returning.
+    """
+    with GLShader(gbuffer, params, lights, fu=fu, drying=drying, features=features) as s:
         return s.render()
-    finally:
-        s.release()

@@ -74,13 +74,10 @@ def parity(scene: Scene, fu: float | None = None, drying: bool = False, ssaa: in
     resolve, which is the same box filter on both sides)."""
     _check_ssaa(ssaa)
     fu = scene.fu if fu is None else fu
-    r = RealtimeRenderer(dataclasses.replace(scene, fu=fu), ssaa=ssaa, drying=drying)
-    try:
+    with RealtimeRenderer(dataclasses.replace(scene, fu=fu), ssaa=ssaa, drying=drying) as r:
         r.draw()
         b = r.read_samples().astype(np.float64)
         gb = r.gpass.read()
-    finally:
-        r.release()
     a = shade_gbuffer(gb, scene, "jax", fu, drying).astype(np.float64)
     m = np.asarray(gb.mask)
     if not m.any():
