@@ -84,10 +84,11 @@ def check_alignment(sm: sc.ShapeMesh, out: str, w: int, h: int) -> dict:
     cosine. jaxfur's skin (3.16-3.17) has no cosine, so each light is rendered alone (``D =
     0``, ``Kd = Ks = 0``, ``Kdskin = 1``: ``I_i * albedo`` where ``N.L_i > 0``) and weighted
     by ``max(N.L_i, 0)`` from jaxfur's own G-buffer normal. Pixels within 2 px of the
-    silhouette, and pixels in a cast shadow (Mitsuba below its own unshadowed Lambert
-    from its own normals: jaxfur casts no shadows), are left out and counted."""
+    silhouette or of an inner one (a depth jump), and pixels in a cast shadow (Mitsuba
+    more than 1e-3 below the unshadowed Lambert of its own normals: jaxfur casts no
+    shadows), are left out and counted."""
     import ref_mitsuba as mr
-    from scipy.ndimage import binary_erosion
+    from scipy.ndimage import binary_dilation, binary_erosion
 
     import jaxfur
 
@@ -134,7 +135,7 @@ def check_alignment(sm: sc.ShapeMesh, out: str, w: int, h: int) -> dict:
             **mr.emitters([light]),
         }
         M += mr.render_centres(d)
-    Nm, cover = mr.shading_normals(sm.mesh, cam, w, h)
+    Nm, cover, depth = mr.shading_normals(sm.mesh, cam, w, h)
     t_mi = time.perf_counter() - t0
     unshadowed = np.zeros((3, h, w))
     for dd, c in sc.LIGHTS:
@@ -143,6 +144,17 @@ def check_alignment(sm: sc.ShapeMesh, out: str, w: int, h: int) -> dict:
             np.einsum("chw,c->hw", Nm, L), 0
         )
     interior = binary_erosion(mask, iterations=2) & binary_erosion(cover, iterations=2)
+    # inner silhouettes (an ear before the head, a leg before the body): depth jumps
+    jump = np.zeros((h, w), bool)
+    for ax in (0, 1):
+        dz = np.abs(np.diff(depth, axis=ax)) > 0.02 * np.maximum(depth.max(), 1e-9)
+        lo = [slice(None)] * 2
+        hi = [slice(None)] * 2
+        lo[ax], hi[ax] = slice(0, -1), slice(1, None)
+        jump[tuple(lo)] |= dz
+        jump[tuple(hi)] |= dz
+    edges = interior & binary_dilation(jump, iterations=2)
+    interior &= ~edges
     shadow = interior & ((unshadowed - M).max(axis=0) > 1e-3)
     keep = interior & ~shadow
     np.savez_compressed(
@@ -159,6 +171,7 @@ def check_alignment(sm: sc.ShapeMesh, out: str, w: int, h: int) -> dict:
         "size": [w, h],
         "pixels_compared": int(keep.sum()),
         "pixels_in_cast_shadow": int(shadow.sum()),
+        "pixels_at_inner_silhouettes": int(edges.sum()),
         "coverage_mismatch_pixels": int((mask != cover).sum()),
         "radiance_max_abs_error": float(diff.max()),
         "radiance_mean_abs_error": float(diff.mean()),

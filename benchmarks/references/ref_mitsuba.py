@@ -172,8 +172,8 @@ def render_centres(scene_dict: dict) -> np.ndarray:
 
 
 def shading_normals(mesh, camera: dict, width: int, height: int) -> tuple[np.ndarray, ...]:
-    """Mitsuba's interpolated shading normal ``(3, h, w)`` and coverage ``(h, w)`` at the
-    pixel-centre rays (the ``aov`` integrator)."""
+    """Mitsuba's interpolated shading normal ``(3, h, w)``, coverage and depth ``(h, w)`` at
+    the pixel-centre rays (the ``aov`` integrator)."""
     mi = mitsuba()
     d = {
         "type": "scene",
@@ -185,7 +185,7 @@ def shading_normals(mesh, camera: dict, width: int, height: int) -> tuple[np.nda
     # channels: the default RGB(A) block comes first in the aov integrator's output
     n = img[..., -4:-1].transpose(2, 0, 1)
     depth = img[..., -1]
-    return n, depth > 0
+    return n, depth > 0, depth
 
 
 __all__ = [

@@ -25,19 +25,21 @@ LIGHTS = (
     ((0.4, 0.8, 0.6), (1.0, 0.96, 0.9)),
     ((-0.8, 0.3, -0.5), (0.35, 0.38, 0.45)),
 )
+# Each camera sees the key light's terminator: a lit side, a side lit by the fill only, and
+# (sphere) a rim back-lit by the fill.
 CAMERAS = {
     "sphere": {
-        "eye": (0.6, 1.0, 3.3),
+        "eye": (-2.4, 0.6, 2.4),
         "target": (0.0, 0.0, 0.0),
         "up": (0.0, 1.0, 0.0),
         "fov_y": 40.0,
     },
-    # the default scene's camera, which frames the built-in dog
+    # the dog's right flank (away from the key light) and its lit back
     "dog": {
-        "eye": (2.5, 1.5, 3.7),
+        "eye": (1.2, 1.6, -4.2),
         "target": (0.25, 0.55, 0.0),
         "up": (0.0, 1.0, 0.0),
-        "fov_y": 30.0,
+        "fov_y": 32.0,
     },
 }
 COMB = (0.0, -1.0, 0.0)  # combing direction of path meshes (jaxfur's default for them)
