@@ -2,13 +2,19 @@
 
 - float64 is enabled for the references (the library itself never changes jax.config);
   float32 cases build their inputs in float32 explicitly.
+- Strict dtype promotion: mixing dtypes (float32 with float64, or with a weakly typed
+  Python scalar's array) raises, so a test (or the library) cannot silently compute in
+  another precision than the one it states.
 - jaxtyping's import hook checks every shape annotation in ``jaxfur`` at run time.
+- ``--extensive`` runs the tests marked ``@pytest.mark.extensive`` (slow fits, fresh
+  processes, many examples); without it they are skipped, as in optimistix's suite.
 """
 
 import jax
 import jaxtyping
 
 jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_numpy_dtype_promotion", "strict")
 jaxtyping.install_import_hook("jaxfur", "beartype.beartype")
 
 import jax.numpy as jnp  # noqa: E402
@@ -19,7 +25,31 @@ from hypothesis import settings  # noqa: E402
 import jaxfur  # noqa: E402
 
 settings.register_profile("ci", max_examples=60, deadline=None, derandomize=True)
+settings.register_profile("extensive", max_examples=300, deadline=None, derandomize=True)
 settings.load_profile("ci")
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--extensive",
+        action="store_true",
+        default=False,
+        help="also run the slow tests marked @pytest.mark.extensive",
+    )
+
+
+def pytest_configure(config):
+    if config.getoption("--extensive"):
+        settings.load_profile("extensive")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--extensive"):
+        return
+    skip = pytest.mark.skip(reason="slow: runs with --extensive")
+    for item in items:
+        if "extensive" in item.keywords:
+            item.add_marker(skip)
 
 
 def unit(v):

@@ -64,6 +64,12 @@ CASES = {
 }
 
 
+# Every case is padded to PIXELS pixels with PAD_PIXEL, a pixel away from every special
+# case (T, E, L well apart, E above the surface), so that one compiled program serves all.
+PIXELS = max(len(pix) for pix, *_ in CASES.values())
+PAD_PIXEL = (Z, [0.8, 0.6, 0.0], [0.3, -0.4, 0.87])
+
+
 def tangent_map_case():
     """A tangent map decoding to ~zero (mid-grey texels): falls back to the mesh tangent."""
     return [128 / 255] * 3, [127 / 255, 128 / 255, 128 / 255]

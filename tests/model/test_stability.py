@@ -1,29 +1,39 @@
-"""Stiff and extreme cases: finite, bounded values and finite gradients, float32 vs float64."""
+"""Stiff and extreme cases: finite, bounded values and finite gradients, float32 vs float64.
 
+Every case of ``stability_cases.CASES`` is padded to ``PIXELS`` pixels with a benign pixel
+(weight 0 in the loss, left out of every assertion), so that one compiled derivative program
+per (dtype, specular convention) serves all cases; each case keeps its own assertions.
+"""
+
+import functools
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import pixel_gbuffer, unit
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
-from jax.test_util import check_grads
-from stability_cases import CASES, tangent_map_case
+from jax.test_util import check_jvp, check_vjp
+from stability_cases import CASES, PAD_PIXEL, PIXELS, tangent_map_case
 
 from jaxfur import FIELDS, FurParams, Light, WetDry, shade
 
 ALBEDO = (0.6, 0.4, 0.2)
 COLOR = (1.0, 0.9, 0.7)
+CHANNELS = (0.3, 0.5, 0.2)  # the loss' channel weights
 
 
-def _scene(name, dtype, mirror=False):
+def _padded_scene(name, dtype, convention):
+    """The case's pixels, then ``PAD_PIXEL`` up to ``PIXELS``; ``(gb, p, lights, n, bound)``."""
     pix, L, ov, bound = CASES[name]
-    N, T, E = zip(*pix)
+    n = len(pix)
+    N, T, E = zip(*(list(pix) + [PAD_PIXEL] * (PIXELS - n)))
     gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=dtype)
-    p = FurParams(**ov, specular="mirror" if mirror else "goldman").astype(dtype)
-    return gb, p, [Light(tuple(L), COLOR)], bound
+    p = FurParams(**ov, specular=convention).astype(dtype)
+    return gb, p, [Light(tuple(L), COLOR)], n, bound
 
 
 def _energy_bound(p, lights):
@@ -39,37 +49,91 @@ def _all_finite(tree):
     return all(bool(jnp.isfinite(x).all()) for x in jax.tree_util.tree_leaves(tree))
 
 
-def _loss(p, gb, lights):
-    w = jnp.asarray([0.3, 0.5, 0.2], gb.dtype)[:, None, None]
-    return (shade(gb, p, lights) * w).sum()
+def _weights(dtype, n=None, k=None):
+    """``(3, 1, k)`` loss weights: the channel weights on the first ``n`` pixels, 0 after."""
+    w = np.asarray(CHANNELS)[:, None, None] * np.ones((1, 1, k or 1))
+    if n is not None:
+        w[:, :, n:] = 0
+    return jnp.asarray(w, dtype)
+
+
+def _loss(p, gb, lights, weight):
+    return (shade(gb, p, lights) * weight).sum()
+
+
+_loss_jit = jax.jit(_loss)
+_grad_jit = jax.jit(jax.grad(_loss, argnums=(0, 1)))
+
+
+@jax.jit
+def _derivatives(p, gb, lights, weight):
+    """Reverse mode in every FurParams field and the G-buffer vectors; forward mode (what a
+    Levenberg-Marquardt Jacobian uses) in all fields at once. Traced parameters: the
+    general program (every term)."""
+    g_p, g_gb = jax.grad(_loss, argnums=(0, 1))(p, gb, lights, weight)
+    tangent = jax.tree_util.tree_map(jnp.ones_like, p)
+    _, dout = jax.jvp(lambda q: shade(gb, q, lights), (p,), (tangent,))
+    return g_p, (g_gb.normal, g_gb.tangent, g_gb.view), dout
+
+
+@functools.cache
+def _case(name, convention, dtype):
+    """Values (the program specialised to the case's concrete parameters, as a user gets it)
+    and derivatives of one case, restricted to the case's own pixels; computed once."""
+    gb, p, lights, n, bound = _padded_scene(name, dtype, convention)
+    out = np.asarray(shade(gb, p, lights))[:, :, :n]
+    g_p, g_vec, dout = _derivatives(p, gb, lights, _weights(dtype, n, PIXELS))
+    g_vec = tuple(np.asarray(v)[:, :, :n] for v in g_vec)
+    return {
+        "p": p,
+        "lights": lights,
+        "bound": bound,
+        "out": out,
+        "g_p": g_p,
+        "g_vec": g_vec,
+        "dout": np.asarray(dout)[:, :, :n],
+    }
 
 
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64], ids=["f32", "f64"])
-@pytest.mark.parametrize("mirror", [False, True], ids=["goldman", "mirror"])
+@pytest.mark.parametrize("convention", ["goldman", "mirror"])
 @pytest.mark.parametrize("name", CASES)
-def test_values_and_gradients_finite_and_bounded(name, mirror, dtype):
-    gb, p, lights, _ = _scene(name, dtype, mirror)
-    out = np.asarray(shade(gb, p, lights))
+def test_values_and_gradients_finite_and_bounded(name, convention, dtype):
+    c = _case(name, convention, dtype)
+    out = c["out"]
     assert np.isfinite(out).all()
     assert (out >= 0).all()
-    assert (out <= _energy_bound(p, lights)[:, None, None] * (1 + 1e-6)).all()
-    # reverse mode: every FurParams field and the G-buffer vectors
-    g_p, g_gb = jax.grad(_loss, argnums=(0, 1))(p, gb, lights)
-    assert _all_finite(g_p), {n: getattr(g_p, n) for n in FIELDS}
-    assert _all_finite((g_gb.normal, g_gb.tangent, g_gb.view))
-    # forward mode (what a Levenberg-Marquardt Jacobian uses): all fields at once
-    tangent = jax.tree_util.tree_map(jnp.ones_like, p)
-    _, dout = jax.jvp(lambda q: shade(gb, q, lights), (p,), (tangent,))
-    assert bool(jnp.isfinite(dout).all())
+    assert (out <= _energy_bound(c["p"], c["lights"])[:, None, None] * (1 + 1e-6)).all()
+    assert _all_finite(c["g_p"]), {n: getattr(c["g_p"], n) for n in FIELDS}
+    assert _all_finite(c["g_vec"])
+    assert np.isfinite(c["dout"]).all()
 
 
 @pytest.mark.parametrize("name", CASES)
 def test_float32_agrees_with_float64(name):
-    gb32, p32, lights, bound = _scene(name, jnp.float32)
-    gb64, p64, _, _ = _scene(name, jnp.float64)
-    a = np.asarray(shade(gb32, p32, lights), np.float64)
-    b = np.asarray(shade(gb64, p64, lights))
-    assert np.abs(a - b).max() <= bound
+    a = _case(name, "goldman", jnp.float32)
+    b = _case(name, "goldman", jnp.float64)
+    assert np.abs(a["out"].astype(np.float64) - b["out"]).max() <= a["bound"]
+
+
+def test_padding_does_not_change_a_case():
+    """The padded program computes each case's pixels as the unpadded one does (cases of
+    one pixel: one more program)."""
+    for name in ("LN_zero", "EN_negative", "alpha_h_1e-9_ni_inf"):
+        pix, L, ov, _ = CASES[name]
+        assert len(pix) == 1 < PIXELS
+        N, T, E = zip(*pix)
+        gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float32)
+        p = FurParams(**ov, specular="goldman").astype(jnp.float32)
+        lights = [Light(tuple(L), COLOR)]
+        c = _case(name, "goldman", jnp.float32)
+        np.testing.assert_allclose(np.asarray(shade(gb, p, lights)), c["out"], rtol=1e-6)
+        g = _grad_jit(p, gb, lights, _weights(jnp.float32))[0]
+        scale = max(abs(float(getattr(g, f))) for f in FIELDS)
+        for f in FIELDS:
+            np.testing.assert_allclose(
+                float(getattr(g, f)), float(getattr(c["g_p"], f)), rtol=1e-5, atol=1e-6 * scale
+            )
 
 
 def test_zero_tangent_map_texels_fall_back_to_the_mesh_tangent():
@@ -82,7 +146,7 @@ def test_zero_tangent_map_texels_fall_back_to_the_mesh_tangent():
     np.testing.assert_allclose(
         np.asarray(shade(with_map, p, lights)), np.asarray(shade(plain, p, lights)), rtol=1e-14
     )
-    g = jax.grad(lambda gb: shade(gb, p, lights).sum())(with_map)
+    g = jax.jit(jax.grad(lambda gb: shade(gb, p, lights).sum()))(with_map)
     assert _all_finite(g)
 
 
@@ -92,14 +156,21 @@ def test_zero_lights_gradients_are_zero():
     assert all(float(getattr(g, n)) == 0 for n in FIELDS)
 
 
+@functools.cache
+def _grad_fu(drying):
+    return jax.jit(
+        jax.grad(
+            lambda f, q, gb, lights: shade(gb, q, lights, fu=f, drying=drying).sum(),
+            argnums=(0, 1),
+        )
+    )
+
+
 @pytest.mark.parametrize("fu", [0.0, 1.0])
 @pytest.mark.parametrize("drying", [False, True])
 def test_gradient_in_fu_at_the_ends(sphere32, fu, drying):
     gb, lights = sphere32
-    wd = WetDry.default()
-    g = jax.grad(lambda f, q: shade(gb, q, lights, fu=f, drying=drying).sum(), argnums=(0, 1))(
-        jnp.float32(fu), wd
-    )
+    g = _grad_fu(drying)(jnp.float32(fu), WetDry.default(), gb, lights)
     assert _all_finite(g)
 
 
@@ -119,9 +190,7 @@ axis_or_random = st.one_of(
     ),
     st.tuples(*[st.floats(-1, 1) for _ in range(3)]),
 )
-
-
-@given(
+_property_inputs = dict(
     N=axis_or_random,
     T=axis_or_random,
     E=axis_or_random,
@@ -131,15 +200,23 @@ axis_or_random = st.one_of(
     ni=st.sampled_from([1.0, 10.0, 1e6, math.inf]),
     D=st.sampled_from([1e-6, 5.0, 1e4]),
 )
-def test_property_finite_and_energy_bounded(N, T, E, L, Ks, p, ni, D):
+
+
+def _finite_and_energy_bounded(N, T, E, L, Ks, p, ni, D):
     gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float32)
     params = FurParams(Ks=Ks, p=p, ni=ni, D=D)
     lights = [Light(L, COLOR)]
     out = np.asarray(shade(gb, params, lights))
     assert np.isfinite(out).all() and (out >= 0).all()
     assert (out <= _energy_bound(params, lights)[:, None, None] * (1 + 1e-5)).all()
-    g = jax.grad(_loss, argnums=(0, 1))(params, gb, lights)
+    g = _grad_jit(params, gb, lights, _weights(jnp.float32))
     assert _all_finite(g)
+
+
+test_property_finite_and_energy_bounded = given(**_property_inputs)(_finite_and_energy_bounded)
+test_property_finite_and_energy_bounded_many = pytest.mark.extensive(
+    settings(max_examples=2000)(given(**_property_inputs)(_finite_and_energy_bounded))
+)
 
 
 # -- gradients against finite differences at interior points (float64) ---------------------
@@ -164,28 +241,54 @@ def _interior_pixels(k, seed=0):
     return N, T, E, L
 
 
+class _Programs:
+    """``check_grads`` of ``F(*args)`` w.r.t. one argument at a time, through three programs
+    compiled once for all arguments: ``F``, its JVP and its VJP in every argument (the
+    other arguments get explicit zero tangents, so the JVP program is the same for each)."""
+
+    def __init__(self, F):
+        self.F = jax.jit(F)
+        self.jvp = jax.jit(lambda args, tangents: jax.jvp(F, args, tangents))
+        self.vjp = jax.jit(lambda args, ct: jax.vjp(F, *args)[1](ct))
+
+    def check(self, args, i, modes=("fwd", "rev"), **tol):
+        """``jax.test_util.check_grads(lambda x: F(..x at i..), (args[i],), order=1)``."""
+
+        def at(x):
+            return (*args[:i], x, *args[i + 1 :])
+
+        def f(x):
+            return self.F(*at(x))
+
+        def f_jvp(primals, tangents):
+            zeros = [jax.tree_util.tree_map(jnp.zeros_like, a) for a in args]
+            zeros[i] = tangents[0]
+            return self.jvp(at(primals[0]), tuple(zeros))
+
+        def f_vjp(x):
+            return f(x), lambda ct: (self.vjp(at(x), ct)[i],)
+
+        if "fwd" in modes:
+            check_jvp(f, f_jvp, (args[i],), err_msg=f"JVP in argument {i}", **tol)
+        if "rev" in modes:
+            check_vjp(f, f_vjp, (args[i],), err_msg=f"VJP in argument {i}", **tol)
+
+
 def test_check_grads_params_and_vectors():
     N, T, E, L = _interior_pixels(6)
     gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float64)
     p = FurParams(wmin=-0.1, wmax=0.3).astype(jnp.float64)
     lights = [Light(tuple(L), COLOR)]
-    check_grads(
-        lambda q: _loss(q, gb, lights),
-        (p,),
-        order=1,
-        modes=("fwd", "rev"),
-        atol=1e-6,
-        rtol=1e-6,
-        eps=1e-6,
-    )
-    for field in ("normal", "tangent", "view"):
+    w = _weights(jnp.float64)
 
-        def f(v, field=field):
-            return _loss(p, eqx_replace(gb, field, v), lights)
+    def F(q, normal, tangent, view):
+        g = eqx.tree_at(lambda g: (g.normal, g.tangent, g.view), gb, (normal, tangent, view))
+        return _loss(q, g, lights, w)
 
-        check_grads(
-            f, (getattr(gb, field),), order=1, modes=("fwd", "rev"), atol=1e-6, rtol=1e-6, eps=1e-6
-        )
+    programs = _Programs(F)
+    args = (p, gb.normal, gb.tangent, gb.view)
+    for i in range(4):  # the parameters, then each G-buffer vector
+        programs.check(args, i, atol=1e-6, rtol=1e-6, eps=1e-6)
 
 
 def test_check_grads_wetdry_fu_and_ni_inf():
@@ -193,39 +296,18 @@ def test_check_grads_wetdry_fu_and_ni_inf():
     gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float64)
     lights = [Light(tuple(L), COLOR)]
     wd = WetDry.default().astype(jnp.float64)
-    check_grads(
-        lambda fu: shade(gb, wd, lights, fu=fu).sum(),
-        (jnp.float64(0.4),),
-        order=1,
-        modes=("fwd", "rev"),
-        eps=1e-6,
-    )
+    fu = jnp.float64(0.4)
+    plain = _Programs(lambda fu: shade(gb, wd, lights, fu=fu).sum())
+    plain.check((fu,), 0, eps=1e-6)
     p = FurParams(ni=math.inf).astype(jnp.float64)
-    check_grads(
-        lambda q: _loss(q, gb, lights),
-        (p,),
-        order=1,
-        modes=("rev",),
-        atol=1e-6,
-        rtol=1e-6,
-        eps=1e-6,
+    _Programs(lambda q: _loss(q, gb, lights, _weights(jnp.float64))).check(
+        (p,), 0, modes=("rev",), atol=1e-6, rtol=1e-6, eps=1e-6
     )
     # through a wetness map (local wetness strictly inside (0, 1), away from Table 3.1's kinks)
     wet = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float64, wetness=[0.0, 0.1, 0.2, 0.3])
     # (w.r.t. fu: perturbing a WetDry's tied fields independently would leave the model)
-    check_grads(
-        lambda fu: shade(wet, wd, lights, fu=fu).sum(),
-        (jnp.float64(0.4),),
-        order=1,
-        modes=("fwd", "rev"),
-        eps=1e-6,
-    )
-    wet_dry = jax.grad(lambda fu: shade(wet, wd, lights, fu=fu).sum())(jnp.float64(0.4))
-    plain_dry = jax.grad(lambda fu: shade(gb, wd, lights, fu=fu).sum())(jnp.float64(0.4))
+    mapped = _Programs(lambda fu: shade(wet, wd, lights, fu=fu).sum())
+    mapped.check((fu,), 0, eps=1e-6)
+    one = jnp.float64(1.0)
+    (wet_dry,), (plain_dry,) = mapped.vjp((fu,), one), plain.vjp((fu,), one)
     assert float(wet_dry) != float(plain_dry)  # the map changes the derivative
-
-
-def eqx_replace(gb, field, value):
-    import equinox as eqx
-
-    return eqx.tree_at(lambda g: getattr(g, field), gb, value)

@@ -1,0 +1,87 @@
+"""Every benchmark script still runs: each at its smallest size and repeat count in a fresh
+process (a benchmark sets ``XLA_FLAGS`` and x64 itself). The quick ones run by default,
+the others behind ``--extensive``; every script's ``--help`` runs by default."""
+
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+BENCH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
+HELPERS = {"_common.py", "numpy_fur.py"}  # imported by the scripts, not run
+
+# script -> (arguments of its smallest run, quick enough for the default suite)
+SMALLEST = {
+    "bench_gl.py": (["--size", "16", "--repeats", "1"], True),
+    "bench_grad.py": (["--size", "16", "--repeats", "1"], False),
+    "bench_shade.py": (["--size", "16", "--repeats", "1"], False),
+    "bench_render.py": (["--repeats", "1"], False),  # fixed sizes (512² to 2048²)
+    "bench_fit.py": (
+        ["--parts", "solvers,step", "--sizes", "16", "--solvers", "lm,adam"]
+        + ["--max-steps", "3", "--step-size", "16"],
+        False,
+    ),
+}
+
+
+def _run(script, args, timeout):
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_ENABLE_X64")}
+    r = subprocess.run(
+        [sys.executable, str(BENCH / script), *args],
+        cwd=BENCH.parent,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert r.returncode == 0, f"{script} {' '.join(args)}:\n{r.stderr[-3000:]}"
+    return r.stdout
+
+
+def test_every_script_has_a_smoke_run():
+    scripts = {p.name for p in BENCH.glob("*.py")} - HELPERS
+    assert scripts == set(SMALLEST)
+
+
+@pytest.mark.parametrize("script", sorted(SMALLEST))
+def test_help(script):
+    out = _run(script, ["--help"], timeout=60)
+    assert "usage:" in out and f"benchmarks/{script}" in out  # the docstring's usage line
+
+
+def _smallest(quick):
+    return [
+        pytest.param(s, marks=() if q else pytest.mark.extensive)
+        for s, (_, q) in sorted(SMALLEST.items())
+    ]
+
+
+@pytest.mark.parametrize("script", _smallest(True))
+def test_smallest_run(script):
+    out = _run(script, SMALLEST[script][0], timeout=600)
+    assert out.startswith(f"# {script[:-3]}")  # the machine line every benchmark prints
+    assert "|---" in out  # and at least one table
+
+
+def test_numpy_baseline_runs_and_is_finite():
+    """``numpy_fur`` is the baseline ``bench_shade`` times: the thesis' formulas as
+    printed; on a few ordinary pixels its output is finite and non-negative."""
+    sys.path.insert(0, str(BENCH))
+    try:
+        from numpy_fur import shade_numpy
+    finally:
+        sys.path.remove(str(BENCH))
+    rng = np.random.default_rng(0)
+    N = np.broadcast_to([0.0, 0.0, 1.0], (2, 3, 3))
+    T = np.broadcast_to([1.0, 0.0, 0.2], (2, 3, 3))
+    E = np.abs(rng.normal(size=(2, 3, 3))) + [0, 0, 1.0]
+    params = dict(
+        l=2.4, rb=0.03, rt=0.015, D=5.0, ni=10.0, Kd=1.0, Ks=0.15, p=10.0, rho_reflect=1.0,
+        rho_transmit=0.02, rho_surface=0.5, wmin=-0.1, wmax=0.3, s=0.5, Kdskin=1.0,
+    )  # fmt: skip
+    out = shade_numpy(N, T, E, np.full((2, 3, 3), 0.5), params, [((0.3, 0.4, 0.85), (1, 1, 1))])
+    assert out.shape == (2, 3, 3) and out.dtype == np.float32
+    assert np.isfinite(out).all() and (out >= 0).all() and out.max() > 0
