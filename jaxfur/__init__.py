@@ -30,7 +30,7 @@ _API = {
     "scene": (
         "Camera", "Mesh", "MeshError", "builtin_mesh", "load_mesh", "AnalyticScene",
         "analytic_scene", "default_lights", "SceneError", "Scene", "load_scene",
-        "load_image", "save_npy", "save_png",
+        "load_image", "save_npy", "save_png", "fit_camera", "vertex_map",
     ),
     "render": ("SSAA_FACTORS", "parity", "render_scene", "scene_gbuffer"),
     "fitting": (

@@ -17,6 +17,7 @@ in vec3 v_position;
 in vec3 v_normal;
 in vec2 v_uv;
 in vec3 v_comb;
+in vec2 v_maps;  // per-vertex map values, interpolated (mesh files without UVs too)
 layout(location = 0) out vec4 out_normal;
 layout(location = 1) out vec4 out_tangent;
 layout(location = 2) out vec4 out_view;
@@ -33,7 +34,9 @@ void main() {
     out_tangent = vec4(comb_tangent(N, v_comb, lift), 0.0);
     out_view = vec4(E, 0.0);
     float w = 0.0;
-#ifdef HAS_WETNESS
+#if defined(VERTEX_WETNESS)
+    w = v_maps.x;
+#elif defined(HAS_WETNESS)
     w = texture(wetness_map, v_uv).r;
 #endif
     out_albedo_wetness = vec4(texture(albedo_map, v_uv).rgb, w);
@@ -43,7 +46,9 @@ void main() {
 #ifdef HAS_TANGENT_MAP
     tm = texture(tangent_map, v_uv).rgb;
 #endif
-#ifdef HAS_DRYING
+#if defined(VERTEX_DRYING)
+    d = v_maps.y;
+#elif defined(HAS_DRYING)
     d = texture(drying_map, v_uv).r;
 #endif
     out_tangent_map_drying = vec4(tm, d);

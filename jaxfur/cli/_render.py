@@ -30,8 +30,9 @@ _LOWER = "--width/--height (or the scene's camera) or --ssaa"
 
 def load_cli_scene(args, *, max_texture: int, width=None, height=None, ssaa: int = 1):
     """The scene of ``--scene`` with ``--params``/``--preset``/``--fu`` applied; textures
-    limited for a render of ``ssaa`` (``--max-pixels`` raises the limit)."""
-    from ..model._presets import preset
+    limited for a render of ``ssaa`` (``--max-pixels`` raises the limit). ``--preset``
+    swaps the fur parameters and, on the built-in mesh without an ``albedo`` in the scene
+    file, the breed texture too (``load_scene(preset=...)``)."""
     from ..scene._file import load_scene
     from ..scene._params_file import load_params
 
@@ -46,14 +47,25 @@ def load_cli_scene(args, *, max_texture: int, width=None, height=None, ssaa: int
         ssaa=ssaa,
         max_pixels=max_pixels_override(args.max_pixels),
         max_side=max_texture,
+        preset=args.preset,
     )
     if args.params is not None:
         scene.fur = load_params(args.params, "--params")
-    elif args.preset is not None:
-        scene.fur = preset(args.preset)
     if args.fu is not None:
         scene.fu = args.fu
     return scene
+
+
+def check_covered(gb, scene, what: str = "render") -> None:
+    """An ``InputError`` when the camera sees no part of the mesh (an all-black image)."""
+    import numpy as np
+
+    if not np.asarray(gb.mask).any():
+        raise InputError(
+            f"{scene.name}: the camera sees no part of the mesh; nothing to {what} (give a "
+            "[camera] eye and target that look at it, or leave them out to fit the camera "
+            "to a mesh file)"
+        )
 
 
 def _budget(width, height, ssaa, max_texture, *, out_pixels=0, held=0, factor=1, what="render"):
@@ -174,6 +186,7 @@ def _mesh(args, n, outputs):
     check_outputs(outputs, current_inputs())
     _budget(w, h, args.ssaa, max_texture, out_pixels=2 * n * w * h)
     gb = scene_gbuffer(scene, args.ssaa)
+    check_covered(gb, scene)
     if args.float64:
         import jax.numpy as jnp
 
@@ -240,6 +253,7 @@ def animate_command(args) -> int:
     held = n * w * h + 3 * (cols * w) * (rows * 2 * h)  # GIF palette frames, the sheet
     _budget(w, h, args.ssaa, max_texture, out_pixels=3 * w * h, held=held, what="animate")
     gb = scene_gbuffer(scene, args.ssaa)
+    check_covered(gb, scene, "animate")
     levels = np.linspace(0.0, 1.0, n)
     if args.drying:
         levels = levels[::-1]  # from soaked to dry

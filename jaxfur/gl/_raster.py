@@ -34,6 +34,19 @@ def _texture(ctx, img: np.ndarray, unit: int):
     return tex
 
 
+def _per_vertex(values, mesh: Mesh, what: str) -> bool:
+    """Whether a wetness or drying map is given per vertex (``(n,)``) rather than as an
+    image; a 1-D array of another length is an error."""
+    if values is None or np.ndim(values) != 1:
+        return False
+    if len(values) != len(mesh.positions):
+        raise ValueError(
+            f"per-vertex {what} map of {len(values)} values for a mesh of "
+            f"{len(mesh.positions)} vertices"
+        )
+    return True
+
+
 class GBufferPass:
     """Program, mesh buffers, texture maps and render targets of the G-buffer pass.
 
@@ -44,7 +57,9 @@ class GBufferPass:
     albedo
         ``(h, w, 3)`` linear texture (row 0 at the top) or ``(3,)`` uniform colour.
     wetness, tangent_map, drying
-        Optional ``(h, w)`` / ``(h, w, 3)`` maps, linear values in [0, 1].
+        Optional ``(h, w)`` / ``(h, w, 3)`` maps, linear values in [0, 1]; ``wetness`` and
+        ``drying`` may also be ``(n,)`` per-vertex values (one per mesh vertex),
+        interpolated across each triangle (meshes without UVs too).
     lift
         SPEC 4's lift of the combed tangent along ``N``.
     scale
@@ -92,6 +107,8 @@ class GBufferPass:
             "HAS_WETNESS": wetness is not None,
             "HAS_TANGENT_MAP": tangent_map is not None,
             "HAS_DRYING": drying is not None,
+            "VERTEX_WETNESS": _per_vertex(wetness, mesh, "wetness"),
+            "VERTEX_DRYING": _per_vertex(drying, mesh, "drying"),
         }
         vert, frag = gbuffer_sources(tuple(k for k, on in flags.items() if on))
         self.prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
@@ -99,9 +116,9 @@ class GBufferPass:
             albedo = np.broadcast_to(np.asarray(albedo, np.float32), (2, 2, 3))
         maps = {
             "albedo_map": albedo,
-            "wetness_map": wetness,
+            "wetness_map": None if flags["VERTEX_WETNESS"] else wetness,  # else an attribute
             "tangent_map": tangent_map,
-            "drying_map": drying,
+            "drying_map": None if flags["VERTEX_DRYING"] else drying,
         }
         self.maps = []
         for unit, (name, img) in enumerate((k, v) for k, v in maps.items() if v is not None):
@@ -112,13 +129,23 @@ class GBufferPass:
             self.prog["lift"].value = float(lift)
         combs = mesh.combs if mesh.combs is not None else np.zeros_like(mesh.positions)
         uvs = mesh.uvs if mesh.uvs is not None else np.zeros((len(mesh.positions), 2), np.float32)
-        vertices = np.hstack([mesh.positions, mesh.normals, uvs, combs]).astype("f4")
+        vmaps = np.zeros((len(mesh.positions), 2), np.float32)
+        for i, key in enumerate(("VERTEX_WETNESS", "VERTEX_DRYING")):
+            if flags[key]:
+                vmaps[:, i] = (wetness, drying)[i]
+        vertices = np.hstack([mesh.positions, mesh.normals, uvs, combs, vmaps]).astype("f4")
         self.vbo = self._own(ctx.buffer(vertices.tobytes()))
         self.ibo = self._own(ctx.buffer(np.ascontiguousarray(mesh.faces, np.uint32).tobytes()))
         self.vao = self._own(
             ctx.vertex_array(
                 self.prog,
-                [(self.vbo, "3f 3f 2f 3f", "in_position", "in_normal", "in_uv", "in_comb")],
+                [
+                    (
+                        self.vbo,
+                        "3f 3f 2f 3f 2f",
+                        *("in_position", "in_normal", "in_uv", "in_comb", "in_maps"),
+                    )
+                ],
                 self.ibo,
                 skip_errors=True,
             )

@@ -5,11 +5,13 @@ animal, breed textures and maps, analytic scenes, TOML scene files and image fil
 from ._analytic import AnalyticScene as AnalyticScene
 from ._analytic import analytic_scene as analytic_scene
 from ._analytic import default_lights as default_lights
-from ._animal import builtin_mesh as builtin_mesh
+from ._builtin import builtin_mesh as builtin_mesh
+from ._builtin import vertex_map as vertex_map
 from ._camera import Camera as Camera
 from ._errors import SceneError as SceneError
 from ._file import Scene as Scene
 from ._file import load_scene as load_scene
+from ._framing import fit_camera as fit_camera
 from ._images import load_image as load_image
 from ._images import save_npy as save_npy
 from ._images import save_png as save_png

@@ -17,6 +17,8 @@ class Camera:
     fov_y: float = 30.0
     width: int = 512
     height: int = 384
+    near: float = 0.05  # clip planes of the rasteriser's projection (scene units)
+    far: float = 100.0
 
     def __post_init__(self):
         if not (0 < self.fov_y < 180):
@@ -28,6 +30,8 @@ class Camera:
             raise ValueError("camera.eye equals camera.target")
         if np.linalg.norm(np.cross(fwd, self.up)) < 1e-9 * np.linalg.norm(fwd):
             raise ValueError("camera.up is parallel to the viewing direction")
+        if not (0 < self.near < self.far < np.inf):
+            raise ValueError(f"camera clip planes near = {self.near}, far = {self.far}")
 
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unit ``(right, up, forward)`` of the look-at frame, float64."""
@@ -56,7 +60,9 @@ class Camera:
         m[:3, 3] = -m[:3, :3] @ eye
         return m
 
-    def projection(self, near: float = 0.05, far: float = 100.0) -> np.ndarray:
+    def projection(self, near: float | None = None, far: float | None = None) -> np.ndarray:
+        near = self.near if near is None else near
+        far = self.far if far is None else far
         t = 1 / np.tan(np.radians(self.fov_y) / 2)
         a = self.width / self.height
         return np.array(

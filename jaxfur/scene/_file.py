@@ -1,8 +1,10 @@
 """Scene files (TOML): mesh, textures, camera, lights and fur, with defaults for everything.
 
     [mesh]      path = "dog.obj" | builtin = "dachshund"; albedo = "dalmatian" | "fur.png";
-                tangent_map = "t.png"; wetness_map = "w.png" | "height"; drying_map = ...
-    [camera]    eye, target, up, fov_y, width, height
+                tangent_map = "t.png" | "flow"; wetness_map = "w.png" | "rain" | "height";
+                drying_map = "d.png" | "sun"; sun = [x, y, z];
+    [camera]    eye, target, up, fov_y, width, height (a mesh file without eye and target:
+                fitted to its bounds)
     [[lights]]  direction, color
     [fur]       preset = "tiger" | params = "fits/x/params.json"; fu; comb; lift
 
@@ -15,7 +17,6 @@ absent) scene is the built-in wet-dog default. Every file is read through ``jaxf
 
 from __future__ import annotations
 
-import functools
 import os
 from dataclasses import dataclass, field
 
@@ -26,43 +27,45 @@ from ..io._input import read_toml
 from ..io._keys import Float, Int, Path, Str, Vec, check_table, show
 from ..model._gbuffer import Light
 from ..model._params import WetDry
-from ..model._presets import PRESET_ALBEDO, PRESETS, preset
+from ..model._presets import PRESET_ALBEDO, PRESETS
+from ..model._presets import preset as preset_params
 from ..model._tangents import DEFAULT_LIFT, TANGENT_MAP_MIN_LENGTH
-from ._animal import builtin_mesh
+from ._builtin import (
+    DEFAULT_SUN,
+    DRYING_MAPS,
+    PRESET_TEXTURE,
+    WETNESS_MAPS,
+    builtin_albedo,
+    builtin_mesh,
+    builtin_tangent_map,
+    vertex_map,
+)
 from ._camera import Camera
 from ._errors import SceneError
+from ._framing import clip_planes, fit_camera
 from ._images import load_image
+from ._maps import BREEDS
 from ._mesh import Mesh, load_mesh
 from ._params_file import load_params
-from ._textures import BREEDS, PRESET_TEXTURE, breed_albedo, height_wetness_map
 
-ATLAS_SIZE = 512
 CAMERA_MAX_SIDE = 8192  # Camera's own limit (scene/_camera.py)
 LIFT_MAX = 10.0  # lift = 10: hairs 84 degrees off the skin; beyond, numerically standing up
 LIGHT_MAX = 1e4  # a light colour component (linear RGB intensity)
 
 
-@functools.cache
-def _breed(name: str) -> np.ndarray:
-    return breed_albedo(name, ATLAS_SIZE)
-
-
-@functools.cache
-def _height_map() -> np.ndarray:
-    return height_wetness_map(ATLAS_SIZE)
-
-
-# built-in data maps by name (the built-in mesh only): name -> (h, w) map in [0, 1]
-NAMED_MAPS = {"height": _height_map}
+# The built-in mesh's defaults when the scene names none (README "Scenes").
+BUILTIN_WETNESS_MAP = "rain"
+BUILTIN_TANGENT_MAP = "flow"  # its hair flow baked into a dynamic tangent map (SPEC 4)
 
 SCENE_KEYS = {
     "mesh": {
         "path": Path("a mesh file name (.obj, .ply, .stl, .off)"),
         "builtin": Str(("dachshund",)),
         "albedo": Path("an sRGB image file name", names=BREEDS),
-        "tangent_map": Path("an image file name"),
-        "wetness_map": Path("a grey image file name", names=tuple(NAMED_MAPS)),
-        "drying_map": Path("a grey image file name", names=tuple(NAMED_MAPS)),
+        "tangent_map": Path("an image file name", names=(BUILTIN_TANGENT_MAP,)),
+        "wetness_map": Path("a grey image file name", names=WETNESS_MAPS),
+        "drying_map": Path("a grey image file name", names=DRYING_MAPS),
+        "sun": Vec(3, nonzero=True),  # toward the sun, for drying_map = "sun"
     },
     "camera": {
         "eye": Vec(3),
@@ -112,6 +115,7 @@ def load_scene(
     ssaa: int = 1,
     max_pixels: int | None = None,
     max_side: int = LLVMPIPE_MAX_TEXTURE,
+    preset: str | None = None,
 ) -> Scene:
     """Parse a scene file (or ``None``: the built-in default).
 
@@ -123,6 +127,9 @@ def load_scene(
     max_pixels: the largest texture or map in pixels (default: ``io.texture_limit``,
         ``max(4096², 4 x the samples rendered)``).
     max_side: the largest texture side (the GL maximum texture size).
+    preset: a preset name that replaces the file's ``[fur] preset`` or ``params`` (the
+        command line's ``--preset``); the built-in mesh then wears its breed texture too,
+        unless the file names an ``albedo``.
 
     Returns
     -------
@@ -143,16 +150,31 @@ def load_scene(
         ssaa=ssaa,
         max_pixels=max_pixels,
         max_side=max_side,
+        preset=preset,
     )
 
 
-def _camera(cam: dict, where: str, width, height) -> Camera:
+def _camera(cam: dict, where: str, width, height, mesh: Mesh, fit: bool) -> Camera:
+    """The scene's camera; with ``fit`` (a mesh file) and neither ``eye`` nor ``target``
+    given, one fitted to the mesh's bounds (``_framing.fit_camera``). Its clip planes
+    always hold the mesh (``_framing.clip_planes``)."""
     if width is not None:
         cam["width"] = width
     if height is not None:
         cam["height"] = height
     try:
-        return Camera(**cam)
+        if fit and "eye" not in cam and "target" not in cam:
+            base = Camera()
+            camera = fit_camera(
+                mesh.positions,
+                width=cam.get("width", base.width),
+                height=cam.get("height", base.height),
+                fov_y=cam.get("fov_y", base.fov_y),
+                up=cam.get("up", base.up),
+            )
+        else:
+            camera = Camera(**cam)
+        return clip_planes(camera, mesh.positions)
     except ValueError as e:
         raise SceneError(f"{where}: [camera] {e}") from None
 
@@ -182,6 +204,7 @@ def scene_from_dict(
     ssaa: int = 1,
     max_pixels=None,
     max_side=LLVMPIPE_MAX_TEXTURE,
+    preset: str | None = None,
 ) -> Scene:
     """A scene from a parsed TOML dict (``load_scene`` without the file); same arguments."""
     unknown = sorted(set(d) - set(SCENE_KEYS))
@@ -195,16 +218,22 @@ def scene_from_dict(
         for s in ("mesh", "camera", "fur")
     )
     rel = lambda p: p if os.path.isabs(p) else os.path.join(base, p)  # noqa: E731
-    # fur
+    # fur: the override (the command line's --preset) replaces the file's preset or params
     if "preset" in fur and "params" in fur:
         raise SceneError(f"{where}: [fur] gives both preset and params; choose one")
-    if "params" in fur:
+    if preset is not None:
+        if preset not in PRESETS:
+            raise SceneError(f"preset {preset!r}: unknown; known presets: {', '.join(PRESETS)}")
+        preset_name = preset
+        wd = preset_params(preset_name)
+    elif "params" in fur:
+        preset_name = None
         wd = load_params(rel(fur["params"]), f"{where}: [fur] params")
     else:
-        wd = preset(fur.get("preset", "brown_dachshund"))
+        preset_name = fur.get("preset", "brown_dachshund")
+        wd = preset_params(preset_name)
     # the built-in animal defaults to half wet (the "wet-dog default"); other meshes to dry
     fu = fur.get("fu", 0.5 if "path" not in m else 0.0)
-    camera = _camera(cam, where, width, height)
     lights = _lights(d, where)
     # mesh and textures
     if "path" in m and "builtin" in m:
@@ -212,12 +241,14 @@ def scene_from_dict(
     maps = {k: m[k] for k in _MAPS if k in m}
     builtin = "path" not in m
     named = {k: v for k, v in maps.items() if v in SCENE_KEYS["mesh"][k].names}
-    for k, v in named.items():
-        if builtin:
-            continue
-        raise SceneError(
-            f"{where}: [mesh] {k} = {show(v)} is built in for the built-in mesh only; give an image"
-        )
+    for k in ("albedo", "tangent_map"):  # atlas textures of the built-in mesh
+        if k in named and not builtin:
+            raise SceneError(
+                f"{where}: [mesh] {k} = {show(named[k])} is built in for the built-in mesh "
+                "only; give an image"
+            )
+    if "sun" in m and maps.get("drying_map") != "sun":
+        raise SceneError(f'{where}: [mesh] sun is for drying_map = "sun"; add it or drop sun')
     if builtin:
         mesh = builtin_mesh(m.get("builtin", "dachshund"))
     else:
@@ -227,6 +258,7 @@ def scene_from_dict(
             mesh = mesh.with_comb((0.0, -1.0, 0.0))
     if "comb" in fur:
         mesh = mesh.with_comb(fur["comb"])
+    camera = _camera(cam, where, width, height, mesh, fit=not builtin)
     limit = texture_limit(camera.width * camera.height * ssaa * ssaa, max_pixels, max_side)
 
     def image(key, colour):
@@ -234,31 +266,39 @@ def scene_from_dict(
             rel(maps[key]), colour=colour, where=f"{where}: [mesh] {key}", limit=limit
         )
 
-    preset_name = fur.get("preset", "brown_dachshund")
+    texture_name = PRESET_TEXTURE.get(preset_name, "brown_dachshund")
     if "albedo" in maps and "albedo" not in named:
         albedo = image("albedo", colour=True)
     elif builtin:  # a breed texture: the one named, or the preset's
-        albedo = _breed(maps.get("albedo", PRESET_TEXTURE.get(preset_name, "brown_dachshund")))
+        albedo = builtin_albedo(maps.get("albedo", texture_name))
     else:  # a mesh file without a texture: the preset's uniform colour
-        albedo = np.asarray(PRESET_ALBEDO.get(fur.get("preset", ""), (0.35, 0.2, 0.09)), np.float32)
+        albedo = np.asarray(PRESET_ALBEDO.get(preset_name, (0.35, 0.2, 0.09)), np.float32)
 
     def data_map(key):
         v = maps.get(key)
         if v is None:
             return None
-        if key in named:
-            return NAMED_MAPS[v]()
+        if key in named:  # per vertex, on any mesh
+            return vertex_map(v, mesh, sun=m.get("sun", DEFAULT_SUN))
         return image(key, colour=False).mean(-1)
 
-    tangent_map = image("tangent_map", colour=False) if "tangent_map" in maps else None
+    # the built-in mesh's defaults: its hair flow (unless [fur] comb) and the rain map
+    if builtin and "tangent_map" not in maps and "comb" not in fur:
+        maps["tangent_map"] = named["tangent_map"] = BUILTIN_TANGENT_MAP
+    if builtin and "wetness_map" not in maps:
+        maps["wetness_map"] = named["wetness_map"] = BUILTIN_WETNESS_MAP
+    if "tangent_map" in named:
+        tangent_map = builtin_tangent_map()
+    elif "tangent_map" in maps:
+        tangent_map = image("tangent_map", colour=False)
+    else:
+        tangent_map = None
     decoded = None if tangent_map is None else np.linalg.norm(2 * tangent_map - 1, axis=-1)
     if decoded is not None and decoded.max() <= TANGENT_MAP_MIN_LENGTH:  # all fall back
         raise SceneError(
             f"{where}: [mesh] tangent_map decodes to zero everywhere (mid-grey); see SPEC 4"
         )
     wetness = data_map("wetness_map")
-    if "wetness_map" not in maps and builtin:
-        wetness = _height_map()
     return Scene(
         mesh=mesh,
         camera=camera,

@@ -1,5 +1,6 @@
 """Solid (point -> value) maps for fur: breed albedos, the rain wetness map and the sun
-drying map (thesis Figs. 4.4-4.10, SPEC 5.2).
+drying map (thesis Figs. 4.4-4.10, SPEC 5.2 revision 2: dark wets first in a wetness map,
+white dries first in a drying map).
 
 Every function takes surface points and unit normals of any leading shape (per vertex
 ``(n, 3)`` or per atlas texel ``(h, w, 3)``, e.g. from ``_dachshund.atlas_points``) and
@@ -516,13 +517,15 @@ def sun_drying(
     occluders: np.ndarray | None = None,
     seed: int = 0,
 ) -> np.ndarray:
-    """The sun drying map: dark (0) dries first, white (1) last.
+    """The sun drying map: white (1) dries first, dark (0) last (SPEC 5.2, revision 2).
 
-    Dark dries first as ``jaxfur.model.local_wetness(..., drying=True)`` reads a drying
-    map (the drying progress ``1 - fu`` runs through it as ``fu`` runs through a wetness
-    map). The sun dries first where its rays hit: large ``N.S``, not in the body's
-    shadow, is dark; the shadowed side and the belly stay wet longest (white).
-    ``map = 1 - (0.85 lit + 0.15 height)`` with ``lit = max(N.S, 0) V_sun``, plus a little
+    While the animal dries, ``fu`` falls from 1 to 0 and the drying map is read exactly
+    like a wetness map (``jaxfur.model.local_wetness(..., drying=True)``): a region of
+    value ``m`` is fully wet until ``fu`` falls below ``1 - onset(m)``, so white (onset 1)
+    is the first to be dry and black follows ``fu``. The sun dries first where its rays
+    hit (the thesis, 3.2.2): large ``N.S``, not in the body's shadow, is white; the
+    shadowed side and the belly stay wet longest (dark).
+    ``map = 0.85 lit + 0.15 height`` with ``lit = max(N.S, 0) V_sun``, plus a little
     smooth noise.
 
     Arguments
@@ -549,5 +552,5 @@ def sun_drying(
     s = np.asarray(sun, np.float64)
     s = s / np.linalg.norm(s)
     lit = np.clip(n @ s, 0, None) * directional_visibility(p, s, occ, n)
-    m = 1 - (0.85 * lit + 0.15 * _height01(p, occ)) + 0.05 * fbm(p, 0.1, seed + 31)
+    m = 0.85 * lit + 0.15 * _height01(p, occ) + 0.05 * fbm(p, 0.1, seed + 31)
     return np.clip(m, 0, 1).astype(np.float32).reshape(shape)

@@ -219,11 +219,11 @@ def test_sun_map_dries_the_sunlit_back_first():
     m = _maps.sun_drying(d.positions, d.normals, sun=(0.0, 1.0, 0.0), occluders=d.positions)
     assert m.min() >= 0 and m.max() <= 1
     back, belly = _back_and_belly()
-    assert m[back].mean() < 0.3 and m[belly].mean() > 0.8  # dark dries first
+    assert m[back].mean() > 0.7 and m[belly].mean() < 0.2  # white dries first (SPEC 5.2 rev. 2)
     # a sun from the dog's right (+z) dries its right flank before its left
     side = _maps.sun_drying(d.positions, d.normals, sun=(0.0, 0.3, 1.0), occluders=d.positions)
     right, left = d.normals[:, 2] > 0.8, d.normals[:, 2] < -0.8
-    assert side[right].mean() + 0.4 < side[left].mean()
+    assert side[right].mean() > side[left].mean() + 0.4
 
 
 def test_sky_visibility_is_lower_under_the_body():
