@@ -1,0 +1,84 @@
+"""The built-in scene's defaults (hair-flow tangent map, rain wetness map, breed texture
+of the preset) and the preset override that swaps texture and parameters together."""
+
+import numpy as np
+import pytest
+
+import jaxfur
+from jaxfur.scene import SceneError, load_scene, vertex_map
+from jaxfur.scene._builtin import builtin_albedo, builtin_mesh, builtin_tangent_map
+
+
+def _scene(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_builtin_defaults_are_the_flow_the_rain_and_the_presets_breed():
+    sc = load_scene(None)
+    mesh = builtin_mesh("dachshund")
+    assert sc.tangent_map is builtin_tangent_map()
+    np.testing.assert_array_equal(sc.wetness_map, vertex_map("rain", mesh))
+    assert sc.drying_map is None  # SPEC 5.2: the inverted wetness map
+    assert sc.albedo is builtin_albedo("brown_dachshund")
+    np.testing.assert_array_equal(sc.mesh.combs, mesh.combs)  # the flow, per vertex
+    assert 0 < sc.camera.near < sc.camera.far < 10  # clip planes fitted to the dog
+
+
+def test_comb_replaces_the_default_tangent_map(tmp_path):
+    sc = load_scene(_scene(tmp_path, "[fur]\ncomb = [-1.0, 0.0, 0.0]\n"))
+    assert sc.tangent_map is None
+    np.testing.assert_array_equal(sc.mesh.combs, np.tile([[-1.0, 0, 0]], (len(sc.mesh.combs), 1)))
+
+
+@pytest.mark.parametrize(
+    "name,texture",
+    [
+        ("black_dachshund", "black_dachshund"),
+        ("black_wet_dachshund", "black_dachshund"),
+        ("dog", "brown_dachshund"),
+        ("tiger", "tiger"),
+    ],
+)
+def test_preset_override_swaps_texture_and_parameters(tmp_path, name, texture):
+    p = _scene(tmp_path, '[fur]\npreset = "dalmatian"\n')
+    sc = load_scene(p, preset=name)
+    assert sc.albedo is builtin_albedo(texture)
+    truth = jaxfur.preset(name)
+    for f in ("Ks", "Kd", "rho_reflect"):
+        assert float(getattr(sc.fur.wet, f)) == float(getattr(truth.wet, f))
+
+
+def test_preset_override_keeps_a_texture_the_scene_names(tmp_path):
+    p = _scene(tmp_path, '[mesh]\nalbedo = "tiger"\n[fur]\nparams = "missing.json"\n')
+    sc = load_scene(p, preset="black_wet_dachshund")  # params are replaced, not read
+    assert sc.albedo is builtin_albedo("tiger")
+    assert float(sc.fur.wet.Ks) == pytest.approx(0.4)
+    with pytest.raises(SceneError, match="preset 'wolf': unknown"):
+        load_scene(p, preset="wolf")
+
+
+def _obj(tmp_path):
+    (tmp_path / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+
+
+@pytest.mark.parametrize(
+    "lines,match",
+    [
+        ('albedo = "tiger"', 'albedo = "tiger" is built in for the built-in mesh only'),
+        ('tangent_map = "flow"', 'tangent_map = "flow" is built in for the built-in mesh only'),
+        ("sun = [0.0, 1.0, 0.0]", 'sun is for drying_map = "sun"'),
+    ],
+)
+def test_named_textures_of_the_builtin_only(tmp_path, lines, match):
+    _obj(tmp_path)
+    with pytest.raises(jaxfur.io.InputError, match=match):
+        load_scene(_scene(tmp_path, f'[mesh]\npath = "tri.obj"\n{lines}\n'))
+
+
+def test_named_maps_work_on_mesh_files(tmp_path):
+    _obj(tmp_path)
+    sc = load_scene(_scene(tmp_path, '[mesh]\npath = "tri.obj"\nwetness_map = "height"\n'))
+    np.testing.assert_allclose(sc.wetness_map, [1.0, 1.0, 0.0])  # the top wets first
+    assert sc.fu == 0.0 and sc.tangent_map is None
