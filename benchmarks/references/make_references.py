@@ -94,6 +94,7 @@ def check_alignment(sm: sc.ShapeMesh, out: str, w: int, h: int) -> dict:
 
     cam = camera_of(sm.name, w, h)
     sc.write_uniform_png(os.path.join(out, "albedo_grey.png"), ALIGN_GREY)
+    sc.write_black_png(os.path.join(out, "uniform_wetness.png"))
     toml = os.path.join(out, f"{sm.name}_alignment.toml")
     with open(toml, "w") as fh:
         fh.write(
@@ -119,7 +120,7 @@ def check_alignment(sm: sc.ShapeMesh, out: str, w: int, h: int) -> dict:
     for light in scene.lights:
         one = dataclasses.replace(scene, fur=fur, lights=(light,))
         S = np.asarray(jaxfur.render_scene(one, fu=0.0), np.float64)
-        L = np.asarray(light.direction, np.float64)
+        L = np.array(light.direction, np.float64)  # a copy: the Light's may be read-only
         L /= np.linalg.norm(L)
         expect += S * np.maximum(np.einsum("chw,c->hw", N, L), 0)
     t0 = time.perf_counter()
