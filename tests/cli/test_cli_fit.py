@@ -363,6 +363,7 @@ def test_fit_mask_leaves_out_what_the_model_does_not_show(tmp_path, setup):
     )
 
 
+@pytest.mark.extensive
 def test_fit_in_float32_as_users_run_it(tmp_path, setup):
     """The test session runs with x64 on (for the references); users do not. A fresh
     process fits in float32 end to end, by the command line, from 8-bit PNG targets."""

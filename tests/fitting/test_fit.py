@@ -8,6 +8,8 @@ from jaxfur.fitting import fit
 from jaxfur.fitting._unknowns import unknowns
 from jaxfur.render import scene_gbuffer
 
+KDKSP = ("Kd", "Ks", "p")
+
 
 @pytest.fixture(scope="module")
 def setup(tiger_fit_problem):
@@ -18,16 +20,24 @@ def setup(tiger_fit_problem):
     return (*tiger_fit_problem, start)
 
 
+@pytest.fixture(scope="module")
+def kdksp_fit(setup):
+    """Kd, Ks, p from the perturbed start, baked (``fit``'s default): run once, read by
+    several tests (FitResult holds values only; no test changes it)."""
+    sc, gb, truth, targets, start = setup
+    return fit(gb, sc.lights, targets, [0.0, 1.0], start, free=KDKSP)
+
+
 def _value(wd, key):
     side = wd.wet if key.startswith("wet.") else wd.dry
     return float(getattr(side, key.split(".")[-1]))
 
 
-def test_recovers_the_tiger_preset(setup):
+def test_recovers_the_tiger_preset(setup, kdksp_fit):
     sc, gb, truth, targets, start = setup
-    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"))
+    res = kdksp_fit
     assert res.converged and res.loss < 1e-12
-    for key in unknowns(("Kd", "Ks", "p")):
+    for key in unknowns(KDKSP):
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
     assert res.history and res.history[-1][1] <= res.history[0][1]
 
@@ -36,7 +46,7 @@ def test_noise_is_consistent_with_the_standard_errors(setup):
     sc, gb, truth, targets, start = setup
     rng = np.random.default_rng(0)
     noisy = targets + 0.01 * rng.normal(size=targets.shape).astype(np.float32) * np.asarray(gb.mask)
-    res = fit(gb, sc.lights, noisy, [0.0, 1.0], start, free=("Kd", "Ks", "p"))
+    res = fit(gb, sc.lights, noisy, [0.0, 1.0], start, free=KDKSP)
     for key, se in res.std_errors.items():
         assert se > 0
         assert abs(_value(res.params, key) - _value(truth, key)) <= 3 * se, key
@@ -75,7 +85,7 @@ def test_bad_input(setup):
         fit(gb, sc.lights, targets, [0.0, 1.0], start, solver="adamw")
 
 
-def test_fitted_parameters_rendered_by_glsl_reproduce_the_targets(setup):
+def test_fitted_parameters_rendered_by_glsl_reproduce_the_targets(setup, kdksp_fit):
     """The fit's params.json feeds the GLSL renderer: its images match the targets to the
     parity bound plus the fit's own residual."""
     import dataclasses
@@ -83,7 +93,7 @@ def test_fitted_parameters_rendered_by_glsl_reproduce_the_targets(setup):
     from jaxfur.gl import RealtimeRenderer
 
     sc, gb, truth, targets, start = setup
-    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"))
+    res = kdksp_fit
     scene = dataclasses.replace(sc, fur=res.params)
     r = RealtimeRenderer(scene)
     try:
@@ -111,7 +121,7 @@ def test_fits_the_wetness_of_a_target(setup):
         tg,
         [0.0, 1.0, 0.3],
         start,
-        free=("Kd", "Ks", "p"),
+        free=KDKSP,
         fit_fu=[False, False, True],
     )
     assert res.converged
@@ -131,9 +141,9 @@ def test_several_views(setup):
     tg = jnp.stack(
         [jaxfur.shade(gb, truth, sc.lights, fu=0.0), jaxfur.shade(gb2, truth, sc.lights, fu=1.0)]
     )
-    res = fit(gbs, sc.lights, tg, [0.0, 1.0], start, free=("Kd", "Ks", "p"))
+    res = fit(gbs, sc.lights, tg, [0.0, 1.0], start, free=KDKSP)
     assert res.converged
-    for key in unknowns(("Kd", "Ks", "p")):
+    for key in unknowns(KDKSP):
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
     with pytest.raises(ValueError, match="2 G-buffers for 3 targets"):
         fit(gbs, sc.lights, jnp.concatenate([tg, tg[:1]]), [0.0, 1.0, 0.0], start)
@@ -149,11 +159,11 @@ def test_an_optimistix_solver_instance_can_be_given(setup):
         targets,
         [0.0, 1.0],
         start,
-        free=("Kd", "Ks", "p"),
+        free=KDKSP,
         solver=optx.Dogleg(rtol=1e-6, atol=1e-8),
     )
     assert res.converged
-    for key in unknowns(("Kd", "Ks", "p")):
+    for key in unknowns(KDKSP):
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
 
 
@@ -174,14 +184,14 @@ def test_recovers_the_default_free_set_and_names_the_combinations(setup):
     ), res.undetermined
 
 
-def test_baked_and_passed_data_give_the_same_fit(setup):
+def test_baked_and_passed_data_give_the_same_fit(setup, kdksp_fit):
     """bake folds the images into the program; passing them as arguments must not change
     the iterates (float32 rounding aside)."""
     sc, gb, truth, targets, start = setup
-    a = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"), bake=True)
-    b = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"), bake=False)
+    a = kdksp_fit  # bake=True
+    b = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=KDKSP, bake=False)
     assert a.converged and b.converged
-    for key in unknowns(("Kd", "Ks", "p")):
+    for key in unknowns(KDKSP):
         assert _value(a.params, key) == pytest.approx(_value(b.params, key), rel=1e-5), key
     assert a.loss < 1e-12 and b.loss < 1e-12
 
@@ -192,9 +202,9 @@ def test_fits_in_cielab(setup):
     from jaxfur.fitting._residuals import to_space
 
     sc, gb, truth, targets, start = setup
-    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=("Kd", "Ks", "p"), space="lab")
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=KDKSP, space="lab")
     assert res.converged
-    for key in unknowns(("Kd", "Ks", "p")):
+    for key in unknowns(KDKSP):
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
     lab = to_space(targets, "lab")
     assert float(lab[:, 0].max()) <= 1.0 and float(lab[:, 0].min()) >= 0.0  # L*/100
@@ -215,14 +225,15 @@ def test_per_target_masks_and_bad_mask_shape(setup):
     m = np.ones((2, 36, 48), bool)
     m[0, :, 30:] = False
     m[1, :, :10] = False
-    res = fit(gb, sc.lights, bad, [0.0, 1.0], start, free=("Kd", "Ks", "p"), mask=m)
+    res = fit(gb, sc.lights, bad, [0.0, 1.0], start, free=KDKSP, mask=m)
     assert res.converged
-    for key in unknowns(("Kd", "Ks", "p")):
+    for key in unknowns(KDKSP):
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
     with pytest.raises(ValueError, match="mask has shape \\(36, 40\\)"):
         fit(gb, sc.lights, targets, [0.0, 1.0], start, mask=np.ones((36, 40), bool))
 
 
+@pytest.mark.extensive
 def test_float32_lm_does_not_stop_short_on_a_degenerate_problem():
     """Regression: in float32, with the 13 default unknowns (l, rb, D only fixed as
     combinations) and a small step box, J^T J + mu I went indefinite, the Cholesky failed,

@@ -22,17 +22,24 @@ def _batch_problem(b=2, size=(32, 24)):
     return sc, gbs, targets, truths
 
 
-def test_batched_fits_recover_each_animal():
+@pytest.fixture(scope="module")
+def ks_batch():
+    """Ks of the tiger and the dog, one batched fit: run once, read by two tests."""
     sc, gbs, targets, truths = _batch_problem()
-    res = fit_batch(
-        gbs, sc.lights, targets, jnp.array([[0.0, 1.0]] * 2), jaxfur.WetDry.default(), free=("Ks",)
-    )
+    fus = jnp.array([[0.0, 1.0]] * 2)
+    res = fit_batch(gbs, sc.lights, targets, fus, jaxfur.WetDry.default(), free=("Ks",))
+    return (sc, gbs, targets, truths, fus), res
+
+
+def test_batched_fits_recover_each_animal(ks_batch):
+    (sc, gbs, targets, truths, fus), res = ks_batch
     assert res.converged.all() and (res.losses < 1e-12).all()
     for p, t in zip(res.params, truths):
         assert float(p.dry.Ks) == pytest.approx(float(t.dry.Ks), rel=1e-3)
         assert float(p.wet.Ks) == pytest.approx(float(t.wet.Ks), rel=1e-3)
 
 
+@pytest.mark.extensive
 def test_batched_fits_sharded_over_two_host_devices():
     """XLA_FLAGS must be set before JAX starts, hence a subprocess."""
     import os
@@ -68,10 +75,8 @@ def test_batched_fits_sharded_over_two_host_devices():
     assert r.stdout.strip().endswith("ok")
 
 
-def test_batch_reports_standard_errors_per_fit_and_bad_input():
-    sc, gbs, targets, truths = _batch_problem()
-    fus = jnp.array([[0.0, 1.0]] * 2)
-    res = fit_batch(gbs, sc.lights, targets, fus, jaxfur.WetDry.default(), free=("Ks",))
+def test_batch_reports_standard_errors_per_fit_and_bad_input(ks_batch):
+    (sc, gbs, targets, truths, fus), res = ks_batch
     for f, t in zip(res.fits, truths):
         assert f.converged and f.message == "converged"
         assert set(f.std_errors) == {"dry.Ks", "wet.Ks"}

@@ -106,8 +106,19 @@ def test_adam_minimises_a_quadratic():
 
 
 def test_solver_names():
-    assert set(SOLVERS) == {"lm", "lm-qr", "gn", "bfgs", "gd", "adam"}
-    for name in SOLVERS:
-        assert solver(name) is not None
+    """Each name gives the solver the README's table describes; an instance passes through."""
+    kinds = {
+        "lm": LevenbergMarquardt,  # ours (exact reduction, Cholesky with a damping floor)
+        "lm-qr": optx.LevenbergMarquardt,  # optimistix's own (QR)
+        "gn": optx.GaussNewton,
+        "bfgs": optx.BFGS,
+        "gd": optx.GradientDescent,
+        "adam": Adam,
+    }
+    assert tuple(SOLVERS) == tuple(kinds)
+    for name, kind in kinds.items():
+        assert type(solver(name)) is kind, name
+    dogleg = optx.Dogleg(rtol=1e-6, atol=1e-8)
+    assert solver(dogleg) is dogleg
     with pytest.raises(ValueError, match="unknown solver 'adamw'; choose from lm, lm-qr"):
         solver("adamw")
