@@ -1,6 +1,6 @@
 // G-buffer pass: the planes of jaxfur.GBuffer, one render target each (alpha of the first
 // marks coverage). Prepended by the loader (jaxfur/gl/_program.py): #version, the generated
-// constants and map #defines, safe.glsl, tangents.glsl.
+// constants and map #defines (HAS_*, TWO_SIDED), safe.glsl, tangents.glsl.
 uniform vec3 eye;
 uniform float lift;
 uniform sampler2D albedo_map;
@@ -29,7 +29,10 @@ layout(location = 4) out vec4 out_tangent_map_drying;  // only when the scene ha
 void main() {
     vec3 N = normalize_or(v_normal, vec3(0.0, 0.0, 1.0), EPS);
     vec3 E = normalize_or(eye - v_position, N, EPS);
-    if (dot(N, E) < 0.0) N = -N;  // the side of the surface the camera sees
+#ifdef TWO_SIDED
+    if (dot(N, E) < 0.0) N = -N;  // an open mesh: the side of the surface the camera sees
+#endif
+    // one-sided (closed meshes, SPEC 4): N stays the mesh's; E.N <= 0 gives alpha_f(E) = 1
     out_normal = vec4(N, 1.0);
     out_tangent = vec4(comb_tangent(N, v_comb, lift), 0.0);
     out_view = vec4(E, 0.0);

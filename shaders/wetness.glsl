@@ -1,4 +1,4 @@
-// Wetness and drying maps (SPEC 5.2, Table 3.1): twin of jaxfur/model/_wetness.py.
+// Wetness and drying maps (SPEC 5.2 rev. 2, Table 3.1): twin of jaxfur/model/_wetness.py.
 // Table 3.1 (TABLE_3_1_SIZE, TABLE_3_1_MAP_VALUES, TABLE_3_1_LEVELS) and WETNESS_FLOOR are
 // generated #defines (jaxfur/gl/_program.py); WETNESS_MAP / DRYING_MAP say which maps the
 // program reads (Features.wetness_map / drying_map).
@@ -26,7 +26,7 @@ float local_wetness(float fu, float wetness_map, float drying_map) {
     drying_map = 1.0 - wetness_map;  // the default drying map
 #endif
 #if defined(DRYING_MAP) || defined(WETNESS_MAP)
-    return 1.0 - map_wetness(1.0 - fu, drying_map);
+    return map_wetness(fu, drying_map);  // read exactly like a wetness map (rev. 2)
 #else
     return fu;
 #endif

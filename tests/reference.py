@@ -1,13 +1,17 @@
-"""An independent float64 reference: the SPEC equations per pixel, in plain Python ``math``.
+"""An independent float64 reference: the SPEC equations (revision 2) per pixel, in plain
+Python ``math``.
 
 Written from SPEC.md directly, in the SPEC's own forms (the naive power for 3.15, the
 ``L.E - (T.L)(T.E)`` form of 3.4), without any of the library's guards, so that it agrees
 with the library only if both follow the equations. Valid at non-degenerate inputs.
+Revision 2: the default lobe is the mirror cone, the drying map is read like a wetness map,
+and ``Kdskin`` is interpolated with the other wet fields (jaxfur's extension).
 """
 
 import math
 
-WET = ("l", "rb", "Kd", "Ks", "p")
+# the fields the wetness function (3.20) interpolates: thesis 3.2.1's five, and Kdskin
+WET = ("l", "rb", "Kd", "Ks", "p", "Kdskin")
 
 
 def _dot(a, b):
@@ -33,7 +37,7 @@ def smoothstep(x, a, b):  # (3.7)
     return -2 * t**3 + 3 * t**2
 
 
-def alpha_f(V, T, N, P):  # (3.9)-(3.15)
+def alpha_f(V, T, N, P):  # (3.9)-(3.15); V.N <= 0 is opaque (SPEC 2, and 4's one-sided rule)
     VN = _dot(V, N)
     if VN <= 0:
         return 1.0
@@ -45,11 +49,12 @@ def alpha_f(V, T, N, P):  # (3.9)-(3.15)
     return 1 - (1 - alpha_h) ** P["ni"]
 
 
-def psi_hair(T, L, E, N, P, albedo, mirror=False):  # (3.1)-(3.8)
+def psi_hair(T, L, E, N, P, albedo, specular="mirror"):  # (3.1)-(3.8)
     sTL, sTE = _sin(T, L), _sin(T, E)
     tl, te = _dot(T, L), _dot(T, E)
     diffuse = P["Kd"] * sTL
-    base = (-tl * te if mirror else tl * te) + sTL * sTE
+    # SPEC 1 rev. 2: "mirror" -(T.L)(T.E) + sin sin (the default); "goldman" as printed
+    base = (-tl * te if specular == "mirror" else tl * te) + sTL * sTE
     spec = P["Ks"] * max(0.0, base) ** P["p"]
     K = (_dot(L, E) - tl * te) / (sTL * sTE)
     fdir = (1 + K) / 2 * P["rho_reflect"] + (1 - K) / 2 * P["rho_transmit"]
@@ -57,7 +62,7 @@ def psi_hair(T, L, E, N, P, albedo, mirror=False):  # (3.1)-(3.8)
     return [fdir * fsurf * (diffuse * a + spec) for a in albedo]
 
 
-def shade_pixel(N, T, E, albedo, P, lights, skin=None, mirror=False):
+def shade_pixel(N, T, E, albedo, P, lights, skin=None, specular="mirror"):
     """lambda of (3.19) for one pixel; ``P`` a dict of FurParams fields; lights [(dir, rgb)]."""
     N, T, E = _unit(N), _unit(T), _unit(E)
     skin = albedo if skin is None else skin
@@ -66,12 +71,17 @@ def shade_pixel(N, T, E, albedo, P, lights, skin=None, mirror=False):
     for d, I in lights:
         L = _unit(d)
         aL = alpha_f(L, T, N, P)
-        ph = psi_hair(T, L, E, N, P, albedo, mirror)
+        ph = psi_hair(T, L, E, N, P, albedo, specular)
         for c in range(3):
             lam_skin = I[c] * (1 - aL) * P["Kdskin"] * skin[c]  # (3.16), (3.17)
             lam_hair = I[c] * (1 - P["s"] * aL) * ph[c]  # (3.18)
             out[c] += aE * lam_hair + (1 - aE) * lam_skin  # (3.19)
     return out
+
+
+def interpolate(dry, wet, fu):
+    """(3.20) on dicts of fields: the WET fields move, the others are the dry ones."""
+    return {k: (dry[k] + fu * (wet[k] - dry[k]) if k in WET else dry[k]) for k in dry}
 
 
 def table_w(m255):
@@ -85,6 +95,7 @@ def table_w(m255):
 
 
 def local_fu(fu, m01):
-    """SPEC 5.2 wetting."""
+    """SPEC 5.2: the local wetness of a region of map value ``m01`` (in [0, 1]). Revision 2:
+    while drying, the drying map is read exactly like this, with its own values."""
     w = table_w(255 * m01)
     return min(max(1 - (1 - fu) / max(w, 1e-6), 0.0), 1.0)

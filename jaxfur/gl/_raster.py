@@ -62,6 +62,9 @@ class GBufferPass:
         interpolated across each triangle (meshes without UVs too).
     lift
         SPEC 4's lift of the combed tangent along ``N``.
+    two_sided
+        Flip ``N`` toward the eye where it faces away (an open mesh). Closed meshes are
+        shaded one-sided (the default, SPEC 4): there ``E.N <= 0`` gives ``alpha_f = 1``.
     scale
         Render targets at ``scale`` x the camera's resolution (SSAA).
     ctx
@@ -80,10 +83,12 @@ class GBufferPass:
         tangent_map=None,
         drying=None,
         lift: float = DEFAULT_LIFT,
+        two_sided: bool = False,
         scale: int = 1,
         ctx=None,
     ):
         self.ctx = ctx or gl_context()
+        self.two_sided = bool(two_sided)
         self.camera, self.scale = camera, scale
         self.has = {
             "wetness": wetness is not None,
@@ -107,6 +112,7 @@ class GBufferPass:
             "HAS_WETNESS": wetness is not None,
             "HAS_TANGENT_MAP": tangent_map is not None,
             "HAS_DRYING": drying is not None,
+            "TWO_SIDED": self.two_sided,
             "VERTEX_WETNESS": _per_vertex(wetness, mesh, "wetness"),
             "VERTEX_DRYING": _per_vertex(drying, mesh, "drying"),
         }
@@ -227,6 +233,7 @@ def rasterize(
     tangent_map=None,
     drying=None,
     lift: float = DEFAULT_LIFT,
+    two_sided: bool = False,
     scale: int = 1,
     ctx=None,
 ) -> GBuffer:
@@ -234,7 +241,7 @@ def rasterize(
 
     Arguments
     ---------
-    mesh, camera, albedo, wetness, tangent_map, drying, lift, scale, ctx
+    mesh, camera, albedo, wetness, tangent_map, drying, lift, two_sided, scale, ctx
         As for ``GBufferPass``: texture images are ``(h, w[, c])`` float arrays, row 0 at
         the top, linear values; ``albedo`` may be ``(3,)`` for a uniform colour.
 
@@ -250,6 +257,7 @@ def rasterize(
         tangent_map=tangent_map,
         drying=drying,
         lift=lift,
+        two_sided=two_sided,
         scale=scale,
         ctx=ctx,
     ) as gp:

@@ -91,6 +91,7 @@ class RealtimeRenderer:
             tangent_map=scene.tangent_map,
             drying=scene.drying_map,
             lift=scene.lift,
+            two_sided=scene.two_sided,
             scale=ssaa,
             ctx=ctx,
         )

@@ -34,7 +34,7 @@ class Features:
     surface_shadow: bool = True  # rho_surface != 0: evaluate (3.6)
     hair_shadow: bool = True  # s != 0: hair-on-hair shadow of (3.18)
     finite_ni: bool = True  # some ni finite; False = Poisson limit everywhere
-    convention: str = "goldman"  # sign of the specular lobe (FurParams.specular)
+    convention: str = "mirror"  # sign of the specular lobe (FurParams.specular)
 
     @classmethod
     def of(cls, gbuffer, params, n_lights: int, drying: bool = False) -> Features:

@@ -8,6 +8,7 @@ the allowed range; traced values (inside ``jit``/``grad``) are not inspected.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -22,8 +23,12 @@ from ._concrete import concrete
 
 Scalar = Float[Array, "*#hw"]
 
-# Parameters the wetness function (3.20) varies; all others are shared by dry and wet.
-WET_FIELDS = ("l", "rb", "Kd", "Ks", "p")
+# Parameters the wetness function (3.20) varies; all others are shared by dry and wet. The
+# first five are thesis 3.2.1's; Kdskin (wet skin may darken) is jaxfur's extension,
+# wet = dry by default (docs/model.md R28).
+WET_FIELDS = ("l", "rb", "Kd", "Ks", "p", "Kdskin")
+# SPEC 1 / Table 4.2: wet = dry x ratio (l +2 %, rb +20 %, Kd -30 %, Ks +30 %, p -27 %).
+WET_RATIOS = {"l": 1.02, "rb": 1.20, "Kd": 0.70, "Ks": 1.30, "p": 0.73, "Kdskin": 1.0}
 FIELDS = (
     "l",
     "rb",
@@ -85,15 +90,16 @@ def _check_range(name: str, value: np.ndarray) -> None:
 class FurParams(eqx.Module):
     """The reference hair of one region (SPEC 1); defaults are the SPEC dry column.
 
-    ``specular`` selects the sign of the specular lobe: ``"goldman"`` is (3.2) as written
-    (peak where ``T.E = T.L``), ``"mirror"`` is LeBlanc's ``cos(phi + theta - pi)`` of the
-    thesis' chapter 2 (peak on the mirror cone ``T.E = -T.L``). It is static: changing it
-    changes the traced program, not a value.
+    ``specular`` selects the sign of the specular lobe: ``"mirror"`` (the default, SPEC
+    revision 2) is LeBlanc's ``cos(phi + theta - pi)`` of the thesis' chapter 2 (peak on the
+    mirror cone ``T.E = -T.L``), ``"goldman"`` is (3.2) as printed (peak where ``T.E = T.L``,
+    a retro-reflection with away-pointing vectors; docs/model.md R3). It is static: changing
+    it changes the traced program, not a value.
     """
 
     l: Scalar = _param(2.40)  # hair length, mm
-    rb: Scalar = _param(0.030)  # base radius, mm
-    rt: Scalar = _param(0.015)  # tip radius, mm
+    rb: Scalar = _param(0.30)  # base radius, mm (Table 4.2 as printed, SPEC revision 2)
+    rt: Scalar = _param(0.15)  # tip radius, mm (rb / 2, docs/model.md R14)
     D: Scalar = _param(5.0)  # density, hairs / mm^2 (= 500 / cm^2, Table 4.1)
     ni: Scalar = _param(10.0)  # hairs in the reference region
     Kd: Scalar = _param(1.00)
@@ -106,7 +112,7 @@ class FurParams(eqx.Module):
     wmax: Scalar = _param(0.3)
     s: Scalar = _param(0.5)
     Kdskin: Scalar = _param(1.00)
-    specular: str = eqx.field(default="goldman", static=True)  # "goldman" | "mirror"
+    specular: str = eqx.field(default="mirror", static=True)  # "mirror" | "goldman"
 
     def __check_init__(self):
         if self.specular not in ("goldman", "mirror"):
@@ -176,6 +182,11 @@ def _check_order(values, lo: str, hi: str, rule: str, strict: bool) -> None:
         )
 
 
+def dry_defaults() -> dict[str, float]:
+    """The SPEC dry column: ``FurParams``'s defaults as Python numbers, by field."""
+    return {f.name: f.default for f in dataclasses.fields(FurParams) if f.name in FIELDS}
+
+
 def check_fu(fu, where: str = "fu"):
     """Validate a wetness factor: ValueError if concrete and outside [0, 1], else error_if."""
     fu = _as_float(fu)
@@ -193,8 +204,8 @@ def check_fu(fu, where: str = "fu"):
 class WetDry(eqx.Module):
     """Dry and fully-wet parameter sets; ``at(fu)`` is the wetness function (3.20).
 
-    Only ``l, rb, Kd, Ks, p`` vary with wetness; every other field is shared (the SPEC
-    ties them), so ``wet`` must agree with ``dry`` on those.
+    Only ``WET_FIELDS`` (``l, rb, Kd, Ks, p`` and ``Kdskin``) vary with wetness; every other
+    field is shared (the SPEC ties them), so ``wet`` must agree with ``dry`` on those.
     """
 
     dry: FurParams
@@ -219,12 +230,39 @@ class WetDry(eqx.Module):
     @classmethod
     def default(cls) -> WetDry:
         """The SPEC dry and wet columns (thesis Tables 4.1 and 4.2)."""
-        dry = FurParams()
-        wet = dry.replace(l=2.448, rb=0.036, Kd=0.70, Ks=0.195, p=7.3)
-        return cls(dry, wet)
+        return cls.from_dry()
+
+    @classmethod
+    def from_dry(cls, specular: str | None = None, wet=None, **dry: float) -> WetDry:
+        """A dry set and its wet set by the SPEC ratios (``WET_RATIOS``).
+
+        Arguments
+        ---------
+        specular
+            The lobe form (default: ``FurParams``'s).
+        wet
+            Wet values (a dict by field of ``WET_FIELDS``) that replace the ratio's: a
+            thesis table's own numbers.
+        **dry
+            Dry values (Python numbers) that replace the SPEC dry column's.
+
+        Returns
+        -------
+        The ``WetDry``: each wet field of ``WET_FIELDS`` is ``dry x ratio`` (in float64,
+        rounded to 12 decimals, so 0.15 x 1.3 is 0.195) unless ``wet`` gives it; the other
+        fields are shared.
+        """
+        wet = dict(wet or {})
+        unknown = set(wet) - set(WET_FIELDS)
+        if unknown:
+            raise ValueError(f"WetDry.from_dry: wet {sorted(unknown)} not in {WET_FIELDS}")
+        d = dry_defaults() | dry
+        w = d | {name: round(float(d[name]) * WET_RATIOS[name], 12) for name in WET_FIELDS}
+        kw = {} if specular is None else {"specular": specular}
+        return cls(FurParams(**d, **kw), FurParams(**(w | wet), **kw))
 
     def at(self, fu) -> FurParams:
-        """``V_p = V_dry + fu (V_wet - V_dry)`` for ``l, rb, Kd, Ks, p`` (3.20).
+        """``V_p = V_dry + fu (V_wet - V_dry)`` for ``WET_FIELDS`` (3.20).
 
         ``fu`` is a scalar or any shape broadcasting against the parameters (a per-pixel
         local wetness from a wetness map); it must lie in [0, 1].

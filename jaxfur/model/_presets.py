@@ -7,37 +7,31 @@ from collections.abc import Callable
 from ._params import WetDry
 
 
-def _default() -> WetDry:
-    return WetDry.default()  # Tables 4.1 and 4.2 (SPEC 1 columns)
+def _with(wet: dict | None = None, **dry) -> Callable[[], WetDry]:
+    """A preset: the SPEC dry column with ``dry`` changes, its wet column by the SPEC ratios
+    (``WET_RATIOS``) except where ``wet`` gives a thesis table's own value."""
 
-
-def _with(
-    dry: dict | None = None, wet: dict | None = None, shared: dict | None = None
-) -> Callable[[], WetDry]:
     def make() -> WetDry:
-        base = WetDry.default()
-        d = base.dry.replace(**(shared or {}), **(dry or {}))
-        w = base.wet.replace(**(shared or {}), **(wet or {}))
-        return WetDry(d, w)
+        return WetDry.from_dry(wet=wet, **dry)
 
     return make
 
 
 PRESETS: dict[str, Callable[[], WetDry]] = {
     # Fig. 4.4(b): brown dachshund with Table 4.2.
-    "brown_dachshund": _default,
+    "brown_dachshund": _with(),
     # Fig. 4.8: same parameters, black texture.
-    "black_dachshund": _default,
-    # Fig. 4.5: a black dachshund soaked, Ks = 0.4 at fu = 100 %.
+    "black_dachshund": _with(),
+    # Fig. 4.5: a black dachshund soaked, "Ks = 0,4 e fu = 100%" (not the +30 % ratio).
     "black_wet_dachshund": _with(wet={"Ks": 0.4}),
     # Fig. 4.4(a): basset texture, Table 4.2.
-    "basset": _default,
-    # Fig. 3.4 / 4.7(b): white fur scatters forward and backward alike.
-    "dalmatian": _with(shared={"rho_reflect": 0.5, "rho_transmit": 0.5}),
-    # Table 4.3: other dog models, Ks 0.17 -> 0.22.
-    "dog": _with(dry={"Ks": 0.17}, wet={"Ks": 0.22}),
-    # Table 4.3: tiger, Ks 0.25 -> 0.33.
-    "tiger": _with(dry={"Ks": 0.25}, wet={"Ks": 0.33}),
+    "basset": _with(),
+    # Fig. 3.4 / 4.7(b): white fur scatters forward and backward alike (shared fields).
+    "dalmatian": _with(rho_reflect=0.5, rho_transmit=0.5),
+    # Table 4.3: other dog models, Ks 0.17 -> 0.22 (0.17 x 1.3 = 0.221, the table rounds).
+    "dog": _with(Ks=0.17, wet={"Ks": 0.22}),
+    # Table 4.3: tiger, Ks 0.25 -> 0.33 (0.25 x 1.3 = 0.325).
+    "tiger": _with(Ks=0.25, wet={"Ks": 0.33}),
 }
 
 # A representative linear albedo per preset, for scenes without a texture.

@@ -1,4 +1,4 @@
-"""Wetness and drying maps (thesis 3.2.2, Table 3.1; SPEC 5.2; docs/model.md R24, R25).
+"""Wetness and drying maps (thesis 3.2.2, Table 3.1; SPEC 5.2 rev. 2; docs/model.md R24, R25).
 
 Table 3.1 and the floor below are shared with ``shaders/wetness.glsl``, which gets them as
 generated ``#define``s (``jaxfur/gl/_program.py``).
@@ -43,7 +43,7 @@ def map_wetness(fu: Float[Array, "*#hw"], m: Float[Array, "*hw"]) -> Float[Array
     Arguments
     ---------
     fu
-        The global wetness (or, rev. 1 drying, a drying progress) in [0, 1].
+        The global wetness in [0, 1].
     m
         The map value in [0, 1]; ``w(m) = 1 - onset(m)`` of Table 3.1.
 
@@ -70,22 +70,24 @@ def local_wetness(
     wetness_map, drying_map
         Map values in [0, 1], or ``None``.
     drying
-        The animal is drying (``fu`` falls): the drying map is used, by default the
-        inverted wetness map (``m -> 255 - m``, done here, as in ``wetness.glsl``).
+        The animal is drying (``fu`` falls from 1 to 0): the drying map is read instead of
+        the wetness map, by default the inverted wetness map (``m -> 255 - m``; done here,
+        as in ``wetness.glsl``).
 
     Returns
     -------
-    Wetting: a region of map value ``m`` starts to get wet when ``fu`` reaches
-    ``onset(m) = 1 - w(m)`` and is fully wet at ``fu = 1``. Drying: the drying progress
-    ``d = 1 - fu`` drives the drying map the same way, so regions dark in the drying map
-    dry first. Without a map, ``fu`` everywhere.
+    ``map_wetness(fu, m)`` of the map in use: a region of map value ``m`` starts to get wet
+    when ``fu`` reaches ``onset(m) = 1 - w(m)`` and is fully wet at ``fu = 1``. While drying,
+    the drying map is read exactly like a wetness map (SPEC 5.2 rev. 2): with the inverted
+    default, the regions that got wet first (dark in the wetness map, white in the drying
+    map) are the first to be dry again. Without a map, ``fu`` everywhere.
     """
     if drying:
         if drying_map is None and wetness_map is not None:
             drying_map = 1 - wetness_map  # the default drying map
         if drying_map is None:
             return fu
-        return 1 - map_wetness(1 - fu, drying_map)
+        return map_wetness(fu, drying_map)
     if wetness_map is None:
         return fu
     return map_wetness(fu, wetness_map)

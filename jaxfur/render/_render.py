@@ -32,6 +32,7 @@ def scene_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
         tangent_map=scene.tangent_map,
         drying=scene.drying_map,
         lift=scene.lift,
+        two_sided=scene.two_sided,
         scale=ssaa,
     )
 

@@ -3,6 +3,7 @@
     [mesh]      path = "dog.obj" | builtin = "dachshund"; albedo = "dalmatian" | "fur.png";
                 tangent_map = "t.png" | "flow"; wetness_map = "w.png" | "rain" | "height";
                 drying_map = "d.png" | "sun"; sun = [x, y, z];
+                two_sided = true (an open mesh; closed meshes are shaded one-sided)
     [camera]    eye, target, up, fov_y, width, height (a mesh file without eye and target:
                 fitted to its bounds)
     [[lights]]  direction, color
@@ -24,7 +25,7 @@ import numpy as np
 
 from ..io._budget import LLVMPIPE_MAX_TEXTURE, texture_limit
 from ..io._input import read_toml
-from ..io._keys import Float, Int, Path, Str, Vec, check_table, show
+from ..io._keys import Bool, Float, Int, Path, Str, Vec, check_table, show
 from ..model._gbuffer import Light
 from ..model._params import WetDry
 from ..model._presets import PRESET_ALBEDO, PRESETS
@@ -66,6 +67,7 @@ SCENE_KEYS = {
         "wetness_map": Path("a grey image file name", names=WETNESS_MAPS),
         "drying_map": Path("a grey image file name", names=DRYING_MAPS),
         "sun": Vec(3, nonzero=True),  # toward the sun, for drying_map = "sun"
+        "two_sided": Bool(),  # an open mesh: shade both sides (SPEC 4), default false
     },
     "camera": {
         "eye": Vec(3),
@@ -105,6 +107,7 @@ class Scene:
     wetness_map: np.ndarray | None = None
     drying_map: np.ndarray | None = None
     name: str = "default"
+    two_sided: bool = False  # SPEC 4: closed meshes one-sided; True flips N toward the eye
 
 
 def load_scene(
@@ -311,4 +314,5 @@ def scene_from_dict(
         wetness_map=wetness,
         drying_map=data_map("drying_map"),
         name=where,
+        two_sided=m.get("two_sided", False),
     )

@@ -38,18 +38,26 @@ def load_mesh(path, need_uvs: bool = False, what: str = "mesh file") -> Mesh:
 
     Without UVs: an error if a texture map needs them (``need_uvs``), else a procedural
     planar mapping. Degenerate (zero-area) triangles are dropped; a mesh with none left,
-    or with non-finite vertices, is an error.
+    or with non-finite vertices, is an error. Vertex normals come from the file where it
+    has them (SPEC 4: authored normals are the artist's; docs/model.md R22), else from the
+    geometry (area-weighted face normals); a file of several geometries is joined into one
+    mesh, whose normals are computed.
     """
     import trimesh  # local: it pulls in scipy and networkx (~1 s), needed only for files
 
     path = os.fspath(path)
     data, kind = read_mesh_bytes(path, what)  # checked and logged; text formats UTF-8
     try:
-        m = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh", process=False)
+        m = trimesh.load(io.BytesIO(data), file_type=kind, process=False)
+        if isinstance(m, trimesh.Scene):  # several geometries: joined (normals computed)
+            m = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh", process=False)
     except Exception as e:  # trimesh raises many types for bad files
         raise MeshError(f"{path}: cannot read mesh ({type(e).__name__}: {e})") from None
     if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
         raise MeshError(f"{path}: no triangles in the file")
+    # the file's normals, if it has any: trimesh caches them at load, before anything
+    # could compute them (reading the cache does not compute)
+    file_normals = getattr(getattr(m, "_cache", None), "cache", {}).get("vertex_normals")
     v = np.asarray(m.vertices, np.float64)
     if not np.isfinite(v).all():
         raise MeshError(f"{path}: vertices hold NaN or Inf")
@@ -82,7 +90,10 @@ def load_mesh(path, need_uvs: bool = False, what: str = "mesh file") -> Mesh:
                 f"{path}: the mesh has no UV coordinates, but the scene gives texture maps"
             )
         uv = _planar_uvs(v)
-    mm = trimesh.Trimesh(v, f, process=False)
-    n = np.array(mm.vertex_normals, np.float64)
+    n = np.array(trimesh.Trimesh(v, f, process=False).vertex_normals, np.float64)
+    if file_normals is not None and np.shape(file_normals) == v.shape:
+        fn = np.asarray(file_normals, np.float64)
+        ok = np.isfinite(fn).all(1) & (np.linalg.norm(fn, axis=1) > 1e-12)
+        n[ok] = fn[ok]  # a zero or broken normal in the file: the geometry's
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
     return Mesh(v.astype(np.float32), n.astype(np.float32), uv, f.astype(np.uint32))

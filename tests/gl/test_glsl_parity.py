@@ -2,6 +2,7 @@
 
 import math
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -13,7 +14,15 @@ from jaxfur import FurParams, Light, WetDry
 from jaxfur.gl import gl_context, shade_gl
 from jaxfur.gl._program import fragment_source
 
-BOUND = 1e-4  # max abs error on covered pixels (values are O(1))
+BOUND = 1e-4  # the contract: max abs error on covered pixels (values are O(1))
+# A regression bound beside it: the largest error measured over this file is 1.8e-7 (20
+# lights; presets with maps <= 1.1e-7, llvmpipe), so 2e-6 catches a change of the math.
+REGRESSION = 2e-6
+
+
+def check(err: float) -> None:
+    assert err <= BOUND, f"{err:.3g} breaks the parity contract {BOUND:g}"
+    assert err <= REGRESSION, f"{err:.3g} is within the contract but over the regression bound"
 
 
 def _parity(gb, params, lights, **kw):
@@ -30,17 +39,31 @@ def test_context_is_a_real_gl_context():
     assert gl_context() is ctx  # one context per process
 
 
+@pytest.fixture(scope="module")
+def sphere32_drying(sphere32):
+    """The sphere with a wetness map, a tangent map and a (random) drying map."""
+    gb, lights = sphere32
+    rng = np.random.default_rng(1)
+    dry = jnp.asarray(rng.uniform(0, 1, gb.shape), jnp.float32)
+    return eqx.tree_at(lambda g: g.drying, gb, dry, is_leaf=lambda x: x is None), lights
+
+
 @pytest.mark.parametrize("fu", [0.0, 0.5, 1.0])
 @pytest.mark.parametrize("name", list(jaxfur.PRESETS))
-def test_presets_at_wetness_levels(sphere32, name, fu):
+def test_presets_at_wetness_levels(sphere32, sphere32_drying, name, fu):
+    """Every preset at fu 0, 0.5, 1 with the maps: wetting (wetness map), drying with the
+    default (inverted) drying map, and drying with a drying map of its own."""
     gb, lights = sphere32
-    assert _parity(gb, jaxfur.preset(name), lights, fu=fu) <= BOUND
+    check(_parity(gb, jaxfur.preset(name), lights, fu=fu))
+    check(_parity(gb, jaxfur.preset(name), lights, fu=fu, drying=True))
+    gbd, _ = sphere32_drying
+    check(_parity(gbd, jaxfur.preset(name), lights, fu=fu, drying=True))
 
 
 @pytest.mark.parametrize("drying", [False, True])
 def test_wetness_and_drying_maps(drying):
     gb, lights = jaxfur.analytic_scene("patch", 40, wetness="height", tangent_map=True)
-    assert _parity(gb, WetDry.default(), lights, fu=0.6, drying=drying) <= BOUND
+    check(_parity(gb, WetDry.default(), lights, fu=0.6, drying=drying))
 
 
 def test_explicit_drying_map_and_skin():
@@ -56,13 +79,13 @@ def test_explicit_drying_map_and_skin():
         skin=jnp.asarray(rng.uniform(0, 1, (3, 32, 32)), jnp.float32),
         drying=jnp.asarray(rng.uniform(0, 1, (32, 32)), jnp.float32),
     )
-    assert _parity(gb, WetDry.default(), lights, fu=0.3, drying=True) <= BOUND
+    check(_parity(gb, WetDry.default(), lights, fu=0.3, drying=True))
 
 
 @pytest.mark.parametrize(
     "params",
     [
-        FurParams(specular="mirror"),
+        FurParams(specular="goldman"),
         FurParams(ni=math.inf),
         FurParams(Ks=0.0, Kd=0.0),
         FurParams(rho_surface=0.0, s=0.0),
@@ -73,7 +96,7 @@ def test_explicit_drying_map_and_skin():
         FurParams(wmin=0.2, wmax=0.2),
     ],
     ids=[
-        "mirror",
+        "goldman",
         "ni_inf",
         "Ks_Kd_0",
         "no_shadows",
@@ -86,7 +109,7 @@ def test_explicit_drying_map_and_skin():
 )
 def test_extreme_parameters_on_the_sphere(sphere32, params):
     gb, lights = sphere32
-    assert _parity(gb, params, lights) <= BOUND
+    check(_parity(gb, params, lights))
 
 
 # Cases of the stability suite that sit on a discontinuity of the model itself (float32
@@ -99,7 +122,7 @@ def test_stiff_cases(name):
     pix, L, ov, _ = CASES[name]
     N, T, E = zip(*pix)
     gb = pixel_gbuffer(N, T, E, dtype=jnp.float32)
-    assert _parity(gb, FurParams(**ov), [Light(tuple(L), (1.0, 0.9, 0.7))]) <= BOUND
+    check(_parity(gb, FurParams(**ov), [Light(tuple(L), (1.0, 0.9, 0.7))]))
 
 
 @pytest.mark.parametrize("n", [0, 1, 20])
@@ -107,7 +130,7 @@ def test_any_number_of_lights(n):
     rng = np.random.default_rng(n)
     gb, _ = jaxfur.analytic_scene("sphere", 24)
     lights = [Light(tuple(rng.normal(size=3)), tuple(rng.uniform(0, 1, 3))) for _ in range(n)]
-    assert _parity(gb, FurParams(), lights) <= BOUND
+    check(_parity(gb, FurParams(), lights))
 
 
 def test_defines_leave_out_unused_terms():

@@ -49,6 +49,7 @@ CASES = {
     "dalmatian": (jaxfur.preset("dalmatian").dry, {"directional": False}),
     "no_hair_shadow": (_dry(s=0.0), {"hair_shadow": False}),
     "mirror": (_dry(specular="mirror"), {"convention": "mirror"}),
+    "goldman": (_dry(specular="goldman"), {"convention": "goldman"}),
     "everything_off": (
         _dry(ni=math.inf, rho_surface=0.0, Ks=0.0, s=0.0, rho_reflect=0.3, rho_transmit=0.3),
         {
@@ -73,7 +74,7 @@ def test_features_derived_and_outputs_equal_general_path(sphere32, name):
     special = shade(gb, params, lights, features=f)
     general = shade(gb, params, lights, features=f.general())
     np.testing.assert_allclose(np.asarray(special), np.asarray(general), rtol=2e-6, atol=1e-7)
-    if name != "default" and name != "mirror":
+    if name not in ("default", "mirror", "goldman"):
         ops_s, ops_g = _ops(gb, params, lights, 0.0, f), _ops(gb, params, lights, 0.0, f.general())
         assert sum(ops_s.values()) < sum(ops_g.values())
 

@@ -71,14 +71,15 @@ def test_alpha_h_clamped_at_one():
 def test_hand_value_of_public_opacity():
     """V at 60 deg from N in the plane of T: sin(V,T) = cos(60 deg) with T = x... by hand:
     N = z, T = x, V = (sin 60, 0, cos 60): sin(V, T) = |V x T| = cos 60 = 0.5, V.N = 0.5
-    -> g = 1; alpha_h = D A_h / ni = 5 * 0.054 / 10 = 0.027."""
+    -> g = 1; A_h = 2.4 (0.30 + 0.15) / 2 = 0.54, alpha_h = D A_h / ni = 5 * 0.54 / 10 = 0.27
+    (SPEC revision 2: rb 0.30, rt 0.15)."""
     th = math.radians(60)
     V = jnp.asarray([math.sin(th), 0, math.cos(th)]).reshape(3, 1, 1)
     T = jnp.asarray([1.0, 0, 0]).reshape(3, 1, 1)
     N = jnp.asarray([0, 0, 1.0]).reshape(3, 1, 1)
     out = opacity(V, T, N, FurParams().astype(jnp.float64))
     assert out.shape == (1, 1)
-    assert float(out[0, 0]) == pytest.approx(1 - 0.973**10, rel=1e-12)
+    assert float(out[0, 0]) == pytest.approx(1 - 0.73**10, rel=1e-12)
 
 
 angles = st.floats(0.01, 1.5)

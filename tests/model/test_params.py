@@ -8,11 +8,12 @@ import pytest
 import jaxfur
 from jaxfur import FIELDS, FurParams, WetDry
 
-# SPEC 1, the dry column and the wet column (l +2 %, rb +20 %, Kd -30 %, Ks +30 %, p -27 %).
+# SPEC 1 (revision 2), the dry column and the wet column (l +2 %, rb +20 %, Kd -30 %,
+# Ks +30 %, p -27 %; Kdskin, jaxfur's extension of the wet fields, unchanged by default).
 SPEC_DRY = dict(
     l=2.40,
-    rb=0.030,
-    rt=0.015,
+    rb=0.30,
+    rt=0.15,
     D=5.0,
     ni=10,
     Kd=1.0,
@@ -26,14 +27,14 @@ SPEC_DRY = dict(
     s=0.5,
     Kdskin=1.0,
 )
-SPEC_WET = dict(SPEC_DRY, l=2.448, rb=0.036, Kd=0.70, Ks=0.195, p=7.3)
+SPEC_WET = dict(SPEC_DRY, l=2.448, rb=0.36, Kd=0.70, Ks=0.195, p=7.3)
 
 
 def test_defaults_are_the_spec_dry_column():
     p = FurParams()
     for name, value in SPEC_DRY.items():
         assert float(getattr(p, name)) == pytest.approx(value), name
-    assert p.specular == "goldman"
+    assert p.specular == "mirror"  # SPEC 1 revision 2
 
 
 def test_wetdry_default_is_the_spec_columns():
@@ -97,7 +98,7 @@ def test_out_of_range_names_the_field(field, value):
 @pytest.mark.parametrize(
     "kw,fields",
     [
-        (dict(rt=0.05), ("rt", "rb")),
+        (dict(rt=0.35), ("rt", "rb")),
         (dict(l=0.02), ("rb", "l")),
         (dict(wmin=0.5, wmax=0.2), ("wmin", "wmax")),
     ],
@@ -190,24 +191,61 @@ def test_load_missing_file(tmp_path):
         WetDry.load(tmp_path / "nope.json")
 
 
-# Thesis chapter 4: Table 4.3 and Figs. 3.4, 4.5.
-@pytest.mark.parametrize(
-    "name,checks",
-    [
-        ("brown_dachshund", {"dry.Ks": 0.15, "wet.Ks": 0.195}),
-        ("black_dachshund", {"dry.Ks": 0.15, "wet.Kd": 0.70}),
-        ("basset", {"dry.p": 10.0, "wet.p": 7.3}),
-        ("dalmatian", {"dry.rho_reflect": 0.5, "dry.rho_transmit": 0.5, "wet.rho_transmit": 0.5}),
-        ("tiger", {"dry.Ks": 0.25, "wet.Ks": 0.33}),
-        ("dog", {"dry.Ks": 0.17, "wet.Ks": 0.22}),
-        ("black_wet_dachshund", {"wet.Ks": 0.4, "dry.Ks": 0.15}),
-    ],
-)
-def test_presets(name, checks):
-    wd = jaxfur.preset(name)
-    for key, value in checks.items():
-        side, field = key.split(".")
-        assert float(getattr(getattr(wd, side), field)) == pytest.approx(value)
+# Thesis chapter 4: every preset's wet column is its dry column by the SPEC ratios (l +2 %,
+# rb +20 %, Kd -30 %, Ks +30 %, p -27 %), except where a table or figure prints a value:
+# Table 4.3 (dog 0.17 -> 0.22, tiger 0.25 -> 0.33) and Fig. 4.5 (black, wet Ks = 0.4).
+# Values by hand.
+PRESET_DRY = {
+    "brown_dachshund": {},
+    "black_dachshund": {},
+    "black_wet_dachshund": {},
+    "basset": {},
+    "dalmatian": {"rho_reflect": 0.5, "rho_transmit": 0.5},  # Fig. 3.4 / 4.7(b)
+    "dog": {"Ks": 0.17},
+    "tiger": {"Ks": 0.25},
+}
+PRESET_WET = {
+    "brown_dachshund": dict(l=2.448, rb=0.36, Kd=0.70, Ks=0.195, p=7.3),
+    "black_dachshund": dict(l=2.448, rb=0.36, Kd=0.70, Ks=0.195, p=7.3),
+    "black_wet_dachshund": dict(l=2.448, rb=0.36, Kd=0.70, Ks=0.4, p=7.3),
+    "basset": dict(l=2.448, rb=0.36, Kd=0.70, Ks=0.195, p=7.3),
+    "dalmatian": dict(l=2.448, rb=0.36, Kd=0.70, Ks=0.195, p=7.3),
+    "dog": dict(l=2.448, rb=0.36, Kd=0.70, Ks=0.22, p=7.3),
+    "tiger": dict(l=2.448, rb=0.36, Kd=0.70, Ks=0.33, p=7.3),
+}
+
+
+@pytest.mark.parametrize("name", list(jaxfur.PRESETS))
+def test_presets(name):
+    assert set(PRESET_DRY) == set(jaxfur.PRESETS)
+    wd = jaxfur.preset(name).astype(jnp.float64)
+    dry = SPEC_DRY | PRESET_DRY[name]
+    wet = dry | PRESET_WET[name]
+    for field in FIELDS:
+        assert float(getattr(wd.dry, field)) == pytest.approx(dry[field], rel=1e-7), field
+        assert float(getattr(wd.wet, field)) == pytest.approx(wet[field], rel=1e-7), field
+    assert wd.dry.specular == wd.wet.specular == "mirror"
+    # the thesis' order l > rb >= rt (3.1.2) holds at every wetness
+    for fu in (0.0, 1.0):
+        p = wd.at(fu)
+        assert float(p.l) > float(p.rb) >= float(p.rt)
+
+
+def test_from_dry_derives_the_wet_column_and_keeps_table_values():
+    wd = WetDry.from_dry(Kd=0.5, l=3.0, wet={"Ks": 0.3}, specular="goldman")
+    assert float(wd.wet.Kd) == pytest.approx(0.35) and float(wd.wet.l) == pytest.approx(3.06)
+    assert float(wd.wet.Ks) == pytest.approx(0.3) and wd.wet.specular == "goldman"
+    assert float(wd.wet.Kdskin) == float(wd.dry.Kdskin) == 1.0
+    with pytest.raises(ValueError, match="D"):
+        WetDry.from_dry(wet={"D": 6.0})  # a shared field has no wet value
+
+
+def test_kdskin_is_a_wet_field():
+    """Wet skin may darken (jaxfur's extension of 3.20): Kdskin is interpolated, and a WetDry
+    may differ in it."""
+    assert "Kdskin" in jaxfur.WET_FIELDS
+    wd = WetDry(FurParams(), FurParams(Kdskin=0.6))
+    assert float(wd.at(0.5).Kdskin) == pytest.approx(0.8)
 
 
 def test_unknown_preset_lists_names():

@@ -6,9 +6,9 @@ import jaxtyping
 import numpy as np
 import pytest
 from conftest import pixel_gbuffer, unit
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
-from reference import shade_pixel
+from reference import interpolate, local_fu, shade_pixel
 
 import jaxfur
 from jaxfur import Features, FurParams, Light, WetDry, shade
@@ -32,10 +32,11 @@ def test_hand_case_front_light():
 
     sin(T,L) = sin(T,E) = 1, T.L = T.E = 0, L.E = 1 -> K = 1, f_dir = rho_reflect = 1.
     N.L = 1 > wmax -> f_surface = 1. psi_diffuse = Kd = 1, base = 0 + 1 = 1 -> psi_spec = Ks.
-    A_h = 2.4 * 0.045 / 2 = 0.054, alpha_h = 5 * 0.054 * 1 / 10 = 0.027,
-    alpha_f = 1 - 0.973^10. lambda = aE (1 - 0.5 aL) (albedo + 0.15) + (1 - aE)^2 albedo.
+    A_h = 2.4 * (0.30 + 0.15) / 2 = 0.54, alpha_h = 5 * 0.54 * 1 / 10 = 0.27,
+    alpha_f = 1 - 0.73^10. lambda = aE (1 - 0.5 aL) (albedo + 0.15) + (1 - aE)^2 albedo.
+    (Both lobe forms give base = 1 here: T.L = T.E = 0.)
     """
-    a = 1 - 0.973**10
+    a = 1 - 0.73**10
     alb = np.array([0.5, 0.3, 0.2])
     expect = a * (1 - 0.5 * a) * (alb + 0.15) + (1 - a) ** 2 * alb
     gb = pixel_gbuffer([0, 0, 1], [1, 0, 0], [0, 0, 1], albedo=alb)
@@ -49,7 +50,7 @@ def test_hand_case_back_light():
     gb = pixel_gbuffer([0, 0, 1], [1, 0, 0], [0, 0, 1], albedo=(1.0, 1.0, 1.0))
     p = FurParams().astype(jnp.float64)
     out = shade(gb, p, [Light((0.0, 0.0, -1.0))])
-    aE = 1 - 0.973**10
+    aE = 1 - 0.73**10
     # sin(T, L) = 1, T.L = 0: base = 0 + 1 * 1 = 1 -> spec = Ks
     expect = aE * (1 - 0.5) * 0.02 * 0.5 * (1.0 + 0.15)
     np.testing.assert_allclose(np.asarray(out)[:, 0, 0], expect, rtol=1e-12)
@@ -71,15 +72,14 @@ def test_specular_conventions_peak_where_the_docs_say():
         assert out[0, 0, 0] > 10 * out[0, 0, 1], conv
 
 
-@pytest.mark.parametrize("mirror", [False, True])
+@pytest.mark.parametrize("specular", ["mirror", "goldman"])
 @given(N=vec, T=vec, E=vec, L=vec, data=st.data())
-def test_matches_reference_float64(mirror, N, T, E, L, data):
+def test_matches_reference_float64(specular, N, T, E, L, data):
     N, T, E, L = map(unit, (N, T, E, L))
-    # non-degenerate: K defined, E above the surface
-    if _sin(T, L) < 0.05 or _sin(T, E) < 0.05 or np.dot(E, N) < 0.05:
-        return
+    # non-degenerate: K defined (E.N <= 0 is covered: alpha_f(E) = 1, one-sided)
+    assume(_sin(T, L) >= 0.05 and _sin(T, E) >= 0.05 and abs(np.dot(E, N)) >= 0.05)
     draw = lambda lo, hi: data.draw(st.floats(lo, hi))  # noqa: E731
-    rb = draw(0.01, 0.1)
+    rb = draw(0.01, 0.5)
     p = FurParams(
         l=draw(1.0, 5.0),
         rb=rb,
@@ -96,12 +96,12 @@ def test_matches_reference_float64(mirror, N, T, E, L, data):
         wmax=draw(-0.1, 0.6),
         s=draw(0, 1),
         Kdskin=draw(0, 1),
-        specular="mirror" if mirror else "goldman",
+        specular=specular,
     ).astype(jnp.float64)
     alb, I = [0.6, 0.4, 0.2], [1.0, 0.8, 0.5]
     gb = pixel_gbuffer(N, T, E, albedo=alb)
     out = np.asarray(shade(gb, p, [Light(tuple(L), tuple(I))]))[:, 0, 0]
-    ref = shade_pixel(N, T, E, alb, _pdict(p), [(L, I)], mirror=mirror)
+    ref = shade_pixel(N, T, E, alb, _pdict(p), [(L, I)], specular=specular)
     np.testing.assert_allclose(out, ref, rtol=1e-9, atol=1e-12)
 
 
@@ -134,7 +134,7 @@ def test_separate_skin_colour():
     p = FurParams().astype(jnp.float64)
     a = np.asarray(shade(pixel_gbuffer(N, T, E), p, [Light(L)]))[:, 0, 0]
     b = np.asarray(shade(pixel_gbuffer(N, T, E, skin=[0.0, 0.0, 0.0]), p, [Light(L)]))[:, 0, 0]
-    aE = 1 - 0.973**10
+    aE = 1 - 0.73**10
     np.testing.assert_allclose(a - b, (1 - aE) ** 2 * np.array([0.5, 0.3, 0.2]), rtol=1e-12)
 
 
@@ -169,10 +169,12 @@ def test_wetness_map_pixels_follow_local_wetness():
     for i, local in enumerate([0.5, 0.75, 0.0]):
         ref = np.asarray(shade(plain, wd.at(local), light))[:, 0, i]
         np.testing.assert_allclose(out[:, 0, i], ref, rtol=1e-10)
-    # drying: the drying map defaults to the inverted wetness map. Pixel 1 (wetness map 0,
-    # drying map 1 = white) stays wet until fully dry; pixel 2 (drying map 0) dries first.
+    # drying (SPEC 5.2 rev. 2): the drying map, by default the inverted wetness map, read
+    # like a wetness map. Pixel 1 (wetness map 0: wet first; drying map 1 = white) is dry
+    # again first: 0 at fu = 0.75. Pixel 2 (drying map 0) follows fu. Pixel 0: drying map
+    # 105/255, w = 0.75 - 0.25 * 5/50 = 0.725, local = 1 - 0.25 / 0.725.
     out_d = np.asarray(shade(gb, wd, light, fu=0.75, drying=True))
-    for i, local in [(1, 1.0), (2, 0.75)]:
+    for i, local in [(0, 1 - 0.25 / 0.725), (1, 0.0), (2, 0.75)]:
         ref = np.asarray(shade(plain, wd.at(local), light))[:, 0, i]
         np.testing.assert_allclose(out_d[:, 0, i], ref, rtol=1e-10)
 
@@ -249,3 +251,16 @@ def test_value_and_derivative_layouts_agree(sphere32, sphere64, preset):
         a = _radiance_impl(f, gb, wd, dirs, cols, fu, channels_first=True)
         b = _radiance_impl(f, gb, wd, dirs, cols, fu, channels_first=False)
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=tol, atol=tol)
+
+
+@given(fu=st.floats(0, 1), m=st.floats(0, 1))
+def test_wet_fields_with_kdskin_match_the_reference(fu, m):
+    """(3.20) with Kdskin among the wet fields and a wetness map, against the float64
+    reference: the reference's local wetness, its interpolation, its pixel."""
+    N, T, E, L = [0, 0.1, 1], [1, 0.2, 0.3], [0.2, 0.4, 1], (0.3, -0.2, 1.0)
+    wd = WetDry.from_dry(wet={"Kdskin": 0.55}).astype(jnp.float64)
+    gb = pixel_gbuffer(N, T, E, wetness=[m])
+    out = np.asarray(shade(gb, wd, [Light(L)], fu=fu))[:, 0, 0]
+    P = interpolate(_pdict(wd.dry), _pdict(wd.wet), local_fu(fu, m))
+    ref = shade_pixel(N, T, E, [0.5, 0.3, 0.2], P, [(L, [1.0, 1.0, 1.0])])
+    np.testing.assert_allclose(out, ref, rtol=1e-9, atol=1e-12)

@@ -45,14 +45,52 @@ def test_matches_reference_and_bounds(fu, m):
 
 
 @given(fu=st.floats(0, 1), m=st.floats(0, 1))
-def test_drying_is_wetting_of_the_inverted_map_run_backwards(fu, m):
-    """SPEC 5.2: dry_local(d) uses the drying map like the wetness map uses fu."""
-    d = 1 - fu
-    dry_local = 1 - float(local_wetness(jnp.asarray(fu), drying_map=jnp.asarray(m), drying=True))
-    assert dry_local == pytest.approx(local_fu(d, m), abs=1e-9)
-    # without an explicit drying map, the inverted wetness map is used
+def test_drying_reads_the_drying_map_like_a_wetness_map(fu, m):
+    """SPEC 5.2 rev. 2: while drying, the drying map is read exactly like a wetness map."""
+    out = float(local_wetness(jnp.asarray(fu), drying_map=jnp.asarray(m), drying=True))
+    assert out == pytest.approx(local_fu(fu, m), abs=1e-9)
+    # without an explicit drying map, the inverted wetness map is the drying map
     a = float(local_wetness(jnp.asarray(fu), wetness_map=jnp.asarray(1 - m), drying=True))
-    assert a == pytest.approx(1 - dry_local, abs=1e-12)
+    assert a == pytest.approx(out, abs=1e-12)
+    # an explicit drying map wins over the wetness map
+    b = local_wetness(jnp.asarray(fu), jnp.asarray(0.3), jnp.asarray(m), drying=True)
+    assert float(b) == pytest.approx(out, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "fu,d255,expect",
+    [
+        # by hand from SPEC 5.2: fu_local = clamp(1 - (1 - fu) / w(d), 0, 1), d the drying map
+        (0.9, 255, 0.0),  # white in the drying map (wet first): dry as soon as fu < 1
+        (1.0, 255, 1.0),
+        (0.9, 0, 0.9),  # black: follows fu, the last to dry
+        (0.2, 0, 0.2),
+        (0.75, 150, 0.5),  # w = 0.5: 1 - 0.25 / 0.5
+        (0.5, 150, 0.0),
+        (0.8, 100, 1 - 0.2 / 0.75),  # w = 0.75
+        (0.8, 175, 1 - 0.2 / 0.375),  # w = 0.375 (between the 150 and 200 rows)
+    ],
+)
+def test_drying_hand_values(fu, d255, expect):
+    out = local_wetness(jnp.asarray(fu), drying_map=jnp.asarray(d255 / 255), drying=True)
+    assert float(out) == pytest.approx(expect, abs=1e-12)
+    # the default drying map: the inverted wetness map
+    inv = local_wetness(jnp.asarray(fu), wetness_map=jnp.asarray(1 - d255 / 255), drying=True)
+    assert float(inv) == pytest.approx(expect, abs=1e-12)
+
+
+def test_regions_wet_first_dry_first():
+    """With the default drying map, a region dark in the wetness map (wet first) is dry
+    before a light one (wet last) as fu falls, and the light one is the last to dry."""
+    dark, light = jnp.asarray(20 / 255), jnp.asarray(220 / 255)
+    for fu in (0.95, 0.7, 0.4):
+        wet_dark = float(local_wetness(jnp.asarray(fu), dark, drying=True))
+        wet_light = float(local_wetness(jnp.asarray(fu), light, drying=True))
+        assert wet_dark < wet_light
+        # wetting, the other way round
+        assert float(local_wetness(jnp.asarray(fu), dark)) > float(
+            local_wetness(jnp.asarray(fu), light)
+        )
 
 
 def test_no_map_is_uniform():

@@ -13,20 +13,30 @@ from jaxfur.render import parity, render_scene
 from jaxfur.render._render import downsample
 from jaxfur.scene import load_scene
 
-BOUND = 1e-4
+BOUND = 1e-4  # the contract: max abs error over the covered samples
+# A regression bound beside it: measured <= 9e-8 on every preset here (llvmpipe).
+REGRESSION = 2e-6
+
+
+def check(res: dict) -> None:
+    assert res["max_abs_error"] <= BOUND and res["frac_over_1e-4"] == 0.0, res
+    assert res["max_abs_error"] <= REGRESSION, res
 
 
 @pytest.fixture(scope="module")
 def dog():
+    """The default scene (wetness map "height"); tests use copies (dataclasses.replace)."""
     return small_default_scene()
 
 
 @pytest.mark.parametrize("fu", [0.0, 0.5, 1.0])
 @pytest.mark.parametrize("name", list(jaxfur.PRESETS))
 def test_parity_presets(dog, name, fu):
-    dog.fur = jaxfur.preset(name)
-    res = parity(dog, fu=fu)
-    assert res["max_abs_error"] <= BOUND and res["frac_over_1e-4"] == 0.0
+    """Every preset at fu 0, 0.5, 1 with the default scene's wetness map, wetting and
+    drying (the default drying map: the inverted wetness map)."""
+    sc = dataclasses.replace(dog, fur=jaxfur.preset(name))
+    check(parity(sc, fu=fu))
+    check(parity(sc, fu=fu, drying=True))
 
 
 @pytest.mark.parametrize("drying", [False, True])
@@ -41,7 +51,7 @@ def test_parity_maps(tmp_path, drying):
         "[camera]\nwidth = 80\nheight = 60\n[fur]\npreset = 'basset'\n"
     )
     sc = load_scene(tmp_path / "s.toml")
-    assert parity(sc, fu=0.4, drying=drying)["max_abs_error"] <= BOUND
+    check(parity(sc, fu=0.4, drying=drying))
 
 
 @pytest.mark.parametrize(
@@ -54,17 +64,17 @@ def test_parity_maps(tmp_path, drying):
         dict(D=1e3, ni=1.0),
         dict(wmin=0.2, wmax=0.2),
         dict(rho_surface=0.0, s=0.0),
-        dict(specular="mirror"),
+        dict(specular="goldman"),
     ],
 )
 def test_parity_extremes(dog, params):
     base = jaxfur.WetDry.default()
-    dog.fur = jaxfur.WetDry(base.dry.replace(**params), base.wet.replace(**params))
-    assert parity(dog, fu=0.5)["max_abs_error"] <= BOUND
+    sc = dataclasses.replace(dog, fur=jaxfur.WetDry(base.dry.replace(**params), base.wet.replace(**params)))
+    check(parity(sc, fu=0.5))
 
 
 def test_ssaa_is_the_box_filter_of_the_big_image(dog):
-    dog.fur = jaxfur.preset("tiger")
+    dog = dataclasses.replace(dog, fur=jaxfur.preset("tiger"))
     a = render_scene(dog, "jax", fu=0.3, ssaa=2)
     big = dataclasses.replace(dog, camera=dataclasses.replace(dog.camera, width=160, height=120))
     b = downsample(render_scene(big, "jax", fu=0.3), 2)
@@ -75,14 +85,14 @@ def test_ssaa_is_the_box_filter_of_the_big_image(dog):
 
 
 def test_backends_agree_after_ssaa(dog):
-    dog.fur = jaxfur.preset("dalmatian")
+    dog = dataclasses.replace(dog, fur=jaxfur.preset("dalmatian"))
     np.testing.assert_allclose(
         render_scene(dog, "jax", ssaa=2), render_scene(dog, "gl", ssaa=2), atol=BOUND
     )
 
 
 def test_wet_default_is_darker(dog):
-    dog.fur = jaxfur.preset("brown_dachshund")
+    dog = dataclasses.replace(dog, fur=jaxfur.preset("brown_dachshund"))
     dry, wet = render_scene(dog, "gl", fu=0.0), render_scene(dog, "gl", fu=1.0)
     assert wet.sum() < dry.sum()
 
