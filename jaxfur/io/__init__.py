@@ -50,6 +50,7 @@ from ._output import NPY_FORMATS as NPY_FORMATS
 from ._output import OutputFile as OutputFile
 from ._output import OutputFolder as OutputFolder
 from ._output import check_outputs as check_outputs
+from ._output import on_create as on_create
 from ._output import output_file as output_file
 from ._output import output_folder as output_folder
 from ._output import remove_stale as remove_stale

@@ -226,6 +226,10 @@ class PixelLimit:
     why: str = ""
 
 
+def _pixels(n: int) -> str:
+    return f"{n / 1e6:.1f} M" if n >= 1e6 else f"{n:,}"
+
+
 def _check_declared(name: str, w: int, h: int, limit: PixelLimit | None, size) -> None:
     if w < 1 or h < 1:
         raise InputError(f"{name}: the image is empty ({w}x{h})")
@@ -235,8 +239,8 @@ def _check_declared(name: str, w: int, h: int, limit: PixelLimit | None, size) -
         return
     if w * h > limit.pixels:
         raise BudgetError(
-            f"{name}: declares {w}x{h} = {w * h / 1e6:.1f} M pixels, over the limit of "
-            f"{limit.pixels / 1e6:.1f} M pixels{limit.why}"
+            f"{name}: declares {w}x{h} = {_pixels(w * h)} pixels, over the limit of "
+            f"{_pixels(limit.pixels)} pixels{limit.why}"
         )
     if limit.side is not None and max(w, h) > limit.side:
         raise BudgetError(

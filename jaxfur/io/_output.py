@@ -12,11 +12,13 @@ interrupt the temporary is removed, so nothing is half-written and nothing stray
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import json
 import os
 import stat
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +31,29 @@ IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF",
 NPY_FORMATS = {".npy": "NPY"}
 JSON_FORMATS = {".json": "JSON"}
 GIF_FORMATS = {".gif": "GIF"}
+
+
+_ON_CREATE: contextvars.ContextVar[Callable[[str], object] | None] = contextvars.ContextVar(
+    "jaxfur_on_create", default=None
+)
+
+
+@contextlib.contextmanager
+def on_create(register: Callable[[str], object]) -> Iterator[None]:
+    """Inside the block, call ``register(path)`` for every temporary, new output file and new
+    folder this layer creates, before it exists (the command line's ``remove_on_interrupt``:
+    a forced stop removes them)."""
+    token = _ON_CREATE.set(register)
+    try:
+        yield
+    finally:
+        _ON_CREATE.reset(token)
+
+
+def _created(path: str) -> None:
+    register = _ON_CREATE.get()
+    if register is not None:
+        register(path)
 
 
 @dataclass(frozen=True)
@@ -54,6 +79,11 @@ class OutputFolder:
 
     def create(self) -> None:
         """Create the folder (and missing parents)."""
+        top = os.path.abspath(self.path)
+        while not os.path.lexists(os.path.dirname(top)):
+            top = os.path.dirname(top)
+        if not os.path.lexists(top):
+            _created(top)  # the highest folder this creates
         try:
             os.makedirs(self.path, exist_ok=True)
         except OSError as e:
@@ -232,6 +262,9 @@ def write_atomic(path, write: Callable[[str], None], flag: str = "") -> None:
     except OSError as e:
         raise OutputError(f"{name}: cannot write in {directory} ({e.strerror})") from None
     os.close(fd)
+    _created(tmp)
+    if not os.path.lexists(path):
+        _created(path)
     try:
         write(tmp)
         if os.path.getsize(tmp) == 0:
