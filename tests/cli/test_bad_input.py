@@ -13,8 +13,13 @@ size, memory); late checks of fit/fit-batch; one-line argument errors; Ctrl-C.
 
 import json
 import os
+import signal
 import struct
+import subprocess
+import sys
+import time
 import zlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -407,7 +412,7 @@ def test_max_pixels_lowers_and_raises_the_limit(files, capsys, monkeypatch):
     )
     (files / "t.toml").write_text(SCENE + '[mesh]\npath = "tq.obj"\nalbedo = "tex.png"\n')
     a = argv("render", files, scene=str(files / "t.toml"), extra=["--max-pixels", "1000"])
-    refused(capsys, files, a, "declares 40x40", "limit of 0.0 M")
+    refused(capsys, files, a, "declares 40x40 = 1,600 pixels", "limit of 1,000 pixels")
     monkeypatch.setenv("JAXFUR_MAX_PIXELS", "1000")
     refused(capsys, files, argv("parity", files, scene=str(files / "t.toml")), "declares 40x40")
     monkeypatch.setenv("JAXFUR_MAX_PIXELS", "many")
@@ -512,3 +517,95 @@ def test_argparse_errors_are_one_line(files, capsys, cmd):
 def test_option_values(files, capsys, args, needle):
     args = [str(files / a) if a == "p.json" else a for a in args]
     refused(capsys, files, argv("render", files, extra=args), needle)
+
+
+# -- 10. work that runs: a failed fit leaves no stale params.json ---------------------------
+
+
+def test_a_failed_fit_removes_an_earlier_params_json(files, capsys):
+    out = files / "fo"
+    out.mkdir()
+    jaxfur.preset("dog").save(out / "params.json")  # an earlier, successful run
+    (out / "report.json").write_text('{"converged": true}')
+    # one gradient step from the default (the cheapest solver to compile): not converged
+    assert main(argv("fit", files, extra=["--solver", "gd"])) == 1
+    assert not (out / "params.json").exists()
+    report = json.loads((out / "report.json").read_text())
+    assert report["converged"] is False and (out / "loss.png").exists()
+    assert sorted(p.name for p in out.iterdir()) == ["loss.png", "report.json"]  # no temporary
+    capsys.readouterr()
+
+
+# -- 11. Ctrl-C: exit 130, no traceback, no partial output, no crash (fresh processes) -------
+
+
+def _interrupted(d, args, delay, wait_for=None):
+    """Run ``python -m jaxfur.cli args`` in ``d``; SIGINT ``delay`` s after start (or after
+    ``wait_for`` shows on stderr). Returns (exit code, stderr)."""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
+    env.pop("XLA_FLAGS", None)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "jaxfur.cli", *args],
+        cwd=d,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    err = b""
+    if wait_for is not None:
+        os.set_blocking(p.stderr.fileno(), False)
+        t0 = time.time()
+        while wait_for.encode() not in err and p.poll() is None and time.time() - t0 < 300:
+            err += p.stderr.read() or b""
+            time.sleep(0.05)
+        os.set_blocking(p.stderr.fileno(), True)
+    time.sleep(delay)
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+    rest = p.communicate(timeout=600)[1]
+    return p.returncode, (err + rest).decode(errors="replace")
+
+
+def _clean_stop(rc, err, d, before, outputs):
+    tail = err[-800:]
+    assert rc in (130, 0, 1), f"exit {rc} (a negative code is death by a signal):\n{tail}"
+    assert "Traceback" not in err and "Fatal Python error" not in err, tail
+    after = snapshot(d)
+    new = {k for k in after if k not in before}
+    if rc == 130:  # interrupted: nothing of this run is left
+        lines = [x for x in err.replace("\r", "\n").splitlines() if x.strip()]
+        assert lines[-1].startswith("jaxfur") and "interrupted" in lines[-1], tail
+        assert not new or "kept" in lines[-1], (new, tail)  # kept: written in full first
+    else:  # it finished before the signal: the outputs are complete
+        assert set(outputs) <= new, (new, err)
+    assert {k: after[k] for k in before} == before  # inputs untouched
+
+
+@pytest.mark.extensive
+@pytest.mark.parametrize("delay", [1.0, 2.5, 4.0, 6.0])  # from import and compile to work
+@pytest.mark.parametrize(
+    "cmd,extra,outputs",
+    [
+        ("render", ["--strip", "8", "--width", "256", "--height", "192"], ["o.png"]),
+        ("animate", ["--frames", "40", "--backend", "jax"], ["o.gif", "o_sheet.png"]),
+        ("fit", ["--solver", "adam", "--max-steps", "10000"], ["fo", "fo/report.json"]),
+        ("fit-batch", ["--solver", "adam", "--max-steps", "10000"], ["bo", "bo/batch.json"]),
+    ],
+)
+def test_sigint_at_any_time(files, cmd, extra, outputs, delay):
+    a = argv(cmd, files) + extra
+    if cmd == "render":
+        a = [x for x in a if x not in ("--scene", str(files / "s.toml"))]
+    before = snapshot(files)
+    rc, err = _interrupted(files, a, delay)
+    _clean_stop(rc, err, files, before, outputs)
+
+
+@pytest.mark.extensive
+@pytest.mark.parametrize("cmd", ["fit", "fit-batch"])
+def test_sigint_between_solver_steps(files, cmd):
+    a = argv(cmd, files, extra=["--solver", "adam", "--max-steps", "10000"])
+    before = snapshot(files)
+    rc, err = _interrupted(files, a, 0.5, wait_for=f"{cmd} [adam] [")
+    assert rc == 130, err[-800:]
+    _clean_stop(rc, err, files, before, [])

@@ -151,3 +151,26 @@ def test_help_exits_cleanly(cmd):
     with pytest.raises(SystemExit) as e:
         main([cmd, "--help"])
     assert e.value.code == 0
+
+
+def test_the_extension_decides_the_format(tmp_path):
+    for name, fmt in (("o.jpg", "JPEG"), ("o.tif", "TIFF"), ("o.png", "PNG")):
+        out = tmp_path / name
+        assert main(["render", "--width", "16", "--height", "12", "--out", str(out)]) == 0
+        with Image.open(out) as im:
+            assert im.format == fmt and im.size == (16, 12)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o.jpg", "o.png", "o.tif"]
+
+
+def test_animate_sheet_wraps_into_rows(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text("[camera]\nwidth = 1500\nheight = 4\n")
+    out = tmp_path / "w.gif"
+    assert main(["animate", "--scene", str(scene), "--frames", "5", "--out", str(out)]) == 0
+    sheet = np.asarray(Image.open(tmp_path / "w_sheet.png"))
+    # 4096 // 1500 = 2 columns, 3 rows of (frame, difference): 8 px each
+    assert sheet.shape == (3 * 2 * 4, 2 * 1500, 3)
+    assert sheet[4:8, :1500].max() == 0  # the first difference image is empty
+    assert sheet[16:20, 1500:].max() == 0  # the unused sixth cell stays black
+    with Image.open(out) as gif:
+        assert gif.n_frames == 5 and gif.size == (1500, 4)
