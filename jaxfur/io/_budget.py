@@ -28,11 +28,12 @@ ENV_MAX_PIXELS = "JAXFUR_MAX_PIXELS"
 ENV_MAX_MEMORY = "JAXFUR_MAX_MEMORY"
 
 # Memory model, from peak RSS of `jaxfur render` / `jaxfur fit` on the CI machine (JAX 0.10
-# CPU, Mesa llvmpipe): ~0.4 GB for a tiny render; 150-205 bytes per SSAA sample for a render
-# on either backend (G-buffer targets, read-back planes, XLA temporaries), rounded up; a fit
-# holds ~2.2 kB per target pixel with 13 unknowns (its Jacobian: ~160 bytes per unknown).
+# CPU, Mesa llvmpipe): ~0.4 GB for a tiny render; per SSAA sample of a render on either
+# backend (G-buffer targets, read-back planes, XLA temporaries) 150 bytes at 0.8 M samples,
+# 205 at 12.6 M, 246 at 33.5 M (8.7 GB): 320 leaves a margin for the growth; a fit holds
+# ~2.2 kB per target pixel with 13 unknowns (its Jacobian: ~150 bytes per unknown).
 BASE_BYTES = 512 * 2**20
-SAMPLE_BYTES = 256
+SAMPLE_BYTES = 320
 FIT_UNKNOWN_BYTES = 160
 _ALLOWANCE = 0.9
 _WHY = "; raise it with --max-pixels N (or JAXFUR_MAX_PIXELS)"

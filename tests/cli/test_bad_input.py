@@ -438,12 +438,12 @@ def test_memory_budget_says_what_to_lower(files, capsys, monkeypatch, cmd):
 
 def test_memory_estimate_of_the_issues_examples(monkeypatch):
     """8192x8192 (the issue's RESOURCE_EXHAUSTED) and animate --frames 240 at 512x384 (9.1 GB
-    peak before streaming): the estimate and the refusal on a 24 GB machine."""
+    peak before streaming): the estimates, and the refusal with 16 GB allowed."""
     from jaxfur.cli._render import sheet_grid
     from jaxfur.io import BudgetError, check_memory, render_bytes
 
     need = render_bytes(8192 * 8192, 2 * 8192 * 8192)
-    assert need > 16 * 2**30  # 256 B a sample (measured 150-205) + the output
+    assert need > 20 * 2**30  # measured 246 B a sample at 33.5 M samples (8.7 GB peak)
     monkeypatch.setenv("JAXFUR_MAX_MEMORY", "16G")
     with pytest.raises(BudgetError, match="lower --width"):
         check_memory(need, "render 8192x8192", "--width/--height")
