@@ -2,7 +2,7 @@
 
 The subpackages follow the data flow, each importing only those before it:
 
-    io       atomic file output (nothing half-written)
+    io       the input and output layers: checked reads, atomic writes, budgets
     model    parameters, G-buffer, the equations (docs/model.md), ``shade``
     scene    camera, meshes, the built-in animal, textures and maps, scene files, images
     gl       the GLSL twin: G-buffer pass, shading pass, realtime renderer

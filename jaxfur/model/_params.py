@@ -18,6 +18,8 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ..io._atomic import write_atomic
+from ..io._errors import InputError
+from ..io._input import read_json
 from ._concrete import as_float as _as_float
 from ._concrete import concrete
 
@@ -308,13 +310,12 @@ class WetDry(eqx.Module):
 
     @classmethod
     def load(cls, path) -> WetDry:
+        """Read a ``save`` file (through ``jaxfur.io``); a missing field takes its default,
+        as in ``from_dict`` (the command line reads files strictly: scene/_params_file.py)."""
         try:
-            with open(path) as f:
-                d = json.load(f)
-        except OSError as e:
-            raise ValueError(f"{path}: cannot read parameter file ({e.strerror})") from None
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{path}: not valid JSON ({e})") from None
+            d = read_json(path)
+        except InputError as e:
+            raise InputError(f"cannot read parameter file: {e}") from None
         try:
             return cls.from_dict(d, where=str(path))
         except (TypeError, ValueError) as e:
