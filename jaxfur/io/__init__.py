@@ -37,12 +37,14 @@ from ._input import recording_inputs as recording_inputs
 from ._keys import Bool as Bool
 from ._keys import Float as Float
 from ._keys import Int as Int
+from ._keys import Kind as Kind
 from ._keys import ListOf as ListOf
 from ._keys import Path as Path
 from ._keys import Str as Str
 from ._keys import Vec as Vec
 from ._keys import check_table as check_table
 from ._keys import check_value as check_value
+from ._keys import show as show
 from ._output import GIF_FORMATS as GIF_FORMATS
 from ._output import IMAGE_FORMATS as IMAGE_FORMATS
 from ._output import JSON_FORMATS as JSON_FORMATS
