@@ -19,8 +19,16 @@ import numpy as np
 from ._maps import value_noise
 
 DOWN = np.array([0.0, -1.0, 0.0])
-# name -> (radius, turns: + counter-clockwise about the outward normal, - clockwise)
-WHORLS = {"chest_whorl": (0.09, 1.0), "flank_whorl_r": (0.1, 1.0), "flank_whorl_l": (0.1, -1.0)}
+# name -> (radius, turns: + counter-clockwise about the outward normal, - clockwise,
+# strength: the largest share of the flow the whorl takes). The flank whorls stay below
+# half, so the flow there only swirls and keeps no singular point: a full whorl on the
+# visible flank turned the sheen through every direction around its centre and read as a
+# ring (a navel) in renders; the chest whorl, between the front legs, is a full one.
+WHORLS = {
+    "chest_whorl": (0.09, 1.0, 1.0),
+    "flank_whorl_r": (0.12, 1.0, 0.4),
+    "flank_whorl_l": (0.12, -1.0, 0.4),
+}
 
 
 def tangent_project(v: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -147,9 +155,10 @@ def hair_flow(
         base, landmarks = fallback_comb(p), {}
     base = tangent_project(base, n)
     v = base + noise * (0.8 * vector_noise(p, 0.2, seed) + 0.2 * vector_noise(p, 0.06, seed + 1))
-    for name, (radius, turns) in WHORLS.items():
+    for name, (radius, turns, strength) in WHORLS.items():
         if name in landmarks:
             direction, w = whorl(p, n, landmarks[name], radius, turns)
+            w = strength * w
             v = v * (1 - w[:, None]) + tangent_project(direction, n) * w[:, None]
     t = tangent_project(v, n).astype(np.float32)
     # renormalise in float32 and remove the normal component left by rounding
