@@ -1,5 +1,5 @@
 """Triangle meshes: the ``Mesh`` record and the trimesh boundary (OBJ/PLY files); the
-built-in animal (``_animal.builtin_mesh``) is a ``Mesh`` too."""
+built-in animal (``_builtin.builtin_mesh``) is a ``Mesh`` too."""
 
 from __future__ import annotations
 

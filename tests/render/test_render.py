@@ -69,7 +69,8 @@ def test_parity_maps(tmp_path, drying):
 )
 def test_parity_extremes(dog, params):
     base = jaxfur.WetDry.default()
-    sc = dataclasses.replace(dog, fur=jaxfur.WetDry(base.dry.replace(**params), base.wet.replace(**params)))
+    fur = jaxfur.WetDry(base.dry.replace(**params), base.wet.replace(**params))
+    sc = dataclasses.replace(dog, fur=fur)
     check(parity(sc, fu=0.5))
 
 
