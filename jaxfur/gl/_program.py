@@ -131,9 +131,10 @@ def fragment_source(f: Features, extra: tuple[str, ...] = ()) -> str:
 
 
 def gbuffer_sources(flags: tuple[str, ...]) -> tuple[str, str]:
-    """Vertex and fragment source of the G-buffer pass with the given ``HAS_*`` flags."""
+    """Vertex and fragment source of the G-buffer pass with the given flags (``HAS_*``,
+    ``VERTEX_*``, ``TWO_SIDED``), defined in both stages."""
     frag = header(flags) + "".join(shader_source(n) for n in _GBUFFER_LIBRARY)
-    return header() + shader_source("gbuffer.vert"), frag + shader_source("gbuffer.frag")
+    return header(flags) + shader_source("gbuffer.vert"), frag + shader_source("gbuffer.frag")
 
 
 def resolve_source(ssaa: int, srgb: bool) -> str:
