@@ -2,7 +2,8 @@
 
     python docs/make_figures.py            # writes docs/figures/*.png, prints the numbers
 
-Figures (``docs/figures/``; 320x240 panels, JAX shading of the GL G-buffer at 2x2 SSAA):
+Figures (``docs/figures/``; 320x240 panels, the default scene framed by ``fit_camera``,
+JAX shading of the GL G-buffer at 2x2 SSAA):
 
 - ``dry_wet_<breed>.png`` for every breed: dry | soaked | |soaked - dry| x 4 (Figs. 4.4,
   4.7), the default scene with the breed's preset (``--preset``: texture and parameters);
@@ -25,7 +26,6 @@ region starts to get wet, or is dry again).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import pathlib
 import sys
 import time
@@ -41,7 +41,7 @@ from PIL import Image, ImageDraw  # noqa: E402
 from jaxfur.model import linear_to_lab, to_uint8, wetness_level  # noqa: E402
 from jaxfur.render import scene_gbuffer  # noqa: E402
 from jaxfur.render._render import downsample, shade_gbuffer  # noqa: E402
-from jaxfur.scene import load_scene, vertex_map  # noqa: E402
+from jaxfur.scene import fit_camera, load_scene, vertex_map  # noqa: E402
 from jaxfur.scene._builtin import builtin_mesh, dachshund  # noqa: E402
 
 BREEDS = ("brown_dachshund", "black_dachshund", "dalmatian", "basset", "tiger")
@@ -59,7 +59,7 @@ def _scene(preset: str, size=PANEL, toml: str = ""):
     sc = load_scene(path, preset=preset)
     if path is not None:
         path.unlink()
-    sc.camera = dataclasses.replace(sc.camera, width=size[0], height=size[1])
+    sc.camera = fit_camera(sc.mesh.positions, width=size[0], height=size[1])  # tighter
     return sc
 
 

@@ -88,7 +88,7 @@ def _atlas(size: int):
     pts = bake(d.positions, d.faces, r)
     nrm = bake(d.normals, d.faces, r)
     nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-12)
-    body = bake_body(d.body, d.faces, r)
+    body = bake_body({k: v for k, v in d.body.items() if k != "comb"}, d.faces, r)
     v = r.valid
     body_v = {
         "regions": {k: a[v] for k, a in body["regions"].items()},

@@ -11,9 +11,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Camera:
-    # the built-in scene's view: fit_camera's framing of the dachshund at 4:3, rounded
-    eye: tuple[float, float, float] = (2.24, 1.31, 3.18)
-    target: tuple[float, float, float] = (0.24, 0.46, -0.11)
+    eye: tuple[float, float, float] = (2.5, 1.5, 3.7)
+    target: tuple[float, float, float] = (0.25, 0.55, 0.0)
     up: tuple[float, float, float] = (0.0, 1.0, 0.0)
     fov_y: float = 30.0
     width: int = 512
