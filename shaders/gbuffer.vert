@@ -10,6 +10,8 @@ out vec3 v_normal;
 out vec2 v_uv;
 out vec3 v_comb;
 out vec2 v_maps;
+// the same depths in every program built from this stage (the forward depth pre-pass)
+invariant gl_Position;
 void main() {
     v_position = in_position;
     v_normal = in_normal;

@@ -14,6 +14,7 @@ uniform float fu;
 uniform vec3 light_dir[N_LIGHTS_ARRAY];
 uniform vec3 light_color[N_LIGHTS_ARRAY];
 
+#ifndef FORWARD  // the forward pass (forward.frag) reads the surface, not a G-buffer
 uniform sampler2D gb_normal;
 uniform sampler2D gb_tangent;
 uniform sampler2D gb_view;
@@ -33,12 +34,20 @@ uniform sampler2D gb_drying;
 #if defined(MASK) && !defined(GBUFFER_PACKED)
 uniform sampler2D gb_mask;
 #endif
+#endif  // FORWARD
 
 out vec4 frag;
 
 // Where each plane lives: separate textures (the default, from a NumPy G-buffer) or the
 // packed render targets of the G-buffer pass (GBUFFER_PACKED: mask in normal.a, wetness
-// in albedo.a, drying in tangent_map.a).
+// in albedo.a, drying in tangent_map.a), or, in the forward pass (FORWARD), the
+// rasterised surface itself: forward.frag defines these macros from the vertex attributes.
+#ifndef FORWARD  // (in the forward pass forward.frag defines them all)
+#define NORMAL_OF(ij) texelFetch(gb_normal, ij, 0).rgb
+#define TANGENT_OF(ij) texelFetch(gb_tangent, ij, 0).rgb
+#define VIEW_OF(ij) texelFetch(gb_view, ij, 0).rgb
+#define ALBEDO_OF(ij) texelFetch(gb_albedo, ij, 0).rgb
+#define TANGENT_MAP_OF(ij) texelFetch(gb_tangent_map, ij, 0).rgb
 #ifdef GBUFFER_PACKED
 #define MASK_OF(ij) texelFetch(gb_normal, ij, 0).a
 #define WETNESS_OF(ij) texelFetch(gb_wetness, ij, 0).a
@@ -47,6 +56,7 @@ out vec4 frag;
 #define MASK_OF(ij) texelFetch(gb_mask, ij, 0).r
 #define WETNESS_OF(ij) texelFetch(gb_wetness, ij, 0).r
 #define DRYING_OF(ij) texelFetch(gb_drying, ij, 0).r
+#endif
 #endif
 
 // WetDry.interpolate: the wetness function (3.20) on the fields WET_FIELDS (generated).
@@ -68,10 +78,9 @@ void main() {
     vec3 N, T, E;
     vec3 tm = vec3(0.0);
 #ifdef TANGENT_MAP
-    tm = texelFetch(gb_tangent_map, ij, 0).rgb;
+    tm = TANGENT_MAP_OF(ij);
 #endif
-    hair_frame(texelFetch(gb_normal, ij, 0).rgb, texelFetch(gb_tangent, ij, 0).rgb,
-               texelFetch(gb_view, ij, 0).rgb, tm, N, T, E);
+    hair_frame(NORMAL_OF(ij), TANGENT_OF(ij), VIEW_OF(ij), tm, N, T, E);
 #ifdef WET_DRY
     float fu_local = fu;
 #ifdef LOCAL_WETNESS
@@ -88,7 +97,7 @@ void main() {
 #else
     FurParams P = dry;
 #endif
-    vec3 albedo = texelFetch(gb_albedo, ij, 0).rgb;
+    vec3 albedo = ALBEDO_OF(ij);
 #ifdef SKIN
     vec3 psi_skin = texelFetch(gb_skin, ij, 0).rgb * P.Kdskin;  // (3.16)
 #else

@@ -108,6 +108,12 @@ def _parser() -> ArgumentParser:
     v.add_argument(
         "--frames", type=int, help="render this many frames (offscreen: default 60), then stop"
     )
+    v.add_argument(
+        "--path",
+        choices=("forward", "gbuffer"),
+        default="forward",
+        help="forward: one shading pass over the mesh (default); gbuffer: G-buffer + shading",
+    )
     cli_fit.add_parsers(sub)
     c = sub.add_parser(
         "calibrate",

@@ -25,12 +25,25 @@ def _orbit(camera, angle: float):
     return dataclasses.replace(camera, eye=tuple(float(x) for x in target + d))
 
 
-def offscreen_fps(scene: Scene, frames: int, ssaa: int = 1, drying: bool = False) -> float:
-    """Render ``frames`` frames headless (wetness sweeping 0 -> 1), return frames per second
-    (render only: no read-back; the first frame, which compiles, is not counted)."""
+PATHS = ("forward", "gbuffer")  # ForwardRenderer (the default), RealtimeRenderer
+
+
+def _renderer(path: str):
+    if path not in PATHS:
+        raise ValueError(f"preview path {path!r}; allowed: {', '.join(PATHS)}")
+    from ..gl._forward import ForwardRenderer
     from ..gl._realtime import RealtimeRenderer
 
-    with RealtimeRenderer(scene, ssaa=ssaa, drying=drying) as r:
+    return ForwardRenderer if path == "forward" else RealtimeRenderer
+
+
+def offscreen_fps(
+    scene: Scene, frames: int, ssaa: int = 1, drying: bool = False, path: str = "forward"
+) -> float:
+    """Render ``frames`` frames headless (wetness sweeping 0 -> 1), return frames per second
+    (render only: no read-back; the first frame, which compiles, is not counted). ``path``:
+    ``"forward"`` (one shading pass over the mesh) or ``"gbuffer"`` (G-buffer, shading)."""
+    with _renderer(path)(scene, ssaa=ssaa, drying=drying) as r:
         r.draw()
         r.ctx.finish()
         t0 = time.perf_counter()
@@ -57,11 +70,17 @@ def _screenshot(r, camera, n: int) -> int:
 
 
 def run_window(
-    scene: Scene, ssaa: int = 1, drying: bool = False, max_frames: int | None = None
+    scene: Scene,
+    ssaa: int = 1,
+    drying: bool = False,
+    max_frames: int | None = None,
+    path: str = "forward",
 ) -> float:
-    """The interactive window; returns the mean fps. ``max_frames`` closes it after N frames."""
+    """The interactive window; returns the mean fps. ``max_frames`` closes it after N frames;
+    ``path`` as for ``offscreen_fps``."""
     from ..gl._context import window_context
-    from ..gl._realtime import RealtimeRenderer
+
+    renderer = _renderer(path)
 
     scene = dataclasses.replace(scene)  # P swaps presets on this copy, not the caller's
     cam = scene.camera
@@ -77,7 +96,7 @@ def run_window(
     names = list(PRESETS)
 
     def build():
-        return RealtimeRenderer(scene, ssaa=ssaa, drying=state["drying"], srgb=True, ctx=ctx)
+        return renderer(scene, ssaa=ssaa, drying=state["drying"], srgb=True, ctx=ctx)
 
     r = build()
 

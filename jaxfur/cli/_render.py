@@ -293,9 +293,13 @@ def preview_command(args) -> int:
     cam = scene.camera
     _budget(cam.width, cam.height, args.ssaa, max_texture, what="preview")
     if args.offscreen:
-        fps = offscreen_fps(scene, args.frames or 60, ssaa=args.ssaa, drying=args.drying)
+        fps = offscreen_fps(
+            scene, args.frames or 60, ssaa=args.ssaa, drying=args.drying, path=args.path
+        )
     else:
-        fps = run_window(scene, ssaa=args.ssaa, drying=args.drying, max_frames=args.frames)
+        fps = run_window(
+            scene, ssaa=args.ssaa, drying=args.drying, max_frames=args.frames, path=args.path
+        )
     print(f"fps={fps:.1f}")
     return 0
 

@@ -1,9 +1,11 @@
 """The GLSL twin of the model (moderngl on one headless EGL context): the G-buffer pass,
-the shading pass of ``shaders/*.glsl`` and the realtime renderer.
+the shading pass of ``shaders/*.glsl`` and the realtime renderers (G-buffer + shading;
+forward: one shading pass over the mesh).
 """
 
 from ._context import GLUnavailableError as GLUnavailableError
 from ._context import gl_context as gl_context
+from ._forward import ForwardRenderer as ForwardRenderer
 from ._raster import GBufferPass as GBufferPass
 from ._raster import rasterize as rasterize
 from ._realtime import RealtimeRenderer as RealtimeRenderer

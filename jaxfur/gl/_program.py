@@ -6,7 +6,7 @@ Two kinds of define come from here, so that nothing the twins share is typed twi
   fields, the sRGB transfer), read from the modules that own them;
 - ``defines``: the terms a scene needs (``Features``), the same rule as the JAX kernel.
 
-Every program (G-buffer, shading, resolve) starts with ``header``.
+Every program (G-buffer, shading, forward, resolve) starts with ``header``.
 """
 
 from __future__ import annotations
@@ -135,6 +135,21 @@ def gbuffer_sources(flags: tuple[str, ...]) -> tuple[str, str]:
     ``VERTEX_*``, ``TWO_SIDED``), defined in both stages."""
     frag = header(flags) + "".join(shader_source(n) for n in _GBUFFER_LIBRARY)
     return header(flags) + shader_source("gbuffer.vert"), frag + shader_source("gbuffer.frag")
+
+
+def forward_sources(f: Features, flags: tuple[str, ...]) -> tuple[str, str]:
+    """Vertex and fragment source of the forward pass: the G-buffer pass's vertex stage and
+    map flags (``HAS_*``, ``VERTEX_*``, ``TWO_SIDED``), ``forward.frag``'s surface in place
+    of the G-buffer planes, then the shading pass (``FORWARD``)."""
+    parts = [header(flags), *defines(f), "#define FORWARD"]
+    parts += [shader_source(name) for name in _LIBRARY]
+    parts += [shader_source("forward.frag"), shader_source("shading.frag")]
+    return header(flags) + shader_source("gbuffer.vert"), "\n".join(parts)
+
+
+def depth_sources() -> tuple[str, str]:
+    """Vertex and fragment source of the forward renderer's depth pre-pass."""
+    return header() + shader_source("gbuffer.vert"), header() + shader_source("forward_depth.frag")
 
 
 def resolve_source(ssaa: int, srgb: bool) -> str:

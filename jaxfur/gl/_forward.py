@@ -1,0 +1,218 @@
+"""The forward realtime renderer: one pass shades the mesh's fragments, then the SSAA resolve.
+
+The fragment shader is the shading pass itself (``shading.frag`` with ``FORWARD``): it reads
+the surface from the interpolated vertex attributes and the texture maps
+(``forward.frag``, the same expressions as ``gbuffer.frag``) instead of a float G-buffer, so
+no render target is written and read back between rasterisation and shading. ``preview``
+uses this; ``RealtimeRenderer`` (G-buffer, shading, resolve) stays for parity with JAX.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..model._params import check_fu
+from ..scene._camera import Camera
+from ..scene._file import Scene
+from ._context import gl_context
+from ._program import depth_sources, forward_sources, resolve_source, vertex_source
+from ._raster import _per_vertex, _texture
+from ._realtime import _features
+from ._shade import set_fur_uniforms, set_lights
+
+
+class ForwardRenderer:
+    """Forward shading and resolve passes of a scene, kept on the GPU between frames.
+
+    Arguments
+    ---------
+    scene
+        The scene; the renderer keeps its own copy (``set_fur`` changes the copy, never the
+        caller's scene).
+    ssaa
+        Samples per pixel axis (1, 2, 4, 8).
+    drying
+        Drive the drying map (SPEC 5.2).
+    srgb
+        Encode the resolved image as sRGB (for a window).
+    prepass
+        Lay down depth first (a program that shades nothing), then shade only the nearest
+        fragment of each sample (depth test "<="), instead of every fragment drawn.
+    ctx
+        The moderngl context to use (default: ``gl_context()``).
+
+    The same interface as ``RealtimeRenderer``. Owns every GL object it makes:
+    ``release()`` (or leaving a ``with`` block) frees them.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        *,
+        ssaa: int = 1,
+        drying: bool = False,
+        srgb: bool = False,
+        prepass: bool = True,
+        ctx=None,
+    ):
+        if ssaa not in (1, 2, 4, 8):
+            raise ValueError(f"ssaa = {ssaa}; allowed: 1, 2, 4, 8")
+        self.ctx = ctx or gl_context()
+        self.scene = dataclasses.replace(scene)  # ours: set_fur must not write into the caller's
+        self.camera = scene.camera
+        self.ssaa, self.drying, self.srgb, self.prepass = ssaa, drying, srgb, bool(prepass)
+        self.features = _features(scene, drying)
+        self._owned = []  # every GL object made here, released in reverse order
+        try:
+            self._build()
+        except BaseException:
+            self.release()  # nothing half-made is left behind
+            raise
+
+    def _own(self, obj):
+        self._owned.append(obj)
+        return obj
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """The sample grid: ``ssaa`` x the camera's resolution."""
+        return self.camera.width * self.ssaa, self.camera.height * self.ssaa
+
+    def _build(self) -> None:
+        ctx, sc = self.ctx, self.scene
+        mesh, wetness, drying = sc.mesh, sc.wetness_map, sc.drying_map
+        flags = {
+            "HAS_WETNESS": wetness is not None,
+            "HAS_TANGENT_MAP": sc.tangent_map is not None,
+            "HAS_DRYING": drying is not None,
+            "TWO_SIDED": bool(sc.two_sided),
+            "VERTEX_WETNESS": _per_vertex(wetness, mesh, "wetness"),
+            "VERTEX_DRYING": _per_vertex(drying, mesh, "drying"),
+        }
+        vert, frag = forward_sources(self.features, tuple(k for k, on in flags.items() if on))
+        self.prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
+        albedo = sc.albedo
+        if np.ndim(albedo) == 1:
+            albedo = np.broadcast_to(np.asarray(albedo, np.float32), (2, 2, 3))
+        maps = {
+            "albedo_tex": albedo,
+            "wetness_tex": None if flags["VERTEX_WETNESS"] else wetness,  # else an attribute
+            "tangent_tex": sc.tangent_map,
+            "drying_tex": None if flags["VERTEX_DRYING"] else drying,
+        }
+        self.maps = []
+        for unit, (name, img) in enumerate((k, v) for k, v in maps.items() if v is not None):
+            self.maps.append((unit, self._own(_texture(ctx, img, unit))))
+            if name in self.prog:
+                self.prog[name].value = unit
+        if "lift" in self.prog:
+            self.prog["lift"].value = float(sc.lift)
+        n = len(mesh.positions)
+        combs = mesh.combs if mesh.combs is not None else np.zeros_like(mesh.positions)
+        uvs = mesh.uvs if mesh.uvs is not None else np.zeros((n, 2), np.float32)
+        vmaps = np.zeros((n, 2), np.float32)
+        for i, key in enumerate(("VERTEX_WETNESS", "VERTEX_DRYING")):
+            if flags[key]:
+                vmaps[:, i] = (wetness, drying)[i]
+        vertices = np.hstack([mesh.positions, mesh.normals, uvs, combs, vmaps]).astype("f4")
+        vbo = self._own(ctx.buffer(vertices.tobytes()))
+        ibo = self._own(ctx.buffer(np.ascontiguousarray(mesh.faces, np.uint32).tobytes()))
+        attrs = ("in_position", "in_normal", "in_uv", "in_comb", "in_maps")
+        self.vao = self._own(
+            ctx.vertex_array(self.prog, [(vbo, "3f 3f 2f 3f 2f", *attrs)], ibo, skip_errors=True)
+        )
+        vert, frag = depth_sources()
+        self.depth_prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
+        self.depth_vao = self._own(
+            ctx.vertex_array(
+                self.depth_prog, [(vbo, "3f 3f 2f 3f 2f", *attrs)], ibo, skip_errors=True
+            )
+        )
+        w, h = self.size
+        self.samples = self._own(ctx.texture((w, h), 4, dtype="f4"))
+        self.samples.filter = (ctx.NEAREST, ctx.NEAREST)
+        self.depth = self._own(ctx.depth_renderbuffer((w, h)))
+        self.fbo = self._own(
+            ctx.framebuffer(color_attachments=[self.samples], depth_attachment=self.depth)
+        )
+        self.resolve_prog = self._own(
+            ctx.program(
+                vertex_shader=vertex_source(),
+                fragment_shader=resolve_source(self.ssaa, self.srgb),
+            )
+        )
+        self.out = self._own(ctx.texture((self.camera.width, self.camera.height), 4, dtype="f4"))
+        self.out_fbo = self._own(ctx.framebuffer(color_attachments=[self.out]))
+        self.empty_resolve = self._own(ctx.vertex_array(self.resolve_prog, []))
+        self.set_fur(sc.fur, sc.fu)
+        set_lights(self.prog, sc.lights)
+
+    def __enter__(self) -> ForwardRenderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def set_fur(self, fur, fu: float | None = None) -> None:
+        """New parameters (same structure) and/or a new global wetness."""
+        new = _features(dataclasses.replace(self.scene, fur=fur), self.drying)
+        if new != self.features:
+            raise ValueError(
+                "set_fur: the new parameters need another program (make a new renderer)"
+            )
+        self.scene.fur = fur
+        set_fur_uniforms(self.prog, fur, None if fu is None else float(check_fu(fu)))
+
+    def set_fu(self, fu: float) -> None:
+        """A new global wetness ``fu`` in [0, 1]."""
+        if "fu" in self.prog:
+            self.prog["fu"].value = float(check_fu(fu))
+
+    def draw(self, camera: Camera | None = None, target=None) -> None:
+        """Forward and resolve passes, into ``target`` (default: the offscreen image); with
+        ``camera``, from there (same image size)."""
+        if camera is not None:
+            if (camera.width, camera.height) != (self.camera.width, self.camera.height):
+                raise ValueError("ForwardRenderer.draw: the camera's image size cannot change")
+            self.camera = camera
+        ctx = self.ctx
+        for unit, tex in self.maps:
+            tex.use(unit)
+        view_proj = self.camera.view_proj().T.astype("f4").tobytes()
+        self.prog["view_proj"].write(view_proj)
+        self.prog["eye"].value = tuple(float(x) for x in self.camera.eye)
+        self.fbo.use()
+        self.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        ctx.enable(ctx.DEPTH_TEST)
+        if self.prepass:
+            self.depth_prog["view_proj"].write(view_proj)
+            self.fbo.color_mask = (False, False, False, False)
+            self.depth_vao.render()
+            self.fbo.color_mask = (True, True, True, True)
+            ctx.depth_func = "<="  # the same vertex stage, so the same depths: equal passes
+        self.vao.render()
+        ctx.depth_func = "<"
+        ctx.disable(ctx.DEPTH_TEST)
+        self.samples.use(0)
+        self.resolve_prog["samples"].value = 0
+        (target or self.out_fbo).use()
+        self.empty_resolve.render(mode=ctx.TRIANGLES, vertices=3)
+
+    def _read(self, fbo, w: int, h: int) -> np.ndarray:
+        raw = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32).reshape(h, w, 4)
+        return np.ascontiguousarray(raw[::-1, :, :3].transpose(2, 0, 1))
+
+    def read(self) -> np.ndarray:
+        """The last offscreen image, ``(3, h, w)`` float32 (linear unless ``srgb``)."""
+        return self._read(self.out_fbo, self.camera.width, self.camera.height)
+
+    def read_samples(self) -> np.ndarray:
+        """The shaded SSAA samples before the resolve, ``(3, s h, s w)``."""
+        return self._read(self.fbo, *self.size)
+
+    def release(self) -> None:
+        """Free every GL object this renderer made (safe to call twice)."""
+        while self._owned:
+            self._owned.pop().release()
