@@ -17,7 +17,18 @@ from ._identifiability import gram, identify, jacobian_fn
 from ._residuals import image_residual, to_space
 from ._solvers import solver as make_solver
 from ._stepping import run_steps_batched
-from ._unknowns import DEFAULT_FREE, pack, unknowns, unpack, unpack_checked
+from ._unknowns import (
+    DEFAULT_FREE,
+    bounds_plan,
+    dnatural_du,
+    is_param,
+    natural,
+    start_values,
+    to_params,
+    to_params_checked,
+    unconstrained,
+    unknowns,
+)
 
 
 @dataclass
@@ -97,19 +108,27 @@ def fit_batch(
             f"fit {int(np.argmax(np.asarray(masks.reshape(b, -1).sum(1)) == 0))} has an empty "
             "mask: no pixel to fit"
         )
-    keys = unknowns(free)
     lights = tuple(lights)
-    y0 = pack(start, keys)
+    keys = unknowns(free, len(lights))
+    if not all(is_param(k) for k in keys):
+        raise ValueError(
+            f"fit_batch fits FurParams fields only; {[k for k in keys if not is_param(k)]} "
+            "are not (use fit for albedo, skin and light factors)"
+        )
+    plan = bounds_plan(keys, start)
+    y0 = {
+        k: jnp.asarray(v, jnp.result_type(float))
+        for k, v in unconstrained(start_values(keys, start), plan).items()
+    }
     opt = make_solver(solver)
 
     def residual(y, args):
         gb, tg, fu = args
-        return image_residual(
-            gb, unpack(y, start), lights, tg, fu, gb.mask.astype(jnp.float32), space=space
-        )
+        wd = to_params(natural(y, plan, jnp), start)
+        return image_residual(gb, wd, lights, tg, fu, gb.mask.astype(jnp.float32), space=space)
 
     args = (gbuffers, to_space(targets, space), fus)
-    devices = jax.devices()
+    devices = jax.local_devices()  # this process's: with jax.distributed, each fits its share
     sharding = None
     if shard and len(devices) > 1:
         if b % len(devices):
@@ -131,15 +150,15 @@ def fit_batch(
         yi = {k: v[i] for k, v in y.items()}
         valid = None
         try:
-            p = unpack_checked(yi, start)
+            p = to_params_checked(natural({k: np.float64(v) for k, v in yi.items()}, plan), start)
         except ValueError as e:
             valid, p, yi = str(e), start, y0
         params.append(p)
         if uncertainty:
             JTJ, rr = gram(*jac(yi, slice_(i)), yi, keys)
-            se, corr, und = identify(
-                JTJ, rr, int(3 * float(masks[i].sum()) * targets.shape[1]), yi, keys, start
-            )
+            D = dnatural_du({k: np.float64(v) for k, v in yi.items()}, plan)
+            n_eff = int(3 * float(masks[i].sum()) * targets.shape[1])
+            se, corr, und, _ = identify(JTJ, rr, n_eff, keys, D)
         else:
             se, corr, und = {}, {}, []
         good = bool(ok[i]) and valid is None

@@ -1,12 +1,17 @@
-"""Fitting dry and wet fur parameters to images (optimistix least squares).
+"""Fitting dry and wet fur parameters to images.
 
-``fit`` packs the chosen fields into unknowns (``unknowns``), builds the residual of all
-targets (``residuals``), runs a solver step by step (``solvers``, ``stepping``) and reports
-what the images determine (``identifiability``).
+``fit`` packs the chosen unknowns (``unknowns``: bounds by reparametrisation, ordered
+fields kept in order), compiles the fit's programs with the data as arguments
+(``_program``: the part of the shading that does not depend on the free unknowns is
+computed once), runs a solver step by step (our LM on the normal equations of one pass per
+step, or any optimistix solver on the residual), coarse to fine over an image pyramid if
+asked, and reports what the images determine (``identifiability``), which unknowns sit on
+a bound, and the memory it kept.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -15,14 +20,40 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from ..model._gbuffer import GBuffer
+from ..model._gbuffer import GBuffer, Light
 from ..model._params import WetDry
-from ._identifiability import gram, identify, jacobian_fn
+from ._identifiability import identify
+from ._losses import (
+    check_loss,
+    pool_gbuffer,
+    pool_images,
+    pool_masks,
+    pyramid_levels,
+)
+from ._losses import robust_scale as _robust_scale
+from ._program import Options, Program
 from ._residuals import SPACES, image_residual, stack_views, to_space  # noqa: F401  (re-exported)
-from ._solvers import SOLVERS  # noqa: F401  (SOLVERS: re-exported)
+from ._solvers import SOLVERS, LevenbergMarquardt  # noqa: F401  (SOLVERS: re-exported)
 from ._solvers import solver as make_solver
-from ._stepping import run_steps
-from ._unknowns import DEFAULT_FREE, field_of, from_u, pack, to_u, unknowns, unpack, unpack_checked  # noqa: F401  (re-exported)
+from ._stepping import run_lm, run_steps
+from ._unknowns import (
+    CHANNELS,
+    DEFAULT_FREE,
+    LINEAR,
+    bounds_plan,
+    default_free,
+    dnatural_du,
+    field_of,
+    is_linear,
+    natural,
+    on_bounds,
+    start_values,
+    to_params_checked,
+    unconstrained,
+    unknowns,
+)
+
+__all__ = ["DEFAULT_FREE", "FitResult", "fit", "fitted_inputs", "stack_views"]
 
 
 @dataclass
@@ -41,6 +72,13 @@ class FitResult:
         default_factory=list
     )  # (seconds since the first step, loss): the start, then every step
     fus: list = field(default_factory=list)  # the wetness of each target (given or fitted)
+    std_errors_sandwich: dict | None = None  # honest under model mismatch (tiles of pixels)
+    on_bounds: dict = field(default_factory=dict)  # unknown -> "lower" | "upper" | "runaway"
+    factors: dict = field(default_factory=dict)  # albedo/skin RGB and light factors
+    memory: dict = field(default_factory=dict)  # bytes kept between steps
+    prepare_s: float = 0.0  # the hoisted part, computed once
+    levels: list = field(default_factory=list)  # per pyramid level: size, steps, loss
+    options: dict = field(default_factory=dict)
 
     def report(self, truth: WetDry | None = None) -> dict:
         out = {
@@ -49,18 +87,25 @@ class FitResult:
             "converged": self.converged,
             "message": self.message,
             "compile_seconds": self.compile_s,
+            "prepare_seconds": self.prepare_s,
             "run_seconds": self.run_s,
             "std_errors": self.std_errors,
+            "std_errors_sandwich": self.std_errors_sandwich,
             "correlations": self.correlations,
             "undetermined": self.undetermined,
+            "on_bounds": self.on_bounds,
             "params": self.params.to_dict(),
+            "factors": self.factors,
             "fu": self.fus,
+            "memory_bytes": self.memory,
+            "levels": self.levels,
+            "options": self.options,
             "history": [[round(t, 6), v] for t, v in self.history],  # (seconds, loss) per step
         }
         if truth is not None:
             err = {}
             for k in self.std_errors:
-                if k.startswith("fu["):
+                if k.startswith(("fu[", "light[")) or is_linear(k):
                     continue
                 side = "wet" if k.startswith("wet.") else "dry"
                 fit_v = float(getattr(getattr(self.params, side), field_of(k)))
@@ -75,44 +120,8 @@ class FitResult:
         return out
 
 
-def fit(
-    gbuffer: GBuffer,
-    lights,
-    targets,
-    fus,
-    start: WetDry,
-    free=DEFAULT_FREE,
-    *,
-    solver="lm",
-    max_steps: int = 100,
-    mask=None,
-    progress=None,
-    fit_fu=None,
-    bake: bool = True,
-    space: str = "linear",
-) -> FitResult:
-    """Fit ``free`` fields to ``targets`` (``(n, 3, h, w)`` linear images at wetness ``fus``).
-
-    All targets share the G-buffer and ``lights``, or each has its own (several views or
-    lightings: ``gbuffer, lights = stack_views([gb1, gb2], [lights1, lights2])``); the
-    residual is ``(shade - target) * mask`` of every target, through ``vmap``; ``mask``
-    (``(h, w)``, or ``(n, h, w)``: one per target) narrows the G-buffer's own mask.
-    ``fit_fu[i]`` makes target ``i``'s wetness an unknown too (starting from ``fus[i]``,
-    kept in (0, 1) by a sigmoid: a target that is exactly dry or soaked is better given
-    than fitted, as the solver would chase the bound). ``solver`` is a name of
-    ``SOLVERS`` or an optimistix solver instance. ``progress(step, max_steps, loss)`` is
-    called after every step (one compiled step per call: ``stepping.run_steps``).
-
-    ``bake`` (default) folds the G-buffer and targets into the compiled program as
-    constants: XLA then precomputes what does not depend on the unknowns. LM steps run
-    1.6× faster at 256² and 3.7× at 1024² (0.5 s instead of 1.9 s), Adam steps 1.3×, but
-    compile time grows with the image (LM at 1024²: ~18 s instead of ~5 s).
-    ``bake=False`` passes them as arguments: quick to compile, slow to run. ``space``:
-    the residual in linear RGB (default) or in CIE L*a*b* / 100 (``lab``, see ``to_space``).
-    """
-    targets = np.asarray(
-        targets, np.float32
-    )  # checks on the host: no XLA dispatch before the solve
+def _check(gbuffer, targets, fus, mask, fit_fu):
+    targets = np.asarray(targets, np.float32)  # checks on the host: no XLA dispatch yet
     fus = np.asarray(fus, np.float32)
     hw = tuple(gbuffer.normal.shape[-2:])
     per_view = gbuffer.normal.ndim == 4  # one G-buffer per target: several views or cameras
@@ -120,98 +129,304 @@ def fit(
         raise ValueError(
             f"targets have shape {tuple(targets.shape)}; expected (n, 3, {hw[0]}, {hw[1]})"
         )
-    if per_view and gbuffer.normal.shape[0] != targets.shape[0]:
-        raise ValueError(f"{gbuffer.normal.shape[0]} G-buffers for {targets.shape[0]} targets")
-    if fus.shape != (targets.shape[0],):
-        raise ValueError(f"{targets.shape[0]} targets but {fus.shape} wetness values")
+    n = targets.shape[0]
+    if per_view and gbuffer.normal.shape[0] != n:
+        raise ValueError(f"{gbuffer.normal.shape[0]} G-buffers for {n} targets")
+    if fus.shape != (n,):
+        raise ValueError(f"{n} targets but {fus.shape} wetness values")
     if not np.isfinite(targets).all():
         raise ValueError("a target image holds NaN or Inf pixels")
-    m = np.asarray(gbuffer.mask, np.float32)  # (h, w), or (n, h, w) with several views
-    if (
-        mask is not None
-    ):  # the user's mask narrows the object's: (h, w) for all targets, or (n, h, w)
+    m = np.asarray(gbuffer.mask, np.float32) if gbuffer.mask is not None else np.ones(hw)
+    m = np.broadcast_to(m, (n, *hw)).copy()
+    if mask is not None:  # the user's mask narrows the object's: (h, w) or (n, h, w)
         user = np.asarray(mask, np.float32)
-        if user.shape not in (hw, (targets.shape[0], *hw)):
-            raise ValueError(
-                f"mask has shape {user.shape}; expected {hw} or {(targets.shape[0], *hw)}"
-            )
-        m = m * user  # broadcasts (h, w) against (n, h, w) either way
+        if user.shape not in (hw, (n, *hw)):
+            raise ValueError(f"mask has shape {user.shape}; expected {hw} or {(n, *hw)}")
+        m = m * user
     if float(m.sum()) == 0:
         raise ValueError("the mask is empty: no pixel to fit")
-    fit_fu = [False] * targets.shape[0] if fit_fu is None else [bool(v) for v in fit_fu]
-    if len(fit_fu) != targets.shape[0]:
-        raise ValueError(f"fit_fu has {len(fit_fu)} entries for {targets.shape[0]} targets")
-    keys = unknowns(free) + [f"fu[{i}]" for i, on in enumerate(fit_fu) if on]
+    fit_fu = [False] * n if fit_fu is None else [bool(v) for v in fit_fu]
+    if len(fit_fu) != n:
+        raise ValueError(f"fit_fu has {len(fit_fu)} entries for {n} targets")
+    return targets, fus, m, fit_fu, per_view
+
+
+def _lights(lights, n, per_view):
     lights = tuple(lights)
-    if per_view and lights and jnp.ndim(lights[0].direction) == 1:  # one lighting for all views
-        n = targets.shape[0]
+    if not lights:
+        raise ValueError("fit: no lights")
+    if per_view and jnp.ndim(lights[0].direction) == 1:  # one lighting for all views
         lights = tuple(
             jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), li)
             for li in lights
         )
-    elif per_view and lights and lights[0].direction.shape[0] != targets.shape[0]:
-        raise ValueError(
-            f"{lights[0].direction.shape[0]} light sets for {targets.shape[0]} targets"
+    elif per_view and lights[0].direction.shape[0] != n:
+        raise ValueError(f"{lights[0].direction.shape[0]} light sets for {n} targets")
+    return lights
+
+
+def fit(
+    gbuffer: GBuffer,
+    lights,
+    targets,
+    fus,
+    start: WetDry,
+    free=None,
+    *,
+    solver="lm",
+    max_steps: int = 100,
+    mask=None,
+    progress=None,
+    fit_fu=None,
+    space: str = "linear",
+    loss: str = "l2",
+    robust_scale: float | None = None,
+    blur: float = 0.0,
+    pyramid: int = 1,
+    target_kind: str = "render",
+) -> FitResult:
+    """Fit ``free`` unknowns to ``targets`` (``(n, 3, h, w)`` linear images at wetness ``fus``).
+
+    All targets share the G-buffer and ``lights``, or each has its own (several views or
+    lightings: ``gbuffer, lights = stack_views([gb1, gb2], [lights1, lights2])``); the
+    residual is ``(image - target) * mask`` of every target; ``mask`` (``(h, w)``, or
+    ``(n, h, w)``: one per target) narrows the G-buffer's own mask. ``free``: field names
+    and keys (``unknowns.unknowns``: ``Kd``, ``wet.Kd``, ``albedo``, ``skin``, ``lights``,
+    ``light[1]``); default ``unknowns.default_free(target_kind)``, where ``target_kind`` is
+    ``render`` (a render of this model) or ``photo`` (anything else: frees the surface
+    shadow, the albedo and skin colours and the wet-skin factor too). ``fit_fu[i]`` makes
+    target ``i``'s wetness an unknown (from ``fus[i]``, inside (0, 1)). ``solver``: a name
+    of ``SOLVERS`` or an optimistix solver instance; ``progress(step, max_steps, loss)``
+    after every step.
+
+    Losses: ``space`` linear RGB or ``lab`` (CIE L*a*b* / 100: 0.01 is one ΔE*ab);
+    ``loss`` ``l2``, ``huber`` or ``cauchy`` (IRLS inside LM; ``robust_scale`` in loss
+    units, default from the start's residuals, ``_losses.robust_scale``); ``blur`` the
+    sigma in pixels of a Gaussian applied to the masked residual; ``pyramid`` levels of
+    2x2 pooling, solved coarse to fine (each level starts from the one before).
+
+    With our LM in linear space the albedo and skin factors are solved in closed form at
+    every trial point (variable projection); elsewhere they are ordinary unknowns.
+    """
+    check_loss(loss)
+    if space not in SPACES:
+        raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
+    if not (blur >= 0 and math.isfinite(blur)):
+        raise ValueError(f"blur = {blur!r}: expected a sigma >= 0 in pixels")
+    if int(pyramid) != pyramid or pyramid < 1:
+        raise ValueError(f"pyramid = {pyramid!r}: expected a number of levels >= 1")
+    targets, fus, m, fit_fu, per_view = _check(gbuffer, targets, fus, mask, fit_fu)
+    n = targets.shape[0]
+    lights = _lights(lights, n, per_view)
+    free = default_free(target_kind) if free is None else tuple(free)
+    opt = make_solver(solver)
+    keys = unknowns(free, len(lights)) + [f"fu[{i}]" for i, on in enumerate(fit_fu) if on]
+    ours = isinstance(opt, LevenbergMarquardt)
+    keys_lin = [k for k in keys if is_linear(k)] if ours and space == "linear" else []
+    keys_nl = [k for k in keys if k not in keys_lin]
+    if not keys_nl:  # nothing but linear unknowns: solve them as ordinary ones
+        keys_nl, keys_lin = keys, []
+    plan = bounds_plan(keys_nl, start)
+    nat = start_values(keys, start, fus)
+    opts = Options(space, loss, float(blur))
+
+    h, w = gbuffer.normal.shape[-2:]
+    n_levels = pyramid_levels(h, w, int(pyramid))
+    pyr = [(gbuffer, targets, m)]
+    for _ in range(n_levels - 1):
+        g, t, mm = pyr[-1]
+        pyr.append((pool_gbuffer(g), pool_images(t), pool_masks(mm)))
+    compile_s = prepare_s = run_s = 0.0
+    history, levels, total_steps, delta = [], [], 0, robust_scale
+    t_all = time.perf_counter()
+    for level, (g, t, mm) in enumerate(reversed(pyr)):
+        finest = level == n_levels - 1
+        prog = Program(g, lights, n, start, keys_nl, keys_lin, plan, fit_fu, opts)
+        t0 = time.perf_counter()
+        state = prog.prepare(fus, t, mm)
+        jax.block_until_ready(state)
+        dt_prep = time.perf_counter() - t0
+        u = unconstrained({k: nat[k] for k in keys_nl}, plan)
+        lin = {k: nat[k] for k in keys_lin}
+        fus_a = jnp.asarray(fus)
+        if loss != "l2" and robust_scale is None:  # from the start's residuals, each level
+            out = prog.normal_equations(
+                _u(u, prog), _u(lin, prog), state, _zeros_r(prog), fus_a, jnp.ones((), prog.acc)
+            )
+            r0 = np.asarray(out["r"])[:, :, : prog.h]
+            delta = _robust_scale(r0, np.broadcast_to(mm[:, None] > 0, r0.shape), loss)
+        d = 1.0 if delta is None else float(delta)
+        if ours:
+            run = run_lm(
+                opt,
+                prog,
+                state,
+                u,
+                lin,
+                fus_a,
+                d,
+                max_steps=max_steps,
+                progress=progress if finest else None,
+            )
+            y, lin_y, G, meat, ok, steps = (
+                run.y,
+                run.lin,
+                run.gram,
+                run.meat,
+                run.converged,
+                run.steps,
+            )
+            hist, c_s, r_s = run.history, run.compile_s, run.run_s
+            message = (
+                "converged"
+                if ok
+                else ("the solver reached max_steps" if run.finite else "the start is not finite")
+            )
+        else:
+            args = (state, fus_a, jnp.asarray(d, prog.acc))
+            srun = run_steps(
+                opt,
+                prog.residual_fn(),
+                _u(u, prog),
+                args,
+                max_steps=max_steps,
+                progress=progress if finest else None,
+            )
+            y = {k: np.float64(v) for k, v in jax.device_get(srun.y).items()}
+            lin_y, steps, hist = {}, srun.steps, srun.history
+            ok = bool(srun.result == optx.RESULTS.successful)
+            message = "converged" if ok else str(optx.RESULTS[srun.result])
+            c_s, r_s = srun.compile_s, srun.run_s
+            G = meat = None
+        nat.update(natural(y, plan))
+        nat.update(lin_y)
+        offset = history[-1][0] if history else 0.0
+        history += [(offset + tt, v) for tt, v in (hist if not history else hist[1:])]
+        total_steps += steps
+        compile_s, prepare_s, run_s = compile_s + c_s, prepare_s + dt_prep, run_s + r_s
+        levels.append(
+            {
+                "size": [int(g.normal.shape[-1]), int(g.normal.shape[-2])],
+                "steps": int(steps),
+                "loss": hist[-1][1],
+                "converged": bool(ok),
+            }
         )
-    y0 = pack(start, [k for k in keys if not k.startswith("fu[")])
-    for i, on in enumerate(fit_fu):
-        if on:
-            y0[f"fu[{i}]"] = jnp.asarray(to_u("fu[", fus[i]), jnp.result_type(float))
-    n_res = targets.size
-
-    def target_fus(y, given):
-        return jnp.stack(
-            [
-                from_u("fu[", y[f"fu[{i}]"]).astype(given.dtype) if on else given[i]
-                for i, on in enumerate(fit_fu)
-            ]
-        )
-
-    data = (gbuffer, jnp.asarray(to_space(targets, space)), jnp.asarray(fus), jnp.asarray(m))
-    args = None if bake else data  # baked: the residual closes over the data
-
-    def residual(y, a):
-        gb, tg, fu, mm = data if bake else a
-        return image_residual(
-            gb, unpack(y, start), lights, tg, target_fus(y, fu), mm, per_view, space
-        )
-
-    t0 = time.perf_counter()
-    jac = jacobian_fn(residual, y0, args)  # the solve's Jacobian (our LM), the standard errors'
-    jac_s = time.perf_counter() - t0
-    run = run_steps(
-        make_solver(solver),
-        residual,
-        y0,
-        args,
-        max_steps=max_steps,
-        progress=progress,
-        jacobian=jac,
+    if G is None:  # an optimistix solver: one pass at the solution for the standard errors
+        t0 = time.perf_counter()
+        out = prog.normal_equations(_u(y, prog), {}, state, _zeros_r(prog), fus_a, jnp.asarray(d))
+        G = np.asarray(out["G"], np.float64).sum(0)
+        meat = np.asarray(out["meat"], np.float64)
+        compile_s += time.perf_counter() - t0
+    del t_all
+    return _result(
+        prog,
+        state,
+        keys_nl,
+        keys_lin,
+        plan,
+        y,
+        nat,
+        G,
+        meat,
+        start,
+        fus,
+        fit_fu,
+        ok,
+        message,
+        total_steps,
+        compile_s,
+        prepare_s,
+        run_s,
+        history,
+        levels,
+        m,
+        dict(
+            space=space,
+            loss=loss,
+            robust_scale=delta,
+            blur=blur,
+            pyramid=n_levels,
+            target_kind=target_kind,
+            solver=str(solver),
+            free=list(free),
+        ),
     )
-    y, result, num_steps, run_s, history = run.y, run.result, run.steps, run.run_s, run.history
-    compile_s = run.compile_s + jac_s
-    ok = bool(result == optx.RESULTS.successful)
-    message = "converged" if ok else str(optx.RESULTS[result])
+
+
+def _u(d, prog):
+    return {k: jnp.asarray(v, prog.acc) for k, v in d.items()}
+
+
+def _zeros_r(prog):
+    return jnp.zeros((prog.n, 3, prog.h_pad, prog.w), prog.dt)
+
+
+def _result(
+    prog,
+    state,
+    keys_nl,
+    keys_lin,
+    plan,
+    y,
+    nat,
+    G,
+    meat,
+    start,
+    fus,
+    fit_fu,
+    ok,
+    message,
+    steps,
+    compile_s,
+    prepare_s,
+    run_s,
+    history,
+    levels,
+    m,
+    options,
+):
+    keys = keys_nl + keys_lin
     try:
-        params = unpack_checked(y, start)
+        params = to_params_checked(nat, start)
     except ValueError as e:
-        # the iterate diverged past what float can represent: report it, keep the start
+        # an iterate past what float can represent: report it, keep the start
         message = f"the solution leaves the model ({e}); the reported parameters are the start"
-        params, ok, y = start, False, y0
-    JTJ, rr = gram(*jac(y), y, keys)
-    loss = rr / n_res
-    se, corr, undetermined = identify(
-        JTJ, rr, int(3 * float(m.sum()) * (1 if m.ndim == 3 else targets.shape[0])), y, keys, start
-    )
-    fitted_fus = [
-        float(from_u("fu[", np.float64(y[f"fu[{i}]"]), np)) if on else float(fus[i])
-        for i, on in enumerate(fit_fu)
-    ]
+        params, ok = start, False
+    k = len(keys)
+    JTJ, rr = G[:k, :k], float(G[k, k])
+    D = np.eye(k)
+    D[: len(keys_nl), : len(keys_nl)] = dnatural_du(y, plan)
+    n_eff = int(3 * float(m.sum()))
+    rel = 1e-8 if jnp.dtype(prog.acc) == jnp.float64 else 1e-5  # what the sums resolve
+    se, corr, undetermined, se_sw = identify(JTJ, rr, n_eff, keys, D, meat, rel)
+    start_nat = start_values(keys, start, fus)
+    bounds = on_bounds(y, plan, start_nat)
+    for kk in keys_lin:
+        if nat[kk] <= 0:
+            bounds[kk] = "lower"
+    for kk, where in bounds.items():
+        word = {"lower": "its lower bound", "upper": "its upper bound"}.get(where)
+        undetermined.append(
+            f"{kk} sits on {word} ({nat[kk]:.4g})"
+            if word
+            else f"{kk} ran away to {nat[kk]:.4g} (over 1000x its start's distance from its bound)"
+        )
+    factors = {
+        g: [float(nat.get(f"{g}.{c}", 1.0)) for c in CHANNELS]
+        for g in LINEAR
+        if any(f"{g}.{c}" in nat for c in CHANNELS)
+    }
+    for kk in keys:
+        if kk.startswith("light["):
+            factors[kk] = float(nat[kk])
+    fitted_fus = [float(nat[f"fu[{i}]"]) if on else float(fus[i]) for i, on in enumerate(fit_fu)]
+    loss = history[-1][1] if history else float("nan")
     return FitResult(
         params,
         loss,
-        int(num_steps),
-        ok,
+        int(steps),
+        bool(ok),
         message,
         compile_s,
         run_s,
@@ -220,4 +435,40 @@ def fit(
         undetermined,
         history,
         fitted_fus,
+        se_sw,
+        bounds,
+        factors,
+        prog.memory(state),
+        prepare_s,
+        levels,
+        options,
     )
+
+
+def fitted_inputs(gbuffer: GBuffer, lights, result: FitResult):
+    """The G-buffer and lights that render ``result`` with ``shade``: the albedo and skin
+    colour times their fitted factors, the light colours times theirs."""
+    f = result.factors
+    alb = gbuffer.albedo
+    skin = gbuffer.skin if gbuffer.skin is not None else alb
+    a = jnp.asarray(f.get("albedo", (1.0, 1.0, 1.0)), alb.dtype)
+    b = jnp.asarray(f.get("skin", (1.0, 1.0, 1.0)), alb.dtype)
+    shape = (3,) + (1,) * (alb.ndim - 1)
+    alb_f = alb * a.reshape(shape) if alb.ndim == 3 else alb * a[..., :, None, None]
+    skin_f = skin * b.reshape(shape) if skin.ndim == 3 else skin * b[..., :, None, None]
+    gb = GBuffer(
+        gbuffer.normal,
+        gbuffer.tangent,
+        gbuffer.view,
+        alb_f,
+        gbuffer.mask,
+        gbuffer.wetness,
+        skin_f,
+        gbuffer.tangent_map,
+        gbuffer.drying,
+    )
+    out = []
+    for i, li in enumerate(lights):
+        s = f.get(f"light[{i}]", 1.0)
+        out.append(Light(li.direction, jnp.asarray(li.color) * s))
+    return gb, tuple(out)

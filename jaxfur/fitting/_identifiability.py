@@ -9,7 +9,6 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from ._solvers import LevenbergMarquardt
-from ._unknowns import dtheta_du, field_of, from_u, unpack
 
 
 def jacobian_fn(residual, y0, args):
@@ -40,46 +39,58 @@ def gram(J, r, y, keys):
     return J.T @ J, float(r @ r)
 
 
-def identify(JTJ, rr: float, n: int, y, keys, start):
-    """Standard errors and correlations (natural units) from ``JᵀJ`` in the unconstrained
-    coordinates, ``|r|²`` and the number ``n`` of residuals that see the unknowns."""
+def identify(JTJ, rr: float, n: int, keys, D, meat=None, rel: float = 1e-8):
+    """Standard errors and correlations (natural units) from ``JᵀJ`` in the solver's
+    coordinates (``keys`` order), ``|r|²``, the number ``n`` of residuals that see the
+    unknowns and ``D = d natural / d coordinates`` (``k x k``: the ordered bounds couple
+    unknowns, ``l = rb + exp(u)``). Gauss-Newton: ``sigma² (JᵀJ)⁻¹`` with ``sigma² =
+    |r|² / (n - k)``. With ``meat`` (``sum_tiles (Jᵀψ)(Jᵀψ)ᵀ``), also the sandwich
+    ``(JᵀJ)⁻¹ meat (JᵀJ)⁻¹``, honest under model mismatch and spatially correlated
+    residuals (tiles of pixels are the independent units). Returns ``(se, corr,
+    undetermined, se_sandwich)``. ``rel``: eigenvalues of the scaled ``JᵀJ`` below ``rel``
+    of the largest count as zero (1e-8 for sums in float64; a float32 ``JᵀJ`` resolves
+    only ~1e-5). An unknown that moves along such a direction gets an infinite standard
+    error: the images do not determine it."""
     k = len(keys)
+    JTJ = np.asarray(JTJ, np.float64)
     sigma2 = rr / max(n - k, 1)
-    cov_u = sigma2 * np.linalg.pinv(JTJ, rcond=1e-10)
-    wd = unpack(y, start, np)
-    theta = np.array(
-        [
-            float(from_u("fu[", np.float64(y[kk]), np))
-            if kk.startswith("fu[")
-            else float(getattr(wd.wet if kk.startswith("wet.") else wd.dry, field_of(kk)))
-            for kk in keys
-        ]
-    )
-    D = np.array([float(dtheta_du(field_of(kk), t)) for kk, t in zip(keys, theta)])
-    cov = cov_u * np.outer(D, D)
+    inv = np.linalg.pinv(JTJ, rcond=1e-10)
+    cov_u = sigma2 * inv
+    D = np.asarray(D, np.float64)
+    cov = D @ cov_u @ D.T
     se = np.sqrt(np.maximum(np.diag(cov), 0))
+    null = _in_null(JTJ, rel)
+    for i in range(k):  # natural unknown i moves along a null direction of the coordinates
+        row = np.abs(D[i])
+        if any(row[j] > 1e-12 * row.max() for j in null):
+            se[i] = np.inf
+    se_sw = None
+    if meat is not None:
+        cov_sw = D @ (inv @ np.asarray(meat, np.float64) @ inv) @ D.T
+        sw = np.sqrt(np.maximum(np.diag(cov_sw), 0))
+        se_sw = {kk: float(np.inf if np.isinf(g) else s) for kk, s, g in zip(keys, sw, se)}
     with np.errstate(invalid="ignore", divide="ignore"):
-        c = cov_u / np.sqrt(np.outer(np.diag(cov_u), np.diag(cov_u)))
-    eig = np.linalg.eigvalsh(JTJ)
+        c = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
+    eig = np.linalg.eigvalsh(JTJ) if k else np.zeros(0)
     undetermined = []
-    flat = np.diag(JTJ) <= 1e-12 * max(np.diag(JTJ).max(), 1e-300)
+    flat = np.diag(JTJ) <= 1e-12 * max(np.diag(JTJ).max(), 1e-300) if k else np.zeros(0, bool)
     for kk in np.array(keys)[flat]:
         undetermined.append(
-            f"{kk} does not change the images here (it sits on a bound of its range, or the scene "
-            "does not use it)"
+            f"{kk} does not change the images here (it sits on a bound of its range, or "
+            "the scene does not use it)"
         )
-    if eig.max() > 0 and eig.min() < 1e-8 * eig.max():
+    if k and eig.max() > 0 and eig.min() < rel * eig.max():
         undetermined.append(
-            f"J^T J is near singular (condition {eig.max() / max(eig.min(), 1e-300):.1e}): some "
-            "combination is not determined"
+            f"J^T J is near singular (condition {eig.max() / max(eig.min(), 1e-300):.1e}): "
+            "some combination is not determined"
         )
-    undetermined += null_combinations(JTJ, keys, flat)
+    undetermined += null_combinations(JTJ, keys, flat, rel)
     for i in range(k):
         for j in range(i + 1, k):
             if np.isfinite(c[i, j]) and abs(c[i, j]) > 0.98:
                 undetermined.append(
-                    f"{keys[i]} and {keys[j]} (correlation {c[i, j]:+.3f}): "
-                    "only a combination is determined"
+                    f"{keys[i]} and {keys[j]} (correlation {c[i, j]:+.3f}): only a "
+                    "combination is determined"
                 )
     return (
         {kk: float(s) for kk, s in zip(keys, se)},
@@ -90,7 +101,26 @@ def identify(JTJ, rr: float, n: int, y, keys, start):
             if np.isfinite(c[i, j])
         },
         undetermined,
+        se_sw,
     )
+
+
+def _in_null(JTJ, rel: float) -> list[int]:
+    """Indices of the unknowns with weight >= 0.1 in a direction of the scaled ``JᵀJ``
+    whose eigenvalue is below ``rel`` of the largest (or with no effect at all)."""
+    d = np.sqrt(np.maximum(np.diag(JTJ), 0))
+    if not len(d) or d.max() == 0:
+        return list(range(len(d)))
+    live = d > 1e-6 * d.max()
+    out = [i for i in range(len(d)) if not live[i]]
+    if live.sum():
+        C = JTJ[np.ix_(live, live)] / np.outer(d[live], d[live])
+        w, V = np.linalg.eigh(C)
+        idx = np.flatnonzero(live)
+        for lam, v in zip(w, V.T):
+            if lam < rel * w.max():
+                out += [int(idx[j]) for j in np.flatnonzero(np.abs(v) >= 0.1)]
+    return sorted(set(out))
 
 
 def null_combinations(JTJ, keys, flat, rel: float = 1e-8) -> list[str]:

@@ -30,6 +30,9 @@ SOLVERS = ("lm", "lm-qr", "gn", "bfgs", "gd", "adam")
 # step-size tolerances in the unconstrained coordinates: float32 residuals stop improving
 # well before 1e-8
 RTOL, ATOL = 1e-6, 1e-8
+# MINPACK's relative tolerances (lmder: ftol = sqrt(eps64), gtol); both are independent of
+# the scale of the residuals, so a target in other units converges the same way
+FTOL, GTOL = 1.5e-8, 1e-10
 _MIN_DAMPING = (
     10.0  # times k * eps: the least damping, relative to the unit diagonal of the scaled J^T J
 )
@@ -47,6 +50,7 @@ class _LMState(eqx.Module):
     nu: Float[Array, ""]  # growth factor of mu after a rejection
     first: Bool[Array, ""]
     terminate: Bool[Array, ""]
+    rr: Float[Array, ""]  # |r|² (weighted) at the accepted iterate, for the gtol test
 
 
 def _gram(J, r):
@@ -76,7 +80,10 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     problems*, 2004, eq. 2.21 and Algorithm 3.16): ``μ·max(1/3, 1 − (2ρ − 1)³)`` after a
     success with gain ratio ``ρ``, ``μ·ν, ν ← 2ν`` after a failure; no unknown moves more
     than ``max_step`` in one step (the gain ratio uses the step taken). Stops when every
-    unknown's next step is below ``atol + rtol·|y_i|`` or the gradient vanishes.
+    unknown's next step is below ``atol + rtol·|y_i|``, when a step and its prediction
+    both change the loss by less than ``ftol`` of it, or when the gradient is orthogonal
+    to the residual to ``gtol`` (MINPACK's three tests: scale-free, so the same problem in
+    other units, or read from a PNG instead of a ``.npy``, stops the same way).
     """
 
     rtol: float = RTOL
@@ -86,6 +93,8 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     max_step: float = (
         2.0  # the largest step of any unknown (unconstrained units: e^2 = 7.4x for a log)
     )
+    ftol: float = FTOL  # relative reduction of the loss below which a step counts as none
+    gtol: float = GTOL  # cosine between the residual and every Jacobian column
 
     def init(self, fn, y, args, options, f_struct, aux_struct, tags):
         flat = ravel_pytree(y)[0]
@@ -104,6 +113,7 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
             jnp.array(2.0, dt),
             jnp.array(True),
             jnp.array(False),
+            jnp.array(0.0, dt),
         )
 
     def step(self, fn, y, args, options, state, tags):
@@ -129,21 +139,48 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         (``stepping.run_steps`` compiles the halves apart when it is handed a compiled
         ``evaluate``, so that a fit compiles the Jacobian once for the solve and the
         standard errors.)"""
+        G, Jr = _gram(J, r)
+        rr = jnp.sum(r * r)
+        aug = jnp.block([[G, Jr[:, None]], [Jr[None, :], rr[None, None]]])
+        # the actual reduction as 0.5 sum (r_old - r)(r_old + r), not f_old - f: near the
+        # solution the difference of two float32 sums of 1e5-1e6 squares is rounding noise,
+        # which rejects good steps until the damping stalls the solve short of the minimum
+        actual = 0.5 * jnp.sum((state.r - r) * (state.r + r))
+        y, new_state, accept = self.update_gram(y, state, aug, 0.5 * rr, actual)
+        r_acc = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), r, state.r)
+        return y, eqx.tree_at(lambda s: s.r, new_state, r_acc)
+
+    def update_gram(self, y, state: _LMState, G, f_eval, actual):
+        """One LM update from the normal equations of the trial point ``state.y_eval``:
+        ``G`` is ``[J r]ᵀ W [J r]`` (``(k + 1) x (k + 1)``, unknowns in ``ravel_pytree``
+        order, the residual last), ``f_eval`` the loss there (``0.5 |r|²`` or a robust
+        ``sum rho``) and ``actual`` the reduction from the accepted point, computed per
+        residual (``stepping.run_lm`` makes all three in one pass over the pixels).
+        Returns ``(y, state, accepted)``; ``state.r`` is left as it was."""
         flat_eval, unravel = ravel_pytree(state.y_eval)
         dt = flat_eval.dtype
-        f_eval = 0.5 * jnp.sum(r * r)
+        G = G.astype(dt)
+        f_eval, actual = jnp.asarray(f_eval, dt), jnp.asarray(actual, dt)
+        k = G.shape[0] - 1
         finite = jnp.isfinite(f_eval)
-        # gain ratio of the last proposed step (Madsen et al. eq. 3.14b). The actual
-        # reduction as 0.5 sum (r_old - r)(r_old + r), not f_old - f: near the solution
-        # the difference of two float32 sums of 1e5-1e6 squares is rounding noise, which
-        # rejects good steps until the damping stalls the solve short of the minimum
-        actual = 0.5 * jnp.sum((state.r - r) * (state.r + r))
+        # gain ratio of the last proposed step (Madsen et al. eq. 3.14b)
         predicted = -(jnp.dot(state.jtr, state.z) + 0.5 * jnp.dot(state.z, state.jtj @ state.z))
         rho = actual / jnp.where(predicted > 0, predicted, 1.0)
         accept = state.first | (finite & (actual > 0) & (predicted > 0))
+        # MINPACK's ftol, relative and so independent of the scale of the residuals: the
+        # step just taken and its prediction both changed the loss by less than ftol of it
+        f_old = jnp.where(state.first, f_eval, state.f_info.f)
+        f_scale = jnp.where(f_old > 0, f_old, 1.0)
+        flat_loss = (
+            ~state.first
+            & finite
+            & (jnp.abs(actual) <= self.ftol * f_scale)
+            & (predicted <= self.ftol * f_scale)
+            & (rho <= 2)
+        )
 
-        G, Jr = _gram(J, r)
-        norm2 = jnp.diag(G)
+        Gjj, Jr, rr = G[:k, :k], G[:k, k], G[k, k]
+        norm2 = jnp.diag(Gjj)
         live = norm2 > jnp.finfo(dt).tiny
         norm = jnp.where(live, jnp.sqrt(jnp.where(live, norm2, 1.0)), 0.0)
         # Marquardt's scaling as in MINPACK: column norms that never decrease, floored at
@@ -159,7 +196,7 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         )
         norm = jnp.where(norm > 0, jnp.maximum(norm, 1e-3 * jnp.max(norm)), 0.0)
         new_scale = jnp.where(norm > 0, 1 / jnp.where(norm > 0, norm, 1.0), 0.0)
-        new_jtj = G * jnp.outer(new_scale, new_scale)
+        new_jtj = Gjj * jnp.outer(new_scale, new_scale)
         new_jtr = Jr * new_scale
 
         def pick(a, b):
@@ -168,10 +205,10 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         y = pick(state.y_eval, y)
         f = jnp.where(accept, jnp.where(finite, f_eval, jnp.inf), state.f_info.f)
         jtj, jtr, scale = pick((new_jtj, new_jtr, new_scale), (state.jtj, state.jtr, state.scale))
+        rr_acc = jnp.where(accept, rr, state.rr)
         mu_up = state.mu * jnp.maximum(1 / 3, 1 - (2 * rho - 1) ** 3)
         mu = jnp.where(state.first, state.mu, jnp.where(accept, mu_up, state.mu * state.nu))
         nu = jnp.where(accept, jnp.asarray(2.0, dt), 2 * state.nu)
-        k = jtr.size
         eps = jnp.finfo(dt).eps
         mu = jnp.clip(mu, _MIN_DAMPING * k * eps, 1 / eps)
         # Cholesky of J^T J + mu I. Where the images fix only a combination of unknowns,
@@ -194,12 +231,12 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         delta = z * scale
         flat_y = ravel_pytree(y)[0]
         small_step = solved & jnp.all(jnp.abs(delta) <= self.atol + self.rtol * jnp.abs(flat_y))
-        small_grad = jnp.max(jnp.abs(jtr)) <= jnp.finfo(dt).tiny
-        terminate = (~state.first) & (small_step | small_grad | (f == 0))
-        r_acc = jnp.where(accept, r, state.r)
+        # MINPACK's gtol: the cosine between r and every column of J (scale-free)
+        small_grad = jnp.max(jnp.abs(jtr)) <= self.gtol * jnp.sqrt(jnp.maximum(rr_acc, 0))
+        terminate = (~state.first) & (small_step | small_grad | (f == 0) | flat_loss)
         new_state = _LMState(
             optx.FunctionInfo.Eval(f),
-            r_acc,
+            state.r,
             unravel(flat_y + delta),
             jtj,
             jtr,
@@ -209,8 +246,9 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
             nu,
             jnp.array(False),
             terminate,
+            rr_acc,
         )
-        return y, new_state
+        return y, new_state, accept
 
     def terminate(self, fn, y, args, options, state, tags):
         return state.terminate, optx.RESULTS.successful

@@ -248,3 +248,137 @@ def run_steps_batched(
     run_s = time.perf_counter() - t0
     done, failed, steps = (np.asarray(v) for v in jax.device_get((done, failed, steps)))
     return BatchStepRun(y, done & ~failed, failed, steps, compile_s, run_s, history)
+
+
+@dataclass
+class LMRun:
+    y: dict  # the unknowns the solver moved (unconstrained), at the accepted point
+    lin: dict  # the linear unknowns (natural) at the accepted point
+    converged: bool
+    steps: int
+    compile_s: float
+    run_s: float
+    history: list
+    gram: np.ndarray  # [J r]ᵀ W [J r] at the accepted point, all unknowns, float64
+    meat: np.ndarray  # sum over tiles of (Jᵀ psi)(Jᵀ psi)ᵀ at the accepted point
+    f: float  # the loss sum rho(r) at the accepted point
+    r: object  # the accepted residual (padded)
+    finite: bool = True
+
+
+def _reduce(G, k: int, m: int, active):
+    """Variable projection: eliminate the ``m`` linear unknowns (rows ``k .. k+m``) from
+    the augmented Gram ``G`` by the Schur complement (Golub-Pereyra, Kaufman's form);
+    ``active``: the linear unknowns off their bound 0 (the others are held)."""
+    if m == 0:
+        return G
+    keep = np.array(list(range(k)) + [k + m])
+    A = G[np.ix_(keep, keep)]
+    B = G[keep][:, k : k + m] * active[None, :]
+    C = G[k : k + m, k : k + m]
+    C = C * jnp.outer(active, active) + jnp.diag(1 - active)
+    C = C + 1e-12 * jnp.maximum(jnp.max(jnp.diag(C)), 1.0) * jnp.eye(m, dtype=G.dtype)
+    return A - B @ jnp.linalg.solve(C, B.T)
+
+
+def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_steps, progress=None):
+    """Our Levenberg-Marquardt on a ``_program.Program``: one pass over the pixels per
+    step gives ``JᵀWJ``, ``JᵀWr``, the loss and the exact reduction (``update_gram``);
+    with linear unknowns, one primal pass first solves them in closed form at the trial
+    point and the step is taken in the others (variable projection)."""
+    from ._program import solve_linear
+
+    vp = bool(program.keys_lin)
+    k, m = len(program.keys_nl), len(program.keys_lin)
+    acc = program.acc
+    y0 = _strong({kk: jnp.asarray(u0[kk], acc) for kk in program.keys_nl})
+    lin = {kk: jnp.asarray(lin0[kk], acc) for kk in program.keys_lin}
+    n = program.n * 3 * program.h * program.w
+    fus = jnp.asarray(fus, acc)
+    delta = jnp.asarray(delta, acc)
+    order = _ravel_order(program.keys_nl)
+
+    t0 = time.perf_counter()
+    state0 = solver.init(None, y0, None, _OPTIONS, jax.ShapeDtypeStruct((), acc), None, _TAGS)
+    dyn0, static = eqx.partition(_strong(state0), eqx.is_array)
+    r0 = program.compile_all(y0, lin, state, fus, delta)
+
+    def upd(y, dyn, G3, f, actual, lin_now):
+        st = eqx.combine(dyn, static)
+        G = jnp.sum(G3, axis=0)
+        # the Gram's unknowns are keys_nl then keys_lin; LM wants ravel order
+        perm = jnp.array(order + list(range(k, k + m + 1)))
+        G = G[perm][:, perm]
+        active = (
+            jnp.stack([(lin_now[kk] > 0).astype(acc) for kk in program.keys_lin]) if vp else None
+        )
+        Gr = _reduce(G, k, m, active) if vp else G
+        new_y, new_st, accept = solver.update_gram(y, st, Gr, f, actual)
+        loss = 2 * new_st.f_info.f / n
+        return new_y, eqx.partition(new_st, eqx.is_array)[0], new_st.terminate, accept, loss
+
+    G3s = jax.ShapeDtypeStruct((3, k + m + 1, k + m + 1), acc)
+    sc = jax.ShapeDtypeStruct((), acc)
+    upd_c = jax.jit(upd).lower(y0, dyn0, G3s, sc, sc, lin).compile()
+    solve_c = None
+    if vp:
+        g1 = jax.ShapeDtypeStruct((3, m + 1, m + 1), acc)
+        solve_c = (
+            jax.jit(lambda G1: solve_linear(G1, program.keys_lin, dict(lin0))).lower(g1).compile()
+        )
+    compile_s = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    y, dyn, r_acc, lin_acc = y0, dyn0, r0, lin
+    history, steps, converged, finite = [], 0, False, True
+    acc_out = None
+    while True:
+        y_eval = eqx.combine(dyn, static).y_eval
+        lin_try = lin_acc
+        if vp:
+            lin_try = solve_c(program.linear_solve_gram(y_eval, state, r_acc, fus, delta))
+        out = program.normal_equations(y_eval, lin_try, state, r_acc, fus, delta)
+        y, dyn, term, accept, loss = upd_c(y, dyn, out["G"], out["f"], out["actual"], lin_try)
+        term, accept, loss, f_ok = jax.device_get((term, accept, loss, jnp.isfinite(out["f"])))
+        if accept:
+            r_acc, lin_acc, acc_out = out["r"], lin_try, out
+        if not history:
+            history.append((0.0, float(loss)))
+        else:
+            steps += 1
+            history.append((time.perf_counter() - t0, float(loss)))
+            if progress is not None:
+                progress(steps, max_steps, history[-1][1])
+        if not f_ok and not history[1:]:  # the start itself is not finite
+            finite = False
+            break
+        if bool(term):
+            converged = True
+            break
+        if steps >= max_steps:
+            break
+    run_s = time.perf_counter() - t0
+    G = np.asarray(jax.device_get(acc_out["G"]), np.float64).sum(axis=0)
+    return LMRun(
+        {kk: np.float64(v) for kk, v in jax.device_get(y).items()},
+        {kk: np.float64(v) for kk, v in jax.device_get(lin_acc).items()},
+        converged,
+        steps,
+        compile_s,
+        run_s,
+        history,
+        G,
+        np.asarray(jax.device_get(acc_out["meat"]), np.float64),
+        float(acc_out["f"]),
+        r_acc,
+        finite,
+    )
+
+
+def _ravel_order(names) -> list[int]:
+    """For each position of ``ravel_pytree`` of a dict with keys ``names``, the index of
+    its key in ``names`` (a dict pytree flattens in sorted key order)."""
+    from jax.flatten_util import ravel_pytree
+
+    flat = ravel_pytree({kk: float(i) for i, kk in enumerate(names)})[0]
+    return [int(v) for v in np.asarray(flat)]

@@ -22,7 +22,7 @@ def setup(tiger_fit_problem):
 
 @pytest.fixture(scope="module")
 def kdksp_fit(setup):
-    """Kd, Ks, p from the perturbed start, baked (``fit``'s default): run once, read by
+    """Kd, Ks, p from the perturbed start: run once, read by
     several tests (FitResult holds values only; no test changes it)."""
     sc, gb, truth, targets, start = setup
     return fit(gb, sc.lights, targets, [0.0, 1.0], start, free=KDKSP)
@@ -168,13 +168,14 @@ def test_an_optimistix_solver_instance_can_be_given(setup):
 
 
 def test_recovers_the_default_free_set_and_names_the_combinations(setup):
-    """13 unknowns from the default start: every one recovered, and the report names what
-    the images fix only as a combination (l with rb, and D with l)."""
+    """12 unknowns from the default start (rho_reflect stays fixed: SPEC 5.1, R27): every one
+    recovered, and the report names what the images fix only as a combination (l with rb,
+    and D with l)."""
     from jaxfur.fitting import DEFAULT_FREE
 
     sc, gb, truth, targets, start = setup
     res = fit(gb, sc.lights, targets, [0.0, 1.0], jaxfur.WetDry.default(), DEFAULT_FREE)
-    assert res.converged and len(res.std_errors) == 13
+    assert res.converged and len(res.std_errors) == 12
     for key in res.std_errors:
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
     text = " ".join(res.undetermined)
@@ -182,18 +183,6 @@ def test_recovers_the_default_free_set_and_names_the_combinations(setup):
     assert any(
         u.startswith("the combination") and "·D " in u and "·dry.l" in u for u in res.undetermined
     ), res.undetermined
-
-
-def test_baked_and_passed_data_give_the_same_fit(setup, kdksp_fit):
-    """bake folds the images into the program; passing them as arguments must not change
-    the iterates (float32 rounding aside)."""
-    sc, gb, truth, targets, start = setup
-    a = kdksp_fit  # bake=True
-    b = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=KDKSP, bake=False)
-    assert a.converged and b.converged
-    for key in unknowns(KDKSP):
-        assert _value(a.params, key) == pytest.approx(_value(b.params, key), rel=1e-5), key
-    assert a.loss < 1e-12 and b.loss < 1e-12
 
 
 def test_fits_in_cielab(setup):

@@ -1,0 +1,147 @@
+"""Losses for images the model did not render: robust losses, blurred residuals, pyramids.
+
+- Robust losses (``huber``, ``cauchy``) as iteratively reweighted least squares inside LM
+  (B. Triggs et al., *Bundle adjustment: a modern synthesis*, 2000, section 4.3): each
+  step weighs every residual by ``w = rho'(r) / r`` at the point where the Jacobian is
+  taken, so the normal equations are ``JᵀWJ z = -JᵀWr``; steps are accepted on the robust
+  loss itself, ``sum rho(r)``. Both weights majorise their loss (rho is concave in r²), so
+  an accepted IRLS step never raises it. The scale ``delta`` is in loss units.
+- Blurred residuals: a Gaussian of ``sigma`` pixels applied to the masked residual and
+  normalised by the blurred mask (normalised convolution: the silhouette is not darkened by
+  the zeros outside it), ``B(m r) / B(m)``; linear, so the Jacobian is blurred alike.
+- Pyramids: 2x2 box pooling of the G-buffer (vectors averaged, renormalised by the shader;
+  a pooled pixel is covered only if all four are) and of the targets, coarse to fine.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..model._gbuffer import GBuffer
+
+ROBUST = ("l2", "huber", "cauchy")
+# the usual tuning constants (95 % efficiency under Gaussian noise), times the robust sigma
+TUNING = {"huber": 1.345, "cauchy": 2.385}
+
+
+def check_loss(loss: str) -> str:
+    if loss not in ROBUST:
+        raise ValueError(f"unknown loss {loss!r}; choose from {', '.join(ROBUST)}")
+    return loss
+
+
+def rho(r, delta, loss: str):
+    """The loss of each residual: ``r²/2`` (l2), Huber's or Cauchy's ``rho`` with scale
+    ``delta`` (both equal to ``r²/2`` for small ``r``)."""
+    if loss == "l2":
+        return 0.5 * r * r
+    a = jnp.abs(r)
+    if loss == "huber":
+        return jnp.where(a <= delta, 0.5 * r * r, delta * (a - 0.5 * delta))
+    return 0.5 * delta * delta * jnp.log1p((r / delta) ** 2)
+
+
+def weight(r, delta, loss: str):
+    """IRLS weight ``rho'(r) / r`` (1 for l2)."""
+    if loss == "l2":
+        return jnp.ones_like(r)
+    a = jnp.abs(r)
+    if loss == "huber":
+        return jnp.where(a <= delta, 1.0, delta / jnp.where(a <= delta, 1.0, a))
+    return 1 / (1 + (r / delta) ** 2)
+
+
+def robust_scale(r: np.ndarray, mask: np.ndarray, loss: str) -> float:
+    """Default ``delta``: the tuning constant times the robust sigma (1.4826 MAD) of the
+    residuals over the mask (host, float64); a floor keeps it positive for a perfect start."""
+    v = np.asarray(r, np.float64)[np.broadcast_to(np.asarray(mask, bool), r.shape)]
+    if v.size == 0:
+        return 1.0
+    mad = 1.4826 * float(np.median(np.abs(v - np.median(v))))
+    return TUNING.get(loss, 1.0) * max(mad, 1e-6 * max(float(np.max(np.abs(v))), 1e-30), 1e-12)
+
+
+def gaussian_kernel(sigma: float) -> np.ndarray:
+    """Normalised 1-D Gaussian taps out to 3 sigma."""
+    half = max(1, int(math.ceil(3 * sigma)))
+    x = np.arange(-half, half + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (x / sigma) ** 2)
+    return k / k.sum()
+
+
+def halo(sigma: float) -> int:
+    """Rows a blurred block reads above and below itself."""
+    return 0 if sigma <= 0 else (len(gaussian_kernel(sigma)) - 1) // 2
+
+
+def blur_rows_cols(x, kernel: np.ndarray, valid_rows: bool):
+    """Separable blur of ``x`` (``(..., rows, w)``): along the columns with zero padding
+    (``same`` size), along the rows ``valid`` (the result loses ``2 halo`` rows) or
+    ``same``. Written as shifted sums, which XLA fuses with what computes ``x``."""
+    k = [float(v) for v in kernel]
+    half = (len(k) - 1) // 2
+    w = x.shape[-1]
+    pad = [(0, 0)] * (x.ndim - 1) + [(half, half)]
+    xp = jnp.pad(x, pad)
+    y = sum(k[i] * xp[..., i : i + w] for i in range(len(k)))
+    if not valid_rows:
+        pad = [(0, 0)] * (x.ndim - 2) + [(half, half), (0, 0)]
+        y = jnp.pad(y, pad)
+    rows = y.shape[-2] - 2 * half
+    return sum(k[i] * y[..., i : i + rows, :] for i in range(len(k)))
+
+
+def pool_gbuffer(gb: GBuffer) -> GBuffer:
+    """The G-buffer at half the size (2x2 box; odd edges dropped); a pooled pixel is
+    covered only if all four are, so no silhouette pixel mixes fur and background."""
+    h, w = gb.shape[-2:]
+    h2, w2 = h // 2, w // 2
+
+    def pool(x, reduce=jnp.mean):
+        if x is None:
+            return None
+        x = x[..., : 2 * h2, : 2 * w2]
+        x = x.reshape(*x.shape[:-2], h2, 2, w2, 2)
+        return reduce(x, axis=(-3, -1))
+
+    return GBuffer(
+        pool(gb.normal),
+        pool(gb.tangent),
+        pool(gb.view),
+        pool(gb.albedo),
+        None if gb.mask is None else pool(gb.mask, jnp.all),
+        pool(gb.wetness),
+        pool(gb.skin),
+        pool(gb.tangent_map),
+        pool(gb.drying),
+    )
+
+
+def pool_images(x: np.ndarray) -> np.ndarray:
+    """``(..., h, w)`` images at half the size (2x2 mean, odd edges dropped)."""
+    h2, w2 = x.shape[-2] // 2, x.shape[-1] // 2
+    x = np.asarray(x)[..., : 2 * h2, : 2 * w2]
+    return x.reshape(*x.shape[:-2], h2, 2, w2, 2).mean(axis=(-3, -1))
+
+
+def pool_masks(m: np.ndarray) -> np.ndarray:
+    """Masks at half the size: a pooled pixel is kept only if all four are."""
+    h2, w2 = m.shape[-2] // 2, m.shape[-1] // 2
+    m = np.asarray(m)[..., : 2 * h2, : 2 * w2]
+    return m.reshape(*m.shape[:-2], h2, 2, w2, 2).min(axis=(-3, -1))
+
+
+def pyramid_levels(h: int, w: int, levels: int, min_side: int = 16) -> int:
+    """How many of ``levels`` can be made while the coarsest side stays >= ``min_side``."""
+    n = 1
+    while n < levels and min(h, w) >> n >= min_side:
+        n += 1
+    return n
+
+
+def stack_tree(trees):
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *trees)

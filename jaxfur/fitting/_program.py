@@ -1,0 +1,413 @@
+"""The compiled programs of a fit: ``prepare`` once, then one pass over the pixels per step.
+
+Nothing image-sized is part of a compiled program: the G-buffer, the targets and the masks
+are arguments, so compile time does not grow with the image and JAX's persistent
+compilation cache serves the next fit of the same kind (same size, free set and options)
+without compiling.
+
+- ``prepare`` computes what does not depend on the free unknowns (``model._split``: the
+  frontier of the shading graph for this free set), pads it to whole blocks of rows and
+  puts the targets in the loss space. Its size is reported (``memory``).
+- ``normal_equations`` is one pass over blocks of rows (``lax.fori_loop``): per block the
+  residual, one forward-mode tangent per unknown (``jax.jvp`` of that unknown alone, so
+  the terms it does not touch cost nothing), and their products: ``JᵀWJ``, ``JᵀWr``,
+  ``sum rho(r)``, the reduction against the last accepted residual, and the tile sums of
+  ``Jᵀψ`` for the sandwich standard errors. ``J`` is never formed beyond one block.
+- ``linear_solve`` (variable projection): the albedo and skin factors enter the image
+  linearly, ``a ⊙ H + b ⊙ Q + S``; one primal pass gives their per-channel normal
+  equations, solved in closed form (non-negative least squares of two unknowns).
+- ``residual`` is the whole transformed residual, for the optimistix solvers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..model._colour import linear_to_lab
+from ..model._features import Features
+from ..model._split import ShadingSplit, root_values
+from ._losses import blur_rows_cols, gaussian_kernel, halo, rho, weight
+from ._unknowns import CHANNELS, LINEAR, is_linear, is_param, natural
+
+TILE = 8  # sandwich tiles are TILE x TILE pixels (all targets and channels together)
+BLOCK_PIXELS = 16384  # pixels per block of rows: the block's tangents stay in cache
+
+
+@dataclass(frozen=True)
+class Options:
+    space: str = "linear"  # "linear" | "lab"
+    loss: str = "l2"  # "l2" | "huber" | "cauchy"
+    blur: float = 0.0  # sigma in pixels of the blurred residual; 0: none
+
+
+def block_rows(h: int, w: int) -> int:
+    """Rows per block: a multiple of ``TILE`` near ``BLOCK_PIXELS`` pixels, at most the image."""
+    want = max(1, round(BLOCK_PIXELS / (TILE * w)))
+    return TILE * max(1, min(math.ceil(h / TILE), want))
+
+
+def root_of(key: str) -> str:
+    """The shading root of a parameter key: a shared field reads ``dry.<field>``."""
+    return key if key.startswith(("dry.", "wet.")) else f"dry.{key}"
+
+
+def _features(gb, start, n_lights: int, keys) -> Features:
+    f = Features.of(gb, start, n_lights)
+    fields = {k.split(".")[-1] for k in keys if is_param(k)}
+    import dataclasses
+
+    return dataclasses.replace(
+        f,
+        specular=f.specular or bool(fields & {"Ks", "p"}),
+        directional=f.directional or bool(fields & {"rho_reflect", "rho_transmit"}),
+        surface_shadow=f.surface_shadow or bool(fields & {"rho_surface", "wmin", "wmax"}),
+        hair_shadow=f.hair_shadow or "s" in fields,
+    )
+
+
+class Program:
+    """The compiled programs of one fit problem (one image size, free set and options).
+
+    ``gbuffer`` (one view, or one per target with a leading axis when ``per_view``),
+    ``lights`` (``Light``s, stacked per target when ``per_view``), ``n_targets``, the
+    ``start`` parameters (``WetDry``), ``keys_nl`` (the unknowns a solver moves, in
+    unconstrained coordinates), ``keys_lin`` (linear unknowns solved in closed form),
+    ``plan`` (bounds of ``keys_nl``, ``unknowns.bounds_plan``), ``fit_fu`` and ``opts``.
+    """
+
+    def __init__(self, gbuffer, lights, n_targets, start, keys_nl, keys_lin, plan, fit_fu, opts):
+        self.n = n_targets
+        self.per_view = gbuffer.normal.ndim == 4
+        self.keys_nl, self.keys_lin = list(keys_nl), list(keys_lin)
+        self.plan, self.fit_fu, self.opts = plan, list(fit_fu), opts
+        self.start = start
+        self.dt = gbuffer.dtype
+        self.acc = jnp.result_type(float)  # the unknowns' and the sums' dtype
+        self.h, self.w = gbuffer.shape[-2:] if not self.per_view else gbuffer.normal.shape[-2:]
+        self.R = block_rows(self.h, self.w)
+        self.halo = halo(opts.blur)
+        self.kernel = gaussian_kernel(opts.blur) if opts.blur > 0 else None
+        self.nb = math.ceil(self.h / self.R)
+        self.h_pad = self.nb * self.R
+        n_l = len(lights)
+        dirs = jnp.stack([jnp.asarray(li.direction) for li in lights], axis=-2)
+        cols = jnp.stack([jnp.asarray(li.color) for li in lights], axis=-2)
+        one = jax.tree_util.tree_map(lambda x: x[0], gbuffer) if self.per_view else gbuffer
+        free_roots = {root_of(k) for k in keys_nl if is_param(k)}
+        free_roots |= {f"I_{k[6:-1]}" for k in keys_nl if k.startswith("light[")}
+        if any(self.fit_fu):
+            free_roots.add("fu")
+        self.features = _features(one, start, n_l, keys_nl)
+        roots = root_values(
+            one, dirs[0] if self.per_view else dirs, cols[0] if self.per_view else cols, start, 0.0
+        )
+        view_roots = {"dirs", "colors", *[n for n in roots if n in _GB_NAMES]}
+        per_target = {"fu"} | (view_roots if self.per_view else set())
+        self.split = ShadingSplit.make(self.features, free_roots, per_target, roots)
+        self.free_roots = free_roots
+        # the data: everything that is not free, as arguments
+        allr = root_values(gbuffer, dirs, cols, start)
+        self.view_data = {
+            k: v for k, v in allr.items() if k not in per_target and k not in free_roots
+        }
+        self.target_data = {k: v for k, v in allr.items() if k in per_target and k != "fu"}
+        self.n_lights = n_l
+        self._compiled = {}
+
+    # -- the layout of the padded arrays: halo rows, the image, padding to whole blocks ---
+    def _pad(self, x):
+        if not (hasattr(x, "ndim") and x.ndim >= 2 and tuple(x.shape[-2:]) == (self.h, self.w)):
+            return x
+        pad = [(0, 0)] * (x.ndim - 2) + [(self.halo, self.h_pad - self.h + self.halo), (0, 0)]
+        return jnp.pad(x, pad)
+
+    def _is_plane(self, x):
+        rows = self.h_pad + 2 * self.halo
+        return hasattr(x, "ndim") and x.ndim >= 2 and tuple(x.shape[-2:]) == (rows, self.w)
+
+    def _rows(self, x, b, n):
+        if not self._is_plane(x):
+            return x
+        return jax.lax.dynamic_slice_in_dim(x, b * self.R, n, axis=x.ndim - 2)
+
+    def _res_rows(self, r, b):
+        """Block ``b`` of a residual array ``(n, 3, h_pad, w)`` (no halo rows)."""
+        return jax.lax.dynamic_slice_in_dim(r, b * self.R, self.R, axis=2)
+
+    # -- prepare ---------------------------------------------------------------------------
+    def _prepare(self, view_data, target_data, fus, targets, masks):
+        t_roots = dict(target_data)
+        if "fu" not in self.free_roots:
+            t_roots["fu"] = fus.astype(self.dt)
+        vf, tf = self.split.prepare(view_data, t_roots, self.n)
+        tg = targets.astype(self.dt)
+        if self.opts.space == "lab":
+            tg = jax.vmap(linear_to_lab)(tg) / 100
+        state = {
+            "view": jax.tree_util.tree_map(self._pad, vf),
+            "target": jax.tree_util.tree_map(self._pad, tf),
+            "targets": self._pad(tg),
+            "masks": self._pad(masks.astype(self.dt)),
+        }
+        return state
+
+    def prepare(self, fus, targets, masks):
+        """The hoisted state (compiled once, data as arguments)."""
+        args = (
+            self.view_data,
+            self.target_data,
+            jnp.asarray(fus, self.dt),
+            jnp.asarray(targets, self.dt),
+            jnp.asarray(masks, self.dt),
+        )
+        c = self._compile("prepare", self._prepare, *args)
+        return c(*args)
+
+    def memory(self, state) -> dict:
+        """Bytes of the hoisted state (what is stored between steps)."""
+
+        def nbytes(t):
+            return int(sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(t)))
+
+        out = {k: nbytes(v) for k, v in state.items()}
+        out["residuals"] = 2 * nbytes(state["targets"])  # the accepted and the new residual
+        out["total"] = int(sum(out.values()))
+        out["stored_nodes"] = list(self.split.frontier)
+        return out
+
+    def _compile(self, name, fn, *args):
+        if name not in self._compiled:
+            self._compiled[name] = jax.jit(fn).lower(*args).compile()
+        return self._compiled[name]
+
+    # -- the residual of one block ---------------------------------------------------------
+    def _free(self, u: dict, lin: dict):
+        """Free shading roots (shared, per target) and the linear factors from the
+        unknowns: ``u`` unconstrained (``keys_nl``), ``lin`` natural (``keys_lin``)."""
+        nat = natural(u, self.plan, jnp) if u else {}
+        fv, dt = {}, self.dt
+        for k in self.keys_nl:
+            if is_param(k):
+                fv[root_of(k)] = nat[k].astype(dt)
+            elif k.startswith("light["):
+                fv[f"I_{k[6:-1]}"] = nat[k].astype(dt)
+        ft = {}
+        if "fu" in self.free_roots:
+            fus = []
+            for i, on in enumerate(self.fit_fu):
+                fus.append(nat[f"fu[{i}]"].astype(dt) if on else None)
+            ft["fu"] = fus
+        factors = {}
+        for g in LINEAR:
+            vals = []
+            for c in CHANNELS:
+                key = f"{g}.{c}"
+                v = lin.get(key, nat.get(key))
+                vals.append(jnp.ones((), dt) if v is None else jnp.asarray(v).astype(dt))
+            factors[g] = jnp.stack(vals)
+        return fv, ft, factors
+
+    def _block_residual(self, state, u, lin, b, fus_given, delta):
+        """The transformed residual of block ``b``: ``(n, 3, R, w)``."""
+        n_ext = self.R + 2 * self.halo
+        vf = jax.tree_util.tree_map(lambda x: self._rows(x, b, n_ext), state["view"])
+        tf = jax.tree_util.tree_map(lambda x: self._rows(x, b, n_ext), state["target"])
+        tg = self._rows(state["targets"], b, n_ext)
+        m = self._rows(state["masks"], b, n_ext)
+        fv, ft, factors = self._free(u, lin)
+        if "fu" in ft:
+            ft = {
+                "fu": jnp.stack(
+                    [
+                        v if v is not None else fus_given[i].astype(self.dt)
+                        for i, v in enumerate(ft["fu"])
+                    ]
+                )
+            }
+        out = self.split.finish(vf, tf, fv, ft, self.n)
+        img = (
+            factors["albedo"][:, None, None] * out["H"] + factors["skin"][:, None, None] * out["Q"]
+        )
+        if "S" in out:
+            img = img + out["S"]
+        if self.opts.space == "lab":
+            img = jax.vmap(linear_to_lab)(img) / 100
+        mm = m[:, None] if m.ndim == 3 else m[None, None]
+        r = (img - tg) * mm
+        if self.kernel is not None:  # normalised convolution, B(m r) / B(m), on the mask
+            num = blur_rows_cols(r, self.kernel, valid_rows=True)
+            den = blur_rows_cols(mm, self.kernel, valid_rows=True)
+            inner = mm[..., self.halo : self.halo + self.R, :]
+            r = jnp.where(inner > 0, num / jnp.where(den > 0, den, 1), 0) * inner
+        return r
+
+    # -- one pass: the normal equations ----------------------------------------------------
+    def _tangent_keys(self, with_lin: bool):
+        return self.keys_nl + (self.keys_lin if with_lin else [])
+
+    def _pass(self, u, lin, state, r_old, fus_given, delta):
+        keys = self._tangent_keys(True)
+        K = len(keys) + 1
+        acc, loss = self.acc, self.opts.loss
+        ntile_w = math.ceil(self.w / TILE)
+
+        def body(b, carry):
+            G, f, act, meat, r_new = carry
+
+            def res(uu, ll):
+                return self._block_residual(state, uu, ll, b, fus_given, delta)
+
+            r = res(u, lin)
+            cols = []
+            for k in keys:  # one tangent per unknown, of that unknown alone
+                if k in u:
+                    fn = lambda x, k=k: res({**u, k: x}, lin)  # noqa: E731
+                    x0 = u[k]
+                else:
+                    fn = lambda x, k=k: res(u, {**lin, k: x})  # noqa: E731
+                    x0 = lin[k]
+                cols.append(jax.jvp(fn, (x0,), (jnp.ones_like(x0),))[1])
+            w = weight(r, delta, loss) if loss != "l2" else None
+            sw = None if w is None else jnp.sqrt(w)
+            A = jnp.stack(cols + [r])  # (K, n, 3, R, w)
+            if sw is not None:
+                A = A * sw
+            A3 = jnp.moveaxis(A, 2, 0).reshape(3, K, -1).astype(acc)  # sums in acc precision
+            G = G + jnp.matmul(A3, jnp.swapaxes(A3, 1, 2))
+            ro = self._res_rows(r_old, b)
+            f = f + jnp.sum(rho(r, delta, loss)).astype(acc)
+            act = act + jnp.sum(rho(ro, delta, loss) - rho(r, delta, loss)).astype(acc)
+            # sandwich: tile sums of J^T psi(r), psi = w r
+            psi = r if w is None else w * r
+            s = jnp.sum((jnp.stack(cols) * psi).astype(acc), axis=(1, 2))  # (K-1, R, w)
+            s = jnp.pad(s, ((0, 0), (0, 0), (0, ntile_w * TILE - self.w)))
+            s = s.reshape(K - 1, self.R // TILE, TILE, ntile_w, TILE).sum(axis=(2, 4))
+            s = s.reshape(K - 1, -1).astype(acc)
+            meat = meat + s @ s.T
+            r_new = jax.lax.dynamic_update_slice_in_dim(r_new, r, b * self.R, axis=2)
+            return G, f, act, meat, r_new
+
+        z = jnp.zeros((), acc)
+        init = (
+            jnp.zeros((3, K, K), acc),
+            z,
+            z,
+            jnp.zeros((K - 1, K - 1), acc),
+            jnp.zeros_like(r_old),
+        )
+        G, f, act, meat, r_new = jax.lax.fori_loop(0, self.nb, body, init)
+        return {"G": G, "f": f, "actual": act, "meat": meat, "r": r_new}
+
+    def _linear(self, u, state, r_old, fus_given, delta):
+        """Per-channel normal equations of the linear unknowns at ``u``, weighted by the
+        IRLS weights of ``r_old``: ``(3, m + 1, m + 1)`` for ``[columns, r(lin = 0)]``."""
+        keys = self.keys_lin
+        zero = {k: jnp.zeros((), self.acc) for k in keys}
+        loss = self.opts.loss
+        m1 = len(keys) + 1
+
+        def body(b, G):
+            def res(ll):
+                return self._block_residual(state, u, ll, b, fus_given, delta)
+
+            r0 = res(zero)
+            cols = [
+                jax.jvp(lambda x, k=k: res({**zero, k: x}), (zero[k],), (jnp.ones((), self.acc),))[
+                    1
+                ]
+                for k in keys
+            ]
+            A = jnp.stack(cols + [r0])
+            if loss != "l2":
+                A = A * jnp.sqrt(weight(self._res_rows(r_old, b), delta, loss))
+            A3 = jnp.moveaxis(A, 2, 0).reshape(3, m1, -1).astype(self.acc)
+            return G + jnp.matmul(A3, jnp.swapaxes(A3, 1, 2))
+
+        return jax.lax.fori_loop(0, self.nb, body, jnp.zeros((3, m1, m1), self.acc))
+
+    def _residual(self, u, lin, state, fus_given, delta):
+        """The whole transformed residual ``(n, 3, h, w)`` (robust losses as
+        ``sign(r) sqrt(2 rho(r))``, whose squares sum to the robust loss)."""
+
+        def body(b, out):
+            r = self._block_residual(state, u, lin, b, fus_given, delta)
+            if self.opts.loss != "l2":
+                r = jnp.sign(r) * jnp.sqrt(2 * rho(r, delta, self.opts.loss))
+            return jax.lax.dynamic_update_slice_in_dim(out, r, b * self.R, axis=2)
+
+        shape = (self.n, 3, self.h_pad, self.w)
+        out = jax.lax.fori_loop(0, self.nb, body, jnp.zeros(shape, self.dt))
+        return out[:, :, : self.h].astype(self.acc)
+
+    # -- compiled entry points -------------------------------------------------------------
+    def normal_equations(self, u, lin, state, r_old, fus_given, delta):
+        args = (u, lin, state, r_old, fus_given, delta)
+        return self._compile("pass", self._pass, *args)(*args)
+
+    def linear_solve_gram(self, u, state, r_old, fus_given, delta):
+        args = (u, state, r_old, fus_given, delta)
+        return self._compile("linear", self._linear, *args)(*args)
+
+    def residual_fn(self):
+        """``(u, args) -> residual`` for the optimistix solvers, ``args = (state, fus, delta)``."""
+        return lambda u, a: self._residual(u, {}, a[0], a[1], a[2])
+
+    def compile_all(self, u, lin, state, fus_given, delta, solver_kind="lm"):
+        """Compile the programs a solve needs now, so compile and run time are reported apart."""
+        r0 = jnp.zeros((self.n, 3, self.h_pad, self.w), self.dt)
+        self._compile("pass", self._pass, u, lin, state, r0, fus_given, delta)
+        if self.keys_lin:
+            self._compile("linear", self._linear, u, state, r0, fus_given, delta)
+        return r0
+
+
+_GB_NAMES = ("normal", "tangent", "view", "albedo", "skin", "tangent_map", "wetness", "drying")
+
+
+def solve_linear(G1, keys_lin, start: dict, ridge: float = 1e-10):
+    """The linear factors from the per-channel normal equations ``G1`` (``(3, m + 1, m + 1)``
+    for ``[columns, r(0)]``): ``min |A a + r0|²`` with ``a >= 0`` per channel, exactly
+    (all subsets of at most two unknowns), with a ridge of ``ridge`` times the largest
+    diagonal towards ``start`` (keeps a factor the images do not see at its start).
+    Traced (jnp). Returns ``{key: value}``."""
+    groups = [g for g in LINEAR if f"{g}.r" in keys_lin]
+    out = {}
+    for c, ch in enumerate(CHANNELS):
+        idx = [keys_lin.index(f"{g}.{ch}") for g in groups]
+        m = len(idx)
+        M = G1[c][jnp.ix_(jnp.array(idx), jnp.array(idx))] if m else None
+        g = G1[c][jnp.array(idx), -1]
+        x0 = jnp.array([start.get(f"{gr}.{ch}", 1.0) for gr in groups], G1.dtype)
+        lam = ridge * jnp.maximum(jnp.max(jnp.diag(M)), jnp.finfo(G1.dtype).tiny)
+        Mr = M + lam * jnp.eye(m, dtype=G1.dtype)
+        rhs = -g + lam * x0
+        best, best_f = jnp.zeros(m, G1.dtype), jnp.array(jnp.inf, G1.dtype)
+        for subset in _subsets(m):  # free components; the others sit at 0
+            s = np.array(subset)
+            x = jnp.zeros(m, G1.dtype)
+            if len(s):
+                sol = jnp.linalg.solve(Mr[np.ix_(s, s)], rhs[s])
+                x = x.at[s].set(sol)
+            feasible = jnp.all(x >= 0)
+            fval = 0.5 * x @ Mr @ x - rhs @ x
+            better = feasible & (fval < best_f)
+            best = jnp.where(better, x, best)
+            best_f = jnp.where(better, fval, best_f)
+        for j, gr in enumerate(groups):
+            out[f"{gr}.{ch}"] = best[j]
+    return out
+
+
+def _subsets(m):
+    import itertools
+
+    return [s for r in range(m + 1) for s in itertools.combinations(range(m), r)]
+
+
+def is_lin_key(k):
+    return is_linear(k)

@@ -1,0 +1,122 @@
+"""What a fit could not explain, per region: ΔE*ab maps and statistics (host, NumPy).
+
+Regions of one view, from its G-buffer and lights (issue 11's diagnosis):
+
+- ``lit``: the object where the key light (the brightest) reaches the surface, ``N·L > 0``;
+- ``shadowed``: the object where it does not, ``N·L <= 0`` (the terminator's far side);
+- ``silhouette``: the band of ``SILHOUETTE_PX`` pixels inside the object's outline;
+- ``highlights``: the brightest 5 % of the target over the object (its luminance ``Y``);
+- ``all``: the whole object.
+
+Per region: the pixel count, the mean and 95th percentile ΔE*ab per pixel, the mean ΔE of
+the two images blurred by a Gaussian of ``BLUR_PX`` pixels (normalised within the object,
+so the background does not bleed in: the strand texture averages out, what remains is the
+shading), and the mean L* of target and fit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model._colour import _RGB_TO_XYZ, D65_WHITE
+
+SILHOUETTE_PX = 3
+BLUR_PX = 3.0
+HIGHLIGHT_FRACTION = 0.05
+REGIONS = ("all", "lit", "shadowed", "silhouette", "highlights")
+
+_M = np.array(_RGB_TO_XYZ)  # linear sRGB -> XYZ: one source with model/_colour.py
+_WHITE = np.array(D65_WHITE)
+
+
+def lab(rgb: np.ndarray) -> np.ndarray:
+    """Planar linear sRGB ``(3, ...)`` -> CIE L*a*b* (D65), float64 (as ``linear_to_lab``)."""
+    rgb = np.asarray(rgb, np.float64)
+    xyz = np.tensordot(_M, rgb, axes=1) / _WHITE.reshape((3,) + (1,) * (rgb.ndim - 1))
+    d = 6 / 29
+    f = np.where(xyz > d**3, np.cbrt(np.maximum(xyz, d**3)), xyz / (3 * d * d) + 4 / 29)
+    return np.stack([116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])])
+
+
+def delta_e(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """ΔE*ab (CIE 1976) per pixel between two planar linear images ``(3, h, w)``."""
+    return np.sqrt(np.sum((lab(a) - lab(b)) ** 2, axis=0))
+
+
+def _blur1(x: np.ndarray, sigma: float, axis: int) -> np.ndarray:
+    half = max(1, int(np.ceil(3 * sigma)))
+    t = np.arange(-half, half + 1)
+    k = np.exp(-0.5 * (t / sigma) ** 2)
+    k /= k.sum()
+    return np.apply_along_axis(lambda v: np.convolve(v, k, mode="same"), axis, x)
+
+
+def blur_within(img: np.ndarray, mask: np.ndarray, sigma: float = BLUR_PX) -> np.ndarray:
+    """Gaussian blur of ``img`` (``(c, h, w)``) inside ``mask``: ``B(m x) / B(m)``."""
+    m = mask.astype(np.float64)
+    num = _blur1(_blur1(img * m, sigma, -1), sigma, -2)
+    den = _blur1(_blur1(m, sigma, -1), sigma, -2)
+    return np.where(den > 1e-12, num / np.maximum(den, 1e-12), 0.0)
+
+
+def _erode(mask: np.ndarray, px: int) -> np.ndarray:
+    out = mask.copy()
+    for _ in range(px):
+        p = np.pad(out, 1, constant_values=False)
+        out = out & p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
+    return out
+
+
+def regions(normal: np.ndarray, mask: np.ndarray, lights, target: np.ndarray) -> dict:
+    """The region masks ``{name: (h, w) bool}`` of one view (see the module doc).
+    ``normal`` ``(3, h, w)``, ``lights`` a sequence of ``Light``, ``target`` linear."""
+    mask = np.asarray(mask, bool)
+    n = np.asarray(normal, np.float64)
+    n = n / np.maximum(np.linalg.norm(n, axis=0, keepdims=True), 1e-12)
+    key = max(lights, key=lambda li: float(np.sum(np.asarray(li.color))))
+    L = np.asarray(key.direction, np.float64)
+    L = L / np.linalg.norm(L)
+    nl = np.tensordot(L, n, axes=1)
+    Y = np.tensordot(_M[1], np.asarray(target, np.float64), axes=1)
+    cut = np.quantile(Y[mask], 1 - HIGHLIGHT_FRACTION) if mask.any() else np.inf
+    return {
+        "all": mask,
+        "lit": mask & (nl > 0),
+        "shadowed": mask & (nl <= 0),
+        "silhouette": mask & ~_erode(mask, SILHOUETTE_PX),
+        "highlights": mask & (Y >= cut),
+    }
+
+
+def region_stats(fitted: np.ndarray, target: np.ndarray, masks: dict, object_mask) -> dict:
+    """Per region: ``pixels``, ``mean_dE``, ``p95_dE``, ``blurred_mean_dE`` (σ =
+    ``BLUR_PX`` px within the object), ``target_L`` and ``fit_L`` (mean L*)."""
+    fitted, target = np.asarray(fitted, np.float64), np.asarray(target, np.float64)
+    om = np.asarray(object_mask, bool)
+    de = delta_e(fitted, target)
+    de_b = delta_e(blur_within(fitted, om), blur_within(target, om))
+    lf, lt = lab(fitted)[0], lab(target)[0]
+    out = {}
+    for name, m in masks.items():
+        if not m.any():
+            out[name] = {"pixels": 0}
+            continue
+        out[name] = {
+            "pixels": int(m.sum()),
+            "mean_dE": float(de[m].mean()),
+            "p95_dE": float(np.quantile(de[m], 0.95)),
+            "blurred_mean_dE": float(de_b[m].mean()),
+            "target_L": float(lt[m].mean()),
+            "fit_L": float(lf[m].mean()),
+        }
+    return out
+
+
+def heat(values: np.ndarray, mask: np.ndarray, vmax: float = 20.0) -> np.ndarray:
+    """A ``(h, w, 3)`` uint8 heat map of ``values`` (0 black, ``vmax`` and above white,
+    through red and yellow); outside ``mask`` mid grey."""
+    t = np.clip(np.asarray(values, np.float64) / vmax, 0, 1)
+    rgb = np.stack([np.clip(3 * t, 0, 1), np.clip(3 * t - 1, 0, 1), np.clip(3 * t - 2, 0, 1)], -1)
+    out = np.round(255 * rgb).astype(np.uint8)
+    out[~np.asarray(mask, bool)] = 128
+    return out

@@ -1,0 +1,378 @@
+"""The shading of (3.1)-(3.19) split for fits: partial evaluation given the free unknowns.
+
+A fit varies a few parameters over many steps; most of the per-pixel tree (the frame, the
+sines and cosines of every light, ``K``, the specular base, and every term of the fixed
+fields: opacity, ``f_dir``, ``f_surface``...) does not depend on them. ``ShadingSplit``
+writes the model as a small graph of named per-pixel nodes built from the model's own
+functions (the same ones ``shade`` composes, in the same order, with the parameter factor
+of each product applied last so that what is fixed is one stored plane), marks the nodes
+that depend on a free root, and stores the *frontier*: the fixed nodes a free node reads.
+``prepare`` computes the frontier once (its own compiled program); ``finish`` computes the
+free rest from it, as many times as a solver asks. The frontier is pruned: a cheap node
+(products, sums, selections) is replaced by its inputs where they take fewer bytes.
+
+The outputs are the three colour terms of (3.19), each ``(3, h, w)``:
+
+- ``H = sum_i I_i psi_diffuse_i w_hair_i * albedo`` (hair diffuse),
+- ``Q = sum_i I_i w_skin_i * psi_skin`` (skin, 3.16-3.17),
+- ``S = sum_i I_i w_hair_i psi_specular_i`` (hair specular, colourless),
+
+so that ``H + Q + S`` is ``shade`` before its mask, and a fit can scale the albedo or the
+skin colour (both enter linearly) without re-evaluating anything. Tests check the sum
+against ``shade`` for every free set.
+
+Roots (the names a caller provides): the G-buffer planes ``normal, tangent, view, albedo,
+skin, tangent_map, wetness, drying``, the lights ``dirs`` ``(n, 3)`` and ``colors``
+``(n, 3)``, one intensity factor ``I0, I1, ...`` per light, the global wetness ``fu`` and
+every parameter ``dry.<field>`` / ``wet.<field>``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._features import Features
+from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, specular_base
+from ._opacity import A_h, alpha_f
+from ._params import FIELDS, WET_FIELDS
+from ._safe import dot, normalize, safe_pow, sin_between
+from ._tangents import hair_frame
+from ._wetness import local_wetness
+
+OUTPUTS = ("H", "Q", "S")
+GBUFFER_ROOTS = ("normal", "tangent", "view", "albedo", "skin", "tangent_map", "wetness", "drying")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Node:
+    inputs: tuple[str, ...]
+    fn: Callable
+    cheap: bool = False  # products, sums, selections: worth recomputing to save memory
+
+
+def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]:
+    """The nodes of (3.1)-(3.19) for the terms ``f`` switches on (docs/model.md);
+    ``maps``: which of the wetness and drying maps the G-buffer has."""
+    g: dict[str, _Node] = {}
+
+    def node(name, inputs, fn, cheap=False):
+        g[name] = _Node(tuple(inputs), fn, cheap)
+
+    frame_in = ("normal", "tangent", "view") + (("tangent_map",) if f.tangent_map else ())
+    node("frame", frame_in, lambda *a: hair_frame(*a))
+    for i, v in enumerate("NTE"):
+        node(v, ("frame",), lambda fr, i=i: fr[i], cheap=True)
+    if f.local_wetness:  # SPEC 5.2
+        has = tuple(m for m in ("wetness", "drying") if m in maps)
+
+        def wet(fu, *m):
+            kw = dict(zip(has, m))
+            return local_wetness(fu, kw.get("wetness"), kw.get("drying"), drying=f.drying)
+
+        node("fu_local", ("fu", *has), wet)
+    else:
+        node("fu_local", ("fu",), lambda fu: fu, cheap=True)
+    for name in FIELDS:  # (3.20): V_dry + fu (V_wet - V_dry) for the wet-varying fields
+        if name in WET_FIELDS and f.wet_dry:
+            node(
+                f"P.{name}",
+                (f"dry.{name}", f"wet.{name}", "fu_local"),
+                lambda d, w, fu: d + fu * (w - d),
+                cheap=True,
+            )
+        else:
+            node(f"P.{name}", (f"dry.{name}",), lambda d: d, cheap=True)
+    node("DA", ("P.D", "P.l", "P.rb", "P.rt"), lambda D, l, rb, rt: D * A_h(l, rb, rt), cheap=True)
+    node("sTE", ("T", "E"), sin_between)
+    node("sinTE", ("sTE",), lambda s: s[0], cheap=True)
+    node("cTE", ("sTE",), lambda s: s[1], cheap=True)
+    node("cosTE", ("T", "E"), dot)
+    node("EN", ("E", "N"), dot)
+    node(
+        "aE",
+        ("sinTE", "EN", "DA", "P.ni"),
+        lambda s, en, da, ni: alpha_f(s, en, da, ni, finite_ni=f.finite_ni),
+    )  # (3.15) of E
+    terms = {"H": [], "Q": [], "S": []}
+    for i in range(f.n_lights):
+        x = f"_{i}"
+        node("L" + x, ("dirs",), lambda d, i=i: normalize((d[i, 0], d[i, 1], d[i, 2]), (0, 0, 1)))
+        node("sTL" + x, ("T", "L" + x), sin_between)
+        node("sinTL" + x, ("sTL" + x,), lambda s: s[0], cheap=True)
+        node("cTL" + x, ("sTL" + x,), lambda s: s[1], cheap=True)
+        node("NL" + x, ("N", "L" + x), dot)
+        node("cosTL" + x, ("T", "L" + x), dot)
+        node(
+            "aL" + x,
+            ("sinTL" + x, "NL" + x, "DA", "P.ni"),
+            lambda s, nl, da, ni: alpha_f(s, nl, da, ni, finite_ni=f.finite_ni),
+        )
+        if f.hair_shadow:  # alpha_f(E) [1 - s alpha_f(L)], (3.18)
+            node("shadow" + x, ("aE", "aL" + x, "P.s"), lambda e, a, s: e * (1 - s * a), cheap=True)
+        else:
+            node("shadow" + x, ("aE",), lambda e: e, cheap=True)
+        if f.directional:
+            node("K" + x, ("cTL" + x, "cTE", "sinTL" + x, "sinTE"), K_dihedral)  # (3.4)
+            node("fdir" + x, ("K" + x, "P.rho_reflect", "P.rho_transmit"), f_dir, cheap=True)
+        else:  # K drops out of (3.5) when rho_reflect == rho_transmit
+            node("fdir" + x, ("P.rho_reflect",), lambda r: r, cheap=True)
+        if f.surface_shadow:  # (3.6, 3.7)
+            node("fsurf" + x, ("NL" + x, "P.rho_surface", "P.wmin", "P.wmax"), f_surface)
+            node("g" + x, ("fdir" + x, "fsurf" + x), lambda a, b: a * b, cheap=True)
+        else:
+            node("g" + x, ("fdir" + x,), lambda a: a, cheap=True)
+        node("whair" + x, ("shadow" + x, "g" + x), lambda a, b: a * b, cheap=True)
+        node("dsin" + x, ("whair" + x, "sinTL" + x), lambda a, b: a * b, cheap=True)
+        node("diff" + x, ("P.Kd", "dsin" + x), psi_diffuse, cheap=True)  # (3.1)
+        node("wskin" + x, ("aE", "aL" + x), lambda e, a: (1 - e) * (1 - a), cheap=True)  # (3.17)
+        node("col" + x, ("colors", "I" + x), lambda c, s, i=i: c[i] * s, cheap=True)
+        terms["H"].append(("col" + x, "diff" + x))
+        terms["Q"].append(("col" + x, "wskin" + x))
+        if f.specular:
+            node(
+                "sb" + x,
+                ("cosTL" + x, "cosTE", "sinTL" + x, "sinTE"),
+                lambda a, b, c, d: specular_base(a, b, c, d, convention=f.convention),
+            )
+            node("lobe" + x, ("sb" + x, "P.p"), lambda sb, p: safe_pow(sb[0], sb[1], p))
+            node(
+                "spec" + x,
+                ("whair" + x, "P.Ks", "lobe" + x),
+                lambda w, ks, lo: w * (ks * lo),
+                cheap=True,
+            )  # (3.2)
+            terms["S"].append(("col" + x, "spec" + x))
+    skin = "skin" if f.skin else "albedo"
+    node("skin3", (skin, "P.Kdskin"), lambda s, k: s * k, cheap=True)  # psi_skin (3.16)
+
+    def light_sum(*a):  # sum_i I_i x_i, channels first
+        out = 0
+        for c, v in zip(a[0::2], a[1::2]):
+            out = out + c[:, None, None] * v
+        return out
+
+    for out, pairs in terms.items():
+        if pairs:
+            node("sum" + out, tuple(n for p in pairs for n in p), light_sum, cheap=True)
+    node("H", ("sumH", "albedo"), lambda s, a: s * a, cheap=True)
+    node("Q", ("sumQ", "skin3"), lambda s, k: s * k, cheap=True)
+    if terms["S"]:
+        node("S", ("sumS",), lambda s: s, cheap=True)
+    return g
+
+
+def _nbytes(struct) -> int:
+    return sum(math.prod(x.shape) * x.dtype.itemsize for x in jax.tree_util.tree_leaves(struct))
+
+
+@dataclasses.dataclass(frozen=True)
+class ShadingSplit:
+    """Which nodes a fit stores and which it recomputes, for one free set.
+
+    ``features``: the terms (``Features.general()`` for the value flags of free fields);
+    ``free``: the root names that vary (``dry.Kd``, ``wet.Kd``, ``fu``, ``I1``, ...);
+    ``per_target``: root names with one value per target (``fu`` always; the G-buffer and
+    lights too when every target has its own view). Build with ``ShadingSplit.make``.
+    """
+
+    features: Features
+    free: frozenset
+    per_target: frozenset
+    frontier: tuple  # stored node names
+    levels: tuple  # "target" or "view" for each frontier node
+    nbytes: tuple  # bytes of each stored node (one view or one target)
+    outputs: tuple  # the outputs that exist (S is absent without a specular term)
+    maps: tuple = ("wetness", "drying")  # the maps the G-buffer has
+
+    @classmethod
+    def make(cls, features: Features, free, per_target, roots: dict) -> ShadingSplit:
+        """Plan the split. ``roots`` maps every root name to its value or a
+        ``jax.ShapeDtypeStruct`` of *one* view/target (used for shapes only)."""
+        maps = tuple(m for m in ("wetness", "drying") if m in roots)
+        g = _graph(features, maps)
+        free, per_target = frozenset(free), frozenset(per_target) | {"fu"}
+        outputs = tuple(o for o in OUTPUTS if o in g)
+        needed, order = set(), []
+
+        def visit(n):  # post-order: inputs before the node
+            if n in needed:
+                return
+            needed.add(n)
+            for m in g[n].inputs if n in g else ():
+                visit(m)
+            order.append(n)
+
+        for o in outputs:
+            visit(o)
+        missing = [n for n in order if n not in g and n not in roots]
+        if missing:
+            raise ValueError(f"ShadingSplit: no value for the root(s) {missing}")
+        dynamic, target = set(), set()
+        for n in order:
+            ins = g[n].inputs if n in g else ()
+            if n in free or any(m in dynamic for m in ins):
+                dynamic.add(n)
+            if n in per_target or any(m in target for m in ins):
+                target.add(n)
+        shapes = _shapes(g, order, roots)
+        # the frontier: fixed nodes read by a free node, and fixed outputs
+        front = {m for n in order if n in dynamic and n in g for m in g[n].inputs}
+        front = {m for m in front if m not in dynamic} | {o for o in outputs if o not in dynamic}
+        front = _prune(g, front, dynamic, shapes, target, roots)
+        front = [n for n in order if n in front]
+        return cls(
+            features,
+            free,
+            per_target,
+            tuple(front),
+            tuple("target" if n in target else "view" for n in front),
+            tuple(_nbytes(shapes[n]) for n in front),
+            outputs,
+            maps,
+        )
+
+    def prepare(self, view: dict, target: dict, n_targets: int) -> tuple[dict, dict]:
+        """The frontier: ``view`` holds the roots shared by all targets, ``target`` those
+        with a leading target axis (``fu``, and the G-buffer and lights with one view per
+        target). Returns ``(view_frontier, target_frontier)``, the latter with the target
+        axis."""
+        g = _graph(self.features, self.maps)
+        want_v = [n for n, lv in zip(self.frontier, self.levels) if lv == "view"]
+        want_t = [n for n, lv in zip(self.frontier, self.levels) if lv == "target"]
+        shared = _shared(g, list(self.frontier))
+        env_v = _evaluate(g, want_v, dict(view), shared)
+
+        def one(t):
+            env = _evaluate(g, want_t, {**view, **t}, shared)
+            return {n: v for n, v in env.items() if n in want_t}
+
+        env_t = jax.vmap(one, axis_size=n_targets)(target) if want_t else {}
+        return {n: env_v[n] for n in want_v}, env_t
+
+    def finish(
+        self, view: dict, target: dict, free_view: dict, free_target: dict, n_targets: int
+    ) -> dict:
+        """The outputs ``{H, Q, S}`` with a leading target axis, from the frontier
+        (``prepare``'s two dicts, possibly cut to a block of rows) and the free roots:
+        ``free_view`` shared by all targets, ``free_target`` with the target axis."""
+        g = _graph(self.features, self.maps)
+
+        def one(t, ft):
+            env = {**view, **free_view, **t, **ft}
+            out = _evaluate(g, self.outputs, env)
+            return {o: out[o] for o in self.outputs}
+
+        return jax.vmap(one, axis_size=n_targets)(target, free_target)
+
+    def report(self) -> dict:
+        """What is stored, per view and per target, in bytes."""
+        return {
+            "stored": {
+                n: {"level": lv, "bytes": b}
+                for n, lv, b in zip(self.frontier, self.levels, self.nbytes)
+            },
+            "bytes_per_view": int(
+                sum(b for b, lv in zip(self.nbytes, self.levels) if lv == "view")
+            ),
+            "bytes_per_target": int(
+                sum(b for b, lv in zip(self.nbytes, self.levels) if lv == "target")
+            ),
+        }
+
+
+def _evaluate(g, want, env: dict, barrier=frozenset()) -> dict:
+    """Compute the nodes ``want`` (and what they need) into ``env``; the nodes in
+    ``barrier`` are materialised (``lax.optimization_barrier``) rather than recomputed
+    inside every consumer, which keeps a many-output program small to compile."""
+
+    def get(n):
+        if n not in env:
+            node = g[n]
+            v = node.fn(*(get(m) for m in node.inputs))
+            env[n] = jax.lax.optimization_barrier(v) if n in barrier else v
+        return env[n]
+
+    for n in want:
+        get(n)
+    return env
+
+
+def _shared(g, want) -> frozenset:
+    """Nodes that are not cheap and feed two or more of the nodes ``want`` needs."""
+    uses: dict = {}
+    seen = set()
+
+    def visit(n):
+        if n in seen or n not in g:
+            return
+        seen.add(n)
+        for m in g[n].inputs:
+            uses[m] = uses.get(m, 0) + 1
+            visit(m)
+
+    for n in want:
+        visit(n)
+    return frozenset(n for n, c in uses.items() if c >= 2 and n in g and not g[n].cheap)
+
+
+def _shapes(g, order, roots) -> dict:
+    """Every node's shape and dtype, from the roots' (no computation)."""
+    structs = {
+        n: jax.tree_util.tree_map(
+            lambda x: jax.ShapeDtypeStruct(jnp.shape(x), jnp.result_type(x)), roots[n]
+        )
+        for n in order
+        if n not in g
+    }
+    for n in order:
+        if n in g:
+            ins = [structs[m] for m in g[n].inputs]
+            structs[n] = jax.eval_shape(g[n].fn, *ins)
+    return structs
+
+
+def _prune(g, front, dynamic, shapes, target, roots) -> set:
+    """Replace a stored cheap node by its fixed inputs while that stores fewer bytes
+    (a target-level byte counts once per target: weighted 2, a guess of the usual count).
+    Roots are free to store only if something else stores them already."""
+
+    def cost(n):
+        return _nbytes(shapes[n]) * (2 if n in target else 1)
+
+    front = set(front)
+    changed = True
+    while changed:
+        changed = False
+        for n in sorted(front):
+            if n not in g or not g[n].cheap:
+                continue
+            ins = [m for m in g[n].inputs if m not in dynamic]
+            added = sum(cost(m) for m in set(ins) - front)
+            if added < cost(n):
+                front = (front - {n}) | set(ins)
+                changed = True
+                break
+    return front
+
+
+def root_values(gbuffer, lights_dirs, lights_colors, params, fu=None) -> dict:
+    """The roots of a G-buffer, lights (stacked ``(n, 3)``), a ``WetDry`` and ``fu``, in
+    the G-buffer's dtype; light factors ``I<i>`` are 1."""
+    dt = gbuffer.dtype
+    out = {n: getattr(gbuffer, n) for n in GBUFFER_ROOTS if getattr(gbuffer, n) is not None}
+    out["dirs"] = jnp.asarray(lights_dirs, dt)
+    out["colors"] = jnp.asarray(lights_colors, dt)
+    for i in range(np.shape(lights_dirs)[-2]):
+        out[f"I_{i}"] = jnp.ones((), dt)
+    for side, p in (("dry", params.dry), ("wet", params.wet)):
+        for name in FIELDS:
+            out[f"{side}.{name}"] = jnp.asarray(getattr(p, name), dt)
+    if fu is not None:
+        out["fu"] = jnp.asarray(fu, dt)
+    return out
