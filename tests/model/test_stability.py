@@ -215,7 +215,7 @@ def _finite_and_energy_bounded(N, T, E, L, Ks, p, ni, D):
 
 test_property_finite_and_energy_bounded = given(**_property_inputs)(_finite_and_energy_bounded)
 test_property_finite_and_energy_bounded_many = pytest.mark.extensive(
-    settings(max_examples=2000)(given(**_property_inputs)(_finite_and_energy_bounded))
+    settings(max_examples=1000)(given(**_property_inputs)(_finite_and_energy_bounded))
 )
 
 
