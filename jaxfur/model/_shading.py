@@ -21,6 +21,7 @@ from ._hair import (
     psi_specular,
     specular_base,
 )
+from ._one_pass import radiance_one_pass
 from ._opacity import A_h, alpha_f
 from ._params import FurParams, WetDry, check_fu
 from ._safe import dot, normalize, sin_between
@@ -100,11 +101,14 @@ def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
 
 # Two layouts of the same equations, chosen by what XLA's CPU backend compiles best:
 #
-# - value: every intermediate has the output's shape (3, h, w), because the G-buffer planes
-#   are broadcast over the colour channel *before* any arithmetic, so the whole model is one
-#   fused kernel (30 ms at 1024^2, 2 lights). Broadcasting per-pixel *results* instead
-#   makes XLA materialise each transcendental in its own pass over memory (36 ms); a stack
-#   or a multi-output kernel is worse still (up to 1 s).
+# - value: the per-pixel tree evaluated once into three planes a light, then the colour
+#   channels (_one_pass.radiance_one_pass; an optimisation barrier between the stages keeps
+#   XLA from fusing the tree into each channel again). Beyond _UNROLL_LIGHTS lights, the
+#   channel-first layout: every intermediate has the output's shape (3, h, w), the G-buffer
+#   planes broadcast over the colour channel before any arithmetic, one fused kernel that
+#   evaluates the tree once per channel (XLA's cost analysis: 3 x 18 transcendentals a
+#   pixel for 2 lights, against 18 for the one-pass form). A stack of the planes or a
+#   multi-output kernel is much worse (up to 1 s).
 # - derivatives (JVP, and reverse mode through its transpose): per-pixel (h, w)
 #   intermediates, broadcast over channels only at the end; the channel-first layout
 #   would triple every tangent and residual (reverse mode 400 ms vs 220 ms, one JVP
@@ -114,6 +118,8 @@ def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _radiance(f: Features, gb: GBuffer, params, dirs, colors, fu):
+    if f.n_lights <= _UNROLL_LIGHTS:  # the per-pixel tree once, then the channels (_one_pass)
+        return radiance_one_pass(f, gb, params, dirs, colors, fu)
     return _radiance_impl(f, gb, params, dirs, colors, fu, channels_first=True)
 
 

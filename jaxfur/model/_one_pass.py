@@ -1,0 +1,93 @@
+"""Forward shading at one evaluation of the per-pixel tree (issue 10, item 3).
+
+(3.19) is, per light ``i`` and colour channel ``c``,
+
+    I_ic [w_hair f_dir f_surface (psi_diffuse albedo_c + psi_specular) + w_skin psi_skin_c],
+
+so everything but the light colour, the albedo and the skin colour is one per-pixel scalar
+tree. ``pixel_weights`` evaluates it once per pixel into three planes a light
+(``a = w_hair f_dir f_surface psi_diffuse``, ``b = w_hair f_dir f_surface psi_specular``,
+``c = w_skin``); ``channel_tail`` forms ``sum_i I_ic (a_i albedo_c + b_i + c_i skin_c)``.
+
+Between the two stages sits ``jax.lax.optimization_barrier``: XLA's CPU backend does not
+fuse multi-output loops, so without it each consumer of a plane would re-evaluate the
+tree (once per channel, as the channel-first kernel does); the barrier makes the planes
+real arrays, computed once. It is an identity to JAX's transformations (jit, vmap, grad
+see through it).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ._features import Features
+from ._gbuffer import GBuffer
+from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_specular, specular_base
+from ._opacity import A_h, alpha_f
+from ._safe import dot, normalize, sin_between
+from ._tangents import hair_frame
+from ._wetness import local_wetness
+
+
+def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
+    """The per-pixel planes of (3.19): per light a tuple ``(a, b, c)`` of ``(h, w)`` planes
+    (see module docstring), and the interpolated parameters (3.20)."""
+    N, T, E = hair_frame(gb.normal, gb.tangent, gb.view, gb.tangent_map if f.tangent_map else None)
+    if f.wet_dry:
+        if f.local_wetness:
+            maps = (gb.wetness if f.wetness_map else None, gb.drying if f.drying_map else None)
+            fu = local_wetness(fu, *maps, drying=f.drying)  # SPEC 5.2
+        P = params.interpolate(fu)  # (3.20)
+    else:
+        P = params
+    sin_TE, cTE = sin_between(T, E)
+    cos_TE = dot(T, E)
+    DA = P.D * A_h(P.l, P.rb, P.rt)
+    aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
+    planes = []
+    for i in range(f.n_lights):
+        L = normalize((dirs[i, 0], dirs[i, 1], dirs[i, 2]), (0.0, 0.0, 1.0))
+        sin_TL, cTL = sin_between(T, L)
+        NL = dot(N, L)
+        aL = alpha_f(sin_TL, NL, DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(L_i)
+        fd = (
+            f_dir(K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit)
+            if f.directional
+            else P.rho_reflect
+        )
+        fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax) if f.surface_shadow else 1.0
+        if f.specular:
+            base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
+            spec = psi_specular(P.Ks, P.p, *base)
+        else:
+            spec = 0.0
+        w_hair = aE * (1 - P.s * aL) if f.hair_shadow else aE  # (3.18)
+        g = w_hair * (fd * fs)  # (3.8) without the albedo
+        shape = sin_TE.shape
+        planes.append(
+            tuple(
+                jnp.broadcast_to(x, shape)
+                for x in (g * psi_diffuse(P.Kd, sin_TL), g * spec, (1 - aE) * (1 - aL))
+            )
+        )  # a, b, c; (3.17) for c
+    return tuple(planes), P
+
+
+def channel_tail(f: Features, gb: GBuffer, P, weights, colors):
+    """``sum_i I_ic (a_i albedo_c + b_i + c_i psi_skin_c)``, ``(3, h, w)`` (3.16, 3.19)."""
+    alb = gb.albedo
+    skin3 = (gb.skin if f.skin else alb) * P.Kdskin  # psi_skin (3.16)
+    out = jnp.zeros((3, *gb.shape), gb.dtype)
+    for i in range(f.n_lights):
+        a, b, c = weights[i]
+        out = out + colors[i][:, None, None] * (a * alb + b + c * skin3)
+    return out
+
+
+def radiance_one_pass(f: Features, gb: GBuffer, params, dirs, colors, fu):
+    """lambda of (3.19) summed over the lights, before the mask: the per-pixel planes once,
+    behind an optimisation barrier, then the per-channel tail."""
+    weights, P = pixel_weights(f, gb, params, dirs, fu)
+    weights = jax.lax.optimization_barrier(weights)
+    return channel_tail(f, gb, P, weights, colors)
