@@ -19,6 +19,7 @@ import time
 
 from ..io._keys import Path, Str, check_table, show
 from ._fit import parse_target, settings, write_fit
+from ._interrupt import check_interrupt, writing_outputs
 from ._util import UsageError, progress_bar
 
 MANIFEST_KEYS = {
@@ -163,6 +164,7 @@ def fit_batch_command(args) -> int:
     t0 = time.perf_counter()
 
     def progress(step, n, losses, done):
+        check_interrupt()  # a safe point: between batched solver steps
         worst = float(np.max(losses))
         progress_bar(
             step,
@@ -198,19 +200,20 @@ def fit_batch_command(args) -> int:
         "command": command_line(),
         "fits": {},
     }
-    folder.create()
-    for (name, scene, targets, _), truth, r in zip(entries, truths, res.fits):
-        report = r.report(truth)
-        report["targets"] = [{"image": t.image, "fu": t.fu, "scene": scene} for t in targets]
-        write_fit(folder, name, r, report)
-        summary["fits"][name] = {
-            "converged": r.converged,
-            "message": r.message,
-            "loss": r.loss,
-            "steps": r.steps,
-        }
-        print(f"  {name}: {r.message}, loss {r.loss:.3e} after {r.steps} steps")
-    write_json(folder.file("batch.json"), summary)
+    with writing_outputs():  # every fit's files and batch.json, or none
+        folder.create()
+        for (name, scene, targets, _), truth, r in zip(entries, truths, res.fits):
+            report = r.report(truth)
+            report["targets"] = [{"image": t.image, "fu": t.fu, "scene": scene} for t in targets]
+            write_fit(folder, name, r, report)
+            summary["fits"][name] = {
+                "converged": r.converged,
+                "message": r.message,
+                "loss": r.loss,
+                "steps": r.steps,
+            }
+            print(f"  {name}: {r.message}, loss {r.loss:.3e} after {r.steps} steps")
+        write_json(folder.file("batch.json"), summary)
     n_ok = int(res.converged.sum())
     print(
         f"{n_ok}/{len(entries)} fits converged "

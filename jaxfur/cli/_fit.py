@@ -19,6 +19,7 @@ import sys
 import time
 from dataclasses import dataclass
 
+from ._interrupt import check_interrupt, writing_outputs
 from ._util import UsageError, add_max_pixels, progress_bar
 
 _FIELDS_HELP = "comma-separated fields to fit (default: l,rb,Kd,Ks,p,rho_reflect,rho_transmit,D)"
@@ -258,6 +259,7 @@ def fit_command(args) -> int:
     t0 = time.perf_counter()
 
     def progress(step, n, loss):
+        check_interrupt()  # a safe point: between solver steps (before the bar is redrawn)
         progress_bar(step, n, f"fit [{args.solver}]", t0, f"loss {loss:.3e}")
 
     try:
@@ -293,8 +295,9 @@ def fit_command(args) -> int:
         for t, k in zip(targets, keys)
     ]
     report["command"] = command_line()
-    write_fit(folder, None, res, report)
-    loss_plot(res.history, folder.file("loss.png"), title=f"{args.solver}")
+    with writing_outputs():  # params (or none), report and plot: all or nothing
+        write_fit(folder, None, res, report)
+        loss_plot(res.history, folder.file("loss.png"), title=f"{args.solver}")
     print(
         f"{res.message}: loss {res.loss:.3e} after {res.steps} steps "
         f"(compile {res.compile_s:.2f} s, run {res.run_s:.2f} s); wrote {args.out}"

@@ -164,7 +164,18 @@ def _say(prog: str, message) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the ``jaxfur`` command; returns its exit code (0 done, 1 a fit that did not
-    converge, 2 bad input, 130 interrupted)."""
+    converge, 2 bad input, 130 Ctrl-C, 143 SIGTERM).
+
+    Signals are deferred to the command's safe points (``_interrupt``: between wetness
+    levels, frames and solver steps, before the outputs are written); one during an XLA
+    compile, or a second one, stops the process at once, removing what this run created.
+    """
+    from ._interrupt import run_cli
+
+    return run_cli(_run, argv)
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         args = _parser().parse_args(argv)
     except UsageError as e:
@@ -174,16 +185,15 @@ def main(argv: list[str] | None = None) -> int:
     from ..gl._context import GLUnavailableError
     from ..io._errors import InputError
     from ..io._input import recording_inputs
+    from ..io._output import on_create
+    from ._interrupt import remove_on_interrupt
 
     try:
-        with recording_inputs():
+        with recording_inputs(), on_create(remove_on_interrupt):
             return _commands()[args.command](args)
     except (InputError, GLUnavailableError) as e:
         _say(prog, f"error: {e}")
         return 2
-    except KeyboardInterrupt:
-        _say(prog, "interrupted; no output written")
-        return 130
 
 
 if __name__ == "__main__":

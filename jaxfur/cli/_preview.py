@@ -15,6 +15,7 @@ import numpy as np
 
 from ..model._presets import PRESETS, preset
 from ..scene._file import Scene
+from ._interrupt import check_interrupt
 
 
 def _orbit(camera, angle: float):
@@ -50,6 +51,7 @@ def offscreen_fps(
         for i in range(frames):
             r.set_fu(i / max(frames - 1, 1))
             r.draw()
+            check_interrupt()  # a safe point: between frames
         r.ctx.finish()
         return frames / (time.perf_counter() - t0)
 
@@ -138,6 +140,7 @@ def run_window(
                     f"{names[state['preset']]}  {fps:.1f} fps",
                 )
                 last = now
+            check_interrupt()  # a safe point: between frames
             if max_frames is not None and frames >= max_frames:
                 break
         return frames / (time.perf_counter() - t0)

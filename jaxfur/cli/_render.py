@@ -22,6 +22,7 @@ from ..io._output import (
     check_outputs,
     output_file,
 )
+from ._interrupt import check_interrupt, writing_outputs
 from ._util import UsageError, check_fu, check_preset, check_size, gl_max_texture, progress_bar
 
 SHEET_MAX_WIDTH = 4096  # the contact sheet wraps into rows at most this wide
@@ -108,15 +109,17 @@ def render_command(args) -> int:
     images = []
     for i, fu in enumerate(levels):
         images.append(render_one(None if fu is None else float(fu)))
+        check_interrupt()  # a safe point: between wetness levels
         progress_bar(i + 1, len(levels), "rendering", t0)
     img = np.concatenate(images, axis=2)
     if not np.isfinite(img).all():
         raise RuntimeError(
             "shading produced non-finite values (please report this with the command line)"
         )
-    save_png(out, img)
-    if lin is not None:
-        save_npy(lin, img)
+    with writing_outputs():  # both files or neither
+        save_png(out, img)
+        if lin is not None:
+            save_npy(lin, img)
     print(
         f"wrote {args.out} ({w * n}x{h}, {n} wetness level(s), {args.backend}, "
         f"{time.perf_counter() - t0:.2f} s)"
@@ -258,28 +261,25 @@ def animate_command(args) -> int:
     if args.drying:
         levels = levels[::-1]  # from soaked to dry
     grid = np.zeros((rows * 2 * h, cols * w, 3), np.uint8)
+    pics, first = [], None
     t0 = time.perf_counter()
-
-    def frames():
-        # one frame at a time: into the GIF (as a palette image) and into the sheet: frames
-        # on top, |frame - first| x 4 below (the thesis' difference images)
-        first = None
-        for i, fu in enumerate(levels):
-            f = downsample(
-                shade_gbuffer(gb, scene, args.backend, float(fu), args.drying), args.ssaa
-            )
-            first = f if first is None else first
-            r, c = divmod(i, cols)
-            y, x = r * 2 * h, c * w
-            frame = to_uint8(f)
-            grid[y : y + h, x : x + w] = frame
-            grid[y + h : y + 2 * h, x : x + w] = to_uint8(np.clip(4 * np.abs(f - first), 0, 1))
-            progress_bar(i + 1, n, "animating", t0)
-            yield Image.fromarray(frame)
-
-    write_gif(out, frames())
-    write_image(sheet, grid)
-    print(f"wrote {args.out} ({n} frames) and {sheet_path} ({cols}x{rows} frames)")
+    for i, fu in enumerate(levels):
+        # one frame at a time, kept as the GIF's palette image (1 byte a pixel) and in the
+        # sheet: frames on top, |frame - first| x 4 below (the thesis' difference images)
+        f = downsample(shade_gbuffer(gb, scene, args.backend, float(fu), args.drying), args.ssaa)
+        check_interrupt()  # a safe point: between frames
+        first = f if first is None else first
+        r, c = divmod(i, cols)
+        y, x = r * 2 * h, c * w
+        frame = to_uint8(f)
+        grid[y : y + h, x : x + w] = frame
+        grid[y + h : y + 2 * h, x : x + w] = to_uint8(np.clip(4 * np.abs(f - first), 0, 1))
+        pics.append(Image.fromarray(frame).convert("P", palette=Image.Palette.ADAPTIVE))
+        progress_bar(i + 1, n, "animating", t0)
+    with writing_outputs():  # the GIF and the sheet, or neither
+        write_gif(out, pics)
+        write_image(sheet, grid)
+    print(f"wrote {args.out} ({n} frames) and {sheet_path} ({rows} row(s) of {cols} frames)")
     return 0
 
 
@@ -348,7 +348,8 @@ def calibrate_command(args) -> int:
         c = calibrate(dry, wet, boxes, spec_boxes, base=preset(args.base))
     except ValueError as e:  # black patches, a negative coefficient: the photographs' fault
         raise InputError(f"--dry {args.dry}, --wet {args.wet}: {e}") from None
-    write_json(out, c.params.to_dict())
+    with writing_outputs():
+        write_json(out, c.params.to_dict())
     print(
         f"diffuse: median L* {c.L_dry_median:.2f} -> {c.L_wet_median:.2f} "
         f"({-100 * c.delta_diffuse:+.1f} %), Kd_wet = {float(c.params.wet.Kd):.3f}"

@@ -37,6 +37,8 @@ def add_max_pixels(p: argparse.ArgumentParser) -> None:
 def progress_bar(i: int, n: int, what: str, t0: float, extra: str = "") -> None:
     """``what [#####.....] i/n  extra  1.2s`` on stderr, redrawn in place; a newline at the end."""
     if n > 1:
+        from ._interrupt import line_open
+
         done = int(30 * i / n)
         print(
             f"\r{what} [{'#' * done}{'.' * (30 - done)}] {i}/{n} {extra} "
@@ -45,6 +47,7 @@ def progress_bar(i: int, n: int, what: str, t0: float, extra: str = "") -> None:
             file=sys.stderr,
             flush=True,
         )
+        line_open(i != n)  # an interrupt message then starts on a line of its own
 
 
 def gl_max_texture() -> int:

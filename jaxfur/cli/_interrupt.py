@@ -61,6 +61,7 @@ __all__ = [
     "check_interrupt",
     "deferred_interrupt",
     "interrupt_pending",
+    "line_open",
     "remove_on_interrupt",
     "run_cli",
     "writing_outputs",
@@ -106,6 +107,7 @@ class _State:
         self.kept = False  # a writing_outputs block has finished: the outputs stay
         self.wake = threading.Event()  # set by the handler (a signal) and at the block's end
         self.done = True  # the block has ended: the watcher stops
+        self.line_open = False  # a progress bar is drawn in place on stderr (no newline yet)
 
 
 _state = _State()
@@ -113,7 +115,11 @@ _state = _State()
 
 def _say(text: str) -> None:
     """One line on stderr with ``os.write``: safe inside a handler that may have
-    interrupted a ``print`` to the same stream (a buffered write is not reentrant)."""
+    interrupted a ``print`` to the same stream (a buffered write is not reentrant). It
+    starts on a line of its own when a progress bar is open (``line_open``)."""
+    if _state.line_open and not text.startswith("\n"):
+        text = "\n" + text
+    _state.line_open = False
     try:
         os.write(2, (text + "\n").encode(errors="replace"))
     except OSError:
@@ -311,6 +317,18 @@ def writing_outputs() -> Iterator[None]:
     if not _state.writing:
         _state.paths.clear()  # complete: an interrupt from here on keeps them
         _state.kept = True
+
+
+def line_open(is_open: bool) -> None:
+    """Tell the messages whether stderr's last line is unfinished (a progress bar redrawn in
+    place with ``"\\r"``): then they start on a new line.
+
+    Arguments
+    ---------
+    is_open : bool
+        True after drawing a bar without its newline, False after the newline.
+    """
+    _state.line_open = is_open
 
 
 def interrupt_pending() -> int | None:

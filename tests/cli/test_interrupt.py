@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from jaxfur._interrupt import (
+from jaxfur.cli._interrupt import (
     Interrupted,
     _in_jax,
     check_interrupt,
@@ -25,7 +25,7 @@ from jaxfur._interrupt import (
     writing_outputs,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _lines(text: str) -> list[str]:
@@ -228,7 +228,7 @@ def test_not_the_main_thread_changes_nothing():
 _EXITING = textwrap.dedent(
     """
     import atexit, sys, time
-    from jaxfur._interrupt import run_cli
+    from jaxfur.cli._interrupt import run_cli
 
     def slow_clean_up():  # registered before run_cli, as jax's clean_up: runs after its guard
         print("exiting", file=sys.stderr, flush=True)
@@ -261,7 +261,7 @@ def test_signal_during_interpreter_exit_no_traceback():
 _CHILD = textwrap.dedent(
     """
     import os, sys, time
-    from jaxfur._interrupt import check_interrupt, remove_on_interrupt, run_cli
+    from jaxfur.cli._interrupt import check_interrupt, remove_on_interrupt, run_cli
 
     def main(argv):
         import jax
