@@ -17,7 +17,14 @@ _SRGB_ENCODED_KNEE = 0.04045  # SLOPE * LINEAR_KNEE, as the standard rounds it
 
 
 def srgb_encode(x: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
-    """Linear [0, 1] -> sRGB-encoded [0, 1] (IEC 61966-2-1); values are clipped to [0, 1]."""
+    """Linear [0, 1] -> sRGB-encoded [0, 1] (IEC 61966-2-1).
+
+    Arguments:
+        x: linear values, any shape; clipped to [0, 1] (encoding is for 8-bit output).
+
+    Returns:
+        The sRGB-encoded values in [0, 1], same shape.
+    """
     x = jnp.clip(x, 0, 1)
     lo = SRGB_SLOPE * x
     hi = SRGB_SCALE * jnp.power(jnp.maximum(x, SRGB_LINEAR_KNEE), 1 / SRGB_GAMMA) - SRGB_OFFSET
@@ -25,7 +32,14 @@ def srgb_encode(x: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
 
 
 def srgb_decode(v: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
-    """sRGB-encoded [0, 1] -> linear [0, 1] (IEC 61966-2-1)."""
+    """sRGB-encoded [0, 1] -> linear [0, 1] (IEC 61966-2-1).
+
+    Arguments:
+        v: encoded values, any shape (an 8-bit image / 255); clipped to [0, 1].
+
+    Returns:
+        Linear values in [0, 1], same shape.
+    """
     v = jnp.clip(v, 0, 1)
     lo = v / SRGB_SLOPE
     hi = jnp.power((jnp.maximum(v, _SRGB_ENCODED_KNEE) + SRGB_OFFSET) / SRGB_SCALE, SRGB_GAMMA)
@@ -33,7 +47,17 @@ def srgb_decode(v: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
 
 
 def to_uint8(linear: Float[Array | np.ndarray, "3 h w"]) -> np.ndarray:
-    """Planar linear RGB -> ``(h, w, 3)`` uint8 sRGB. Raises on NaN/Inf."""
+    """Planar linear RGB -> ``(h, w, 3)`` uint8 sRGB.
+
+    Arguments:
+        linear: ``(3, h, w)`` linear RGB (values above 1 clip to white).
+
+    Returns:
+        ``(h, w, 3)`` uint8 sRGB.
+
+    Raises:
+        ValueError: the image is not planar RGB or holds NaN/Inf.
+    """
     arr = np.asarray(linear, dtype=np.float32)
     if arr.ndim != 3 or arr.shape[0] != 3:
         raise ValueError(f"expected a planar (3, h, w) image, got shape {arr.shape}")
@@ -63,12 +87,27 @@ def _lab_f(t):
 
 
 def linear_to_lab(rgb: Float[Array, "3 *hw"], white=D65_WHITE) -> Float[Array, "3 *hw"]:  # noqa: F821
-    """Planar linear sRGB -> planar CIE L*a*b* (L* in [0, 100]) under a D65 white."""
+    """Planar linear sRGB -> planar CIE L*a*b* under a D65 white; differentiable.
+
+    Arguments:
+        rgb: ``(3, ...)`` linear sRGB.
+        white: the reference white's XYZ (default D65).
+
+    Returns:
+        ``(3, ...)`` L* in [0, 100], a*, b*.
+    """
     xyz = [sum(_RGB_TO_XYZ[i][j] * rgb[j] for j in range(3)) / white[i] for i in range(3)]
     fx, fy, fz = (_lab_f(v) for v in xyz)
     return jnp.stack([116 * fy - 16, 500 * (fx - fy), 200 * (fy - fz)])
 
 
 def srgb_to_lab(srgb: Float[Array, "3 *hw"]) -> Float[Array, "3 *hw"]:  # noqa: F821
-    """Planar sRGB-encoded values in [0, 1] -> CIE L*a*b* (D65)."""
+    """Planar sRGB-encoded values in [0, 1] -> CIE L*a*b* (D65).
+
+    Arguments:
+        srgb: ``(3, ...)`` encoded values in [0, 1].
+
+    Returns:
+        ``(3, ...)`` L*, a*, b*.
+    """
     return linear_to_lab(srgb_decode(srgb))

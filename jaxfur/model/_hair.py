@@ -15,6 +15,15 @@ from ._safe import Vec3, dot, eps, safe_div, safe_pow, smoothstep37
 
 
 def psi_diffuse(Kd: Array, sin_TL: Array) -> Array:
+    """Diffuse light of the reference hair, ``Kd sin(T, L)`` (3.1).
+
+    Arguments:
+        Kd: hair diffuse coefficient.
+        sin_TL: ``|T x L|``, the sine between hair and light.
+
+    Returns:
+        ``psi_diffuse``, broadcast of the inputs (uncoloured; the albedo enters in 3.8).
+    """
     return Kd * sin_TL  # (3.1)
 
 
@@ -30,6 +39,16 @@ def specular_base(
     free of the cancellation of ``1 - cos`` near the highlight, where ``base^p`` with a
     large ``p`` is most sensitive. The base is clamped to [0, 1] only against round-off
     at the top (the exact value is a cosine); below 0 there is no lobe (``max(0, .)``).
+    docs/model.md R3 (the sign), R6 (the guards).
+
+    Arguments:
+        cos_TL, cos_TE: ``T.L`` and ``T.E``.
+        sin_TL, sin_TE: ``|T x L|`` and ``|T x E|``.
+        convention: ``"mirror"`` (default of FurParams, revision 2) or ``"goldman"``.
+
+    Returns:
+        ``(base, 1 - base)``: the base clamped above at 1, and its complement from the sine
+        form, clamped to [0, 1].
     """
     tt = cos_TL * cos_TE
     ss = sin_TL * sin_TE
@@ -43,6 +62,17 @@ def specular_base(
 
 
 def psi_specular(Ks: Array, p: Array, base: Array, one_minus_base: Array) -> Array:
+    """Specular light of the reference hair, ``Ks max(0, base)^p`` (3.2).
+
+    Arguments:
+        Ks: hair specular coefficient.
+        p: specular exponent (> 0).
+        base, one_minus_base: from ``specular_base``; the power is taken of
+            ``1 - one_minus_base`` so that rounding near the highlight is not amplified by p.
+
+    Returns:
+        ``psi_specular`` (colourless), 0 where the base is not positive.
+    """
     return Ks * safe_pow(base, one_minus_base, p)  # (3.2), 0 where base <= 0
 
 
@@ -54,7 +84,14 @@ def K_dihedral(cTL: Vec3, cTE: Vec3, sin_TL: Array, sin_TE: Array) -> Array:
     ``K = 0`` (front and back scattering weighted equally). "Parallel" means
     ``sin(T,L) sin(T,E) <= eps``: the cross products carry an absolute rounding error of
     ~eps, so below that K would be rounding noise (and would differ between float32 and
-    float64). Clamped to [-1, 1] against round-off.
+    float64). Clamped to [-1, 1] against round-off (docs/model.md R5).
+
+    Arguments:
+        cTL, cTE: the cross products ``T x L`` and ``T x E`` (component tuples).
+        sin_TL, sin_TE: their lengths.
+
+    Returns:
+        ``K`` in [-1, 1].
     """
     den = sin_TL * sin_TE
     K = safe_div(dot(cTL, cTE), den, den > eps(den), 0)
@@ -62,10 +99,30 @@ def K_dihedral(cTL: Vec3, cTE: Vec3, sin_TL: Array, sin_TE: Array) -> Array:
 
 
 def f_dir(K: Array, rho_reflect: Array, rho_transmit: Array) -> Array:
+    """Directional attenuation, the blend of forward and backward scattering (3.5).
+
+    Arguments:
+        K: the dihedral cosine of ``K_dihedral``.
+        rho_reflect, rho_transmit: forward (K = 1) and backward (K = -1) factors.
+
+    Returns:
+        ``(1 + K)/2 rho_reflect + (1 - K)/2 rho_transmit``.
+    """
     return (1 + K) / 2 * rho_reflect + (1 - K) / 2 * rho_transmit  # (3.5)
 
 
 def f_surface(NL: Array, rho_surface: Array, wmin: Array, wmax: Array) -> Array:
+    """Attenuation by the surface's own shadow (3.6, 3.7).
+
+    Arguments:
+        NL: ``N.L``.
+        rho_surface: weight of the attenuation (0: none).
+        wmin, wmax: cosines where the smoothstep starts and ends (``wmin <= wmax``; equal
+            is a step).
+
+    Returns:
+        ``1 + rho_surface (smoothstep(N.L, wmin, wmax) - 1)``.
+    """
     return 1 + rho_surface * (smoothstep37(NL, wmin, wmax) - 1)  # (3.6, 3.7)
 
 
@@ -84,6 +141,15 @@ def psi_hair(
     the air-water surface reflects colourless light; docs/model.md R4). ``albedo`` carries
     the channel axis first (``(3, ...)``), the scalars broadcast against it; the specular
     colour defaults to white (``None``: no multiplication).
+
+    Arguments:
+        f_dir_, f_surface_: the attenuations of (3.5) and (3.6).
+        psi_d, psi_s: diffuse and specular light of (3.1) and (3.2).
+        albedo: ``(3, ...)`` linear RGB.
+        specular_color: optional ``(3, ...)`` colour of the specular term.
+
+    Returns:
+        ``(3, ...)`` light reflected by the reference hair.
     """
     spec = psi_s if specular_color is None else psi_s * specular_color
     return f_dir_ * f_surface_ * (psi_d * albedo + spec)

@@ -16,6 +16,15 @@ C_SATURATE = 40.0
 
 
 def A_h(l: Array, rb: Array, rt: Array) -> Array:
+    """Projected area of one hair, a truncated cone seen side on (3.9).
+
+    Arguments:
+        l: hair length (mm).
+        rb, rt: base and tip radius (mm).
+
+    Returns:
+        ``l (rb + rt) / 2`` (mm²).
+    """
     return l * (rb + rt) / 2  # (3.9)
 
 
@@ -32,6 +41,17 @@ def alpha_f(sin_VT: Array, VN: Array, DA: Array, ni: Array, *, finite_ni: bool =
     the SPEC's ``V.N <= 0``, extended by the smallest margin that keeps ``1 / V.N^2``
     finite), ``alpha_h >= 1`` (the clamp of 3.13), or ``D A_h g >= 40`` (where
     ``alpha_f`` rounds to 1 even in float64), which keeps ``d alpha / d(V.N)`` bounded.
+    docs/model.md R7-R9.
+
+    Arguments:
+        sin_VT: ``|V x T|``.
+        VN: ``V.N``.
+        DA: ``D A_h``, density times hair area.
+        ni: hairs in the reference region (``inf``: the Poisson limit).
+        finite_ni: static; False when ``ni = inf`` everywhere.
+
+    Returns:
+        ``alpha_f(V)`` in [0, 1].
     """
     num = DA * sin_VT
     vn_ok = VN > tiny(VN) ** 0.5
@@ -49,7 +69,17 @@ def alpha_f(sin_VT: Array, VN: Array, DA: Array, ni: Array, *, finite_ni: bool =
 def opacity(
     V: Float[Array, "3 h w"], T: Float[Array, "3 h w"], N: Float[Array, "3 h w"], params: FurParams
 ) -> Float[Array, "h w"]:
-    """``alpha_f(V)`` of (3.15) for view or light directions ``V`` (vectors normalised here)."""
+    """``alpha_f(V)`` of (3.15) for view or light directions ``V`` (vectors normalised here).
+
+    Arguments:
+        V: ``(3, h, w)`` directions to the eye or to a light.
+        T: ``(3, h, w)`` hair tangents.
+        N: ``(3, h, w)`` surface normals.
+        params: a ``FurParams`` (a fixed wetness: use ``WetDry.at(fu)``).
+
+    Returns:
+        ``(h, w)`` fur opacity in the direction ``V``.
+    """
     if not isinstance(params, FurParams):
         raise ValueError(f"opacity: params must be a FurParams, got {type(params).__name__}")
     dt = V.dtype

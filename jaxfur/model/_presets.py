@@ -47,7 +47,18 @@ PRESET_ALBEDO: dict[str, tuple[float, float, float]] = {
 
 
 def preset(name: str) -> WetDry:
-    """The named thesis preset as a ``WetDry``; ``ValueError`` lists the known names."""
+    """The named thesis preset (chapter 4) as a ``WetDry``.
+
+    Arguments:
+        name: one of ``PRESETS``.
+
+    Returns:
+        The dry/wet pair; wet columns follow the SPEC ratios except where the thesis
+        prints a value (Table 4.3, Fig. 4.5).
+
+    Raises:
+        ValueError: an unknown name (the message lists the known ones).
+    """
     try:
         return PRESETS[name]()
     except KeyError:

@@ -17,7 +17,18 @@ from ._gbuffer import GBuffer
 
 
 def shard_rows(gbuffer: GBuffer, devices=None) -> GBuffer:
-    """``gbuffer`` with every field split by image rows over ``devices`` (default: all)."""
+    """``gbuffer`` with every field split by image rows over ``devices``.
+
+    Arguments:
+        gbuffer: the G-buffer to place.
+        devices: the devices (default: all of ``jax.devices()``).
+
+    Returns:
+        The same G-buffer with its arrays sharded along the row axis (``NamedSharding``).
+
+    Raises:
+        ValueError: the image height is not divisible by the number of devices.
+    """
     devices = list(jax.devices() if devices is None else devices)
     h = gbuffer.shape[0]
     if h % len(devices):
