@@ -22,7 +22,15 @@ def _check_ssaa(ssaa: int) -> None:
 
 
 def scene_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
-    """The scene's G-buffer, rasterised at ``ssaa`` x the camera resolution."""
+    """The scene's G-buffer, rasterised on the GL context.
+
+    Arguments:
+        scene: a ``Scene`` (``load_scene``).
+        ssaa: samples per pixel axis, one of ``SSAA_FACTORS``.
+
+    Returns:
+        The planar ``GBuffer`` at ``ssaa`` times the camera resolution.
+    """
     _check_ssaa(ssaa)
     return rasterize(
         scene.mesh,
@@ -61,8 +69,19 @@ def shade_gbuffer(gb: GBuffer, scene: Scene, backend: str, fu: float, drying: bo
 def render_scene(
     scene: Scene, backend: str = "jax", fu: float | None = None, drying: bool = False, ssaa: int = 1
 ) -> np.ndarray:
-    """The linear float32 ``(3, h, w)`` image of ``scene`` at wetness ``fu`` (default: the
-    scene's)."""
+    """A scene rendered on either backend, supersampled and box-filtered.
+
+    Arguments:
+        scene: a ``Scene``.
+        backend: ``"jax"`` (shade the read-back G-buffer) or ``"gl"`` (the realtime GLSL
+            renderer).
+        fu: global wetness in [0, 1] (default: the scene's).
+        drying: drive the drying map instead of the wetness map.
+        ssaa: samples per pixel axis, one of ``SSAA_FACTORS``.
+
+    Returns:
+        The linear float32 ``(3, h, w)`` image.
+    """
     gb = scene_gbuffer(scene, ssaa)
     return downsample(
         shade_gbuffer(gb, scene, backend, scene.fu if fu is None else fu, drying), ssaa
@@ -70,9 +89,20 @@ def render_scene(
 
 
 def parity(scene: Scene, fu: float | None = None, drying: bool = False, ssaa: int = 1) -> dict:
-    """The realtime GLSL renderer against JAX shading its read-back G-buffer: max/mean abs
-    error and the share of samples over 1e-4, over the covered samples (before the SSAA
-    resolve, which is the same box filter on both sides)."""
+    """The realtime GLSL renderer against JAX shading its read-back G-buffer.
+
+    Compared over the covered samples, before the SSAA resolve (the same box filter on
+    both sides).
+
+    Arguments:
+        scene: a ``Scene``.
+        fu: global wetness in [0, 1] (default: the scene's).
+        drying: drive the drying map.
+        ssaa: samples per pixel axis.
+
+    Returns:
+        ``{"max_abs_error", "mean_abs_error", "frac_over_1e-4"}``.
+    """
     _check_ssaa(ssaa)
     fu = scene.fu if fu is None else fu
     with RealtimeRenderer(dataclasses.replace(scene, fu=fu), ssaa=ssaa, drying=drying) as r:

@@ -27,7 +27,11 @@ _DEFAULT_LIGHTS = (
 
 def default_lights() -> tuple[Light, ...]:
     """The analytic scenes' two lights: a warm key from the upper left front and a cool rim
-    from behind right."""
+    from behind right.
+
+    Returns:
+        A tuple of two ``Light``, made per call (importing creates no arrays).
+    """
     return tuple(Light(direction=d, color=c) for d, c in _DEFAULT_LIGHTS)
 
 
@@ -77,6 +81,20 @@ def analytic_scene(
     - ``wetness="height"``: a wetness map dark at the top (wets first, as in rain).
     - ``tangent_map=True``: also an 8-bit-quantised dynamic tangent map (a swirl around
       the combing field), so the decode path of SPEC 4 is exercised.
+
+    Arguments:
+        shape: ``"sphere"`` or ``"patch"``.
+        width, height: image size (height defaults to width).
+        albedo: linear RGB of the fur.
+        comb, lift: the combing direction and the lift of SPEC 4.
+        wetness: ``"height"`` or None.
+        tangent_map: add a quantised dynamic tangent map.
+        lights: the lights (default: ``default_lights()``).
+        eye, fov_y: the pinhole camera (looking at the origin).
+        dtype: float dtype of the G-buffer.
+
+    Returns:
+        ``AnalyticScene(gbuffer, lights)``; geometry exact in float64, then cast.
     """
     height = width if height is None else height
     if width < 1 or height < 1:
