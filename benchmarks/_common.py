@@ -68,3 +68,16 @@ def timed_interleaved(fns: dict, repeats=7):
             jax.block_until_ready(fn())
             ts[name].append(time.perf_counter() - t0)
     return {name: (firsts[name], statistics.median(ts[name]), outs[name]) for name in fns}
+
+
+def write_results(name: str, data: dict) -> str:
+    """``data`` as ``benchmarks/results/<name>.json`` (for plot_error_time.py); its path."""
+    import json
+    import os
+
+    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", f"{name}.json")
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    with open(out + ".tmp", "w") as f:
+        json.dump(data, f, indent=1)
+    os.replace(out + ".tmp", out)
+    return out

@@ -38,6 +38,9 @@ ap.add_argument("--sizes", default="64,128,256,512")
 ap.add_argument("--solvers", default="lm,lm-qr,gn,bfgs,gd,adam")
 ap.add_argument("--max-steps", type=int, default=200)
 ap.add_argument("--seeds", type=int, default=5)
+ap.add_argument(
+    "--json", action="store_true", help="solvers: write benchmarks/results/bench_fit.json"
+)
 args = ap.parse_args()
 
 import numpy as np  # noqa: E402
@@ -144,7 +147,7 @@ if "solvers" in PARTS:
         "| final loss | worst rel. error |"
     )
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
-    ratios = []
+    ratios, solver_rows = [], []
     for n in (int(s) for s in args.sizes.split(",")):
         sc, gb, targets = problem(n)
         reached = {}
@@ -159,6 +162,9 @@ if "solvers" in PARTS:
             )
             t10, t14 = first_time_below(res.history, 1e-10), first_time_below(res.history, 1e-14)
             reached[solver] = t10
+            solver_rows.append(
+                dict(size=n, solver=solver, history=[[float(t), float(v)] for t, v in res.history])
+            )
             print(
                 f"| {n}² | {solver} | {res.steps} | {res.compile_s:.2f} | {res.run_s:.3f} | "
                 f"{t10:.3f} | {t14:.3f} | {res.loss:.2e} | {worst:.1e} |",
@@ -168,6 +174,10 @@ if "solvers" in PARTS:
             ratios.append((n, reached["adam"] / reached["lm"]))
     for n, r in ratios:
         print(f"{n}²: Adam / LM wall time to loss 1e-10 = {r:.1f}x")
+    if args.json:
+        from _common import write_results
+
+        write_results("bench_fit", dict(machine=machine(), solvers=solver_rows))
 
 if "step" in PARTS:
     n = args.step_size

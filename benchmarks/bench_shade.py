@@ -1,6 +1,6 @@
 """Forward shading at 1024^2 with 2 lights: run time and error against a float64 run.
 
-    python benchmarks/bench_shade.py [--size 1024] [--repeats 7] [--host-devices 2]
+    python benchmarks/bench_shade.py [--size 1024] [--repeats 7] [--host-devices 2] [--json]
 
 For each variant: the first call with JAX's caches cleared (trace + compile + run), the
 median of later calls (``block_until_ready``, variants timed round-robin), the speed-up
@@ -8,6 +8,9 @@ over the NumPy baseline measured in the same process, and max / mean absolute er
 the covered pixels against the float64 JAX run of the same parameters.
 ``--host-devices N`` sets ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before
 JAX starts and shards the image rows over the N host devices (``jaxfur.shard_rows``).
+"JAX float32, channel-first kernel" is the kernel ``shade`` used before it evaluated the
+per-pixel tree once (model/_one_pass.py): the same equations once per colour channel.
+``--json`` also writes the rows to ``benchmarks/results/bench_shade.json``.
 """
 
 import argparse
@@ -21,6 +24,7 @@ ap = argparse.ArgumentParser(
 ap.add_argument("--size", type=int, default=1024)
 ap.add_argument("--repeats", type=int, default=7)
 ap.add_argument("--host-devices", type=int, default=1)
+ap.add_argument("--json", action="store_true", help="write benchmarks/results/bench_shade.json")
 args = ap.parse_args()
 if args.host_devices > 1:
     os.environ["XLA_FLAGS"] = (
@@ -60,6 +64,26 @@ hw3 = [
 np_lights = [(np.asarray(l.direction), np.asarray(l.color)) for l in lights]
 
 
+def channel_first(params, dtype):
+    """The channel-first kernel (``_radiance_impl(channels_first=True)``), masked."""
+    import equinox as eqx
+
+    from jaxfur.model._shading import _radiance_impl
+
+    gb = scene64.gbuffer.astype(dtype)
+    p = params.astype(dtype)
+    f = jaxfur.Features.of(gb, p, len(lights))
+    dirs = jnp.stack([jnp.asarray(l.direction, dtype) for l in lights])
+    cols = jnp.stack([jnp.asarray(l.color, dtype) for l in lights])
+    unmasked = eqx.tree_at(lambda g: g.mask, gb, None, is_leaf=lambda x: x is None)
+    fn = jax.jit(
+        lambda g, q, m: jnp.where(
+            m, _radiance_impl(f, g, q, dirs, cols, jnp.zeros((), dtype), True), 0
+        )
+    )
+    return lambda: fn(unmasked, p, gb.mask)
+
+
 def variant(params, dtype, general=False):
     gb = scene64.gbuffer.astype(dtype)
     gb = jaxfur.shard_rows(gb) if args.host_devices > 1 else gb
@@ -74,6 +98,7 @@ SETS = {
         ni=math.inf, rho_surface=0.0
     ),
 }
+rows = []
 print("| parameters | variant | first call ms | run ms | vs NumPy | max abs err | mean abs err |")
 print("|---|---|---:|---:|---:|---:|---:|")
 for label, params in SETS.items():
@@ -84,6 +109,7 @@ for label, params in SETS.items():
         ),
         "JAX float32, general path": variant(params, jnp.float32, general=True),
         "JAX float32, specialised": variant(params, jnp.float32),
+        "JAX float32, channel-first kernel": channel_first(params, jnp.float32),
         "JAX float64": variant(params, jnp.float64),
         "JAX bfloat16": variant(params, jnp.bfloat16),
         "JAX float16": variant(params, jnp.float16),
@@ -91,6 +117,7 @@ for label, params in SETS.items():
     res = timed_interleaved(fns, repeats=args.repeats)
     ref = np.asarray(res["JAX float64"][2])
     t_np = res["NumPy float32 (baseline)"][1]
+    t_cf = res["JAX float32, channel-first kernel"][1]
     for name, (first, run, out) in res.items():
         d = np.abs(np.asarray(out, np.float64) - ref)[:, mask]
         first_ms = "-" if name.startswith("NumPy") else f"{first * 1e3:.0f}"
@@ -99,3 +126,18 @@ for label, params in SETS.items():
             f"{d.max():.2e} | {d.mean():.2e} |",
             flush=True,
         )
+        rows.append(
+            dict(
+                parameters=label, variant=name, first_s=first, run_s=run, vs_numpy=t_np / run,
+                max_abs_err=float(d.max()), mean_abs_err=float(d.mean()),
+            )
+        )  # fmt: skip
+    print(
+        f"\n{label}: specialised / channel-first kernel = "
+        f"{res['JAX float32, specialised'][1] / t_cf:.2f}x (same run)\n",
+        flush=True,
+    )
+if args.json:
+    from _common import write_results
+
+    write_results("bench_shade", dict(size=n, machine=machine(), rows=rows))
