@@ -60,7 +60,7 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys):
         "--target",
         f"{tmp_path / 't1.npy'}:fu=1",
         "--params",
-        "Kd,Ks",
+        "Kd,Ks,p",
         "--truth",
         str(tmp_path / "truth.json"),
     ]
@@ -327,7 +327,7 @@ def test_fit_mask_leaves_out_what_the_model_does_not_show(tmp_path, setup):
         "--scene",
         str(tmp_path / "s.toml"),
         "--params",
-        "Kd,Ks",
+        "Kd,Ks,p",
         "--truth",
         str(tmp_path / "truth.json"),
         "--target",
