@@ -167,6 +167,7 @@ def test_an_optimistix_solver_instance_can_be_given(setup):
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
 
 
+@pytest.mark.extensive  # the largest fit (every default unknown, from the default start)
 def test_recovers_the_default_free_set_and_names_the_combinations(setup):
     """12 unknowns from the default start (rho_reflect stays fixed: SPEC 5.1, R27): every one
     recovered, and the report names what the images fix only as a combination (l with rb,
