@@ -11,9 +11,9 @@ Panels (log-log; a panel whose JSON is missing says so):
    float64 run (float64 itself is at the floor: it is the reference), bench_shade.json;
 2. SSAA level: frame time against the mean abs error vs an 8x SSAA JAX reference (256^2),
    one line per backend (JAX, GL G-buffer path, GL forward path), bench_render.json;
-3. backend: frame time at 512^2 and 1024^2 of the two GL paths (preview --offscreen) and
-   the JAX path (rasterise + read back + shade); the backends agree to <= 2e-6
-   (tests/gl), so this panel is time only, bench_render.json;
+3. backend: frame time at 512^2 and 1024^2 (pixels on the y axis) of the two GL paths
+   (preview --offscreen) and the JAX path (rasterise + read back + shade); the backends
+   agree to <= 2e-6 (tests/gl), so this panel is time only, bench_render.json;
 4. solver: loss against wall time from the first step, per solver, at the largest image
    of bench_fit.json (the same problem and start for every solver).
 
@@ -85,7 +85,7 @@ def panel(title, xlabel, ylabel, series, floor=None, logy=True) -> Image.Image:
             v = y0 + (y1 - y0) * k / 4
             d.text((4, Y(v) - 6), f"{v:.3g}", fill="black")
     d.text((PAD_L + pw // 2 - 40, H - 16), xlabel, fill="black")
-    d.text((4, PAD_T - 14), ylabel, fill="black")
+    d.text((PAD_L + 4, PAD_T + 4), ylabel, fill="black")  # inside the frame, top left
     for i, (label, s, line) in enumerate(series):
         c = COLOURS[i % len(COLOURS)]
         xy = [(X(x), Y(y)) for x, y, _ in s if x > 0]
@@ -137,20 +137,20 @@ def ssaa_panel():
 def backend_panel():
     res = _load("bench_render") or {}
     series = []
-    pv = res.get("preview", [])
-    if pv:
-        series.append(
-            ("GL G-buffer path", [(1 / r["gbuffer_fps"], r["size"], "") for r in pv], True)
-        )
-        series.append(
-            ("GL forward path", [(1 / r["forward_fps"], r["size"], "") for r in pv], True)
-        )
-    jp = res.get("jax_path", [])
-    if jp:
-        series.append(("JAX (raster+read+shade)", [(r["jax_s"], r["size"], "") for r in jp], True))
+    for label, part, key, inverse in (
+        ("GL G-buffer path", "preview", "gbuffer_fps", True),
+        ("GL forward path", "preview", "forward_fps", True),
+        ("JAX (raster+read+shade)", "jax_path", "jax_s", False),
+    ):
+        pts = [
+            ((1 / r[key]) if inverse else r[key], r["size"] ** 2, f"{r['size']}^2")
+            for r in res.get(part, [])
+        ]
+        if pts:
+            series.append((label, pts, True))
     return panel(
-        "backend: frame time (bench_render; all agree to 2e-6)",
-        "frame time, s", "image side, px", series, logy=False,
+        "backend: frame time (bench_render; they agree to 2e-6)",
+        "frame time, s", "pixels", series,
     )  # fmt: skip
 
 
