@@ -12,13 +12,14 @@ import pytest
 
 BENCH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
 HELPERS = {"_common.py", "numpy_fur.py"}  # imported by the scripts, not run
+PLOTS = {"plot_error_time.py"}  # draws benchmarks/results/*.json (committed), no timing
 
 # script -> (arguments of its smallest run, quick enough for the default suite)
 SMALLEST = {
     "bench_gl.py": (["--size", "16", "--repeats", "1"], True),
     "bench_grad.py": (["--size", "16", "--repeats", "1"], False),
     "bench_shade.py": (["--size", "16", "--repeats", "1"], False),
-    "bench_render.py": (["--repeats", "1"], False),  # fixed sizes (512² to 2048²)
+    "bench_render.py": (["--repeats", "1", "--frames", "2"], False),  # fixed sizes (512² up)
     "bench_fit.py": (
         ["--parts", "solvers,step", "--sizes", "16", "--solvers", "lm,adam"]
         + ["--max-steps", "3", "--step-size", "16"],
@@ -43,13 +44,25 @@ def _run(script, args, timeout):
 
 def test_every_script_has_a_smoke_run():
     scripts = {p.name for p in BENCH.glob("*.py")} - HELPERS
-    assert scripts == set(SMALLEST)
+    assert scripts == set(SMALLEST) | PLOTS
 
 
 @pytest.mark.parametrize("script", sorted(SMALLEST))
 def test_help(script):
     out = _run(script, ["--help"], timeout=60)
     assert "usage:" in out and f"benchmarks/{script}" in out  # the docstring's usage line
+
+
+def test_plot_error_time(tmp_path):
+    from PIL import Image
+
+    assert "usage:" in _run("plot_error_time.py", ["--help"], timeout=60)
+    out = tmp_path / "e.png"
+    assert "wrote" in _run("plot_error_time.py", ["--out", str(out)], timeout=120)
+    with Image.open(out) as im:  # four panels, 2 x 2
+        w, h = im.size
+        assert w > 0 and h > 0 and im.getextrema() != ((255, 255),) * 3  # not blank
+    assert not list(tmp_path.glob("*.tmp.png"))
 
 
 def _smallest(quick):
