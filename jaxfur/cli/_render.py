@@ -41,6 +41,7 @@ def load_cli_scene(args, *, max_texture: int, width=None, height=None, ssaa: int
     check_preset(args.preset)
     if args.params is not None and args.preset is not None:
         raise UsageError("--params and --preset both override the fur; choose one")
+    fur = load_params(args.params, "--params") if args.params is not None else None  # cheap first
     scene = load_scene(
         args.scene,
         width=width,
@@ -50,8 +51,8 @@ def load_cli_scene(args, *, max_texture: int, width=None, height=None, ssaa: int
         max_side=max_texture,
         preset=args.preset,
     )
-    if args.params is not None:
-        scene.fur = load_params(args.params, "--params")
+    if fur is not None:
+        scene.fur = fur
     if args.fu is not None:
         scene.fu = args.fu
     return scene

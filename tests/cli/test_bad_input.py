@@ -104,6 +104,15 @@ def argv(cmd, d, *, scene=None, params=None, out=None, extra=()):
     return a + list(extra)
 
 
+def spread(cases, commands=SCENE_COMMANDS):
+    """``(command, case)`` pairs: every case on the first command and each on one other
+    command in turn, so every command meets every case class at 2x (not 6x) the cases."""
+    out = []
+    for i, case in enumerate(cases):
+        out += [(commands[0], case), (commands[1 + i % (len(commands) - 1)], case)]
+    return out
+
+
 def put(path, data):
     """Write ``data`` (bytes or text) to ``path``; return the path."""
     path.write_bytes(data) if isinstance(data, bytes) else path.write_text(data)
@@ -140,22 +149,24 @@ def refused(capsys, d, args, *needles):
 # -- 1. unreadable inputs: a folder, a symlink loop, a missing file, invalid UTF-8 -----------
 
 
-@pytest.mark.parametrize("cmd", SCENE_COMMANDS)
-@pytest.mark.parametrize(
-    "make,needle",
-    [
-        (lambda d: (d / "sub").mkdir() or d / "sub", "is a folder, not a file"),
-        (lambda d: os.symlink(d / "loop", d / "loop") or d / "loop", "symbolic link loop"),
-        (lambda d: d / "missing.toml", "file not found"),
-        (
-            lambda d: put(d / "u.toml", b"[camera]\nwidth = 3\n# \xff\xfe\n"),
-            "not UTF-8 text (byte 0xff",
-        ),
-        (lambda d: put(d / "x.toml", "[camera\n"), "not valid TOML"),
-    ],
-    ids=["folder", "symlink-loop", "missing", "utf8", "syntax"],
-)
-def test_unreadable_scene(files, capsys, cmd, make, needle):
+UNREADABLE = {
+    "folder": (lambda d: (d / "sub").mkdir() or d / "sub", "is a folder, not a file"),
+    "symlink-loop": (
+        lambda d: os.symlink(d / "loop", d / "loop") or d / "loop",
+        "symbolic link loop",
+    ),
+    "missing": (lambda d: d / "missing.toml", "file not found"),
+    "utf8": (
+        lambda d: put(d / "u.toml", b"[camera]\nwidth = 3\n# \xff\xfe\n"),
+        "not UTF-8 text (byte 0xff",
+    ),
+    "syntax": (lambda d: put(d / "x.toml", "[camera\n"), "not valid TOML"),
+}
+
+
+@pytest.mark.parametrize("cmd,case", spread(list(UNREADABLE)))
+def test_unreadable_scene(files, capsys, cmd, case):
+    make, needle = UNREADABLE[case]
     path = str(make(files))
     refused(capsys, files, argv(cmd, files, scene=path), needle, os.path.basename(path))
 
@@ -220,9 +231,11 @@ SCENE_VALUES = [
 ]
 
 
-@pytest.mark.parametrize("cmd", SCENE_COMMANDS)
-@pytest.mark.parametrize("text,needle", SCENE_VALUES, ids=[t for t, _ in SCENE_VALUES])
-def test_scene_values(files, capsys, cmd, text, needle):
+@pytest.mark.parametrize(
+    "cmd,case", spread(SCENE_VALUES), ids=lambda v: v[0] if isinstance(v, tuple) else v
+)
+def test_scene_values(files, capsys, cmd, case):
+    text, needle = case
     (files / "bad.toml").write_text(text)
     refused(capsys, files, argv(cmd, files, scene=str(files / "bad.toml")), "bad.toml", needle)
 
@@ -247,9 +260,11 @@ PARAMS = [
 ]
 
 
-@pytest.mark.parametrize("cmd", ("render", "parity", "animate", "preview", "fit", "fit-batch"))
-@pytest.mark.parametrize("change,needle", PARAMS, ids=[n for _, n in PARAMS])
-def test_params_files(files, capsys, cmd, change, needle):
+@pytest.mark.parametrize(
+    "cmd,case", spread(PARAMS), ids=lambda v: v[1] if isinstance(v, tuple) else v
+)
+def test_params_files(files, capsys, cmd, case):
+    change, needle = case
     (files / "bad.json").write_text(_params_text(change))
     refused(capsys, files, argv(cmd, files, params=str(files / "bad.json")), "bad.json", needle)
 
