@@ -5,9 +5,11 @@
     I_ic [w_hair f_dir f_surface (psi_diffuse albedo_c + psi_specular) + w_skin psi_skin_c],
 
 so everything but the light colour, the albedo and the skin colour is one per-pixel scalar
-tree. ``pixel_weights`` evaluates it once per pixel into three planes a light
+tree. ``pixel_weights`` evaluates it once per pixel into planes a light
 (``a = w_hair f_dir f_surface psi_diffuse``, ``b = w_hair f_dir f_surface psi_specular``,
 ``c = w_skin``); ``channel_tail`` forms ``sum_i I_ic (a_i albedo_c + b_i + c_i skin_c)``.
+Without a separate skin colour ``skin_c = Kdskin albedo_c`` (3.16), so two planes a light
+suffice: ``d = a + Kdskin c`` and ``b``, and the tail is ``sum_i I_ic (d_i albedo_c + b_i)``.
 
 Between the two stages sits ``jax.lax.optimization_barrier``: XLA's CPU backend does not
 fuse multi-output loops, so without it each consumer of a plane would re-evaluate the
@@ -31,8 +33,9 @@ from ._wetness import local_wetness
 
 
 def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
-    """The per-pixel planes of (3.19): per light a tuple ``(a, b, c)`` of ``(h, w)`` planes
-    (see module docstring), and the interpolated parameters (3.20)."""
+    """The per-pixel planes of (3.19): per light a tuple of ``(h, w)`` planes, ``(a, b, c)``
+    with a skin colour, else ``(d, b)`` (see module docstring), and the interpolated
+    parameters (3.20)."""
     N, T, E = hair_frame(gb.normal, gb.tangent, gb.view, gb.tangent_map if f.tangent_map else None)
     if f.wet_dry:
         if f.local_wetness:
@@ -64,24 +67,25 @@ def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
             spec = 0.0
         w_hair = aE * (1 - P.s * aL) if f.hair_shadow else aE  # (3.18)
         g = w_hair * (fd * fs)  # (3.8) without the albedo
-        shape = sin_TE.shape
-        planes.append(
-            tuple(
-                jnp.broadcast_to(x, shape)
-                for x in (g * psi_diffuse(P.Kd, sin_TL), g * spec, (1 - aE) * (1 - aL))
-            )
-        )  # a, b, c; (3.17) for c
+        a, b, c = g * psi_diffuse(P.Kd, sin_TL), g * spec, (1 - aE) * (1 - aL)  # c: (3.17)
+        # without a skin colour psi_skin = Kdskin albedo (3.16): a + Kdskin c is one plane
+        ws = (a, b, c) if f.skin else (a + P.Kdskin * c, b)
+        planes.append(tuple(jnp.broadcast_to(x, sin_TE.shape) for x in ws))
     return tuple(planes), P
 
 
 def channel_tail(f: Features, gb: GBuffer, P, weights, colors):
     """``sum_i I_ic (a_i albedo_c + b_i + c_i psi_skin_c)``, ``(3, h, w)`` (3.16, 3.19)."""
     alb = gb.albedo
-    skin3 = (gb.skin if f.skin else alb) * P.Kdskin  # psi_skin (3.16)
     out = jnp.zeros((3, *gb.shape), gb.dtype)
     for i in range(f.n_lights):
-        a, b, c = weights[i]
-        out = out + colors[i][:, None, None] * (a * alb + b + c * skin3)
+        if f.skin:
+            a, b, c = weights[i]
+            term = a * alb + b + c * (gb.skin * P.Kdskin)  # psi_skin (3.16)
+        else:
+            d, b = weights[i]
+            term = d * alb + b
+        out = out + colors[i][:, None, None] * term
     return out
 
 

@@ -77,6 +77,17 @@ def test_general_path_and_no_lights(sphere32):
     assert not np.asarray(shade(gb, p, (), fu=0.3)).any()
 
 
+@pytest.mark.parametrize("dt", [jnp.float32, jnp.float64])
+def test_separate_skin_colour(sphere32, dt):
+    """With a skin plane the tail keeps three planes a light (a, b, c)."""
+    gb, lights = sphere32
+    skin = jnp.roll(gb.albedo, 5, axis=2) * 0.5 + 0.1
+    gb = eqx.tree_at(lambda g: g.skin, gb, skin, is_leaf=lambda x: x is None).astype(dt)
+    p = jaxfur.preset("tiger")
+    assert Features.of(gb, p, len(lights)).skin
+    _check(shade(gb, p.astype(dt), lights, fu=0.5), _channel_first(gb, p, lights, 0.5), dt)
+
+
 def test_one_pixel_against_the_float64_reference():
     """Independently of both kernels: tests/reference.py's float64 model of one pixel."""
     from conftest import pixel_gbuffer
