@@ -280,7 +280,7 @@ def write_atomic(path, write: Callable[[str], None], flag: str = "") -> None:
             os.unlink(tmp)
 
 
-def remove_stale(out: OutputFile | str) -> None:
+def remove_stale(out: OutputFile | str | os.PathLike) -> None:
     """Remove an earlier run's file at ``out`` (e.g. the ``params.json`` a failed fit must
     not leave behind, where it would read as a success); nothing if there is none."""
     path, flag, _ = _target(out)
@@ -301,7 +301,7 @@ def _target(out) -> tuple[str, str, str]:
     return path, "", _format_of(path)
 
 
-def write_image(out: OutputFile | str, rgb8) -> None:
+def write_image(out: OutputFile | str | os.PathLike, rgb8) -> None:
     """An 8-bit RGB image (``(h, w, 3)`` uint8 array or PIL image) in the format of the
     extension (PNG, JPEG at quality 95, TIFF)."""
     from PIL import Image
@@ -320,7 +320,7 @@ def write_image(out: OutputFile | str, rgb8) -> None:
     write_atomic(path, lambda tmp: img.save(tmp, format=fmt, **extra), flag)
 
 
-def write_npy(out: OutputFile | str, array) -> None:
+def write_npy(out: OutputFile | str | os.PathLike, array) -> None:
     """A NumPy array as ``.npy`` (the name must end in ``.npy``)."""
     path, flag, fmt = _target(out)
     if fmt != "NPY":
@@ -329,7 +329,7 @@ def write_npy(out: OutputFile | str, array) -> None:
     write_atomic(path, lambda tmp: np.save(tmp, a, allow_pickle=False), flag)
 
 
-def write_text(out: OutputFile | str, text: str) -> None:
+def write_text(out: OutputFile | str | os.PathLike, text: str) -> None:
     """UTF-8 text."""
     path, flag, _ = _target(out)
 
@@ -340,12 +340,14 @@ def write_text(out: OutputFile | str, text: str) -> None:
     write_atomic(path, write, flag)
 
 
-def write_json(out: OutputFile | str, obj) -> None:
+def write_json(out: OutputFile | str | os.PathLike, obj) -> None:
     """``obj`` as indented JSON (``Infinity`` allowed: ``ni = inf``)."""
     write_text(out, json.dumps(obj, indent=2, allow_nan=True) + "\n")
 
 
-def write_gif(out: OutputFile | str, frames: Iterable, duration_ms: int = 150) -> None:
+def write_gif(
+    out: OutputFile | str | os.PathLike, frames: Iterable, duration_ms: int = 150
+) -> None:
     """An animated GIF from PIL images; ``frames`` may be a generator (rendered as the file
     is written: only the palette images are held)."""
     path, flag, fmt = _target(out)
