@@ -248,7 +248,7 @@ def fit(
         dt_prep = time.perf_counter() - t0
         u = unconstrained({k: nat[k] for k in keys_nl}, plan)
         lin = {k: nat[k] for k in keys_lin}
-        fus_a = jnp.asarray(fus)
+        fus_a = jnp.asarray(fus, prog.acc)
         if loss != "l2" and robust_scale is None:  # from the start's residuals, each level
             out = prog.normal_equations(
                 _u(u, prog), _u(lin, prog), state, _zeros_r(prog), fus_a, jnp.ones((), prog.acc)

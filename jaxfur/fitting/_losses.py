@@ -39,6 +39,7 @@ def rho(r, delta, loss: str):
     ``delta`` (both equal to ``r²/2`` for small ``r``)."""
     if loss == "l2":
         return 0.5 * r * r
+    delta = jnp.asarray(delta, r.dtype)
     a = jnp.abs(r)
     if loss == "huber":
         return jnp.where(a <= delta, 0.5 * r * r, delta * (a - 0.5 * delta))
@@ -49,6 +50,7 @@ def weight(r, delta, loss: str):
     """IRLS weight ``rho'(r) / r`` (1 for l2)."""
     if loss == "l2":
         return jnp.ones_like(r)
+    delta = jnp.asarray(delta, r.dtype)
     a = jnp.abs(r)
     if loss == "huber":
         return jnp.where(a <= delta, 1.0, delta / jnp.where(a <= delta, 1.0, a))

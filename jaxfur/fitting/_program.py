@@ -36,6 +36,7 @@ from ._unknowns import CHANNELS, LINEAR, is_linear, is_param, natural
 
 TILE = 8  # sandwich tiles are TILE x TILE pixels (all targets and channels together)
 BLOCK_PIXELS = 16384  # pixels per block of rows: the block's tangents stay in cache
+_NOISE_ULPS = 4.0  # rounding of one residual, in ulps of the image (a guess, kept small)
 
 
 @dataclass(frozen=True)
@@ -257,7 +258,7 @@ class Program:
         ntile_w = math.ceil(self.w / TILE)
 
         def body(b, carry):
-            G, f, act, meat, r_new = carry
+            G, f, act, meat, r_new, noise = carry
 
             def res(uu, ll):
                 return self._block_residual(state, uu, ll, b, fus_given, delta)
@@ -290,18 +291,26 @@ class Program:
             s = s.reshape(K - 1, -1).astype(acc)
             meat = meat + s @ s.T
             r_new = jax.lax.dynamic_update_slice_in_dim(r_new, r, b * self.R, axis=2)
-            return G, f, act, meat, r_new
+            # the loss's rounding: each residual carries a few ulps of the image and target
+            tb = jax.lax.dynamic_slice_in_dim(state["targets"], b * self.R + self.halo, self.R, 2)
+            a = jnp.abs(r) if w is None else w * jnp.abs(r)
+            noise = noise + (
+                _NOISE_ULPS * eps * jnp.sum(a * (jnp.abs(r) + 2 * jnp.abs(tb)))
+            ).astype(acc)
+            return G, f, act, meat, r_new, noise
 
         z = jnp.zeros((), acc)
+        eps = jnp.finfo(self.dt).eps
         init = (
             jnp.zeros((3, K, K), acc),
             z,
             z,
             jnp.zeros((K - 1, K - 1), acc),
             jnp.zeros_like(r_old),
+            z,
         )
-        G, f, act, meat, r_new = jax.lax.fori_loop(0, self.nb, body, init)
-        return {"G": G, "f": f, "actual": act, "meat": meat, "r": r_new}
+        G, f, act, meat, r_new, noise = jax.lax.fori_loop(0, self.nb, body, init)
+        return {"G": G, "f": f, "actual": act, "meat": meat, "r": r_new, "noise": noise}
 
     def _linear(self, u, state, r_old, fus_given, delta):
         """Per-channel normal equations of the linear unknowns at ``u``, weighted by the

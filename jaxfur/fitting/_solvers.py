@@ -30,9 +30,12 @@ SOLVERS = ("lm", "lm-qr", "gn", "bfgs", "gd", "adam")
 # step-size tolerances in the unconstrained coordinates: float32 residuals stop improving
 # well before 1e-8
 RTOL, ATOL = 1e-6, 1e-8
-# MINPACK's relative tolerances (lmder: ftol = sqrt(eps64), gtol); both are independent of
-# the scale of the residuals, so a target in other units converges the same way
-FTOL, GTOL = 1.5e-8, 1e-10
+# relative tolerances as MINPACK's (lmder's ftol and gtol), independent of the scale of the
+# residuals, so a target in other units converges the same way: a step that lowers the loss
+# by less than a millionth of it, or of 1e-8 of the start's (a crawl towards a bound), is
+# no progress
+FTOL, GTOL = 1e-6, 1e-10
+FTOL_START = 1e-8
 _MIN_DAMPING = (
     10.0  # times k * eps: the least damping, relative to the unit diagonal of the scaled J^T J
 )
@@ -51,6 +54,7 @@ class _LMState(eqx.Module):
     first: Bool[Array, ""]
     terminate: Bool[Array, ""]
     rr: Float[Array, ""]  # |r|² (weighted) at the accepted iterate, for the gtol test
+    f0: Float[Array, ""]  # the loss at the start
 
 
 def _gram(J, r):
@@ -81,7 +85,8 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     success with gain ratio ``ρ``, ``μ·ν, ν ← 2ν`` after a failure; no unknown moves more
     than ``max_step`` in one step (the gain ratio uses the step taken). Stops when every
     unknown's next step is below ``atol + rtol·|y_i|``, when a step and its prediction
-    both change the loss by less than ``ftol`` of it, or when the gradient is orthogonal
+    both change the loss by less than ``ftol`` of it (or ``ftol_start`` of the start's
+    loss, or the loss's rounding, when known), or when the gradient is orthogonal
     to the residual to ``gtol`` (MINPACK's three tests: scale-free, so the same problem in
     other units, or read from a PNG instead of a ``.npy``, stops the same way).
     """
@@ -94,6 +99,7 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         2.0  # the largest step of any unknown (unconstrained units: e^2 = 7.4x for a log)
     )
     ftol: float = FTOL  # relative reduction of the loss below which a step counts as none
+    ftol_start: float = FTOL_START  # the same, relative to the loss at the start
     gtol: float = GTOL  # cosine between the residual and every Jacobian column
 
     def init(self, fn, y, args, options, f_struct, aux_struct, tags):
@@ -114,6 +120,7 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
             jnp.array(True),
             jnp.array(False),
             jnp.array(0.0, dt),
+            jnp.array(jnp.inf, dt),
         )
 
     def step(self, fn, y, args, options, state, tags):
@@ -150,13 +157,15 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         r_acc = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), r, state.r)
         return y, eqx.tree_at(lambda s: s.r, new_state, r_acc)
 
-    def update_gram(self, y, state: _LMState, G, f_eval, actual):
+    def update_gram(self, y, state: _LMState, G, f_eval, actual, noise=0.0):
         """One LM update from the normal equations of the trial point ``state.y_eval``:
         ``G`` is ``[J r]ᵀ W [J r]`` (``(k + 1) x (k + 1)``, unknowns in ``ravel_pytree``
         order, the residual last), ``f_eval`` the loss there (``0.5 |r|²`` or a robust
         ``sum rho``) and ``actual`` the reduction from the accepted point, computed per
-        residual (``stepping.run_lm`` makes all three in one pass over the pixels).
-        Returns ``(y, state, accepted)``; ``state.r`` is left as it was."""
+        residual (``stepping.run_lm`` makes all three in one pass over the pixels), and
+        ``noise`` the loss's own rounding (what float32 residuals resolve: a reduction
+        below it is no reduction). Returns ``(y, state, accepted)``; ``state.r`` is left
+        as it was."""
         flat_eval, unravel = ravel_pytree(state.y_eval)
         dt = flat_eval.dtype
         G = G.astype(dt)
@@ -171,13 +180,17 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         # step just taken and its prediction both changed the loss by less than ftol of it
         f_old = jnp.where(state.first, f_eval, state.f_info.f)
         f_scale = jnp.where(f_old > 0, f_old, 1.0)
-        flat_loss = (
-            ~state.first
-            & finite
-            & (jnp.abs(actual) <= self.ftol * f_scale)
-            & (predicted <= self.ftol * f_scale)
-            & (rho <= 2)
+        f0 = jnp.where(state.first, f_eval, state.f0)
+        rel = self.ftol * f_scale
+        # ... or a crawl (a step that removes under a tenth of the loss) by less than
+        # ftol_start of the start's loss (towards a bound, each step 1 % of a loss 1e-6 of
+        # where it began) or than the loss's own rounding
+        floor = jnp.maximum(
+            jnp.asarray(noise, dt), self.ftol_start * jnp.where(jnp.isfinite(f0), f0, 0.0)
         )
+        crawl = jnp.abs(actual) <= jnp.minimum(floor, 0.1 * f_scale)
+        small = ((jnp.abs(actual) <= rel) & (predicted <= rel)) | (crawl & (predicted <= floor))
+        flat_loss = ~state.first & finite & small & (rho <= 2)
 
         Gjj, Jr, rr = G[:k, :k], G[:k, k], G[k, k]
         norm2 = jnp.diag(Gjj)
@@ -247,6 +260,7 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
             jnp.array(False),
             terminate,
             rr_acc,
+            f0,
         )
         return y, new_state, accept
 

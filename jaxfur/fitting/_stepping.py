@@ -303,7 +303,7 @@ def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_step
     dyn0, static = eqx.partition(_strong(state0), eqx.is_array)
     r0 = program.compile_all(y0, lin, state, fus, delta)
 
-    def upd(y, dyn, G3, f, actual, lin_now):
+    def upd(y, dyn, G3, f, actual, noise, lin_now):
         st = eqx.combine(dyn, static)
         G = jnp.sum(G3, axis=0)
         # the Gram's unknowns are keys_nl then keys_lin; LM wants ravel order
@@ -313,13 +313,13 @@ def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_step
             jnp.stack([(lin_now[kk] > 0).astype(acc) for kk in program.keys_lin]) if vp else None
         )
         Gr = _reduce(G, k, m, active) if vp else G
-        new_y, new_st, accept = solver.update_gram(y, st, Gr, f, actual)
+        new_y, new_st, accept = solver.update_gram(y, st, Gr, f, actual, noise)
         loss = 2 * new_st.f_info.f / n
         return new_y, eqx.partition(new_st, eqx.is_array)[0], new_st.terminate, accept, loss
 
     G3s = jax.ShapeDtypeStruct((3, k + m + 1, k + m + 1), acc)
     sc = jax.ShapeDtypeStruct((), acc)
-    upd_c = jax.jit(upd).lower(y0, dyn0, G3s, sc, sc, lin).compile()
+    upd_c = jax.jit(upd).lower(y0, dyn0, G3s, sc, sc, sc, lin).compile()
     solve_c = None
     if vp:
         g1 = jax.ShapeDtypeStruct((3, m + 1, m + 1), acc)
@@ -338,7 +338,9 @@ def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_step
         if vp:
             lin_try = solve_c(program.linear_solve_gram(y_eval, state, r_acc, fus, delta))
         out = program.normal_equations(y_eval, lin_try, state, r_acc, fus, delta)
-        y, dyn, term, accept, loss = upd_c(y, dyn, out["G"], out["f"], out["actual"], lin_try)
+        y, dyn, term, accept, loss = upd_c(
+            y, dyn, out["G"], out["f"], out["actual"], out["noise"], lin_try
+        )
         term, accept, loss, f_ok = jax.device_get((term, accept, loss, jnp.isfinite(out["f"])))
         if accept:
             r_acc, lin_acc, acc_out = out["r"], lin_try, out

@@ -7,11 +7,12 @@ the factors of the hair albedo and of the skin colour (linear unknowns: ``fit`` 
 in closed form inside each LM step, see ``_program``).
 
 Bounds come from the reparametrisation, so no iterate of any solver leaves the model:
-every unknown is ``lo + exp(u)`` (no upper bound) or ``lo + (hi - lo) sigmoid(u)``, and
+every unknown is ``lo + exp(u)`` (no upper bound; ``lo (1 + exp(u))`` for the strict
+``l > rb``) or ``lo + (hi - lo) sigmoid(u)``, and
 the bounds of the ordered fields come from the others: ``0 <= rt <= rb < l`` on both sides
 (docs/model.md: thesis 3.1.2) and ``-1 <= wmin <= wmax <= 1`` (3.7). The order of
 evaluation is ``rb`` (between a fixed ``rt`` and a fixed ``l``), then ``rt = min(rb_dry,
-rb_wet) sigmoid(u)``, then ``l = rb + exp(u)``; ``wmax``, then ``wmin``.
+rb_wet) sigmoid(u)``, then ``l = rb (1 + exp(u))``; ``wmax``, then ``wmin``.
 """
 
 from __future__ import annotations
@@ -163,6 +164,18 @@ def _resolve(b, values, xp):
     return b
 
 
+def _strict(key: str) -> bool:
+    """An unknown whose lower bound must be exceeded strictly: the length, over the base
+    radius (``l > rb``)."""
+    return key.endswith(".l")
+
+
+# The sigmoid's argument stays in [-U_UNIT, U_UNIT] and a strict gap above its bound at
+# least exp(-U_UNIT) relative: both stay distinct from their bounds in float32 (3e-7 is
+# 2.5 ulp), so no iterate rounds onto a strict bound (rb = l) and fails FurParams' checks.
+U_UNIT = 15.0
+
+
 def natural(y: dict, plan, xp=np) -> dict:
     """Unconstrained ``y`` -> natural values (every key of ``plan``), through the bounds;
     ``xp = jax.numpy`` inside a compiled program, ``numpy`` on the host."""
@@ -171,9 +184,12 @@ def natural(y: dict, plan, xp=np) -> dict:
         lo_v, hi_v = _resolve(lo, out, xp), _resolve(hi, out, xp)
         u = y[key]
         if isinstance(hi, (int, float)) and math.isinf(hi):
-            out[key] = lo_v + xp.exp(xp.clip(u, -80.0, 80.0))  # a positive normal float32
+            if _strict(key):  # l = rb (1 + exp(u)): a relative gap
+                out[key] = lo_v * (1 + xp.exp(xp.clip(u, -U_UNIT, 80.0)))
+            else:  # a positive normal float32 above lo
+                out[key] = lo_v + xp.exp(xp.clip(u, -80.0, 80.0))
         else:
-            out[key] = lo_v + (hi_v - lo_v) / (1 + xp.exp(-u))
+            out[key] = lo_v + (hi_v - lo_v) / (1 + xp.exp(-xp.clip(u, -U_UNIT, U_UNIT)))
     return out
 
 
@@ -184,7 +200,11 @@ def unconstrained(values: dict, plan) -> dict:
     for key, lo, hi in plan:
         lo_v, hi_v = float(_resolve(lo, nat, np)), float(_resolve(hi, nat, np))
         v = float(values[key])
-        if math.isinf(hi_v):
+        if math.isinf(hi_v) and _strict(key):
+            g = max((v - lo_v) / lo_v, _INSIDE)
+            out[key] = math.log(g)
+            nat[key] = lo_v * (1 + g)
+        elif math.isinf(hi_v):
             span = max(abs(v - lo_v), abs(lo_v), 1e-12)
             d = max(v - lo_v, _INSIDE * span)
             out[key] = math.log(d)

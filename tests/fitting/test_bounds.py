@@ -1,0 +1,194 @@
+"""Bounds that keep the model valid (issue 11.3): the ordered fields by reparametrisation,
+unknowns on a bound reported, and a stopping rule that does not depend on the units."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxfur
+from jaxfur.fitting import fit
+from jaxfur.fitting._solvers import LevenbergMarquardt
+from jaxfur.fitting._stepping import run_steps
+from jaxfur.fitting._unknowns import (
+    bounds_plan,
+    default_free,
+    dnatural_du,
+    natural,
+    on_bounds,
+    start_values,
+    to_params_checked,
+    unconstrained,
+    unknowns,
+)
+
+CHAINS = ["dry.l", "wet.l", "dry.rb", "wet.rb", "rt", "wmin", "wmax"]
+
+
+@pytest.mark.parametrize("mask", range(1, 2**7, 5))  # 26 of the 127 free subsets
+def test_every_iterate_is_a_valid_model(mask):
+    """Whatever is free and however far the unknowns go (|u| up to 60), rt <= rb < l on
+    both sides and wmin <= wmax: FurParams' own checks accept the result."""
+    keys = [k for i, k in enumerate(CHAINS) if mask >> i & 1]
+    base = jaxfur.WetDry.default()
+    plan = bounds_plan(keys, base)
+    rng = np.random.default_rng(mask)
+    for scale in (1.0, 10.0, 60.0):
+        u = {k: float(v) for k, v in zip(keys, scale * rng.standard_normal(len(keys)))}
+        nat = natural(u, plan)
+        wd = to_params_checked(nat, base)  # raises on any violated order
+        for p in (wd.dry, wd.wet):
+            assert float(p.rt) <= float(p.rb) < float(p.l)
+            assert -1 <= float(p.wmin) <= float(p.wmax) <= 1
+
+
+def test_round_trip_and_starts_on_a_bound_move_inside():
+    base = jaxfur.WetDry.default()
+    keys = unknowns(("l", "rb", "rt", "Kd", "rho_surface", "wmin", "wmax"))
+    plan = bounds_plan(keys, base)
+    nat = start_values(keys, base)
+    back = natural(unconstrained(nat, plan), plan)
+    for k in keys:
+        assert back[k] == pytest.approx(nat[k], rel=1e-12), k
+    on = dict(nat, rho_surface=1.0, rt=float(base.dry.rb))  # starts on a bound
+    u = unconstrained(on, plan)
+    inside = natural(u, plan)
+    assert 0 < inside["rho_surface"] < 1 and inside["rt"] < min(inside["dry.rb"], inside["wet.rb"])
+    assert np.all(np.isfinite(list(u.values())))
+
+
+def test_the_coupled_derivatives_of_the_bounds():
+    """d natural / d u by central differences against JAX's forward mode (float64)."""
+    base = jaxfur.WetDry.default()
+    keys = unknowns(("l", "rb", "rt", "wmin", "wmax", "Ks"))
+    plan = bounds_plan(keys, base)
+    u = unconstrained(start_values(keys, base), plan)
+    D = dnatural_du(u, plan)
+    order = [p[0] for p in plan]
+
+    def f(v):
+        nat = natural(dict(zip(order, v)), plan, jnp)
+        return jnp.stack([nat[k] for k in order])
+
+    ref = np.asarray(jax.jacfwd(f)(jnp.array([u[k] for k in order])))
+    assert np.max(np.abs(D - ref)) <= 1e-7 * np.max(np.abs(ref))
+    assert D[order.index("dry.l"), order.index("dry.rb")] != 0  # l = rb + exp(u): coupled
+
+
+def test_on_bounds_names_lower_upper_and_runaway():
+    base = jaxfur.WetDry.default()
+    keys = ["dry.Ks", "rho_surface", "dry.p"]
+    plan = bounds_plan(keys, base)
+    start = start_values(keys, base)
+    u = {"dry.Ks": np.log(1e-8), "rho_surface": 20.0, "dry.p": np.log(2e5)}
+    assert on_bounds(u, plan, start) == {
+        "dry.Ks": "lower",
+        "rho_surface": "upper",
+        "dry.p": "runaway",
+    }
+    assert on_bounds(unconstrained(start, plan), plan, start) == {}
+
+
+def test_default_free_sets_free_one_scale_only():
+    """SPEC 5.1 / R27: never both rho_reflect and Kd's scale; with an albedo factor free,
+    Kd is free only wet (the darkening), and the skin factor keeps Kdskin's dry scale."""
+    render = default_free("render")
+    assert "rho_reflect" not in render and "Kd" in render
+    photo = default_free("photo")
+    assert {"rho_surface", "wmin", "wmax", "albedo", "skin"} <= set(photo)
+    assert "Kd" not in photo and "wet.Kd" in photo and "rho_reflect" not in photo
+    assert "Kdskin" not in photo and "dry.Kdskin" not in photo
+    with pytest.raises(ValueError, match="target kind"):
+        default_free("painting")
+    with pytest.raises(ValueError, match="cannot be fitted"):
+        unknowns(("wet.D",))  # D is shared: no wet side
+
+
+@pytest.fixture(scope="module")
+def tiger(tiger_fit_problem):
+    return tiger_fit_problem
+
+
+def test_a_bound_settled_on_is_reported_and_stops_the_fit(tiger):
+    """Targets without a specular term, made with the other specular convention: Ks
+    crawls to its lower bound 0 (each step ~1 % of a loss already 1e-7 of the start's,
+    which made the previous stopping rule run to max_steps), the fit stops and says so."""
+    sc, gb, truth, _ = tiger
+    conv = "goldman" if truth.dry.specular == "mirror" else "mirror"
+    no_spec = jaxfur.WetDry(
+        truth.dry.replace(Ks=0.0, specular=conv), truth.wet.replace(Ks=0.0, specular=conv)
+    )
+    tg = jnp.stack([jaxfur.shade(gb, no_spec, sc.lights, fu=f) for f in (0.0, 1.0)])
+    res = fit(gb, sc.lights, tg, [0.0, 1.0], truth, free=("Kd", "Ks", "p"), max_steps=100)
+    assert res.converged and res.steps < 100, res.message
+    assert res.on_bounds.get("dry.Ks") == "lower" and res.on_bounds.get("wet.Ks") == "lower"
+    assert any("dry.Ks sits on its lower bound" in u for u in res.undetermined)
+    assert res.report()["on_bounds"] == res.on_bounds
+
+
+def test_bfgs_and_lm_stay_valid_where_the_truth_has_rt_equal_rb(tiger):
+    """The truth sits on the order's edge (rt = rb): both solvers approach it from inside,
+    and every iterate they report is a valid FurParams."""
+    sc, gb, truth, _ = tiger
+    edge = jaxfur.WetDry(truth.dry.replace(rt=truth.dry.rb), truth.wet.replace(rt=truth.dry.rb))
+    tg = jnp.stack([jaxfur.shade(gb, edge, sc.lights, fu=f) for f in (0.0, 1.0)])
+    for solver in ("lm", "bfgs"):
+        res = fit(gb, sc.lights, tg, [0.0, 1.0], truth, free=("rt",), solver=solver, max_steps=80)
+        p = res.params
+        assert float(p.dry.rt) <= float(p.dry.rb) and float(p.wet.rt) <= float(p.wet.rb)
+        assert float(p.dry.rt) == pytest.approx(float(edge.dry.rt), rel=1e-2), solver
+        assert res.on_bounds.get("rt") == "upper", (solver, res.on_bounds)
+
+
+def _exp_problem(scale):
+    t = jnp.linspace(0, 3, 200)
+    data = 2.0 * jnp.exp(-1.3 * t) + 0.05 * jnp.sin(17 * t)  # not exactly an exponential
+
+    def residual(y, a):
+        return scale * (y["a"] * jnp.exp(-y["k"] * t) - data)
+
+    return residual
+
+
+def test_the_stopping_rule_does_not_depend_on_the_units():
+    """The same mismatched problem with residuals in units 1e-4, 1 and 1e4 stops after the
+    same number of steps at the same point (MINPACK's relative ftol/gtol and the step test
+    are all free of the residuals' scale)."""
+    runs = []
+    for scale in (1e-4, 1.0, 1e4):
+        y0 = {"a": jnp.array(1.0), "k": jnp.array(0.5)}
+        runs.append(run_steps(LevenbergMarquardt(), _exp_problem(scale), y0, None, max_steps=200))
+    steps = [r.steps for r in runs]
+    assert len(set(steps)) == 1 and steps[0] < 200, steps
+    for r in runs[1:]:
+        assert float(r.y["k"]) == pytest.approx(float(runs[0].y["k"]), rel=1e-9)
+
+
+def test_png_and_npy_targets_converge_the_same_way(tiger, tmp_path):
+    """A target the model cannot match exactly (another specular convention), as an 8-bit
+    PNG and as a float .npy: both fits stop by the same rule, the fitted values agree to
+    the quantisation (issue 11: one had ended 'converged', the other at the step limit)."""
+    from jaxfur.scene import load_image
+
+    sc, gb, truth, _ = tiger
+    other = jaxfur.WetDry(
+        truth.dry.replace(specular="goldman" if truth.dry.specular == "mirror" else "mirror"),
+        truth.wet.replace(specular="goldman" if truth.dry.specular == "mirror" else "mirror"),
+    )
+    tg = np.stack([np.asarray(jaxfur.shade(gb, other, sc.lights, fu=f)) for f in (0.0, 1.0)])
+    for i in range(2):
+        jaxfur.save_png(tmp_path / f"t{i}.png", tg[i])
+    png = np.stack(
+        [
+            load_image(tmp_path / f"t{i}.png", colour=True, where="t").transpose(2, 0, 1)
+            for i in range(2)
+        ]
+    )
+    res = [
+        fit(gb, sc.lights, x, [0.0, 1.0], truth, free=("Kd", "Ks", "p"), max_steps=100)
+        for x in (tg, png)
+    ]
+    assert all(r.converged for r in res), [r.message for r in res]
+    for k in ("dry.Kd", "wet.Kd"):
+        a, b = (float((r.params.wet if k[0] == "w" else r.params.dry).Kd) for r in res)
+        assert a == pytest.approx(b, rel=2e-2), k

@@ -1,0 +1,143 @@
+"""Losses for real images (issue 11.4) and the unknowns they need (11.2): robust IRLS,
+blurred residuals, pyramids, sandwich standard errors, albedo and skin factors by
+variable projection."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxfur
+from jaxfur.fitting import fit
+from jaxfur.fitting._losses import pool_gbuffer, pool_masks, rho, weight
+
+KDKSP = ("Kd", "Ks", "p")
+
+
+@pytest.fixture(scope="module")
+def problem(tiger_fit_problem):
+    sc, gb, truth, targets = tiger_fit_problem
+    base = jaxfur.WetDry.default()
+    start = jaxfur.WetDry(
+        base.dry.replace(Kd=0.8, Ks=0.1, p=15.0), base.wet.replace(Kd=0.5, Ks=0.1, p=5.0)
+    )
+    return sc, gb, truth, np.asarray(targets), start
+
+
+def _err(res, truth, keys=("Kd", "Ks", "p")):
+    out = 0.0
+    for side in ("dry", "wet"):
+        for k in keys:
+            a = float(getattr(getattr(res.params, side), k))
+            b = float(getattr(getattr(truth, side), k))
+            out = max(out, abs(a - b) / b)
+    return out
+
+
+@pytest.mark.parametrize("loss", ["huber", "cauchy"])
+def test_irls_weights_are_the_losses_derivative(loss):
+    r = jnp.array([-3.0, -0.5, -1e-3, 1e-3, 0.2, 0.7, 5.0])
+    d = 0.4
+    g = jax.vmap(jax.grad(lambda x: rho(x, d, loss)))(r)
+    assert np.allclose(weight(r, d, loss), g / r, rtol=1e-12)
+    assert np.allclose(rho(r[2:4], d, loss), 0.5 * r[2:4] ** 2, rtol=1e-5)  # l2 near 0
+    if loss == "huber":  # linear tails: rho(5) = d (5 - d/2)
+        assert float(rho(jnp.array(5.0), d, loss)) == pytest.approx(d * (5 - d / 2))
+    else:  # Cauchy: d²/2 log(1 + (r/d)²)
+        assert float(rho(jnp.array(5.0), d, loss)) == pytest.approx(
+            d * d / 2 * np.log1p((5 / d) ** 2)
+        )
+
+
+def test_a_robust_loss_sees_through_outliers(problem):
+    """5 % of the object's pixels replaced by white (specks no model explains): Huber by
+    IRLS recovers the parameters far better than least squares."""
+    sc, gb, truth, targets, start = problem
+    rng = np.random.default_rng(1)
+    spoiled = targets.copy()
+    m = np.asarray(gb.mask)
+    ys, xs = np.nonzero(m)
+    pick = rng.choice(len(ys), size=len(ys) // 20, replace=False)
+    spoiled[:, :, ys[pick], xs[pick]] = 1.0
+    l2 = fit(gb, sc.lights, spoiled, [0.0, 1.0], start, free=KDKSP)
+    hub = fit(gb, sc.lights, spoiled, [0.0, 1.0], start, free=KDKSP, loss="huber")
+    assert hub.converged, hub.message
+    assert _err(hub, truth) < 0.02 and _err(l2, truth) > 5 * _err(hub, truth)
+    assert hub.options["loss"] == "huber" and hub.options["robust_scale"] > 0
+
+
+def test_blurred_residuals_and_a_pyramid_find_the_same_answer(problem):
+    sc, gb, truth, targets, start = problem
+    blurred = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=KDKSP, blur=1.5)
+    pyr = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=KDKSP, pyramid=2)
+    assert blurred.converged and _err(blurred, truth) < 1e-3
+    assert pyr.converged and _err(pyr, truth) < 1e-3
+    assert [lv["size"] for lv in pyr.levels] == [[24, 18], [48, 36]]
+
+
+def test_pooling_keeps_only_fully_covered_pixels(problem):
+    sc, gb, *_ = problem
+    half = pool_gbuffer(gb)
+    assert half.shape == (18, 24)
+    m = np.asarray(gb.mask)
+    blocks = m.reshape(18, 2, 24, 2)
+    assert np.array_equal(np.asarray(half.mask), blocks.all(axis=(1, 3)))
+    assert np.array_equal(pool_masks(m.astype(float)) > 0, blocks.all(axis=(1, 3)))
+    # the pooled normal is the mean of the four (the shader renormalises it)
+    assert np.allclose(half.normal[:, 3, 5], np.asarray(gb.normal)[:, 6:8, 10:12].mean((1, 2)))
+
+
+def test_sandwich_and_gauss_newton_agree_under_white_noise(problem):
+    """With independent noise the sandwich estimator agrees with Gauss-Newton (both
+    estimate the same covariance); with errors correlated over many pixels (a smooth
+    shading error the model cannot explain) the sandwich is the larger: it counts tiles,
+    not pixels, as the independent units."""
+    sc, gb, truth, targets, start = problem
+    m = np.asarray(gb.mask)
+    noisy = targets + 0.01 * np.random.default_rng(0).normal(size=targets.shape) * m
+    res = fit(gb, sc.lights, noisy, [0.0, 1.0], start, free=KDKSP)
+    ratio = [res.std_errors_sandwich[k] / res.std_errors[k] for k in res.std_errors]
+    # ~20 tiles of 8 x 8 px on the object at 48 x 36: the sandwich's own sampling error
+    # is tens of percent
+    assert all(0.4 < q < 2.5 for q in ratio) and 0.6 < np.median(ratio) < 1.6, ratio
+    h, w = m.shape
+    smooth = targets * (1 + 0.1 * np.sin(np.linspace(0, 3, w))[None, None, None, :])
+    res2 = fit(gb, sc.lights, smooth, [0.0, 1.0], start, free=KDKSP)
+    ratio2 = [res2.std_errors_sandwich[k] / res2.std_errors[k] for k in res2.std_errors]
+    assert np.median(ratio2) > 2, ratio2
+
+
+def test_albedo_and_skin_factors_in_closed_form(problem):
+    """Targets rendered with the albedo and skin colours scaled per channel: variable
+    projection (our LM) recovers the six factors with the other unknowns; BFGS, which
+    moves them as ordinary unknowns, finds the same."""
+    sc, gb, truth, _, start = problem
+    a, b = np.array([0.8, 1.1, 0.9], np.float32), np.array([1.3, 0.7, 1.0], np.float32)
+    skin = gb.skin if gb.skin is not None else gb.albedo
+    g2 = jaxfur.GBuffer(
+        gb.normal, gb.tangent, gb.view, gb.albedo * a[:, None, None], gb.mask,
+        gb.wetness, skin * b[:, None, None], gb.tangent_map, gb.drying,
+    )  # fmt: skip
+    thin = jaxfur.WetDry(truth.dry.replace(D=0.3), truth.wet.replace(D=0.3))  # skin shows
+    tg = np.stack([np.asarray(jaxfur.shade(g2, thin, sc.lights, fu=f)) for f in (0.0, 1.0)])
+    # dry Kd is not free (the albedo factor carries that scale): start it at the truth's
+    s0 = jaxfur.WetDry(start.dry.replace(D=0.3, Kd=truth.dry.Kd), start.wet.replace(D=0.3))
+    free = ("wet.Kd", "Ks", "p", "albedo", "skin")
+    vp = fit(gb, sc.lights, tg, [0.0, 1.0], s0, free=free)
+    assert vp.converged, vp.message
+    assert np.allclose(vp.factors["albedo"], a, rtol=1e-4), vp.factors
+    assert np.allclose(vp.factors["skin"], b, rtol=1e-4), vp.factors
+    assert "albedo.r" in vp.std_errors and np.isfinite(vp.std_errors["skin.g"])
+    bf = fit(gb, sc.lights, tg, [0.0, 1.0], s0, free=free, solver="bfgs", max_steps=300)
+    assert np.allclose(bf.factors["albedo"], a, rtol=1e-3), bf.factors
+
+
+def test_the_photo_free_set(problem):
+    """The default for images the model did not make: the surface shadow, colours and
+    (when Kdskin varies with wetness) the wet-skin factor are free; Kd only wet."""
+    sc, gb, truth, targets, start = problem
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, target_kind="photo", max_steps=100)
+    keys = set(res.std_errors)
+    assert {"rho_surface", "wmin", "wmax", "albedo.r", "skin.b", "wet.Kd"} <= keys
+    assert "dry.Kd" not in keys and "rho_reflect" not in keys
+    assert res.loss < 1e-3 * res.history[0][1]

@@ -1,0 +1,278 @@
+"""LM's normal equations from one blockwise pass (``_program.Program._pass``) against the
+explicit Jacobian in float64: ``[J r]ᵀ W [J r]``, the loss, the reduction and the sandwich
+tile sums, for free sets that touch every kind of node, several blocks of rows, robust
+weights, blurred residuals, the CIELAB space, several views and the linear unknowns.
+
+The reference residual is written independently of the split: ``model.shade`` of a
+G-buffer and lights carrying the factors, NumPy's separable blur (``_regions.blur_within``)
+and the loss formulas written out here."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import small_default_scene
+
+import jaxfur
+from jaxfur.fitting import _program
+from jaxfur.fitting._program import Options, Program
+from jaxfur.fitting._regions import blur_within
+from jaxfur.fitting._unknowns import (
+    bounds_plan,
+    natural,
+    start_values,
+    to_params,
+    unconstrained,
+    unknowns,
+)
+from jaxfur.model import Light
+from jaxfur.render import scene_gbuffer
+
+PROMISED = 1e-10  # the brief's bound, relative to the largest entry
+REGRESSION = 1e-12  # measured: ~2e-16
+
+
+@pytest.fixture(scope="module")
+def dog64():
+    sc = small_default_scene(48, 36)
+    return scene_gbuffer(sc).astype(jnp.float64), sc.lights
+
+
+@pytest.fixture(scope="module")
+def sphere64(sphere64):
+    return sphere64.gbuffer, sphere64.lights
+
+
+def _reference(
+    gb, lights, keys_nl, keys_lin, plan, start, fit_fu, fus, targets, masks, opts, delta
+):
+    """``(J, r)`` of the transformed residual, all unknowns, from ``shade``."""
+    n = targets.shape[0]
+
+    def residual(u, lin):
+        nat = natural(u, plan, jnp)
+        wd = to_params(nat, start)
+        a = jnp.stack([lin.get(f"albedo.{c}", nat.get(f"albedo.{c}", 1.0)) for c in "rgb"])
+        b = jnp.stack([lin.get(f"skin.{c}", nat.get(f"skin.{c}", 1.0)) for c in "rgb"])
+        out = []
+        for t in range(n):
+            g = jax.tree_util.tree_map(lambda x, t=t: x[t], gb) if gb.normal.ndim == 4 else gb
+            lt = (
+                [Light(li.direction[t], li.color[t]) for li in lights]
+                if gb.normal.ndim == 4
+                else list(lights)
+            )
+            lt = [
+                Light(li.direction, li.color * nat.get(f"light[{i}]", 1.0))
+                for i, li in enumerate(lt)
+            ]
+            skin = g.skin if g.skin is not None else g.albedo
+            g2 = dataclasses.replace(
+                g, albedo=g.albedo * a[:, None, None], skin=skin * b[:, None, None], mask=None
+            )
+            fu = nat[f"fu[{t}]"] if fit_fu[t] else fus[t]
+            img = jaxfur.shade(g2, wd, lt, fu=fu)
+            tg = jnp.asarray(targets[t])
+            if opts.space == "lab":
+                img, tg = jaxfur.linear_to_lab(img) / 100, jaxfur.linear_to_lab(tg) / 100
+            out.append((img - tg) * masks[t])
+        return jnp.stack(out)
+
+    def flat(v):
+        u = dict(zip(keys_nl, v[: len(keys_nl)]))
+        lin = dict(zip(keys_lin, v[len(keys_nl) :]))
+        return residual(u, lin)
+
+    return flat
+
+
+def _explicit_gram(flat, v0, masks, opts, delta):
+    J = np.asarray(jax.jacfwd(flat)(v0))  # (n, 3, h, w, k)
+    r = np.asarray(flat(v0))
+    cols = [J[..., j] for j in range(J.shape[-1])] + [r]
+    if opts.blur > 0:  # normalised blur inside each target's mask, then masked again
+        out = []
+        for c in cols:
+            out.append(
+                np.stack([blur_within(c[t], masks[t] > 0, opts.blur) for t in range(len(c))])
+                * (masks[:, None] > 0)
+            )
+        cols = out
+    r = cols[-1]
+    if opts.loss == "huber":
+        w = np.where(np.abs(r) <= delta, 1.0, delta / np.maximum(np.abs(r), 1e-300))
+        rho = np.where(np.abs(r) <= delta, 0.5 * r * r, delta * (np.abs(r) - 0.5 * delta))
+    else:
+        w, rho = np.ones_like(r), 0.5 * r * r
+    A = np.stack([c.reshape(-1) for c in cols])
+    G = (A * w.reshape(-1)) @ A.T
+    return G, float(rho.sum()), cols
+
+
+def _case(
+    gb,
+    lights,
+    free,
+    *,
+    fit_fu=(False, False),
+    fus=(0.0, 1.0),
+    opts=None,
+    vp=False,
+    truth=None,
+    delta=1.0,
+):
+    opts = opts or Options()
+    start = jaxfur.WetDry.default()
+    truth = truth or jaxfur.preset("tiger")
+    n = len(fus)
+    tg_gb = jax.tree_util.tree_map(lambda x: x[0], gb) if gb.normal.ndim == 4 else gb
+    targets = np.stack(
+        [
+            np.asarray(
+                jaxfur.shade(
+                    tg_gb,
+                    truth,
+                    lights
+                    if gb.normal.ndim == 3
+                    else [Light(li.direction[0], li.color[0]) for li in lights],
+                    fu=f,
+                )
+            )
+            for f in fus
+        ]
+    )
+    targets = targets + 0.05 * np.sin(np.arange(targets.size)).reshape(targets.shape)  # mismatch
+    hw = targets.shape[-2:]
+    mask = np.asarray(tg_gb.mask, np.float64)
+    masks = np.stack([mask] * n)
+    masks[-1, :, : hw[1] // 3] = 0  # one target narrowed by a user mask
+    keys = unknowns(free, len(lights)) + [f"fu[{i}]" for i, on in enumerate(fit_fu) if on]
+    keys_lin = [k for k in keys if k.startswith(("albedo.", "skin."))] if vp else []
+    keys_nl = [k for k in keys if k not in keys_lin]
+    plan = bounds_plan(keys_nl, start)
+    nat = start_values(keys, start, fus)
+    nat = {k: v * (1.1 if not k.startswith("fu[") else 1) for k, v in nat.items()}  # off start
+    nat = {
+        k: (min(v, 0.9) if k.startswith("fu[") or k in ("rho_surface", "s") else v)
+        for k, v in nat.items()
+    }
+    u = unconstrained({k: nat[k] for k in keys_nl}, plan)
+    lin = {k: nat[k] for k in keys_lin}
+    prog = Program(gb, lights, n, start, keys_nl, keys_lin, plan, list(fit_fu), opts)
+    state = prog.prepare(np.array(fus), targets, masks)
+    r_old = 0.01 * np.cos(np.arange(n * 3 * prog.h_pad * prog.w)).reshape(n, 3, prog.h_pad, -1)
+    r_old[:, :, prog.h :] = 0  # rows padded to whole blocks hold no residual
+    r_old = jnp.asarray(r_old)
+    out = prog.normal_equations(
+        {k: jnp.asarray(v) for k, v in u.items()},
+        {k: jnp.asarray(v) for k, v in lin.items()},
+        state,
+        r_old,
+        jnp.asarray(fus, jnp.float64),
+        jnp.asarray(delta, jnp.float64),
+    )
+    flat = _reference(
+        gb, lights, keys_nl, keys_lin, plan, start, fit_fu, fus, targets, masks, opts, delta
+    )
+    v0 = jnp.array([u[k] for k in keys_nl] + [lin[k] for k in keys_lin])
+    G_ref, f_ref, cols = _explicit_gram(flat, v0, masks, opts, delta)
+    return prog, out, G_ref, f_ref, cols, r_old, delta
+
+
+def _check(out, G_ref, f_ref, prog, r_old, cols, delta, loss="l2"):
+    G = np.asarray(out["G"]).sum(0)
+    err = np.max(np.abs(G - G_ref)) / np.max(np.abs(G_ref))
+    assert err <= PROMISED
+    assert err <= REGRESSION, err
+    assert abs(float(out["f"]) - f_ref) <= REGRESSION * f_ref
+    r = np.asarray(out["r"])[:, :, : prog.h]
+    assert np.max(np.abs(r - cols[-1])) <= 1e-12 * max(np.max(np.abs(cols[-1])), 1)
+    ro = np.asarray(r_old)[:, :, : prog.h]
+    if loss == "huber":
+
+        def rho(x):
+            return np.where(np.abs(x) <= delta, 0.5 * x * x, delta * (np.abs(x) - 0.5 * delta))
+    else:
+
+        def rho(x):
+            return 0.5 * x * x
+
+    act = float(np.sum(rho(ro)) - np.sum(rho(r)))
+    assert abs(float(out["actual"]) - act) <= 1e-10 * max(abs(act), f_ref)
+    # the sandwich's tile sums: (J^T psi) over 8 x 8 tiles of all targets and channels
+    a = np.abs(r)
+    w = np.ones_like(r) if loss == "l2" else np.where(a <= delta, 1, delta / np.maximum(a, delta))
+    psi = w * r
+    k = len(cols) - 1
+    h, wd = prog.h, prog.w
+    tiles = []
+    for y in range(0, prog.h_pad, 8):
+        for x in range(0, wd, 8):
+            tiles.append(
+                [float(np.sum((cols[j] * psi)[:, :, y : y + 8, x : x + 8])) for j in range(k)]
+            )
+    T = np.array(tiles).T
+    meat = T @ T.T
+    assert np.max(np.abs(np.asarray(out["meat"]) - meat)) <= 1e-10 * np.max(np.abs(meat))
+    del h
+
+
+def test_opacity_shading_and_ordered_fields(sphere64):
+    """Every kind of node free at once, on a sphere with a wetness map and a tangent map."""
+    gb, lights = sphere64
+    free = (
+        "l",
+        "rb",
+        "rt",
+        "D",
+        "Kd",
+        "Ks",
+        "p",
+        "rho_transmit",
+        "rho_surface",
+        "wmin",
+        "wmax",
+        "s",
+        "Kdskin",
+    )
+    prog, out, G_ref, f_ref, cols, r_old, d = _case(gb, lights, free, fus=(0.3, 0.8))
+    _check(out, G_ref, f_ref, prog, r_old, cols, d)
+
+
+def test_wetness_lights_and_linear_factors_by_projection(dog64):
+    gb, lights = dog64
+    prog, out, G_ref, f_ref, cols, r_old, d = _case(
+        gb,
+        lights,
+        ("Ks", "p", "light[1]", "albedo", "skin"),
+        fit_fu=(False, True),
+        fus=(0.0, 0.6),
+        vp=True,
+    )
+    assert prog.keys_lin == [f"{g}.{c}" for g in ("albedo", "skin") for c in "rgb"]
+    _check(out, G_ref, f_ref, prog, r_old, cols, d)
+
+
+def test_robust_blurred_several_blocks(dog64, monkeypatch):
+    """Huber weights, a sigma = 1.5 px blur (halo rows) and blocks of 8 rows (5 blocks, the
+    last one padded)."""
+    monkeypatch.setattr(_program, "BLOCK_PIXELS", 8 * 48)
+    gb, lights = dog64
+    opts = Options(loss="huber", blur=1.5)
+    prog, out, G_ref, f_ref, cols, r_old, d = _case(
+        gb, lights, ("Kd", "Ks", "D"), opts=opts, delta=0.02
+    )
+    assert prog.nb == 5 and prog.halo == 5
+    _check(out, G_ref, f_ref, prog, r_old, cols, d, loss="huber")
+
+
+def test_lab_space_and_several_views(dog64):
+    gb, lights = dog64
+    gbs, ls = jaxfur.stack_views([gb, gb], [lights, lights[:1]])
+    prog, out, G_ref, f_ref, cols, r_old, d = _case(
+        gbs, ls, ("Kd", "rb", "albedo"), opts=Options(space="lab")
+    )
+    assert prog.per_view and not prog.keys_lin  # no projection in L*a*b*: not linear there
+    _check(out, G_ref, f_ref, prog, r_old, cols, d)
