@@ -186,16 +186,27 @@ def test_no_shader_types_a_shared_constant():
 
 @pytest.mark.parametrize("name", ["decode_tangent_map", "psi_hair", "local_wetness"])
 def test_twins_are_what_shade_runs(name):
-    """decode_tangent_map, psi_hair and local_wetness are the functions ``shade`` calls."""
+    """decode_tangent_map, psi_hair and local_wetness are the functions ``shade`` calls.
+
+    The value path (model/_one_pass.py) factors (3.8) into per-pixel planes and does not
+    call ``psi_hair``; the derivative path (the per-pixel layout of ``shade``'s custom JVP)
+    does, so ``psi_hair`` is checked through a JVP and the other two through both paths.
+    """
+    from contextlib import ExitStack
     from unittest import mock
 
+    import jax
     import jax.numpy as jnp
 
     import jaxfur
-    from jaxfur.model import _hair, _shading, _tangents, _wetness
+    from jaxfur.model import _hair, _one_pass, _shading, _tangents, _wetness
 
     owner = {"decode_tangent_map": _tangents, "psi_hair": _hair, "local_wetness": _wetness}
-    where = {"decode_tangent_map": _tangents, "psi_hair": _shading, "local_wetness": _shading}
+    where = {
+        "decode_tangent_map": (_tangents,),
+        "psi_hair": (_shading,),
+        "local_wetness": (_shading, _one_pass),
+    }
     real = getattr(owner[name], name)
     calls = []
 
@@ -206,6 +217,13 @@ def test_twins_are_what_shade_runs(name):
     # a size of its own per case: a cached compilation would not trace the spy
     size = 5 + list(owner).index(name)
     gb, lights = jaxfur.analytic_scene("sphere", size, wetness="height", tangent_map=True)
-    with mock.patch.object(where[name], name, spy):
-        jaxfur.shade(gb, jaxfur.WetDry.default(), lights, fu=jnp.asarray(0.3, jnp.float32))
+    wd = jaxfur.WetDry.default()
+    fu = jnp.asarray(0.3, jnp.float32)
+    with ExitStack() as stack:
+        for module in where[name]:
+            stack.enter_context(mock.patch.object(module, name, spy))
+        if name == "psi_hair":
+            jax.jvp(lambda f: jaxfur.shade(gb, wd, lights, fu=f), (fu,), (jnp.ones_like(fu),))
+        else:
+            jaxfur.shade(gb, wd, lights, fu=fu)
     assert calls
