@@ -8,6 +8,12 @@
 
 Everything is read and checked before solving (manifest, scenes, targets, truth files,
 output folders against inputs, memory); nothing is written until the solve is done.
+
+Across processes or hosts (``--distributed`` in a cluster's environment, or
+``--coordinator HOST:PORT --num-processes N --process-id I``): JAX's multi-process runtime
+connects them, each process fits every N-th entry of the manifest on its own devices and
+writes those fits' folders, and process 0 writes the one ``batch.json`` of all of them
+(``--out`` on a filesystem every host sees).
 """
 
 from __future__ import annotations
@@ -93,6 +99,7 @@ def fit_batch_command(args) -> int:
     import numpy as np
 
     from ..fitting._batch import fit_batch
+    from ..fitting._distributed import gather, initialize, share
     from ..io._budget import check_memory, fit_bytes, max_pixels_override
     from ..io._errors import InputError
     from ..io._input import current_inputs
@@ -100,12 +107,20 @@ def fit_batch_command(args) -> int:
     from ..render._render import scene_gbuffer
     from ..scene._file import load_scene
     from ..scene._params_file import load_params
-    from ._fit import command_line, load_target
+    from ._fit import command_line, compile_cache, load_target
     from ._util import gl_max_texture
 
+    pid, n_proc = _processes(args, initialize)
+    compile_cache(args)
     output_folder(args.out, "--out")  # the folder itself, before anything is read
     free, n_free, start, truth_all = settings(args)
-    entries = read_manifest(args.manifest)
+    all_entries = read_manifest(args.manifest)
+    entries = [all_entries[i] for i in share(len(all_entries), pid, n_proc)]
+    if not entries:
+        raise UsageError(
+            f"manifest {args.manifest}: {len(all_entries)} fit(s) for {n_proc} processes; "
+            "every process needs one at least"
+        )
     names = [name for name, *_ in entries]
     files = ["batch.json"] + [f"{n}/{f}" for n in names for f in ("params.json", "report.json")]
     folder = output_folder(args.out, "--out", files)
@@ -139,7 +154,7 @@ def fit_batch_command(args) -> int:
     )
     fus = np.array([[t.fu for t in targets] for _, _, targets, _ in entries], np.float32)
     check_outputs([folder], current_inputs())
-    n_dev = jax.device_count()
+    n_dev = jax.local_device_count()  # this process's devices
     if len(entries) % n_dev:
         raise UsageError(f"{len(entries)} fits do not split over {n_dev} JAX devices evenly")
     check_memory(
@@ -197,6 +212,7 @@ def fit_batch_command(args) -> int:
         "compile_seconds": res.compile_s,
         "run_seconds": res.run_s,
         "devices": n_dev,
+        "processes": n_proc,
         "command": command_line(),
         "fits": {},
     }
@@ -213,10 +229,35 @@ def fit_batch_command(args) -> int:
                 "steps": r.steps,
             }
             print(f"  {name}: {r.message}, loss {r.loss:.3e} after {r.steps} steps")
-        write_json(folder.file("batch.json"), summary)
-    n_ok = int(res.converged.sum())
+        every = gather(summary)  # each process's fits, on every process
+        if pid == 0:
+            if n_proc > 1:
+                summary["fits"] = {k: v for part in every for k, v in part["fits"].items()}
+                summary["fits"] = {n: summary["fits"][n] for n, *_ in all_entries}
+                summary["compile_seconds"] = [p["compile_seconds"] for p in every]
+                summary["run_seconds"] = [p["run_seconds"] for p in every]
+                summary["devices"] = [p["devices"] for p in every]
+            write_json(folder.file("batch.json"), summary)
+    n_ok = sum(int(v["converged"]) for part in every for v in part["fits"].values())
     print(
-        f"{n_ok}/{len(entries)} fits converged "
+        f"{n_ok}/{len(all_entries)} fits converged "
         f"(compile {res.compile_s:.2f} s, run {res.run_s:.2f} s); wrote {args.out}"
     )
-    return 0 if n_ok == len(entries) else 1
+    return 0 if n_ok == len(all_entries) else 1
+
+
+def _processes(args, initialize):
+    """``(process id, process count)``: 1 process unless asked to join JAX's runtime."""
+    explicit = [args.coordinator, args.num_processes, args.process_id]
+    if not args.distributed and all(v is None for v in explicit):
+        return 0, 1
+    if not args.distributed and any(v is None for v in explicit):
+        raise UsageError("--coordinator, --num-processes and --process-id go together")
+    if args.num_processes is not None and not (
+        args.num_processes >= 1 and 0 <= args.process_id < args.num_processes
+    ):
+        raise UsageError(
+            f"--process-id {args.process_id} --num-processes {args.num_processes}: expected "
+            "0 <= id < N"
+        )
+    return initialize(args.coordinator, args.num_processes, args.process_id)

@@ -7,8 +7,16 @@ A target is ``IMAGE:fu=F`` (``fu=?`` or ``fu=?F`` fits the wetness, from F), opt
 
 Every check that can be made before solving is made before solving: options, the output
 folder (not created until the results are written), parameter files, scenes, targets and
-masks (sizes from the file headers), outputs against inputs, memory. A fit that does not
-converge removes an earlier run's ``params.json`` from its folder.
+masks (sizes from the file headers), outputs against inputs, memory. Every fit writes its
+``params.json``, converged or not: ``report.json`` says which, and which parameters sit on
+a bound. Per target it also writes ``residual_<i>.png`` (the ΔE*ab heat map, 0 black to 20
+white) and ``compare_<i>.png`` (reference | fit | ΔE), and ``report.json`` holds ΔE
+statistics per region (lit, shadowed, silhouette band, highlights).
+
+JAX's persistent compilation cache is on for ``fit`` and ``fit-batch`` (in
+``$XDG_CACHE_HOME/jaxfur/xla``, default ``~/.cache/jaxfur/xla``; ``--no-compile-cache``
+turns it off): the fit programs take the images as arguments, so the second fit of the
+same kind (image size, free set, options) compiles nothing.
 """
 
 from __future__ import annotations
@@ -22,7 +30,10 @@ from dataclasses import dataclass
 from ._interrupt import check_interrupt, writing_outputs
 from ._util import UsageError, add_max_pixels, progress_bar
 
-_FIELDS_HELP = "comma-separated fields to fit (default: l,rb,Kd,Ks,p,rho_reflect,rho_transmit,D)"
+_FIELDS_HELP = (
+    "comma-separated unknowns: fields (Kd: dry and wet), one side (wet.Kd), albedo, skin "
+    "(RGB factors), light[i] or lights (intensity factors); default: by --target-kind"
+)
 FIT_FILES = ("params.json", "report.json", "loss.png")
 
 
@@ -55,6 +66,7 @@ def add_parsers(sub) -> None:
     )
     f.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     _common(f)
+    _losses(f)
     b = sub.add_parser(
         "fit-batch",
         help="many independent fits (one per animal) as one batched solve",
@@ -65,6 +77,52 @@ def add_parsers(sub) -> None:
     b.add_argument("manifest", metavar="MANIFEST.toml")
     b.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     _common(b)
+    d = b.add_argument_group("several processes or hosts (jax.distributed)")
+    d.add_argument(
+        "--distributed",
+        action="store_true",
+        help="join JAX's multi-process runtime from the cluster's environment (SLURM, MPI)",
+    )
+    d.add_argument("--coordinator", metavar="HOST:PORT", help="process 0's address")
+    d.add_argument("--num-processes", type=int, metavar="N", help="processes in all")
+    d.add_argument("--process-id", type=int, metavar="I", help="this process, 0 .. N-1")
+
+
+def _losses(p) -> None:
+    p.add_argument(
+        "--target-kind",
+        choices=("photo", "render"),
+        default="photo",
+        help="what the targets are, for the default free set: photo (default: anything the "
+        "model did not render; frees the surface shadow, albedo and skin colours, the wet-skin "
+        "factor) or render (a render of this model)",
+    )
+    p.add_argument(
+        "--loss",
+        choices=("l2", "huber", "cauchy"),
+        default="l2",
+        help="least squares (default) or a robust loss (by reweighting inside LM)",
+    )
+    p.add_argument(
+        "--robust-scale",
+        type=float,
+        metavar="D",
+        help="the robust loss's scale in loss units (default: from the start's residuals)",
+    )
+    p.add_argument(
+        "--blur",
+        type=float,
+        default=0.0,
+        metavar="SIGMA",
+        help="compare images blurred by a Gaussian of SIGMA pixels (default 0: none)",
+    )
+    p.add_argument(
+        "--pyramid",
+        type=int,
+        default=1,
+        metavar="LEVELS",
+        help="fit coarse to fine over LEVELS halvings of the image (default 1: full size only)",
+    )
 
 
 def _common(p) -> None:
@@ -84,6 +142,11 @@ def _common(p) -> None:
         choices=("linear", "lab"),
         default="linear",
         help="loss space: linear RGB (default) or CIE L*a*b*/100 (perceptually even)",
+    )
+    p.add_argument(
+        "--no-compile-cache",
+        action="store_true",
+        help="do not use JAX's persistent compilation cache (~/.cache/jaxfur/xla)",
     )
     add_max_pixels(p)
 
@@ -167,9 +230,8 @@ def load_mask(path: str, shape, where: str):
 
 def settings(args):
     """``(free, n_unknowns_of_free, start, truth)`` from the common options, all checked."""
-    from ..fitting._fit import DEFAULT_FREE
     from ..fitting._solvers import SOLVERS
-    from ..fitting._unknowns import unknowns
+    from ..fitting._unknowns import default_free, unknowns
     from ..model._params import WetDry
     from ..scene._params_file import load_params
 
@@ -177,7 +239,9 @@ def settings(args):
         raise UsageError(f"--solver {args.solver!r}: choose from {', '.join(SOLVERS)}")
     if not (1 <= args.max_steps <= 10_000):
         raise UsageError(f"--max-steps {args.max_steps}: expected 1 to 10000")
-    free = tuple(x.strip() for x in args.free.split(",")) if args.free is not None else DEFAULT_FREE
+    kind = getattr(args, "target_kind", "render")  # fit-batch: renders (no colour factors)
+    given = args.free is not None
+    free = tuple(x.strip() for x in args.free.split(",")) if given else default_free(kind)
     if len(set(free)) != len(free):
         raise UsageError(f"--params {args.free}: a field is given twice")
     try:
@@ -194,17 +258,55 @@ def command_line() -> str | None:
 
 
 def write_fit(folder, name: str | None, res, report) -> None:
-    """``params.json`` (converged) or no ``params.json`` (an earlier one removed), then the
-    report: a failed fit never leaves a stale ``params.json`` that reads as a success."""
-    from ..io._output import remove_stale, write_json
+    """``params.json`` and the report, whether the fit converged or not: the report says
+    which (``converged``, ``message``) and which parameters sit on a bound (``on_bounds``)."""
+    from ..io._output import write_json
 
     sub = folder if name is None else type(folder)(os.path.join(folder.path, name), folder.flag)
     sub.create()
-    if res.converged:
-        write_json(sub.file("params.json"), res.params.to_dict())
-    else:
-        remove_stale(sub.file("params.json"))
+    write_json(sub.file("params.json"), res.params.to_dict())
     write_json(sub.file("report.json"), report)
+
+
+def compile_cache(args) -> None:
+    """JAX's persistent compilation cache in the user's cache folder, before anything is
+    compiled (``--no-compile-cache``: off; a cache folder JAX already has is kept); every
+    program is cached, however quick."""
+    import jax
+
+    if getattr(args, "no_compile_cache", False) or jax.config.jax_compilation_cache_dir:
+        return  # off, or already chosen (JAX_COMPILATION_CACHE_DIR, a test session's)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    jax.config.update("jax_compilation_cache_dir", os.path.join(base, "jaxfur", "xla"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def diagnostics(folder, res, gbs, lights, images, masks) -> list:
+    """Per target: ``residual_<i>.png`` (ΔE heat map), ``compare_<i>.png`` (reference |
+    fit | ΔE) and the ΔE statistics per region (returned, for the report). ``gbs`` and
+    ``lights`` are each target's view."""
+    import numpy as np
+
+    from ..fitting._fit import fitted_inputs
+    from ..fitting._regions import delta_e, heat, region_stats, regions
+    from ..io._output import write_image
+    from ..model._colour import to_uint8
+    from ..model._shading import shade
+
+    stats = []
+    for i, (g, li, target, m) in enumerate(zip(gbs, lights, images, masks)):
+        g2, l2 = fitted_inputs(g, li, res)
+        params = res.params
+        fitted = np.asarray(shade(g2, params, l2, fu=res.fus[i]), np.float64)
+        obj = np.asarray(g.mask, bool) & np.asarray(m, bool)
+        de = delta_e(fitted, target)
+        hm = heat(np.where(obj, de, 0), obj)
+        write_image(folder.file(f"residual_{i}.png"), hm)
+        row = np.concatenate([to_uint8(target), to_uint8(fitted.astype(np.float32)), hm], axis=1)
+        write_image(folder.file(f"compare_{i}.png"), row)
+        stats.append(region_stats(fitted, target, regions(g.normal, obj, li, target), obj))
+    return stats
 
 
 def fit_command(args) -> int:
@@ -220,9 +322,18 @@ def fit_command(args) -> int:
     from ._plot import loss_plot
     from ._util import gl_max_texture
 
-    folder = output_folder(args.out, "--out", FIT_FILES)
-    free, n_free, start, truth = settings(args)
     targets = [parse_target(s) for s in args.target]
+    per_target = [f"{n}_{i}.png" for i in range(len(targets)) for n in ("residual", "compare")]
+    folder = output_folder(args.out, "--out", FIT_FILES + tuple(per_target))
+    free, n_free, start, truth = settings(args)
+    for flag, v, ok in (
+        ("--blur", args.blur, args.blur >= 0),
+        ("--pyramid", args.pyramid, 1 <= args.pyramid <= 8),
+        ("--robust-scale", args.robust_scale, args.robust_scale is None or args.robust_scale > 0),
+    ):
+        if not ok:
+            raise UsageError(f"{flag} {v}: expected a value > 0 (--blur >= 0, --pyramid 1 to 8)")
+    compile_cache(args)
     mp, max_texture = max_pixels_override(args.max_pixels), gl_max_texture()
     keys = [t.scene or args.scene for t in targets]
     scenes = {k: load_scene(k, max_pixels=mp, max_side=max_texture) for k in dict.fromkeys(keys)}
@@ -276,6 +387,11 @@ def fit_command(args) -> int:
             fit_fu=[t.fit_fu for t in targets],
             space=args.space,
             mask=np.stack(masks) if use_mask else None,
+            loss=args.loss,
+            robust_scale=args.robust_scale,
+            blur=args.blur,
+            pyramid=args.pyramid,
+            target_kind=args.target_kind,
         )
     except ValueError as e:  # fit's own checks of its inputs, made before it solves
         raise InputError(str(e)) from None
@@ -295,7 +411,11 @@ def fit_command(args) -> int:
         for t, k in zip(targets, keys)
     ]
     report["command"] = command_line()
-    with writing_outputs():  # params (or none), report and plot: all or nothing
+    with writing_outputs():  # params, report, plots: all or nothing
+        folder.create()
+        view = [gbs[k] for k in keys]
+        light_sets = [scenes[k].lights for k in keys]
+        report["regions"] = diagnostics(folder, res, view, light_sets, images, masks)
         write_fit(folder, None, res, report)
         loss_plot(res.history, folder.file("loss.png"), title=f"{args.solver}")
     print(

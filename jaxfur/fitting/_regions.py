@@ -29,7 +29,7 @@ _M = np.array(_RGB_TO_XYZ)  # linear sRGB -> XYZ: one source with model/_colour.
 _WHITE = np.array(D65_WHITE)
 
 
-def lab(rgb: np.ndarray) -> np.ndarray:
+def lab(rgb) -> np.ndarray:
     """Planar linear sRGB ``(3, ...)`` -> CIE L*a*b* (D65), float64 (as ``linear_to_lab``)."""
     rgb = np.asarray(rgb, np.float64)
     xyz = np.tensordot(_M, rgb, axes=1) / _WHITE.reshape((3,) + (1,) * (rgb.ndim - 1))
@@ -38,12 +38,12 @@ def lab(rgb: np.ndarray) -> np.ndarray:
     return np.stack([116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])])
 
 
-def delta_e(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def delta_e(a, b) -> np.ndarray:
     """ΔE*ab (CIE 1976) per pixel between two planar linear images ``(3, h, w)``."""
     return np.sqrt(np.sum((lab(a) - lab(b)) ** 2, axis=0))
 
 
-def _blur1(x: np.ndarray, sigma: float, axis: int) -> np.ndarray:
+def _blur1(x, sigma: float, axis: int) -> np.ndarray:
     half = max(1, int(np.ceil(3 * sigma)))
     t = np.arange(-half, half + 1)
     k = np.exp(-0.5 * (t / sigma) ** 2)
@@ -51,15 +51,16 @@ def _blur1(x: np.ndarray, sigma: float, axis: int) -> np.ndarray:
     return np.apply_along_axis(lambda v: np.convolve(v, k, mode="same"), axis, x)
 
 
-def blur_within(img: np.ndarray, mask: np.ndarray, sigma: float = BLUR_PX) -> np.ndarray:
-    """Gaussian blur of ``img`` (``(c, h, w)``) inside ``mask``: ``B(m x) / B(m)``."""
-    m = mask.astype(np.float64)
+def blur_within(img, mask, sigma: float = BLUR_PX) -> np.ndarray:
+    """Gaussian blur of ``img`` (``(c, h, w)``) inside ``mask``: ``B(m x) / B(m)``, defined
+    wherever the blurred mask is (0 where it is not)."""
+    img, m = np.asarray(img, np.float64), np.asarray(mask, np.float64)
     num = _blur1(_blur1(img * m, sigma, -1), sigma, -2)
     den = _blur1(_blur1(m, sigma, -1), sigma, -2)
     return np.where(den > 1e-12, num / np.maximum(den, 1e-12), 0.0)
 
 
-def _erode(mask: np.ndarray, px: int) -> np.ndarray:
+def _erode(mask, px: int) -> np.ndarray:
     out = mask.copy()
     for _ in range(px):
         p = np.pad(out, 1, constant_values=False)
@@ -67,7 +68,7 @@ def _erode(mask: np.ndarray, px: int) -> np.ndarray:
     return out
 
 
-def regions(normal: np.ndarray, mask: np.ndarray, lights, target: np.ndarray) -> dict:
+def regions(normal, mask, lights, target) -> dict:
     """The region masks ``{name: (h, w) bool}`` of one view (see the module doc).
     ``normal`` ``(3, h, w)``, ``lights`` a sequence of ``Light``, ``target`` linear."""
     mask = np.asarray(mask, bool)
@@ -88,7 +89,7 @@ def regions(normal: np.ndarray, mask: np.ndarray, lights, target: np.ndarray) ->
     }
 
 
-def region_stats(fitted: np.ndarray, target: np.ndarray, masks: dict, object_mask) -> dict:
+def region_stats(fitted, target, masks: dict, object_mask) -> dict:
     """Per region: ``pixels``, ``mean_dE``, ``p95_dE``, ``blurred_mean_dE`` (σ =
     ``BLUR_PX`` px within the object), ``target_L`` and ``fit_L`` (mean L*)."""
     fitted, target = np.asarray(fitted, np.float64), np.asarray(target, np.float64)
@@ -112,7 +113,7 @@ def region_stats(fitted: np.ndarray, target: np.ndarray, masks: dict, object_mas
     return out
 
 
-def heat(values: np.ndarray, mask: np.ndarray, vmax: float = 20.0) -> np.ndarray:
+def heat(values, mask, vmax: float = 20.0) -> np.ndarray:
     """A ``(h, w, 3)`` uint8 heat map of ``values`` (0 black, ``vmax`` and above white,
     through red and yellow); outside ``mask`` mid grey."""
     t = np.clip(np.asarray(values, np.float64) / vmax, 0, 1)

@@ -65,8 +65,8 @@ def unknowns(free, n_lights: int | None = None) -> list[str]:
         side, _, field = name.rpartition(".")
         if name in LINEAR:
             out += [f"{name}.{c}" for c in CHANNELS]
-        elif name == "lights" and n_lights is not None:
-            out += [f"light[{i}]" for i in range(n_lights)]
+        elif name == "lights":  # without n_lights (a check before the scene is read): one
+            out += [f"light[{i}]" for i in range(1 if n_lights is None else n_lights)]
         elif name.startswith("light[") and name.endswith("]") and name[6:-1].isdigit():
             i = int(name[6:-1])
             if n_lights is not None and i >= n_lights:

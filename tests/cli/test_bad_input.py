@@ -537,17 +537,21 @@ def test_option_values(files, capsys, args, needle):
 # -- 10. work that runs: a failed fit leaves no stale params.json ---------------------------
 
 
-def test_a_failed_fit_removes_an_earlier_params_json(files, capsys):
+def test_a_failed_fit_replaces_an_earlier_params_json(files, capsys):
+    """Every fit writes its params.json (issue 11.3), converged or not: an earlier run's is
+    replaced, never left to read as this run's, and the report says it did not converge."""
     out = files / "fo"
     out.mkdir()
     jaxfur.preset("dog").save(out / "params.json")  # an earlier, successful run
     (out / "report.json").write_text('{"converged": true}')
     # one gradient step from the default (the cheapest solver to compile): not converged
     assert main(argv("fit", files, extra=["--solver", "gd"])) == 1
-    assert not (out / "params.json").exists()
     report = json.loads((out / "report.json").read_text())
     assert report["converged"] is False and (out / "loss.png").exists()
-    assert sorted(p.name for p in out.iterdir()) == ["loss.png", "report.json"]  # no temporary
+    assert jaxfur.WetDry.load(out / "params.json").to_dict() == report["params"]
+    names = sorted(p.name for p in out.iterdir())  # no temporary
+    assert names == sorted(["compare_0.png", "loss.png", "params.json", "report.json",
+                            "residual_0.png"])  # fmt: skip
     capsys.readouterr()
 
 

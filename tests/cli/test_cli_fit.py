@@ -74,7 +74,7 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys):
     assert main(common + ["--out", str(tmp_path / "bad"), "--max-steps", "1"]) == 1
     report = json.loads((tmp_path / "bad" / "report.json").read_text())
     assert not report["converged"] and report["message"]
-    assert not (tmp_path / "bad" / "params.json").exists()
+    assert (tmp_path / "bad" / "params.json").exists()  # written anyway (issue 11.3)
     # a target of unknown wetness (inside (0, 1): the bounds are the limits of a sigmoid)
     np.save(tmp_path / "t2.npy", np.asarray(jaxfur.shade(gb, truth, sc.lights, fu=0.6)))
     assert (

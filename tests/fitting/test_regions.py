@@ -1,0 +1,105 @@
+"""What a fit could not explain (issue 11.5): ΔE*ab, the regions of a view, their
+statistics, and the files ``jaxfur fit`` writes with them."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxfur
+from jaxfur.cli import main
+from jaxfur.fitting._regions import (
+    REGIONS,
+    SILHOUETTE_PX,
+    blur_within,
+    delta_e,
+    heat,
+    lab,
+    region_stats,
+    regions,
+)
+
+
+def test_lab_is_the_models_cielab():
+    rgb = np.random.default_rng(0).uniform(0, 1.2, size=(3, 7, 5))
+    ref = np.asarray(jaxfur.linear_to_lab(jnp.asarray(rgb)))
+    assert np.max(np.abs(lab(rgb) - ref)) <= 1e-10
+
+
+def test_delta_e_by_hand():
+    white, black = np.ones((3, 1, 1)), np.zeros((3, 1, 1))
+    # L* 100 vs 0 (the sRGB matrix's Y row sums to 1 + 1e-7: L* of white is 100 + 4e-6)
+    assert delta_e(white, black)[0, 0] == pytest.approx(100.0, abs=1e-5)
+    assert delta_e(white, white)[0, 0] == 0
+    grey18 = np.full((3, 1, 1), 0.18)  # L* of 18 % grey is 49.5 (CIE: 116 0.18^(1/3) - 16)
+    assert delta_e(grey18, black)[0, 0] == pytest.approx(116 * 0.18 ** (1 / 3) - 16, abs=1e-5)
+
+
+def test_the_regions_of_a_lit_sphere(sphere64):
+    gb, lights = sphere64.gbuffer, sphere64.lights
+    target = np.asarray(jaxfur.shade(gb, jaxfur.WetDry.default(), lights, fu=0.0))
+    m = np.asarray(gb.mask)
+    reg = regions(np.asarray(gb.normal), m, lights, target)
+    assert set(reg) == set(REGIONS)
+    assert not (reg["lit"] & reg["shadowed"]).any() and np.array_equal(
+        reg["lit"] | reg["shadowed"], m
+    )
+    # the band: every pixel within SILHOUETTE_PX steps of the outside, no other
+    outside = ~np.pad(m, SILHOUETTE_PX + 1)
+    near = np.zeros_like(outside)
+    ys, xs = np.nonzero(outside)
+    for dy in range(-SILHOUETTE_PX, SILHOUETTE_PX + 1):
+        for dx in range(-SILHOUETTE_PX, SILHOUETTE_PX + 1):
+            if abs(dy) + abs(dx) <= SILHOUETTE_PX:
+                yy, xx = ys + dy, xs + dx
+                ok = (yy >= 0) & (yy < near.shape[0]) & (xx >= 0) & (xx < near.shape[1])
+                near[yy[ok], xx[ok]] = True
+    p = SILHOUETTE_PX + 1
+    assert np.array_equal(reg["silhouette"], m & near[p:-p, p:-p])
+    n = reg["highlights"].sum()
+    assert 0.04 * m.sum() <= n <= 0.07 * m.sum()  # the brightest 5 % (ties aside)
+
+
+def test_region_statistics_and_the_heat_map():
+    rng = np.random.default_rng(2)
+    target = rng.uniform(0.1, 0.5, size=(3, 20, 30))
+    fitted = target.copy()
+    fitted[:, :, 15:] *= 1.2  # the right half is off
+    m = np.ones((20, 30), bool)
+    masks = {"all": m, "left": m & (np.arange(30) < 15), "right": m & (np.arange(30) >= 15)}
+    st = region_stats(fitted, target, masks, m)
+    assert st["left"]["mean_dE"] == 0 and st["right"]["mean_dE"] > 1
+    assert st["all"]["mean_dE"] == pytest.approx(st["right"]["mean_dE"] / 2)
+    assert st["right"]["fit_L"] > st["right"]["target_L"]
+    const = np.full((3, 20, 30), 0.3)
+    inside = m & (np.arange(30) < 20)
+    assert np.allclose(blur_within(const, inside)[:, inside], 0.3)  # no darkening at the edge
+    hm = heat(np.array([[0.0, 20.0, 5.0]]), np.array([[True, True, False]]))
+    assert hm[0, 0].tolist() == [0, 0, 0] and hm[0, 1].tolist() == [255, 255, 255]
+    assert hm[0, 2].tolist() == [128, 128, 128]
+
+
+def test_the_fit_command_writes_what_it_could_not_explain(tmp_path, tiger_fit_problem):
+    """A fit that runs out of steps still writes params.json (issue 11: it did not), and
+    per target a ΔE map, a reference | fit | ΔE figure and the region statistics."""
+    from PIL import Image
+
+    sc, gb, truth, targets = tiger_fit_problem
+    scene = tmp_path / "s.toml"
+    scene.write_text("[camera]\nwidth = 48\nheight = 36\n")
+    for i in range(2):
+        np.save(tmp_path / f"t{i}.npy", np.asarray(targets[i]))
+    out = tmp_path / "out"
+    code = main(["fit", "--scene", str(scene), "--target", f"{tmp_path / 't0.npy'}:fu=0",
+                 "--target", f"{tmp_path / 't1.npy'}:fu=1", "--params", "Kd,Ks",
+                 "--max-steps", "1", "--out", str(out), "--no-compile-cache"])  # fmt: skip
+    assert code == 1  # not converged in one step
+    rep = json.loads((out / "report.json").read_text())
+    assert not rep["converged"] and (out / "params.json").exists()
+    jaxfur.WetDry.load(out / "params.json")  # a valid parameter file
+    assert len(rep["regions"]) == 2 and set(rep["regions"][0]) == set(REGIONS)
+    for i in range(2):
+        assert Image.open(out / f"residual_{i}.png").size == (48, 36)
+        assert Image.open(out / f"compare_{i}.png").size == (3 * 48, 36)
+    assert rep["regions"][0]["all"]["pixels"] == int(np.asarray(gb.mask).sum())
