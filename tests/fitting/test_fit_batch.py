@@ -11,9 +11,7 @@ from jaxfur.fitting import fit_batch
 from jaxfur.render import scene_gbuffer
 
 
-def _batch_problem(b=2, size=(48, 36)):
-    # 48x36: the size of tests/cli/test_cli_fit.py's fit-batch, whose program is then the
-    # same one (JAX's persistent cache, tests/conftest.py, serves it compiled)
+def _batch_problem(b=2, size=(32, 24)):
     sc = small_default_scene(*size)
     gb = scene_gbuffer(sc)
     truths = [jaxfur.preset("tiger"), jaxfur.preset("dog")][:b]
