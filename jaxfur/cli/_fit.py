@@ -338,6 +338,11 @@ def fit_command(args) -> int:
     keys = [t.scene or args.scene for t in targets]
     scenes = {k: load_scene(k, max_pixels=mp, max_side=max_texture) for k in dict.fromkeys(keys)}
     shape = {k: (s.camera.height, s.camera.width) for k, s in scenes.items()}
+    if len(set(shape.values())) > 1:
+        sizes = ", ".join(f"{k or 'default'}: {w}x{h}" for k, (h, w) in shape.items())
+        raise UsageError(
+            f"--target: every view must have the same image size to share one fit ({sizes})"
+        )
     images = np.stack([load_target(t.image, shape[k], "--target") for t, k in zip(targets, keys)])
     use_mask = args.mask is not None or any(t.mask for t in targets)
     masks = []
