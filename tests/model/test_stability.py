@@ -118,15 +118,16 @@ def test_float32_agrees_with_float64(name):
 
 def test_padding_does_not_change_a_case():
     """The padded program computes each case's pixels as the unpadded one does (cases of
-    one pixel: one more program)."""
+    one pixel, parameters and lights as the property test below builds them: its program)."""
+    convention = FurParams().specular  # the default, as in the property test
     for name in ("LN_zero", "EN_negative", "alpha_h_1e-9_ni_inf"):
         pix, L, ov, _ = CASES[name]
         assert len(pix) == 1 < PIXELS
         N, T, E = zip(*pix)
         gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float32)
-        p = FurParams(**ov, specular="goldman").astype(jnp.float32)
+        p = FurParams(**ov)
         lights = [Light(tuple(L), COLOR)]
-        c = _case(name, "goldman", jnp.float32)
+        c = _case(name, convention, jnp.float32)
         np.testing.assert_allclose(np.asarray(shade(gb, p, lights)), c["out"], rtol=1e-6)
         g = _grad_jit(p, gb, lights, _weights(jnp.float32))[0]
         scale = max(abs(float(getattr(g, f))) for f in FIELDS)
