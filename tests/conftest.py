@@ -7,10 +7,10 @@
   another precision than the one it states.
 - jaxtyping's import hook checks every shape annotation in ``jaxfur`` at run time.
 - JAX's persistent compilation cache in a fresh temporary folder per session (removed at
-  exit), for this process and, through ``JAX_COMPILATION_CACHE_DIR``, the processes the
-  tests start: a program compiled once (e.g. the same fit of other data) is not compiled
-  again within the run; every run still starts cold, and nothing is written to the user's
-  cache folder (``jaxfur fit`` keeps a cache folder JAX already has).
+  exit): a program compiled once (e.g. the same fit of other data) is not compiled again
+  within the run; every run still starts cold. The processes the tests start (without
+  x64: other programs) share another one (``XDG_CACHE_HOME`` there, which ``jaxfur fit``
+  uses), so nothing is written to the user's cache folder and no rerun starts warm.
 - ``--extensive`` runs the tests marked ``@pytest.mark.extensive`` (slow fits, fresh
   processes, many examples); without it they are skipped, as in optimistix's suite.
 """
@@ -25,10 +25,11 @@ import jaxtyping
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
-_XLA_CACHE = tempfile.mkdtemp(prefix="jaxfur-tests-xla-")
-atexit.register(shutil.rmtree, _XLA_CACHE, ignore_errors=True)
-os.environ["JAX_COMPILATION_CACHE_DIR"] = _XLA_CACHE
-jax.config.update("jax_compilation_cache_dir", _XLA_CACHE)
+_CACHES = tempfile.mkdtemp(prefix="jaxfur-tests-cache-")
+atexit.register(shutil.rmtree, _CACHES, ignore_errors=True)
+os.environ["XDG_CACHE_HOME"] = os.path.join(_CACHES, "subprocesses")
+os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
+jax.config.update("jax_compilation_cache_dir", os.path.join(_CACHES, "xla"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jaxtyping.install_import_hook("jaxfur", "beartype.beartype")
 
