@@ -245,7 +245,7 @@ def fit(
         t0 = time.perf_counter()
         state = prog.prepare(fus, t, mm)
         jax.block_until_ready(state)
-        dt_prep = time.perf_counter() - t0
+        dt_prep = time.perf_counter() - t0 - prog.compile_times.get("prepare", 0.0)
         u = unconstrained({k: nat[k] for k in keys_nl}, plan)
         lin = {k: nat[k] for k in keys_lin}
         fus_a = jnp.asarray(fus, prog.acc)
@@ -256,6 +256,7 @@ def fit(
             r0 = np.asarray(out["r"])[:, :, : prog.h]
             delta = _robust_scale(r0, np.broadcast_to(mm[:, None] > 0, r0.shape), loss)
         d = 1.0 if delta is None else float(delta)
+        before = sum(prog.compile_times.values())
         if ours:
             run = run_lm(
                 opt,
@@ -303,6 +304,7 @@ def fit(
         offset = history[-1][0] if history else 0.0
         history += [(offset + tt, v) for tt, v in (hist if not history else hist[1:])]
         total_steps += steps
+        c_s += before  # the programs compiled before the solve (prepare, a first pass)
         compile_s, prepare_s, run_s = compile_s + c_s, prepare_s + dt_prep, run_s + r_s
         levels.append(
             {
@@ -314,8 +316,10 @@ def fit(
         )
     if G is None:  # an optimistix solver: one pass at the solution for the standard errors
         t0 = time.perf_counter()
-        out = prog.normal_equations(_u(y, prog), {}, state, _zeros_r(prog), fus_a, jnp.asarray(d))
-        G = np.asarray(out["G"], np.float64).sum(0)
+        out = prog.normal_equations(
+            _u(y, prog), {}, state, _zeros_r(prog), fus_a, jnp.asarray(d, prog.acc), True
+        )
+        G = np.asarray(out["G"], np.float64)
         meat = np.asarray(out["meat"], np.float64)
         compile_s += time.perf_counter() - t0
     del t_all

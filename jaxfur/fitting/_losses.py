@@ -83,18 +83,16 @@ def halo(sigma: float) -> int:
 def blur_rows_cols(x, kernel: np.ndarray, valid_rows: bool):
     """Separable blur of ``x`` (``(..., rows, w)``): along the columns with zero padding
     (``same`` size), along the rows ``valid`` (the result loses ``2 halo`` rows) or
-    ``same``. Written as shifted sums, which XLA fuses with what computes ``x``."""
-    k = [float(v) for v in kernel]
-    half = (len(k) - 1) // 2
-    w = x.shape[-1]
-    pad = [(0, 0)] * (x.ndim - 1) + [(half, half)]
-    xp = jnp.pad(x, pad)
-    y = sum(k[i] * xp[..., i : i + w] for i in range(len(k)))
-    if not valid_rows:
-        pad = [(0, 0)] * (x.ndim - 2) + [(half, half), (0, 0)]
-        y = jnp.pad(y, pad)
-    rows = y.shape[-2] - 2 * half
-    return sum(k[i] * y[..., i : i + rows, :] for i in range(len(k)))
+    ``same``. Two 1-D convolutions (``lax.conv``: one op each, which keeps the fit's
+    program small to compile where a sum of shifted slices is one op per tap)."""
+    lead, (rows, w) = x.shape[:-2], x.shape[-2:]
+    k = jnp.asarray(kernel, x.dtype)
+    half = (len(kernel) - 1) // 2
+    y = x.reshape(-1, 1, rows, w)  # (batch, channel 1, rows, w)
+    y = jax.lax.conv_general_dilated(y, k.reshape(1, 1, 1, -1), (1, 1), [(0, 0), (half, half)])
+    pad_rows = (0, 0) if valid_rows else (half, half)
+    y = jax.lax.conv_general_dilated(y, k.reshape(1, 1, -1, 1), (1, 1), [pad_rows, (0, 0)])
+    return y.reshape(*lead, y.shape[-2], w)
 
 
 def pool_gbuffer(gb: GBuffer) -> GBuffer:

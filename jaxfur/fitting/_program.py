@@ -22,6 +22,7 @@ without compiling.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import jax
@@ -119,6 +120,7 @@ class Program:
         self.target_data = {k: v for k, v in allr.items() if k in per_target and k != "fu"}
         self.n_lights = n_l
         self._compiled = {}
+        self.compile_times = {}  # program -> seconds (tracing, lowering, compiling)
 
     # -- the layout of the padded arrays: halo rows, the image, padding to whole blocks ---
     def _pad(self, x):
@@ -183,7 +185,9 @@ class Program:
 
     def _compile(self, name, fn, *args):
         if name not in self._compiled:
+            t0 = time.perf_counter()
             self._compiled[name] = jax.jit(fn).lower(*args).compile()
+            self.compile_times[name] = time.perf_counter() - t0  # trace, lower, compile
         return self._compiled[name]
 
     # -- the residual of one block ---------------------------------------------------------
@@ -251,7 +255,7 @@ class Program:
     def _tangent_keys(self, with_lin: bool):
         return self.keys_nl + (self.keys_lin if with_lin else [])
 
-    def _pass(self, u, lin, state, r_old, fus_given, delta):
+    def _pass(self, u, lin, state, r_old, fus_given, delta, with_meat):
         keys = self._tangent_keys(True)
         K = len(keys) + 1
         acc, loss = self.acc, self.opts.loss
@@ -263,9 +267,12 @@ class Program:
             def res(uu, ll):
                 return self._block_residual(state, uu, ll, b, fus_given, delta)
 
+            # one tangent per unknown, of that unknown alone: what it does not touch costs
+            # nothing (symbolic zeros); one batched jvp of all traces faster but runs 1.4x
+            # slower (512x384, 6 unknowns)
             r = res(u, lin)
             cols = []
-            for k in keys:  # one tangent per unknown, of that unknown alone
+            for k in keys:
                 if k in u:
                     fn = lambda x, k=k: res({**u, k: x}, lin)  # noqa: E731
                     x0 = u[k]
@@ -278,18 +285,22 @@ class Program:
             A = jnp.stack(cols + [r])  # (K, n, 3, R, w)
             if sw is not None:
                 A = A * sw
-            A3 = jnp.moveaxis(A, 2, 0).reshape(3, K, -1).astype(acc)  # sums in acc precision
-            G = G + jnp.matmul(A3, jnp.swapaxes(A3, 1, 2))
+            A2 = A.reshape(K, -1).astype(acc)  # sums in acc precision
+            G = G + A2 @ A2.T  # one (K, m) x (m, K) product: the cheapest form on XLA CPU
             ro = self._res_rows(r_old, b)
             f = f + jnp.sum(rho(r, delta, loss)).astype(acc)
             act = act + jnp.sum(rho(ro, delta, loss) - rho(r, delta, loss)).astype(acc)
-            # sandwich: tile sums of J^T psi(r), psi = w r
-            psi = r if w is None else w * r
-            s = jnp.sum((jnp.stack(cols) * psi).astype(acc), axis=(1, 2))  # (K-1, R, w)
-            s = jnp.pad(s, ((0, 0), (0, 0), (0, ntile_w * TILE - self.w)))
-            s = s.reshape(K - 1, self.R // TILE, TILE, ntile_w, TILE).sum(axis=(2, 4))
-            s = s.reshape(K - 1, -1).astype(acc)
-            meat = meat + s @ s.T
+
+            # sandwich (only when asked: one pass at the solution): tile sums of J^T psi(r)
+            def tiles(meat):
+                psi = r if w is None else w * r
+                s = jnp.sum((jnp.stack(cols) * psi).astype(acc), axis=(1, 2))  # (K-1, R, w)
+                s = jnp.pad(s, ((0, 0), (0, 0), (0, ntile_w * TILE - self.w)))
+                s = s.reshape(K - 1, self.R // TILE, TILE, ntile_w, TILE).sum(axis=(2, 4))
+                s = s.reshape(K - 1, -1)
+                return meat + s @ s.T
+
+            meat = jax.lax.cond(with_meat, tiles, lambda m: m, meat)
             r_new = jax.lax.dynamic_update_slice_in_dim(r_new, r, b * self.R, axis=2)
             # the loss's rounding: each residual carries a few ulps of the image and target
             tb = jax.lax.dynamic_slice_in_dim(state["targets"], b * self.R + self.halo, self.R, 2)
@@ -302,7 +313,7 @@ class Program:
         z = jnp.zeros((), acc)
         eps = jnp.finfo(self.dt).eps
         init = (
-            jnp.zeros((3, K, K), acc),
+            jnp.zeros((K, K), acc),
             z,
             z,
             jnp.zeros((K - 1, K - 1), acc),
@@ -334,8 +345,8 @@ class Program:
             A = jnp.stack(cols + [r0])
             if loss != "l2":
                 A = A * jnp.sqrt(weight(self._res_rows(r_old, b), delta, loss))
-            A3 = jnp.moveaxis(A, 2, 0).reshape(3, m1, -1).astype(self.acc)
-            return G + jnp.matmul(A3, jnp.swapaxes(A3, 1, 2))
+            per = [A[:, :, c].reshape(m1, -1).astype(self.acc) for c in range(3)]
+            return G + jnp.stack([a @ a.T for a in per])  # a factor sees its channel only
 
         return jax.lax.fori_loop(0, self.nb, body, jnp.zeros((3, m1, m1), self.acc))
 
@@ -354,8 +365,12 @@ class Program:
         return out[:, :, : self.h].astype(self.acc)
 
     # -- compiled entry points -------------------------------------------------------------
-    def normal_equations(self, u, lin, state, r_old, fus_given, delta):
-        args = (u, lin, state, r_old, fus_given, delta)
+    def normal_equations(self, u, lin, state, r_old, fus_given, delta, with_meat=False):
+        """``[J r]ᵀ W [J r]`` (``"G"``, unknowns ``keys_nl + keys_lin``, the residual last),
+        the loss ``"f"``, the reduction from ``r_old`` (``"actual"``), its rounding
+        (``"noise"``), the new residual ``"r"`` and, ``with_meat``, the sandwich's
+        ``"meat"``."""
+        args = (u, lin, state, r_old, fus_given, delta, jnp.asarray(with_meat))
         return self._compile("pass", self._pass, *args)(*args)
 
     def linear_solve_gram(self, u, state, r_old, fus_given, delta):
@@ -369,7 +384,7 @@ class Program:
     def compile_all(self, u, lin, state, fus_given, delta, solver_kind="lm"):
         """Compile the programs a solve needs now, so compile and run time are reported apart."""
         r0 = jnp.zeros((self.n, 3, self.h_pad, self.w), self.dt)
-        self._compile("pass", self._pass, u, lin, state, r0, fus_given, delta)
+        self._compile("pass", self._pass, u, lin, state, r0, fus_given, delta, jnp.asarray(False))
         if self.keys_lin:
             self._compile("linear", self._linear, u, state, r0, fus_given, delta)
         return r0

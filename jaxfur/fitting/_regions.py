@@ -44,11 +44,16 @@ def delta_e(a, b) -> np.ndarray:
 
 
 def _blur1(x, sigma: float, axis: int) -> np.ndarray:
+    """1-D Gaussian (3 sigma, normalised) along ``axis``, zero outside: shifted sums."""
     half = max(1, int(np.ceil(3 * sigma)))
     t = np.arange(-half, half + 1)
     k = np.exp(-0.5 * (t / sigma) ** 2)
     k /= k.sum()
-    return np.apply_along_axis(lambda v: np.convolve(v, k, mode="same"), axis, x)
+    x = np.moveaxis(np.asarray(x, np.float64), axis, -1)
+    n = x.shape[-1]
+    xp = np.pad(x, [(0, 0)] * (x.ndim - 1) + [(half, half)])
+    out = sum(k[i] * xp[..., i : i + n] for i in range(len(k)))
+    return np.moveaxis(out, -1, axis)
 
 
 def blur_within(img, mask, sigma: float = BLUR_PX) -> np.ndarray:

@@ -303,9 +303,8 @@ def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_step
     dyn0, static = eqx.partition(_strong(state0), eqx.is_array)
     r0 = program.compile_all(y0, lin, state, fus, delta)
 
-    def upd(y, dyn, G3, f, actual, noise, lin_now):
+    def upd(y, dyn, G, f, actual, noise, lin_now):
         st = eqx.combine(dyn, static)
-        G = jnp.sum(G3, axis=0)
         # the Gram's unknowns are keys_nl then keys_lin; LM wants ravel order
         perm = jnp.array(order + list(range(k, k + m + 1)))
         G = G[perm][:, perm]
@@ -317,7 +316,7 @@ def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_step
         loss = 2 * new_st.f_info.f / n
         return new_y, eqx.partition(new_st, eqx.is_array)[0], new_st.terminate, accept, loss
 
-    G3s = jax.ShapeDtypeStruct((3, k + m + 1, k + m + 1), acc)
+    G3s = jax.ShapeDtypeStruct((k + m + 1, k + m + 1), acc)
     sc = jax.ShapeDtypeStruct((), acc)
     upd_c = jax.jit(upd).lower(y0, dyn0, G3s, sc, sc, sc, lin).compile()
     solve_c = None
@@ -360,7 +359,10 @@ def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_step
         if steps >= max_steps:
             break
     run_s = time.perf_counter() - t0
-    G = np.asarray(jax.device_get(acc_out["G"]), np.float64).sum(axis=0)
+    # one more pass at the solution, for the sandwich's tile sums (off during the steps)
+    y_acc = {kk: jnp.asarray(v, acc) for kk, v in jax.device_get(y).items()}
+    acc_out = program.normal_equations(y_acc, lin_acc, state, r_acc, fus, delta, True)
+    G = np.asarray(jax.device_get(acc_out["G"]), np.float64)
     return LMRun(
         {kk: np.float64(v) for kk, v in jax.device_get(y).items()},
         {kk: np.float64(v) for kk, v in jax.device_get(lin_acc).items()},

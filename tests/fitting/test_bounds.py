@@ -126,13 +126,14 @@ def test_a_bound_settled_on_is_reported_and_stops_the_fit(tiger):
     assert res.report()["on_bounds"] == res.on_bounds
 
 
-def test_bfgs_and_lm_stay_valid_where_the_truth_has_rt_equal_rb(tiger):
-    """The truth sits on the order's edge (rt = rb): both solvers approach it from inside,
-    and every iterate they report is a valid FurParams."""
+def test_bfgs_stays_valid_where_the_truth_has_rt_equal_rb(tiger):
+    """The truth sits on the order's edge (rt = rb): BFGS, which moves freely in the
+    unconstrained coordinates (it wandered to rb < rt before), approaches it from inside;
+    every iterate it reports is a valid FurParams."""
     sc, gb, truth, _ = tiger
     edge = jaxfur.WetDry(truth.dry.replace(rt=truth.dry.rb), truth.wet.replace(rt=truth.dry.rb))
     tg = jnp.stack([jaxfur.shade(gb, edge, sc.lights, fu=f) for f in (0.0, 1.0)])
-    for solver in ("lm", "bfgs"):
+    for solver in ("bfgs",):  # LM: test_a_bound_settled_on_is_reported_and_stops_the_fit
         res = fit(gb, sc.lights, tg, [0.0, 1.0], truth, free=("rt",), solver=solver, max_steps=80)
         p = res.params
         assert float(p.dry.rt) <= float(p.dry.rb) and float(p.wet.rt) <= float(p.wet.rb)
@@ -140,14 +141,10 @@ def test_bfgs_and_lm_stay_valid_where_the_truth_has_rt_equal_rb(tiger):
         assert res.on_bounds.get("rt") == "upper", (solver, res.on_bounds)
 
 
-def _exp_problem(scale):
+def _exp_residual(y, scale):
     t = jnp.linspace(0, 3, 200)
     data = 2.0 * jnp.exp(-1.3 * t) + 0.05 * jnp.sin(17 * t)  # not exactly an exponential
-
-    def residual(y, a):
-        return scale * (y["a"] * jnp.exp(-y["k"] * t) - data)
-
-    return residual
+    return scale * (y["a"] * jnp.exp(-y["k"] * t) - data)
 
 
 def test_the_stopping_rule_does_not_depend_on_the_units():
@@ -157,13 +154,15 @@ def test_the_stopping_rule_does_not_depend_on_the_units():
     runs = []
     for scale in (1e-4, 1.0, 1e4):
         y0 = {"a": jnp.array(1.0), "k": jnp.array(0.5)}
-        runs.append(run_steps(LevenbergMarquardt(), _exp_problem(scale), y0, None, max_steps=200))
+        scale = jnp.asarray(scale)  # an argument: one compiled step serves the three
+        runs.append(run_steps(LevenbergMarquardt(), _exp_residual, y0, scale, max_steps=200))
     steps = [r.steps for r in runs]
     assert len(set(steps)) == 1 and steps[0] < 200, steps
     for r in runs[1:]:
         assert float(r.y["k"]) == pytest.approx(float(runs[0].y["k"]), rel=1e-9)
 
 
+@pytest.mark.extensive
 def test_png_and_npy_targets_converge_the_same_way(tiger, tmp_path):
     """A target the model cannot match exactly (another specular convention), as an 8-bit
     PNG and as a float .npy: both fits stop by the same rule, the fitted values agree to

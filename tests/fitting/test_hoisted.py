@@ -93,7 +93,7 @@ def _programs(w, h):
     state = prog.prepare(np.zeros(2), tg, m)
     r0 = jnp.zeros((2, 3, prog.h_pad, prog.w), prog.dt)
     one = jnp.ones((), prog.acc)
-    step = jax.jit(prog._pass).lower(u, {}, state, r0, jnp.zeros(2), one).as_text()
+    step = jax.jit(prog._pass).lower(u, {}, state, r0, jnp.zeros(2), one, False).as_text()
     return prep, step
 
 

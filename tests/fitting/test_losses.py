@@ -66,6 +66,7 @@ def test_a_robust_loss_sees_through_outliers(problem):
     assert hub.options["loss"] == "huber" and hub.options["robust_scale"] > 0
 
 
+@pytest.mark.extensive
 def test_blurred_residuals_and_a_pyramid_find_the_same_answer(problem):
     sc, gb, truth, targets, start = problem
     blurred = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=KDKSP, blur=1.5)
@@ -100,17 +101,22 @@ def test_sandwich_and_gauss_newton_agree_under_white_noise(problem):
     # ~20 tiles of 8 x 8 px on the object at 48 x 36: the sandwich's own sampling error
     # is tens of percent
     assert all(0.4 < q < 2.5 for q in ratio) and 0.6 < np.median(ratio) < 1.6, ratio
-    h, w = m.shape
+
+
+@pytest.mark.extensive
+def test_the_sandwich_counts_correlated_errors(problem):
+    sc, gb, truth, targets, start = problem
+    h, w = gb.shape
     smooth = targets * (1 + 0.1 * np.sin(np.linspace(0, 3, w))[None, None, None, :])
     res2 = fit(gb, sc.lights, smooth, [0.0, 1.0], start, free=KDKSP)
     ratio2 = [res2.std_errors_sandwich[k] / res2.std_errors[k] for k in res2.std_errors]
     assert np.median(ratio2) > 2, ratio2
 
 
-def test_albedo_and_skin_factors_in_closed_form(problem):
-    """Targets rendered with the albedo and skin colours scaled per channel: variable
-    projection (our LM) recovers the six factors with the other unknowns; BFGS, which
-    moves them as ordinary unknowns, finds the same."""
+def _coloured(problem):
+    """Targets rendered with the albedo and skin colours scaled per channel, thin fur (the
+    skin shows); the start with dry Kd at the truth's (the albedo factor carries that
+    scale: dry Kd is not free)."""
     sc, gb, truth, _, start = problem
     a, b = np.array([0.8, 1.1, 0.9], np.float32), np.array([1.3, 0.7, 1.0], np.float32)
     skin = gb.skin if gb.skin is not None else gb.albedo
@@ -118,20 +124,33 @@ def test_albedo_and_skin_factors_in_closed_form(problem):
         gb.normal, gb.tangent, gb.view, gb.albedo * a[:, None, None], gb.mask,
         gb.wetness, skin * b[:, None, None], gb.tangent_map, gb.drying,
     )  # fmt: skip
-    thin = jaxfur.WetDry(truth.dry.replace(D=0.3), truth.wet.replace(D=0.3))  # skin shows
+    thin = jaxfur.WetDry(truth.dry.replace(D=0.3), truth.wet.replace(D=0.3))
     tg = np.stack([np.asarray(jaxfur.shade(g2, thin, sc.lights, fu=f)) for f in (0.0, 1.0)])
-    # dry Kd is not free (the albedo factor carries that scale): start it at the truth's
     s0 = jaxfur.WetDry(start.dry.replace(D=0.3, Kd=truth.dry.Kd), start.wet.replace(D=0.3))
-    free = ("wet.Kd", "Ks", "p", "albedo", "skin")
-    vp = fit(gb, sc.lights, tg, [0.0, 1.0], s0, free=free)
+    return sc, gb, tg, s0, a, b
+
+
+COLOURED = ("wet.Kd", "Ks", "p", "albedo", "skin")
+
+
+def test_albedo_and_skin_factors_in_closed_form(problem):
+    """Variable projection (our LM) recovers the six factors with the other unknowns."""
+    sc, gb, tg, s0, a, b = _coloured(problem)
+    vp = fit(gb, sc.lights, tg, [0.0, 1.0], s0, free=COLOURED)
     assert vp.converged, vp.message
     assert np.allclose(vp.factors["albedo"], a, rtol=1e-4), vp.factors
     assert np.allclose(vp.factors["skin"], b, rtol=1e-4), vp.factors
     assert "albedo.r" in vp.std_errors and np.isfinite(vp.std_errors["skin.g"])
-    bf = fit(gb, sc.lights, tg, [0.0, 1.0], s0, free=free, solver="bfgs", max_steps=300)
+
+
+@pytest.mark.extensive
+def test_bfgs_finds_the_same_factors_as_ordinary_unknowns(problem):
+    sc, gb, tg, s0, a, b = _coloured(problem)
+    bf = fit(gb, sc.lights, tg, [0.0, 1.0], s0, free=COLOURED, solver="bfgs", max_steps=300)
     assert np.allclose(bf.factors["albedo"], a, rtol=1e-3), bf.factors
 
 
+@pytest.mark.extensive
 def test_the_photo_free_set(problem):
     """The default for images the model did not make: the surface shadow, colours and
     (when Kdskin varies with wetness) the wet-skin factor are free; Kd only wet."""

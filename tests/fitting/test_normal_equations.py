@@ -36,13 +36,14 @@ REGRESSION = 1e-12  # measured: ~2e-16
 
 @pytest.fixture(scope="module")
 def dog64():
-    sc = small_default_scene(48, 36)
+    sc = small_default_scene(24, 18)
     return scene_gbuffer(sc).astype(jnp.float64), sc.lights
 
 
 @pytest.fixture(scope="module")
-def sphere64(sphere64):
-    return sphere64.gbuffer, sphere64.lights
+def sphere16():
+    sc = jaxfur.analytic_scene("sphere", 16, dtype=jnp.float64, wetness="height", tangent_map=True)
+    return sc.gbuffer, sc.lights
 
 
 def _reference(
@@ -89,9 +90,12 @@ def _reference(
 
 
 def _explicit_gram(flat, v0, masks, opts, delta):
-    J = np.asarray(jax.jacfwd(flat)(v0))  # (n, 3, h, w, k)
-    r = np.asarray(flat(v0))
-    cols = [J[..., j] for j in range(J.shape[-1])] + [r]
+    # the explicit Jacobian, a column per forward-mode derivative (one compile of one jvp)
+    jvp = jax.jit(lambda v, t: jax.jvp(flat, (v,), (t,)))
+    eye = np.eye(v0.size)
+    cols = [np.asarray(jvp(v0, jnp.asarray(e))[1]) for e in eye]
+    r = np.asarray(jvp(v0, jnp.asarray(eye[0]))[0])
+    cols = cols + [r]
     if opts.blur > 0:  # normalised blur inside each target's mask, then masked again
         out = []
         for c in cols:
@@ -172,6 +176,7 @@ def _case(
         r_old,
         jnp.asarray(fus, jnp.float64),
         jnp.asarray(delta, jnp.float64),
+        with_meat=True,
     )
     flat = _reference(
         gb, lights, keys_nl, keys_lin, plan, start, fit_fu, fus, targets, masks, opts, delta
@@ -182,7 +187,7 @@ def _case(
 
 
 def _check(out, G_ref, f_ref, prog, r_old, cols, delta, loss="l2"):
-    G = np.asarray(out["G"]).sum(0)
+    G = np.asarray(out["G"])
     err = np.max(np.abs(G - G_ref)) / np.max(np.abs(G_ref))
     assert err <= PROMISED
     assert err <= REGRESSION, err
@@ -219,60 +224,44 @@ def _check(out, G_ref, f_ref, prog, r_old, cols, delta, loss="l2"):
     del h
 
 
-def test_opacity_shading_and_ordered_fields(sphere64):
-    """Every kind of node free at once, on a sphere with a wetness map and a tangent map."""
-    gb, lights = sphere64
-    free = (
-        "l",
-        "rb",
-        "rt",
-        "D",
-        "Kd",
-        "Ks",
-        "p",
-        "rho_transmit",
-        "rho_surface",
-        "wmin",
-        "wmax",
-        "s",
-        "Kdskin",
-    )
-    prog, out, G_ref, f_ref, cols, r_old, d = _case(gb, lights, free, fus=(0.3, 0.8))
-    _check(out, G_ref, f_ref, prog, r_old, cols, d)
+def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch):
+    """One unknown of every kind of node (opacity and the ordered fields, specular lobe and
+    exponent, directional and surface shadow, hair shadow, skin) on a sphere with a wetness
+    map and a tangent map; Huber weights, a sigma = 1.5 px blur (halo rows) and blocks of 8
+    rows (2 blocks). The extensive test frees whole fields, dry and wet."""
+    monkeypatch.setattr(_program, "BLOCK_PIXELS", 8 * 16)
+    gb, lights = sphere16
+    free = ("dry.l", "rt", "D", "wet.Ks", "dry.p", "rho_transmit", "wmin", "s", "wet.Kdskin")
+    opts = Options(loss="huber", blur=1.5)
+    prog, out, G_ref, f_ref, cols, r_old, d = _case(gb, lights, free, fus=(0.3, 0.8), opts=opts,
+                                                    delta=0.02)  # fmt: skip
+    assert prog.nb == 2 and prog.halo == 5
+    _check(out, G_ref, f_ref, prog, r_old, cols, d, loss="huber")
 
 
 def test_wetness_lights_and_linear_factors_by_projection(dog64):
     gb, lights = dog64
     prog, out, G_ref, f_ref, cols, r_old, d = _case(
-        gb,
-        lights,
-        ("Ks", "p", "light[1]", "albedo", "skin"),
-        fit_fu=(False, True),
-        fus=(0.0, 0.6),
-        vp=True,
-    )
+        gb, lights, ("wet.Ks", "light[1]", "albedo", "skin"), fit_fu=(False, True),
+        fus=(0.0, 0.6), vp=True)  # fmt: skip
     assert prog.keys_lin == [f"{g}.{c}" for g in ("albedo", "skin") for c in "rgb"]
     _check(out, G_ref, f_ref, prog, r_old, cols, d)
 
 
-def test_robust_blurred_several_blocks(dog64, monkeypatch):
-    """Huber weights, a sigma = 1.5 px blur (halo rows) and blocks of 8 rows (5 blocks, the
-    last one padded)."""
-    monkeypatch.setattr(_program, "BLOCK_PIXELS", 8 * 48)
-    gb, lights = dog64
-    opts = Options(loss="huber", blur=1.5)
-    prog, out, G_ref, f_ref, cols, r_old, d = _case(
-        gb, lights, ("Kd", "Ks", "D"), opts=opts, delta=0.02
-    )
-    assert prog.nb == 5 and prog.halo == 5
-    _check(out, G_ref, f_ref, prog, r_old, cols, d, loss="huber")
+@pytest.mark.extensive
+def test_plain_least_squares_on_the_sphere(sphere16):
+    gb, lights = sphere16
+    free = ("l", "rb", "rt", "D", "Kd", "Ks", "p", "rho_transmit", "rho_surface", "wmin",
+            "wmax", "s", "Kdskin")  # fmt: skip
+    prog, out, G_ref, f_ref, cols, r_old, d = _case(gb, lights, free, fus=(0.3, 0.8))
+    _check(out, G_ref, f_ref, prog, r_old, cols, d)
 
 
+@pytest.mark.extensive
 def test_lab_space_and_several_views(dog64):
     gb, lights = dog64
     gbs, ls = jaxfur.stack_views([gb, gb], [lights, lights[:1]])
-    prog, out, G_ref, f_ref, cols, r_old, d = _case(
-        gbs, ls, ("Kd", "rb", "albedo"), opts=Options(space="lab")
-    )
+    prog, out, G_ref, f_ref, cols, r_old, d = _case(gbs, ls, ("Kd", "rb", "albedo"),
+                                                    opts=Options(space="lab"))  # fmt: skip
     assert prog.per_view and not prog.keys_lin  # no projection in L*a*b*: not linear there
     _check(out, G_ref, f_ref, prog, r_old, cols, d)
