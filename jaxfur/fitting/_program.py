@@ -33,7 +33,7 @@ from ..model._colour import linear_to_lab
 from ..model._features import Features
 from ..model._split import ShadingSplit, root_values
 from ._losses import blur_rows_cols, gaussian_kernel, halo, rho, weight
-from ._unknowns import CHANNELS, LINEAR, is_linear, is_param, natural
+from ._unknowns import CHANNELS, LINEAR, is_param, natural
 
 TILE = 8  # sandwich tiles are TILE x TILE pixels (all targets and channels together)
 BLOCK_PIXELS = 16384  # pixels per block of rows: the block's tangents stay in cache
@@ -393,37 +393,37 @@ class Program:
 _GB_NAMES = ("normal", "tangent", "view", "albedo", "skin", "tangent_map", "wetness", "drying")
 
 
-def solve_linear(G1, keys_lin, start: dict, ridge: float = 1e-10):
+def solve_linear(G1, keys_lin, start: dict, ridge: float = 1e-10) -> dict:
     """The linear factors from the per-channel normal equations ``G1`` (``(3, m + 1, m + 1)``
-    for ``[columns, r(0)]``): ``min |A a + r0|²`` with ``a >= 0`` per channel, exactly
-    (all subsets of at most two unknowns), with a ridge of ``ridge`` times the largest
-    diagonal towards ``start`` (keeps a factor the images do not see at its start).
-    Traced (jnp). Returns ``{key: value}``."""
+    for ``[columns, r(0)]``, host): ``min |A a + r0|²`` with ``a >= 0`` per channel,
+    exactly (every subset of the unknowns of a channel: at most two, albedo and skin), with
+    a ridge of ``ridge`` times the largest diagonal towards ``start`` (keeps a factor the
+    images do not see at its start). Returns ``{key: value}``."""
+    G1 = np.asarray(G1, np.float64)
     groups = [g for g in LINEAR if f"{g}.r" in keys_lin]
     out = {}
     for c, ch in enumerate(CHANNELS):
         idx = [keys_lin.index(f"{g}.{ch}") for g in groups]
         m = len(idx)
-        M = G1[c][jnp.ix_(jnp.array(idx), jnp.array(idx))] if m else None
-        g = G1[c][jnp.array(idx), -1]
-        x0 = jnp.array([start.get(f"{gr}.{ch}", 1.0) for gr in groups], G1.dtype)
-        lam = ridge * jnp.maximum(jnp.max(jnp.diag(M)), jnp.finfo(G1.dtype).tiny)
-        Mr = M + lam * jnp.eye(m, dtype=G1.dtype)
-        rhs = -g + lam * x0
-        best, best_f = jnp.zeros(m, G1.dtype), jnp.array(jnp.inf, G1.dtype)
+        M = G1[c][np.ix_(idx, idx)]
+        g = G1[c][idx, -1]
+        x0 = np.array([start.get(f"{gr}.{ch}", 1.0) for gr in groups])
+        lam = ridge * max(float(np.max(np.diag(M))), np.finfo(np.float64).tiny)
+        Mr, rhs = M + lam * np.eye(m), -g + lam * x0
+        best, best_f = np.zeros(m), np.inf
         for subset in _subsets(m):  # free components; the others sit at 0
-            s = np.array(subset)
-            x = jnp.zeros(m, G1.dtype)
-            if len(s):
-                sol = jnp.linalg.solve(Mr[np.ix_(s, s)], rhs[s])
-                x = x.at[s].set(sol)
-            feasible = jnp.all(x >= 0)
+            x = np.zeros(m)
+            if subset:
+                s = list(subset)
+                try:
+                    x[s] = np.linalg.solve(Mr[np.ix_(s, s)], rhs[s])
+                except np.linalg.LinAlgError:
+                    continue
             fval = 0.5 * x @ Mr @ x - rhs @ x
-            better = feasible & (fval < best_f)
-            best = jnp.where(better, x, best)
-            best_f = jnp.where(better, fval, best_f)
+            if np.all(x >= 0) and fval < best_f:
+                best, best_f = x, fval
         for j, gr in enumerate(groups):
-            out[f"{gr}.{ch}"] = best[j]
+            out[f"{gr}.{ch}"] = float(best[j])
     return out
 
 
@@ -431,7 +431,3 @@ def _subsets(m):
     import itertools
 
     return [s for r in range(m + 1) for s in itertools.combinations(range(m), r)]
-
-
-def is_lin_key(k):
-    return is_linear(k)

@@ -26,6 +26,8 @@ import optimistix as optx
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Bool, Float, Int
 
+from . import _lm
+
 SOLVERS = ("lm", "lm-qr", "gn", "bfgs", "gd", "adam")
 # step-size tolerances in the unconstrained coordinates: float32 residuals stop improving
 # well before 1e-8
@@ -36,9 +38,6 @@ RTOL, ATOL = 1e-6, 1e-8
 # no progress
 FTOL, GTOL = 1e-6, 1e-10
 FTOL_START = 1e-8
-_MIN_DAMPING = (
-    10.0  # times k * eps: the least damping, relative to the unit diagonal of the scaled J^T J
-)
 
 
 class _LMState(eqx.Module):
@@ -162,107 +161,42 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         ``G`` is ``[J r]ᵀ W [J r]`` (``(k + 1) x (k + 1)``, unknowns in ``ravel_pytree``
         order, the residual last), ``f_eval`` the loss there (``0.5 |r|²`` or a robust
         ``sum rho``) and ``actual`` the reduction from the accepted point, computed per
-        residual (``stepping.run_lm`` makes all three in one pass over the pixels), and
-        ``noise`` the loss's own rounding (what float32 residuals resolve: a reduction
-        below it is no reduction). Returns ``(y, state, accepted)``; ``state.r`` is left
-        as it was."""
+        residual, and ``noise`` the loss's own rounding (what float32 residuals resolve:
+        a reduction below it is no reduction). Returns ``(y, state, accepted)``;
+        ``state.r`` is left as it was. The arithmetic is ``_lm.update`` (shared with
+        ``stepping.run_lm``, which runs it on the host)."""
         flat_eval, unravel = ravel_pytree(state.y_eval)
         dt = flat_eval.dtype
-        G = G.astype(dt)
-        f_eval, actual = jnp.asarray(f_eval, dt), jnp.asarray(actual, dt)
-        k = G.shape[0] - 1
-        finite = jnp.isfinite(f_eval)
-        # gain ratio of the last proposed step (Madsen et al. eq. 3.14b)
-        predicted = -(jnp.dot(state.jtr, state.z) + 0.5 * jnp.dot(state.z, state.jtj @ state.z))
-        rho = actual / jnp.where(predicted > 0, predicted, 1.0)
-        accept = state.first | (finite & (actual > 0) & (predicted > 0))
-        # MINPACK's ftol, relative and so independent of the scale of the residuals: the
-        # step just taken and its prediction both changed the loss by less than ftol of it
-        f_old = jnp.where(state.first, f_eval, state.f_info.f)
-        f_scale = jnp.where(f_old > 0, f_old, 1.0)
-        f0 = jnp.where(state.first, f_eval, state.f0)
-        rel = self.ftol * f_scale
-        # ... or a crawl (a step that removes under a tenth of the loss) by less than
-        # ftol_start of the start's loss (towards a bound, each step 1 % of a loss 1e-6 of
-        # where it began) or than the loss's own rounding
-        floor = jnp.maximum(
-            jnp.asarray(noise, dt), self.ftol_start * jnp.where(jnp.isfinite(f0), f0, 0.0)
-        )
-        crawl = jnp.abs(actual) <= jnp.minimum(floor, 0.1 * f_scale)
-        small = ((jnp.abs(actual) <= rel) & (predicted <= rel)) | (crawl & (predicted <= floor))
-        flat_loss = ~state.first & finite & small & (rho <= 2)
-
-        Gjj, Jr, rr = G[:k, :k], G[:k, k], G[k, k]
-        norm2 = jnp.diag(Gjj)
-        live = norm2 > jnp.finfo(dt).tiny
-        norm = jnp.where(live, jnp.sqrt(jnp.where(live, norm2, 1.0)), 0.0)
-        # Marquardt's scaling as in MINPACK: column norms that never decrease, floored at
-        # 1e-3 of the largest so that a nearly flat unknown (a sigmoid near its bound) is
-        # not amplified into a wild step; an unknown the residual ignores gets no step
-        norm = jnp.where(
-            state.first,
-            norm,
-            jnp.maximum(
-                norm,
-                jnp.where(state.scale > 0, 1 / jnp.where(state.scale > 0, state.scale, 1.0), 0.0),
-            ),
-        )
-        norm = jnp.where(norm > 0, jnp.maximum(norm, 1e-3 * jnp.max(norm)), 0.0)
-        new_scale = jnp.where(norm > 0, 1 / jnp.where(norm > 0, norm, 1.0), 0.0)
-        new_jtj = Gjj * jnp.outer(new_scale, new_scale)
-        new_jtr = Jr * new_scale
-
-        def pick(a, b):
-            return jax.tree_util.tree_map(lambda u, v: jnp.where(accept, u, v), a, b)
-
-        y = pick(state.y_eval, y)
-        f = jnp.where(accept, jnp.where(finite, f_eval, jnp.inf), state.f_info.f)
-        jtj, jtr, scale = pick((new_jtj, new_jtr, new_scale), (state.jtj, state.jtr, state.scale))
-        rr_acc = jnp.where(accept, rr, state.rr)
-        mu_up = state.mu * jnp.maximum(1 / 3, 1 - (2 * rho - 1) ** 3)
-        mu = jnp.where(state.first, state.mu, jnp.where(accept, mu_up, state.mu * state.nu))
-        nu = jnp.where(accept, jnp.asarray(2.0, dt), 2 * state.nu)
-        eps = jnp.finfo(dt).eps
-        mu = jnp.clip(mu, _MIN_DAMPING * k * eps, 1 / eps)
-        # Cholesky of J^T J + mu I. Where the images fix only a combination of unknowns,
-        # J^T J is singular up to rounding and a small mu can leave it indefinite in float32:
-        # then damp harder (x1e3, x1e6) rather than take no step, which would read as converged
-        z, solved = jnp.zeros_like(jtr), jnp.array(False)
-        for boost in (1.0, 1e3, 1e6):
-            L = jnp.linalg.cholesky(jtj + jnp.minimum(mu * boost, 1 / eps) * jnp.eye(k, dtype=dt))
-            z_try = -jax.scipy.linalg.cho_solve((L, True), jtr)
-            ok = jnp.all(jnp.isfinite(z_try)) & ~solved
-            z, mu, solved = (
-                jnp.where(ok, z_try, z),
-                jnp.where(ok, jnp.minimum(mu * boost, 1 / eps), mu),
-                solved | ok,
-            )
-        # a step box: one wild step would push a sigmoid/exp into saturation, where the
-        # Jacobian vanishes and the solve stalls (seen on a dalmatian fit from the default)
-        longest = jnp.max(jnp.abs(z * scale))
-        z = z * jnp.minimum(1.0, self.max_step / jnp.where(longest > 0, longest, 1.0))
-        delta = z * scale
-        flat_y = ravel_pytree(y)[0]
-        small_step = solved & jnp.all(jnp.abs(delta) <= self.atol + self.rtol * jnp.abs(flat_y))
-        # MINPACK's gtol: the cosine between r and every column of J (scale-free)
-        small_grad = jnp.max(jnp.abs(jtr)) <= self.gtol * jnp.sqrt(jnp.maximum(rr_acc, 0))
-        terminate = (~state.first) & (small_step | small_grad | (f == 0) | flat_loss)
+        st = dict(
+            y=ravel_pytree(y)[0], y_eval=flat_eval, f=state.f_info.f, jtj=state.jtj,
+            jtr=state.jtr, scale=state.scale, z=state.z, mu=state.mu, nu=state.nu,
+            first=state.first, rr=state.rr, f0=state.f0,
+        )  # fmt: skip
+        eps = float(jnp.finfo(dt).eps)
+        new, accept, terminate = _lm.update(st, G, f_eval, actual, noise, self.config(), eps, jnp)
         new_state = _LMState(
-            optx.FunctionInfo.Eval(f),
+            optx.FunctionInfo.Eval(new["f"]),
             state.r,
-            unravel(flat_y + delta),
-            jtj,
-            jtr,
-            scale,
-            z,
-            mu,
-            nu,
-            jnp.array(False),
+            unravel(new["y_eval"]),
+            new["jtj"],
+            new["jtr"],
+            new["scale"],
+            new["z"],
+            new["mu"],
+            new["nu"],
+            new["first"],
             terminate,
-            rr_acc,
-            f0,
+            new["rr"],
+            new["f0"],
         )
-        return y, new_state, accept
+        return unravel(new["y"]), new_state, accept
+
+    def config(self) -> dict:
+        """The tolerances ``_lm.update`` reads."""
+        return dict(
+            rtol=self.rtol, atol=self.atol, ftol=self.ftol, ftol_start=self.ftol_start,
+            gtol=self.gtol, max_step=self.max_step,
+        )  # fmt: skip
 
     def terminate(self, fn, y, args, options, state, tags):
         return state.terminate, optx.RESULTS.successful

@@ -268,89 +268,74 @@ class LMRun:
 
 def _reduce(G, k: int, m: int, active):
     """Variable projection: eliminate the ``m`` linear unknowns (rows ``k .. k+m``) from
-    the augmented Gram ``G`` by the Schur complement (Golub-Pereyra, Kaufman's form);
-    ``active``: the linear unknowns off their bound 0 (the others are held)."""
+    the augmented Gram ``G`` (host, float64) by the Schur complement (Golub-Pereyra,
+    Kaufman's form); ``active``: the linear unknowns off their bound 0 (the others are
+    held)."""
     if m == 0:
         return G
     keep = np.array(list(range(k)) + [k + m])
     A = G[np.ix_(keep, keep)]
     B = G[keep][:, k : k + m] * active[None, :]
-    C = G[k : k + m, k : k + m]
-    C = C * jnp.outer(active, active) + jnp.diag(1 - active)
-    C = C + 1e-12 * jnp.maximum(jnp.max(jnp.diag(C)), 1.0) * jnp.eye(m, dtype=G.dtype)
-    return A - B @ jnp.linalg.solve(C, B.T)
+    C = G[k : k + m, k : k + m] * np.outer(active, active) + np.diag(1 - active)
+    C = C + 1e-12 * max(float(np.max(np.diag(C))), 1.0) * np.eye(m)
+    return A - B @ np.linalg.solve(C, B.T)
 
 
 def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_steps, progress=None):
     """Our Levenberg-Marquardt on a ``_program.Program``: one pass over the pixels per
-    step gives ``JᵀWJ``, ``JᵀWr``, the loss and the exact reduction (``update_gram``);
-    with linear unknowns, one primal pass first solves them in closed form at the trial
-    point and the step is taken in the others (variable projection)."""
+    step gives ``JᵀWJ``, ``JᵀWr``, the loss and the exact reduction, and the update
+    (``_lm.update``) runs on the host in float64 (k x k: no program to compile); with
+    linear unknowns, one primal pass first solves them in closed form at the trial point
+    and the step is taken in the others (variable projection)."""
+    from . import _lm
     from ._program import solve_linear
 
     vp = bool(program.keys_lin)
-    k, m = len(program.keys_nl), len(program.keys_lin)
+    keys, k, m = program.keys_nl, len(program.keys_nl), len(program.keys_lin)
     acc = program.acc
-    y0 = _strong({kk: jnp.asarray(u0[kk], acc) for kk in program.keys_nl})
-    lin = {kk: jnp.asarray(lin0[kk], acc) for kk in program.keys_lin}
     n = program.n * 3 * program.h * program.w
     fus = jnp.asarray(fus, acc)
     delta = jnp.asarray(delta, acc)
-    order = _ravel_order(program.keys_nl)
+    cfg = solver.config()
+    eps = float(jnp.finfo(program.dt).eps)  # what the residuals resolve
+    st = _lm.init_state(k, np.float64, solver.tau, np.array([u0[kk] for kk in keys], np.float64))
+
+    def as_dict(v):
+        return {kk: jnp.asarray(x, acc) for kk, x in zip(keys, v)}
 
     t0 = time.perf_counter()
-    state0 = solver.init(None, y0, None, _OPTIONS, jax.ShapeDtypeStruct((), acc), None, _TAGS)
-    dyn0, static = eqx.partition(_strong(state0), eqx.is_array)
-    r0 = program.compile_all(y0, lin, state, fus, delta)
-
-    def upd(y, dyn, G, f, actual, noise, lin_now):
-        st = eqx.combine(dyn, static)
-        # the Gram's unknowns are keys_nl then keys_lin; LM wants ravel order
-        perm = jnp.array(order + list(range(k, k + m + 1)))
-        G = G[perm][:, perm]
-        active = (
-            jnp.stack([(lin_now[kk] > 0).astype(acc) for kk in program.keys_lin]) if vp else None
-        )
-        Gr = _reduce(G, k, m, active) if vp else G
-        new_y, new_st, accept = solver.update_gram(y, st, Gr, f, actual, noise)
-        loss = 2 * new_st.f_info.f / n
-        return new_y, eqx.partition(new_st, eqx.is_array)[0], new_st.terminate, accept, loss
-
-    G3s = jax.ShapeDtypeStruct((k + m + 1, k + m + 1), acc)
-    sc = jax.ShapeDtypeStruct((), acc)
-    upd_c = jax.jit(upd).lower(y0, dyn0, G3s, sc, sc, sc, lin).compile()
-    solve_c = None
-    if vp:
-        g1 = jax.ShapeDtypeStruct((3, m + 1, m + 1), acc)
-        solve_c = (
-            jax.jit(lambda G1: solve_linear(G1, program.keys_lin, dict(lin0))).lower(g1).compile()
-        )
+    lin = {kk: jnp.asarray(lin0[kk], acc) for kk in program.keys_lin}
+    r0 = program.compile_all(as_dict(st["y"]), lin, state, fus, delta)
     compile_s = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    y, dyn, r_acc, lin_acc = y0, dyn0, r0, lin
+    r_acc, lin_acc = r0, lin
     history, steps, converged, finite = [], 0, False, True
-    acc_out = None
     while True:
-        y_eval = eqx.combine(dyn, static).y_eval
+        y_eval = as_dict(st["y_eval"])
         lin_try = lin_acc
         if vp:
-            lin_try = solve_c(program.linear_solve_gram(y_eval, state, r_acc, fus, delta))
+            G1 = np.asarray(program.linear_solve_gram(y_eval, state, r_acc, fus, delta))
+            solved = solve_linear(G1, program.keys_lin, dict(lin0))
+            lin_try = {kk: jnp.asarray(v, acc) for kk, v in solved.items()}
         out = program.normal_equations(y_eval, lin_try, state, r_acc, fus, delta)
-        y, dyn, term, accept, loss = upd_c(
-            y, dyn, out["G"], out["f"], out["actual"], out["noise"], lin_try
-        )
-        term, accept, loss, f_ok = jax.device_get((term, accept, loss, jnp.isfinite(out["f"])))
+        G, f, actual, noise = jax.device_get((out["G"], out["f"], out["actual"], out["noise"]))
+        G = np.asarray(G, np.float64)
+        if vp:
+            active = np.array([float(lin_try[kk]) > 0 for kk in program.keys_lin], np.float64)
+            G = _reduce(G, k, m, active)
+        st, accept, term = _lm.update(st, G, f, actual, noise, cfg, eps, np)
         if accept:
-            r_acc, lin_acc, acc_out = out["r"], lin_try, out
+            r_acc, lin_acc = out["r"], lin_try
+        loss = 2 * float(st["f"]) / n
         if not history:
-            history.append((0.0, float(loss)))
+            history.append((0.0, loss))
         else:
             steps += 1
-            history.append((time.perf_counter() - t0, float(loss)))
+            history.append((time.perf_counter() - t0, loss))
             if progress is not None:
-                progress(steps, max_steps, history[-1][1])
-        if not f_ok and not history[1:]:  # the start itself is not finite
+                progress(steps, max_steps, loss)
+        if not np.isfinite(float(f)) and not history[1:]:  # the start itself is not finite
             finite = False
             break
         if bool(term):
@@ -359,30 +344,21 @@ def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_step
         if steps >= max_steps:
             break
     run_s = time.perf_counter() - t0
-    # one more pass at the solution, for the sandwich's tile sums (off during the steps)
-    y_acc = {kk: jnp.asarray(v, acc) for kk, v in jax.device_get(y).items()}
-    acc_out = program.normal_equations(y_acc, lin_acc, state, r_acc, fus, delta, True)
-    G = np.asarray(jax.device_get(acc_out["G"]), np.float64)
+    # one more pass at the solution, for the full normal equations (with the linear
+    # unknowns) and the sandwich's tile sums (off during the steps)
+    y_acc = as_dict(st["y"])
+    final = program.normal_equations(y_acc, lin_acc, state, r_acc, fus, delta, True)
     return LMRun(
-        {kk: np.float64(v) for kk, v in jax.device_get(y).items()},
+        {kk: np.float64(v) for kk, v in zip(keys, st["y"])},
         {kk: np.float64(v) for kk, v in jax.device_get(lin_acc).items()},
         converged,
         steps,
         compile_s,
         run_s,
         history,
-        G,
-        np.asarray(jax.device_get(acc_out["meat"]), np.float64),
-        float(acc_out["f"]),
+        np.asarray(jax.device_get(final["G"]), np.float64),
+        np.asarray(jax.device_get(final["meat"]), np.float64),
+        float(final["f"]),
         r_acc,
         finite,
     )
-
-
-def _ravel_order(names) -> list[int]:
-    """For each position of ``ravel_pytree`` of a dict with keys ``names``, the index of
-    its key in ``names`` (a dict pytree flattens in sorted key order)."""
-    from jax.flatten_util import ravel_pytree
-
-    flat = ravel_pytree({kk: float(i) for i, kk in enumerate(names)})[0]
-    return [int(v) for v in np.asarray(flat)]
