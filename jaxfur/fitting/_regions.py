@@ -32,9 +32,11 @@ _WHITE = np.array(D65_WHITE)
 def lab(rgb) -> np.ndarray:
     """Planar linear sRGB ``(3, ...)`` -> CIE L*a*b* (D65), float64 (as ``linear_to_lab``)."""
     rgb = np.asarray(rgb, np.float64)
-    xyz = np.tensordot(_M, rgb, axes=1) / _WHITE.reshape((3,) + (1,) * (rgb.ndim - 1))
+    xyz = [
+        (_M[i, 0] * rgb[0] + _M[i, 1] * rgb[1] + _M[i, 2] * rgb[2]) / _WHITE[i] for i in range(3)
+    ]
     d = 6 / 29
-    f = np.where(xyz > d**3, np.cbrt(np.maximum(xyz, d**3)), xyz / (3 * d * d) + 4 / 29)
+    f = [np.where(v > d**3, np.cbrt(np.maximum(v, d**3)), v / (3 * d * d) + 4 / 29) for v in xyz]
     return np.stack([116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])])
 
 
@@ -99,9 +101,10 @@ def region_stats(fitted, target, masks: dict, object_mask) -> dict:
     ``BLUR_PX`` px within the object), ``target_L`` and ``fit_L`` (mean L*)."""
     fitted, target = np.asarray(fitted, np.float64), np.asarray(target, np.float64)
     om = np.asarray(object_mask, bool)
-    de = delta_e(fitted, target)
+    lab_f, lab_t = lab(fitted), lab(target)
+    de = np.sqrt(np.sum((lab_f - lab_t) ** 2, axis=0))
     de_b = delta_e(blur_within(fitted, om), blur_within(target, om))
-    lf, lt = lab(fitted)[0], lab(target)[0]
+    lf, lt = lab_f[0], lab_t[0]
     out = {}
     for name, m in masks.items():
         if not m.any():

@@ -322,19 +322,20 @@ def _shared(g, want) -> frozenset:
 
 
 def _shapes(g, order, roots) -> dict:
-    """Every node's shape and dtype, from the roots' (no computation)."""
+    """Every node's shape and dtype, from the roots' (one abstract evaluation, no
+    computation)."""
+    leaves = [n for n in order if n not in g]
     structs = {
         n: jax.tree_util.tree_map(
             lambda x: jax.ShapeDtypeStruct(jnp.shape(x), jnp.result_type(x)), roots[n]
         )
-        for n in order
-        if n not in g
+        for n in leaves
     }
-    for n in order:
-        if n in g:
-            ins = [structs[m] for m in g[n].inputs]
-            structs[n] = jax.eval_shape(g[n].fn, *ins)
-    return structs
+
+    def every(r):
+        return _evaluate(g, [n for n in order if n in g], dict(r))
+
+    return jax.eval_shape(every, structs)
 
 
 def _prune(g, front, dynamic, shapes, target, roots) -> set:
