@@ -7,9 +7,12 @@
 All targets are the built-in dog rendered with the tiger preset (thesis Table 4.3), dry
 (fu = 0) and soaked (fu = 1), float32.
 
-- recovery: 256², the default free set (l, rb, Kd, Ks, p dry and wet, rho_reflect,
-  rho_transmit, D: 13 unknowns) from ``WetDry.default()``, LM; wall time of the whole
-  ``fit`` call (compile, solve, standard errors) — run first, in a fresh process.
+- recovery: 256², the default free set for renders (l, rb, Kd, Ks, p dry and wet,
+  rho_transmit, D: 12 unknowns; rho_reflect stays fixed, SPEC 5.1) from
+  ``WetDry.default()``, LM; wall time of the whole ``fit`` call (compile, solve, standard
+  errors) — run first, in a fresh process. The speed targets of issue 10 (the whole
+  command, compile against size, one step against the forward, peak memory) are
+  ``bench_fit_speed.py``.
 - noise: 256², Gaussian noise sigma = 0.01 on the masked targets, free Kd, Ks, p, D
   (7 unknowns); per seed, the largest |error| / reported standard error.
 - step: the cost of one step at --step-size (default 1024²) for Adam (value and gradient)

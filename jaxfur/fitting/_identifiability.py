@@ -71,6 +71,9 @@ def identify(JTJ, rr: float, n: int, keys, D, meat=None, rel: float = 1e-8):
         se_sw = {kk: float(np.inf if np.isinf(g) else s) for kk, s, g in zip(keys, sw, se)}
     with np.errstate(invalid="ignore", divide="ignore"):
         c = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
+    # along a null direction the pseudo-inverse's covariance is close to rounding: its
+    # correlations can leave [-1, 1] by that much (-1.097 seen in float32)
+    c = np.clip(c, -1.0, 1.0)
     eig = np.linalg.eigvalsh(JTJ) if k else np.zeros(0)
     undetermined = []
     flat = np.diag(JTJ) <= 1e-12 * max(np.diag(JTJ).max(), 1e-300) if k else np.zeros(0, bool)
@@ -80,10 +83,9 @@ def identify(JTJ, rr: float, n: int, keys, D, meat=None, rel: float = 1e-8):
             "the scene does not use it)"
         )
     if k and eig.max() > 0 and eig.min() < rel * eig.max():
-        undetermined.append(
-            f"J^T J is near singular (condition {eig.max() / max(eig.min(), 1e-300):.1e}): "
-            "some combination is not determined"
-        )
+        cond = eig.max() / eig.min() if eig.min() > 1e-16 * eig.max() else None
+        what = f"condition {cond:.1e}" if cond else "singular to rounding"
+        undetermined.append(f"J^T J is near singular ({what}): some combination is not determined")
     undetermined += null_combinations(JTJ, keys, flat, rel)
     for i in range(k):
         for j in range(i + 1, k):
