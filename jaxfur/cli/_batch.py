@@ -199,7 +199,7 @@ def fit_batch_command(args) -> int:
             free,
             solver=args.solver,
             max_steps=args.max_steps,
-            space=args.space,
+            space=args.space or "linear",
             progress=progress,
         )
     except ValueError as e:  # fit_batch's own checks of its inputs, made before it solves
@@ -208,7 +208,7 @@ def fit_batch_command(args) -> int:
         print(file=sys.stderr)
     summary = {
         "solver": args.solver,
-        "space": args.space,
+        "space": args.space or "linear",
         "compile_seconds": res.compile_s,
         "run_seconds": res.run_s,
         "devices": n_dev,

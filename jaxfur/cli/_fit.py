@@ -140,8 +140,8 @@ def _common(p) -> None:
     p.add_argument(
         "--space",
         choices=("linear", "lab"),
-        default="linear",
-        help="loss space: linear RGB (default) or CIE L*a*b*/100 (perceptually even)",
+        help="loss space: linear RGB or CIE L*a*b*/100 (perceptually even); default: lab for "
+        "--target-kind photo, linear for renders",
     )
     p.add_argument(
         "--no-compile-cache",
@@ -404,7 +404,7 @@ def fit_command(args) -> int:
         print(file=sys.stderr)
     report = res.report(truth)
     report["solver"] = args.solver
-    report["space"] = args.space
+    report["space"] = res.options["space"]
     report["targets"] = [
         {
             "image": t.image,

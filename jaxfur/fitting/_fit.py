@@ -178,7 +178,7 @@ def fit(
     mask=None,
     progress=None,
     fit_fu=None,
-    space: str = "linear",
+    space: str | None = None,
     loss: str = "l2",
     robust_scale: float | None = None,
     blur: float = 0.0,
@@ -199,7 +199,9 @@ def fit(
     of ``SOLVERS`` or an optimistix solver instance; ``progress(step, max_steps, loss)``
     after every step.
 
-    Losses: ``space`` linear RGB or ``lab`` (CIE L*a*b* / 100: 0.01 is one ΔE*ab);
+    Losses: ``space`` linear RGB or ``lab`` (CIE L*a*b* / 100: 0.01 is one ΔE*ab; the
+    default for ``target_kind="photo"``: on a strand reference it fits 2.7 blurred ΔE
+    closer than linear RGB, see the README);
     ``loss`` ``l2``, ``huber`` or ``cauchy`` (IRLS inside LM; ``robust_scale`` in loss
     units, default from the start's residuals, ``_losses.robust_scale``); ``blur`` the
     sigma in pixels of a Gaussian applied to the masked residual; ``pyramid`` levels of
@@ -209,6 +211,8 @@ def fit(
     every trial point (variable projection); elsewhere they are ordinary unknowns.
     """
     check_loss(loss)
+    if space is None:  # ΔE is what a photo fit is judged by; a render is matched exactly
+        space = "lab" if target_kind == "photo" else "linear"
     if space not in SPACES:
         raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
     if not (blur >= 0 and math.isfinite(blur)):
