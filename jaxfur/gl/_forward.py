@@ -9,21 +9,17 @@ uses this; ``RealtimeRenderer`` (G-buffer, shading, resolve) stays for parity wi
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from ..model._params import check_fu
 from ..scene._camera import Camera
 from ..scene._file import Scene
-from ._context import gl_context
 from ._program import depth_sources, forward_sources, resolve_source, vertex_source
 from ._raster import _per_vertex, _texture
-from ._realtime import _features
-from ._shade import set_fur_uniforms, set_lights
+from ._realtime import _SceneRenderer
+from ._shade import set_lights
 
 
-class ForwardRenderer:
+class ForwardRenderer(_SceneRenderer):
     """Forward shading and resolve passes of a scene, kept on the GPU between frames.
 
     Arguments
@@ -57,23 +53,12 @@ class ForwardRenderer:
         prepass: bool = True,
         ctx=None,
     ):
-        if ssaa not in (1, 2, 4, 8):
-            raise ValueError(f"ssaa = {ssaa}; allowed: 1, 2, 4, 8")
-        self.ctx = ctx or gl_context()
-        self.scene = dataclasses.replace(scene)  # ours: set_fur must not write into the caller's
         self.camera = scene.camera
-        self.ssaa, self.drying, self.srgb, self.prepass = ssaa, drying, srgb, bool(prepass)
-        self.features = _features(scene, drying)
-        self._owned = []  # every GL object made here, released in reverse order
-        try:
-            self._build()
-        except BaseException:
-            self.release()  # nothing half-made is left behind
-            raise
+        self.prepass = bool(prepass)
+        super().__init__(scene, ssaa=ssaa, drying=drying, srgb=srgb, ctx=ctx)
 
-    def _own(self, obj):
-        self._owned.append(obj)
-        return obj
+    def _fur_program(self):
+        return self.prog
 
     @property
     def size(self) -> tuple[int, int]:
@@ -149,27 +134,6 @@ class ForwardRenderer:
         self.set_fur(sc.fur, sc.fu)
         set_lights(self.prog, sc.lights)
 
-    def __enter__(self) -> ForwardRenderer:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.release()
-
-    def set_fur(self, fur, fu: float | None = None) -> None:
-        """New parameters (same structure) and/or a new global wetness."""
-        new = _features(dataclasses.replace(self.scene, fur=fur), self.drying)
-        if new != self.features:
-            raise ValueError(
-                "set_fur: the new parameters need another program (make a new renderer)"
-            )
-        self.scene.fur = fur
-        set_fur_uniforms(self.prog, fur, None if fu is None else float(check_fu(fu)))
-
-    def set_fu(self, fu: float) -> None:
-        """A new global wetness ``fu`` in [0, 1]."""
-        if "fu" in self.prog:
-            self.prog["fu"].value = float(check_fu(fu))
-
     def draw(self, camera: Camera | None = None, target=None) -> None:
         """Forward and resolve passes, into ``target`` (default: the offscreen image); with
         ``camera``, from there (same image size)."""
@@ -200,19 +164,6 @@ class ForwardRenderer:
         (target or self.out_fbo).use()
         self.empty_resolve.render(mode=ctx.TRIANGLES, vertices=3)
 
-    def _read(self, fbo, w: int, h: int) -> np.ndarray:
-        raw = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32).reshape(h, w, 4)
-        return np.ascontiguousarray(raw[::-1, :, :3].transpose(2, 0, 1))
-
-    def read(self) -> np.ndarray:
-        """The last offscreen image, ``(3, h, w)`` float32 (linear unless ``srgb``)."""
-        return self._read(self.out_fbo, self.camera.width, self.camera.height)
-
     def read_samples(self) -> np.ndarray:
         """The shaded SSAA samples before the resolve, ``(3, s h, s w)``."""
         return self._read(self.fbo, *self.size)
-
-    def release(self) -> None:
-        """Free every GL object this renderer made (safe to call twice)."""
-        while self._owned:
-            self._owned.pop().release()

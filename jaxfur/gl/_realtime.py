@@ -40,7 +40,77 @@ def _features(scene: Scene, drying: bool) -> Features:
     return Features.of(stand_in, scene.fur, len(scene.lights), drying)
 
 
-class RealtimeRenderer:
+class _SceneRenderer:
+    """What the realtime and the forward renderer share: a private copy of the scene (so
+    ``set_fur`` never writes into the caller's), the programs' ``Features``, the GL objects
+    it owns, the fur and wetness uniforms, and reading images back.
+
+    Subclasses build their passes in ``_build`` and name the program that carries the fur
+    uniforms in ``_fur_program``.
+    """
+
+    def __init__(self, scene: Scene, *, ssaa: int, drying: bool, srgb: bool, ctx):
+        if ssaa not in (1, 2, 4, 8):
+            raise ValueError(f"ssaa = {ssaa}; allowed: 1, 2, 4, 8")
+        self.ctx = ctx or gl_context()
+        self.scene = dataclasses.replace(scene)  # ours: set_fur must not write into the caller's
+        self.ssaa, self.drying, self.srgb = ssaa, drying, srgb
+        self.features = _features(scene, drying)
+        self._owned = []  # every GL object made here, released in reverse order
+        try:
+            self._build()
+        except BaseException:
+            self.release()  # nothing half-made is left behind
+            raise
+
+    def _build(self) -> None:
+        raise NotImplementedError
+
+    def _fur_program(self):
+        raise NotImplementedError
+
+    def _own(self, obj):
+        self._owned.append(obj)
+        return obj
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def set_fur(self, fur, fu: float | None = None) -> None:
+        """New parameters (same structure) and/or a new global wetness."""
+        new = _features(dataclasses.replace(self.scene, fur=fur), self.drying)
+        if new != self.features:
+            raise ValueError(
+                "set_fur: the new parameters need another program (make a new renderer)"
+            )
+        self.scene.fur = fur
+        set_fur_uniforms(self._fur_program(), fur, None if fu is None else float(check_fu(fu)))
+
+    def set_fu(self, fu: float) -> None:
+        """A new global wetness ``fu`` in [0, 1]."""
+        prog = self._fur_program()
+        if "fu" in prog:
+            prog["fu"].value = float(check_fu(fu))
+
+    @staticmethod
+    def _read(fbo, w: int, h: int) -> np.ndarray:
+        raw = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32).reshape(h, w, 4)
+        return np.ascontiguousarray(raw[::-1, :, :3].transpose(2, 0, 1))
+
+    def read(self) -> np.ndarray:
+        """The last offscreen image, ``(3, h, w)`` float32 (linear unless ``srgb``)."""
+        return self._read(self.out_fbo, self.scene.camera.width, self.scene.camera.height)
+
+    def release(self) -> None:
+        """Free every GL object this renderer made (safe to call twice)."""
+        while self._owned:
+            self._owned.pop().release()
+
+
+class RealtimeRenderer(_SceneRenderer):
     """G-buffer, shading and resolve passes of a scene, kept on the GPU between frames.
 
     Arguments
@@ -63,23 +133,11 @@ class RealtimeRenderer:
     def __init__(
         self, scene: Scene, *, ssaa: int = 1, drying: bool = False, srgb: bool = False, ctx=None
     ):
-        if ssaa not in (1, 2, 4, 8):
-            raise ValueError(f"ssaa = {ssaa}; allowed: 1, 2, 4, 8")
-        self.ctx = ctx or gl_context()
-        self.scene = dataclasses.replace(scene)  # ours: set_fur must not write into the caller's
-        self.ssaa, self.drying, self.srgb = ssaa, drying, srgb
-        self.features = _features(scene, drying)
-        self._owned = []  # every GL object made here (the G-buffer pass owns its own)
-        self.gpass = None
-        try:
-            self._build()
-        except BaseException:
-            self.release()  # nothing half-made is left behind
-            raise
+        self.gpass = None  # the G-buffer pass owns its own objects
+        super().__init__(scene, ssaa=ssaa, drying=drying, srgb=srgb, ctx=ctx)
 
-    def _own(self, obj):
-        self._owned.append(obj)
-        return obj
+    def _fur_program(self):
+        return self.shade_prog
 
     def _build(self) -> None:
         ctx, scene, f, ssaa = self.ctx, self.scene, self.features, self.ssaa
@@ -129,26 +187,6 @@ class RealtimeRenderer:
         self.set_fur(scene.fur, scene.fu)
         set_lights(self.shade_prog, scene.lights)
 
-    def __enter__(self) -> RealtimeRenderer:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.release()
-
-    def set_fur(self, fur, fu: float | None = None) -> None:
-        """New parameters (same structure) and/or a new global wetness."""
-        new = _features(dataclasses.replace(self.scene, fur=fur), self.drying)
-        if new != self.features:
-            raise ValueError(
-                "set_fur: the new parameters need another program (make a new renderer)"
-            )
-        self.scene.fur = fur
-        set_fur_uniforms(self.shade_prog, fur, None if fu is None else float(check_fu(fu)))
-
-    def set_fu(self, fu: float) -> None:
-        if "fu" in self.shade_prog:
-            self.shade_prog["fu"].value = float(check_fu(fu))
-
     def draw(self, camera: Camera | None = None, target=None) -> None:
         """G-buffer, shading and resolve passes, into ``target`` (default: the offscreen image)."""
         ctx = self.ctx
@@ -164,25 +202,12 @@ class RealtimeRenderer:
         (target or self.out_fbo).use()
         self.empty_resolve.render(mode=ctx.TRIANGLES, vertices=3)
 
-    def read(self) -> np.ndarray:
-        """The last offscreen image, ``(3, h, w)`` float32 (linear unless ``srgb``)."""
-        w, h = self.scene.camera.width, self.scene.camera.height
-        raw = np.frombuffer(self.out_fbo.read(components=4, dtype="f4"), np.float32).reshape(
-            h, w, 4
-        )[::-1]
-        return np.ascontiguousarray(raw[..., :3].transpose(2, 0, 1))
-
     def read_samples(self) -> np.ndarray:
         """The shaded SSAA samples before the resolve, ``(3, s h, s w)``."""
-        w, h = self.gpass.size
-        raw = np.frombuffer(self.shade_fbo.read(components=4, dtype="f4"), np.float32).reshape(
-            h, w, 4
-        )[::-1]
-        return np.ascontiguousarray(raw[..., :3].transpose(2, 0, 1))
+        return self._read(self.shade_fbo, *self.gpass.size)
 
     def release(self) -> None:
         """Free every GL object this renderer made (safe to call twice)."""
-        while self._owned:
-            self._owned.pop().release()
+        super().release()
         if self.gpass is not None:
             self.gpass.release()
