@@ -77,16 +77,23 @@ def run_window(
     drying: bool = False,
     max_frames: int | None = None,
     path: str = "forward",
+    window=None,
 ) -> float:
     """The interactive window; returns the mean fps. ``max_frames`` closes it after N frames;
-    ``path`` as for ``offscreen_fps``."""
+    ``path`` as for ``offscreen_fps``; ``window``: a ``window_context`` result to use (sized
+    to the camera and shown here), closed on return like the one opened by default."""
     from ..gl._context import window_context
 
     renderer = _renderer(path)
 
     scene = dataclasses.replace(scene)  # P swaps presets on this copy, not the caller's
     cam = scene.camera
-    glfw, window, ctx = window_context(cam.width, cam.height, "jaxfur")
+    if window is None:
+        window = window_context(cam.width, cam.height, "jaxfur")
+    glfw, window, ctx = window
+    glfw.set_window_size(window, cam.width, cam.height)
+    glfw.show_window(window)
+    ctx.screen.viewport = (0, 0, *glfw.get_framebuffer_size(window))
     state = {
         "fu": scene.fu,
         "drying": drying,
@@ -100,7 +107,7 @@ def run_window(
     def build():
         return renderer(scene, ssaa=ssaa, drying=state["drying"], srgb=True, ctx=ctx)
 
-    r = build()
+    r = None
 
     def on_key(_w, key, _sc, action, _mods):
         if action not in (glfw.PRESS, glfw.REPEAT):
@@ -120,8 +127,10 @@ def run_window(
             state["shot"] = _screenshot(r, _orbit(cam, state["orbit"]), state["shot"] + 1)
 
     glfw.set_key_callback(window, on_key)
-    frames, t0, last = 0, time.perf_counter(), time.perf_counter()
+    frames = 0
     try:
+        r = build()
+        t0 = last = time.perf_counter()
         while not glfw.window_should_close(window):
             if state["rebuild"]:
                 r.release()
@@ -145,7 +154,8 @@ def run_window(
                 break
         return frames / (time.perf_counter() - t0)
     finally:
-        r.release()
+        if r is not None:
+            r.release()
         ctx.release()
         glfw.destroy_window(window)
         glfw.terminate()

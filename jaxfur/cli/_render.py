@@ -285,22 +285,40 @@ def animate_command(args) -> int:
 
 
 def preview_command(args) -> int:
+    from ..gl._context import window_context
     from ._preview import offscreen_fps, run_window
 
     if args.frames is not None and not (1 <= args.frames <= 100_000):
         raise UsageError(f"--frames {args.frames}: expected 1 to 100000")
-    max_texture = gl_max_texture()
-    scene = load_cli_scene(args, max_texture=max_texture, ssaa=args.ssaa)
-    cam = scene.camera
-    _budget(cam.width, cam.height, args.ssaa, max_texture, what="preview")
     if args.offscreen:
-        fps = offscreen_fps(
-            scene, args.frames or 60, ssaa=args.ssaa, drying=args.drying, path=args.path
-        )
-    else:
-        fps = run_window(
-            scene, ssaa=args.ssaa, drying=args.drying, max_frames=args.frames, path=args.path
-        )
+        window, max_texture = None, gl_max_texture()
+    else:  # the window's context first: no EGL context may be current before it (gl/_context)
+        window = window_context(1, 1, "jaxfur", visible=False)
+        max_texture = gl_max_texture(window[2])
+    try:
+        scene = load_cli_scene(args, max_texture=max_texture, ssaa=args.ssaa)
+        cam = scene.camera
+        _budget(cam.width, cam.height, args.ssaa, max_texture, what="preview")
+        if window is None:
+            fps = offscreen_fps(
+                scene, args.frames or 60, ssaa=args.ssaa, drying=args.drying, path=args.path
+            )
+        else:
+            window, mine = None, window  # run_window closes it from here on
+            fps = run_window(
+                scene,
+                ssaa=args.ssaa,
+                drying=args.drying,
+                max_frames=args.frames,
+                path=args.path,
+                window=mine,
+            )
+    finally:
+        if window is not None:  # an error before the window ran
+            glfw, win, ctx = window
+            ctx.release()
+            glfw.destroy_window(win)
+            glfw.terminate()
     print(f"fps={fps:.1f}")
     return 0
 

@@ -50,11 +50,12 @@ def progress_bar(i: int, n: int, what: str, t0: float, extra: str = "") -> None:
         line_open(i != n)  # an interrupt message then starts on a line of its own
 
 
-def gl_max_texture() -> int:
-    """The GL context's largest texture / render-buffer / viewport side (llvmpipe: 16384)."""
+def gl_max_texture(ctx=None) -> int:
+    """The GL context's largest texture / render-buffer / viewport side (llvmpipe: 16384);
+    ``ctx`` defaults to ``gl_context()``."""
     from ..gl._context import gl_context
 
-    info = gl_context().info
+    info = (ctx or gl_context()).info
     sides = [info.get("GL_MAX_TEXTURE_SIZE"), info.get("GL_MAX_RENDERBUFFER_SIZE")]
     sides += list(info.get("GL_MAX_VIEWPORT_DIMS") or ())
     return min(int(s) for s in sides if s)

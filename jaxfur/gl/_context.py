@@ -25,11 +25,15 @@ def gl_context():
     return ctx
 
 
-def window_context(width: int, height: int, title: str):
+def window_context(width: int, height: int, title: str, *, visible: bool = True):
     """A GLFW window with an OpenGL 3.3 core context: ``(glfw, window, moderngl context)``.
 
-    The preview's on-screen context (the offscreen one is ``gl_context``). Raises
-    ``GLUnavailableError`` without a display or without the ``glfw`` package.
+    The preview's on-screen context (the offscreen one is ``gl_context``). Open it before
+    ``gl_context`` is first called in the process: with the EGL context current on the
+    thread, Mesa's GLX refuses to make the window's context current (X error BadAccess on
+    X_GLXMakeCurrent, which ends the process). ``visible=False`` opens it hidden (show it
+    with ``glfw.show_window``). Raises ``GLUnavailableError`` without a display or without
+    the ``glfw`` package.
     """
     try:
         import glfw  # optional (jaxfur[preview]): only the preview window needs it
@@ -47,6 +51,7 @@ def window_context(width: int, height: int, title: str):
     glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
     glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
     glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
+    glfw.window_hint(glfw.VISIBLE, visible)
     window = glfw.create_window(width, height, title, None, None)
     if not window:
         glfw.terminate()
