@@ -14,7 +14,7 @@ import numpy as np
 from ..scene._camera import Camera
 from ..scene._file import Scene
 from ._program import depth_sources, forward_sources, resolve_source, vertex_source
-from ._raster import _per_vertex, _texture
+from ._raster import mesh_vertex_array, surface_flags, upload_surface
 from ._realtime import _SceneRenderer
 from ._shade import set_lights
 
@@ -68,53 +68,23 @@ class ForwardRenderer(_SceneRenderer):
     def _build(self) -> None:
         ctx, sc = self.ctx, self.scene
         mesh, wetness, drying = sc.mesh, sc.wetness_map, sc.drying_map
-        flags = {
-            "HAS_WETNESS": wetness is not None,
-            "HAS_TANGENT_MAP": sc.tangent_map is not None,
-            "HAS_DRYING": drying is not None,
-            "TWO_SIDED": bool(sc.two_sided),
-            "VERTEX_WETNESS": _per_vertex(wetness, mesh, "wetness"),
-            "VERTEX_DRYING": _per_vertex(drying, mesh, "drying"),
-        }
+        flags = surface_flags(mesh, wetness, sc.tangent_map, drying, sc.two_sided)
         vert, frag = forward_sources(self.features, tuple(k for k, on in flags.items() if on))
         self.prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
-        albedo = sc.albedo
-        if np.ndim(albedo) == 1:
-            albedo = np.broadcast_to(np.asarray(albedo, np.float32), (2, 2, 3))
-        maps = {
-            "albedo_tex": albedo,
-            "wetness_tex": None if flags["VERTEX_WETNESS"] else wetness,  # else an attribute
-            "tangent_tex": sc.tangent_map,
-            "drying_tex": None if flags["VERTEX_DRYING"] else drying,
-        }
-        self.maps = []
-        for unit, (name, img) in enumerate((k, v) for k, v in maps.items() if v is not None):
-            self.maps.append((unit, self._own(_texture(ctx, img, unit))))
-            if name in self.prog:
-                self.prog[name].value = unit
-        if "lift" in self.prog:
-            self.prog["lift"].value = float(sc.lift)
-        n = len(mesh.positions)
-        combs = mesh.combs if mesh.combs is not None else np.zeros_like(mesh.positions)
-        uvs = mesh.uvs if mesh.uvs is not None else np.zeros((n, 2), np.float32)
-        vmaps = np.zeros((n, 2), np.float32)
-        for i, key in enumerate(("VERTEX_WETNESS", "VERTEX_DRYING")):
-            if flags[key]:
-                vmaps[:, i] = (wetness, drying)[i]
-        vertices = np.hstack([mesh.positions, mesh.normals, uvs, combs, vmaps]).astype("f4")
-        vbo = self._own(ctx.buffer(vertices.tobytes()))
-        ibo = self._own(ctx.buffer(np.ascontiguousarray(mesh.faces, np.uint32).tobytes()))
-        attrs = ("in_position", "in_normal", "in_uv", "in_comb", "in_maps")
-        self.vao = self._own(
-            ctx.vertex_array(self.prog, [(vbo, "3f 3f 2f 3f 2f", *attrs)], ibo, skip_errors=True)
+        self.maps, vbo, ibo = upload_surface(
+            ctx,
+            self._own,
+            self.prog,
+            mesh,
+            flags,
+            (sc.albedo, wetness, sc.tangent_map, drying),
+            sc.lift,
+            ("albedo_tex", "wetness_tex", "tangent_tex", "drying_tex"),
         )
+        self.vao = self._own(mesh_vertex_array(ctx, self.prog, vbo, ibo))
         vert, frag = depth_sources()
         self.depth_prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
-        self.depth_vao = self._own(
-            ctx.vertex_array(
-                self.depth_prog, [(vbo, "3f 3f 2f 3f 2f", *attrs)], ibo, skip_errors=True
-            )
-        )
+        self.depth_vao = self._own(mesh_vertex_array(ctx, self.depth_prog, vbo, ibo))
         w, h = self.size
         self.samples = self._own(ctx.texture((w, h), 4, dtype="f4"))
         self.samples.filter = (ctx.NEAREST, ctx.NEAREST)

@@ -47,6 +47,63 @@ def _per_vertex(values, mesh: Mesh, what: str) -> bool:
     return True
 
 
+def surface_flags(mesh: Mesh, wetness, tangent_map, drying, two_sided: bool) -> dict:
+    """The surface stage's shader flags (gbuffer.frag's; forward.frag shares its code)."""
+    return {
+        "HAS_WETNESS": wetness is not None,
+        "HAS_TANGENT_MAP": tangent_map is not None,
+        "HAS_DRYING": drying is not None,
+        "TWO_SIDED": bool(two_sided),
+        "VERTEX_WETNESS": _per_vertex(wetness, mesh, "wetness"),
+        "VERTEX_DRYING": _per_vertex(drying, mesh, "drying"),
+    }
+
+
+def upload_surface(ctx, own, prog, mesh: Mesh, flags: dict, maps: tuple, lift: float, names):
+    """The surface stage's inputs on the GPU, for ``prog``: the ``maps`` (albedo, wetness,
+    tangent map, drying; ``None`` where absent; a per-vertex wetness or drying map goes into
+    the vertex buffer instead of a texture) bound to the sampler uniforms ``names`` (in the
+    same order), ``lift``, and the mesh's vertex and index buffers. ``own`` registers every
+    GL object made.
+
+    Returns ``(textures, vbo, ibo)``: the ``(unit, texture)`` pairs to bind before drawing
+    and the buffers (for ``mesh_vertex_array``).
+    """
+    albedo, wetness, tangent_map, drying = maps
+    if np.ndim(albedo) == 1:
+        albedo = np.broadcast_to(np.asarray(albedo, np.float32), (2, 2, 3))
+    images = (
+        albedo,
+        None if flags["VERTEX_WETNESS"] else wetness,  # else an attribute
+        tangent_map,
+        None if flags["VERTEX_DRYING"] else drying,
+    )
+    textures = []
+    for unit, (name, img) in enumerate((k, v) for k, v in zip(names, images) if v is not None):
+        textures.append((unit, own(_texture(ctx, img, unit))))
+        if name in prog:
+            prog[name].value = unit
+    if "lift" in prog:
+        prog["lift"].value = float(lift)
+    n = len(mesh.positions)
+    combs = mesh.combs if mesh.combs is not None else np.zeros_like(mesh.positions)
+    uvs = mesh.uvs if mesh.uvs is not None else np.zeros((n, 2), np.float32)
+    vmaps = np.zeros((n, 2), np.float32)
+    for i, key in enumerate(("VERTEX_WETNESS", "VERTEX_DRYING")):
+        if flags[key]:
+            vmaps[:, i] = (wetness, drying)[i]
+    vertices = np.hstack([mesh.positions, mesh.normals, uvs, combs, vmaps]).astype("f4")
+    vbo = own(ctx.buffer(vertices.tobytes()))
+    ibo = own(ctx.buffer(np.ascontiguousarray(mesh.faces, np.uint32).tobytes()))
+    return textures, vbo, ibo
+
+
+def mesh_vertex_array(ctx, prog, vbo, ibo):
+    """``prog``'s vertex array over ``upload_surface``'s buffers (unused inputs skipped)."""
+    layout = (vbo, "3f 3f 2f 3f 2f", "in_position", "in_normal", "in_uv", "in_comb", "in_maps")
+    return ctx.vertex_array(prog, [layout], ibo, skip_errors=True)
+
+
 class GBufferPass:
     """Program, mesh buffers, texture maps and render targets of the G-buffer pass.
 
@@ -108,54 +165,20 @@ class GBufferPass:
 
     def _build(self, mesh, albedo, wetness, tangent_map, drying, lift) -> None:
         ctx = self.ctx
-        flags = {
-            "HAS_WETNESS": wetness is not None,
-            "HAS_TANGENT_MAP": tangent_map is not None,
-            "HAS_DRYING": drying is not None,
-            "TWO_SIDED": self.two_sided,
-            "VERTEX_WETNESS": _per_vertex(wetness, mesh, "wetness"),
-            "VERTEX_DRYING": _per_vertex(drying, mesh, "drying"),
-        }
+        flags = surface_flags(mesh, wetness, tangent_map, drying, self.two_sided)
         vert, frag = gbuffer_sources(tuple(k for k, on in flags.items() if on))
         self.prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
-        if np.ndim(albedo) == 1:
-            albedo = np.broadcast_to(np.asarray(albedo, np.float32), (2, 2, 3))
-        maps = {
-            "albedo_map": albedo,
-            "wetness_map": None if flags["VERTEX_WETNESS"] else wetness,  # else an attribute
-            "tangent_map": tangent_map,
-            "drying_map": None if flags["VERTEX_DRYING"] else drying,
-        }
-        self.maps = []
-        for unit, (name, img) in enumerate((k, v) for k, v in maps.items() if v is not None):
-            self.maps.append((unit, self._own(_texture(ctx, img, unit))))
-            if name in self.prog:
-                self.prog[name].value = unit
-        if "lift" in self.prog:
-            self.prog["lift"].value = float(lift)
-        combs = mesh.combs if mesh.combs is not None else np.zeros_like(mesh.positions)
-        uvs = mesh.uvs if mesh.uvs is not None else np.zeros((len(mesh.positions), 2), np.float32)
-        vmaps = np.zeros((len(mesh.positions), 2), np.float32)
-        for i, key in enumerate(("VERTEX_WETNESS", "VERTEX_DRYING")):
-            if flags[key]:
-                vmaps[:, i] = (wetness, drying)[i]
-        vertices = np.hstack([mesh.positions, mesh.normals, uvs, combs, vmaps]).astype("f4")
-        self.vbo = self._own(ctx.buffer(vertices.tobytes()))
-        self.ibo = self._own(ctx.buffer(np.ascontiguousarray(mesh.faces, np.uint32).tobytes()))
-        self.vao = self._own(
-            ctx.vertex_array(
-                self.prog,
-                [
-                    (
-                        self.vbo,
-                        "3f 3f 2f 3f 2f",
-                        *("in_position", "in_normal", "in_uv", "in_comb", "in_maps"),
-                    )
-                ],
-                self.ibo,
-                skip_errors=True,
-            )
+        self.maps, self.vbo, self.ibo = upload_surface(
+            ctx,
+            self._own,
+            self.prog,
+            mesh,
+            flags,
+            (albedo, wetness, tangent_map, drying),
+            lift,
+            ("albedo_map", "wetness_map", "tangent_map", "drying_map"),
         )
+        self.vao = self._own(mesh_vertex_array(ctx, self.prog, self.vbo, self.ibo))
         w, h = self.size
         # the fifth target (tangent map + drying map) only when the scene has one of them
         self.n_targets = 5 if (tangent_map is not None or drying is not None) else 4
