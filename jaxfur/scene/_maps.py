@@ -464,6 +464,16 @@ def sky_visibility(
     return np.clip(total / dirs[:, 1].sum(), 0, 1).reshape(shape)
 
 
+def _flat_samples(points, normals, occluders):
+    """Points, normals and occluders as ``(k, 3)`` float64, and the points' leading shape."""
+    p = np.asarray(points, np.float64)
+    shape = p.shape[:-1]
+    p = p.reshape(-1, 3)
+    n = np.asarray(normals, np.float64).reshape(-1, 3)
+    occ = p if occluders is None else np.asarray(occluders, np.float64).reshape(-1, 3)
+    return p, n, occ, shape
+
+
 def _height01(p: np.ndarray, occ: np.ndarray) -> np.ndarray:
     lo, hi = occ[:, 1].min(), occ[:, 1].max()
     return np.clip((p[:, 1] - lo) / max(hi - lo, 1e-12), 0, 1)
@@ -498,11 +508,7 @@ def rain_wetness(
     (...) float32 array in [0, 1]
     """
     del body
-    p = np.asarray(points, np.float64)
-    shape = p.shape[:-1]
-    p = p.reshape(-1, 3)
-    n = np.asarray(normals, np.float64).reshape(-1, 3)
-    occ = p if occluders is None else np.asarray(occluders, np.float64).reshape(-1, 3)
+    p, n, occ, shape = _flat_samples(points, normals, occluders)
     sky = sky_visibility(p, n, occ)
     exposure = 0.4 * _height01(p, occ) + 0.35 * np.clip(n @ UP, 0, None) + 0.25 * sky
     m = 1 - (exposure - 0.1) / 0.8 + 0.06 * fbm(p, 0.1, seed + 21)
@@ -544,13 +550,12 @@ def sun_drying(
     (...) float32 array in [0, 1]
     """
     del body
-    p = np.asarray(points, np.float64)
-    shape = p.shape[:-1]
-    p = p.reshape(-1, 3)
-    n = np.asarray(normals, np.float64).reshape(-1, 3)
-    occ = p if occluders is None else np.asarray(occluders, np.float64).reshape(-1, 3)
+    p, n, occ, shape = _flat_samples(points, normals, occluders)
     s = np.asarray(sun, np.float64)
-    s = s / np.linalg.norm(s)
+    length = float(np.linalg.norm(s)) if s.shape == (3,) else 0.0
+    if not (np.isfinite(length) and length > 0):
+        raise ValueError(f"sun = {sun!r}: expected a non-zero, finite direction [x, y, z]")
+    s = s / length
     lit = np.clip(n @ s, 0, None) * directional_visibility(p, s, occ, n)
     m = 0.85 * lit + 0.15 * _height01(p, occ) + 0.05 * fbm(p, 0.1, seed + 31)
     return np.clip(m, 0, 1).astype(np.float32).reshape(shape)
