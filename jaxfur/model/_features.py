@@ -20,6 +20,22 @@ from ._params import WetDry
 
 @dataclasses.dataclass(frozen=True)
 class Features:
+    """Which terms a shading program evaluates: static configuration, so what a scene does
+    not need is left out of the traced program (``Features.of`` picks the smallest set that
+    computes the same image; ``general()`` turns every term on).
+
+    Arguments
+    ---------
+    n_lights
+        How many lights the program loops over.
+    tangent_map, local_wetness, drying, wetness_map, drying_map, wet_dry, skin, mask
+        Which inputs it reads (see the comments of each field).
+    specular, directional, surface_shadow, hair_shadow, finite_ni
+        Which terms it evaluates; off only where the term is exactly neutral.
+    convention
+        The specular sign, ``"mirror"`` or ``"goldman"`` (``FurParams.specular``).
+    """
+
     n_lights: int
     tangent_map: bool = False  # decode GBuffer.tangent_map (SPEC 4)
     local_wetness: bool = False  # per-pixel fu from a wetness/drying map (SPEC 5.2)

@@ -23,18 +23,28 @@ def _check(name: str, x, shape: tuple[int, ...]) -> None:
 
 
 class GBuffer(eqx.Module):
-    """Per-pixel geometry and textures.
+    """Per-pixel geometry and textures: what ``shade`` reads of a scene.
 
-    - ``normal``, ``tangent``, ``view``: ``(3, h, w)`` surface normal, mesh/comb hair
-      tangent, direction to the eye. Normalised by the shader (zero vectors fall back, see
-      ``tangents.hair_frame``).
-    - ``albedo``: ``(3, h, w)`` linear RGB of the fur texture.
-    - ``mask``: ``(h, w)`` bool, covered pixels; others shade to 0.
-    - ``wetness``: ``(h, w)`` wetness-map value in [0, 1] (the 8-bit value / 255, SPEC 5.2).
-    - ``skin``: ``(3, h, w)`` skin colour; defaults to ``albedo`` (SPEC 3).
-    - ``tangent_map``: ``(3, h, w)`` dynamic tangent map texel in [0, 1] (SPEC 4), same
-      frame as the other vectors; falls back to ``tangent`` where it decodes to ~zero.
-    - ``drying``: ``(h, w)`` drying-map value in [0, 1]; defaults to ``1 - wetness``.
+    Arguments
+    ---------
+    normal, tangent, view
+        ``(3, h, w)`` surface normal, mesh/comb hair tangent, direction to the eye.
+        Normalised by the shader (zero vectors fall back, see ``tangents.hair_frame``).
+    albedo
+        ``(3, h, w)`` linear RGB of the fur texture.
+    mask
+        ``(h, w)`` bool, covered pixels; others shade to 0. Optional.
+    wetness
+        ``(h, w)`` wetness-map value in [0, 1] (the 8-bit value / 255, SPEC 5.2). Optional.
+    skin
+        ``(3, h, w)`` skin colour; defaults to ``albedo`` (SPEC 3).
+    tangent_map
+        ``(3, h, w)`` dynamic tangent map texel in [0, 1] (SPEC 4), same frame as the other
+        vectors; falls back to ``tangent`` where it decodes to ~zero. Optional.
+    drying
+        ``(h, w)`` drying-map value in [0, 1]; defaults to ``1 - wetness``.
+
+    All arrays share one float dtype (the dtype ``shade`` computes in) and one ``h w``.
     """
 
     normal: Float[Array, "3 h w"]
@@ -108,8 +118,15 @@ class GBuffer(eqx.Module):
 
 
 class Light(eqx.Module):
-    """A directional light: ``direction`` toward the light (normalised when shading) and
-    linear RGB ``color`` (the intensity ``I`` of 3.17-3.18)."""
+    """A directional light.
+
+    Arguments
+    ---------
+    direction
+        ``(3,)`` direction toward the light (any non-zero length: normalised when shading).
+    color
+        ``(3,)`` linear RGB intensity ``I`` of (3.17-3.18); default white 1.
+    """
 
     direction: Float[Array, "3"] = eqx.field(converter=as_float)
     color: Float[Array, "3"] = eqx.field(default=(1.0, 1.0, 1.0), converter=as_float)

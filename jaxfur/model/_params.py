@@ -97,6 +97,28 @@ class FurParams(eqx.Module):
     mirror cone ``T.E = -T.L``), ``"goldman"`` is (3.2) as printed (peak where ``T.E = T.L``,
     a retro-reflection with away-pointing vectors; docs/model.md R3). It is static: changing
     it changes the traced program, not a value.
+
+    Arguments
+    ---------
+    l, rb, rt, D, ni
+        Hair length (mm), base and tip radius (mm), density (hairs per mm²), hairs in the
+        reference region (``inf``: the Poisson limit) (SPEC 1, 3.14).
+    Kd, Ks, p
+        Diffuse and specular coefficients and the specular exponent of the hair (3.1-3.2).
+    rho_reflect, rho_transmit
+        The directional attenuation's reflect and transmit factors (3.4).
+    rho_surface, wmin, wmax
+        Self-shadowing of the surface and its smoothstep window (3.6).
+    s
+        Hair-on-hair shadow (3.18).
+    Kdskin
+        Diffuse coefficient of the skin (3.16).
+    specular
+        ``"mirror"`` or ``"goldman"`` (static).
+
+    Every value field is a scalar (a Python number or a 0-d array). Concrete values are
+    checked at construction (each field's range, ``l > rb >= rt``, ``wmin <= wmax``); a
+    ``ValueError`` names the field, the value and what is allowed. Traced values are not.
     """
 
     l: Scalar = _param(2.40)  # hair length, mm
@@ -208,6 +230,13 @@ class WetDry(eqx.Module):
 
     Only ``WET_FIELDS`` (``l, rb, Kd, Ks, p`` and ``Kdskin``) vary with wetness; every other
     field is shared (the SPEC ties them), so ``wet`` must agree with ``dry`` on those.
+
+    Arguments
+    ---------
+    dry
+        The ``FurParams`` at ``fu = 0``.
+    wet
+        The ``FurParams`` at ``fu = 1`` (same ``specular``; shared fields equal to ``dry``'s).
     """
 
     dry: FurParams

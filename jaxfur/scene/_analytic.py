@@ -29,13 +29,26 @@ def default_lights() -> tuple[Light, ...]:
     """The analytic scenes' two lights: a warm key from the upper left front and a cool rim
     from behind right.
 
-    Returns:
-        A tuple of two ``Light``, made per call (importing creates no arrays).
+    Returns
+    -------
+    tuple of two ``Light``
+        Made per call (importing creates no arrays).
     """
     return tuple(Light(direction=d, color=c) for d, c in _DEFAULT_LIGHTS)
 
 
 class AnalyticScene(NamedTuple):
+    """A G-buffer made in closed form (sphere, plane...) and its lights, for tests and
+    benchmarks that need no rasteriser.
+
+    Arguments
+    ---------
+    gbuffer
+        The ``GBuffer``.
+    lights
+        The ``Light`` tuple to shade it with.
+    """
+
     gbuffer: GBuffer
     lights: tuple[Light, ...]
 

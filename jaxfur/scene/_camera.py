@@ -11,6 +11,22 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Camera:
+    """A pinhole look-at camera (the rasteriser's, the JAX rays' and Mitsuba's exports').
+
+    Arguments
+    ---------
+    eye, target, up
+        Position, point looked at and up vector (scene units; ``up`` not along the view).
+    fov_y
+        Vertical field of view in degrees, in (0, 180).
+    width, height
+        Image size in pixels, 1 to 8192 each.
+    near, far
+        Clip planes of the rasteriser's projection, ``0 < near < far``.
+
+    Bad values raise ``ValueError`` naming the field and what is allowed.
+    """
+
     eye: tuple[float, float, float] = (2.5, 1.5, 3.7)
     target: tuple[float, float, float] = (0.25, 0.55, 0.0)
     up: tuple[float, float, float] = (0.0, 1.0, 0.0)

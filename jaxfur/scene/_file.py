@@ -96,6 +96,28 @@ _DEFAULT_SCENE_LIGHTS = (
 
 @dataclass
 class Scene:
+    """Everything a render needs: what ``load_scene`` returns and both backends draw.
+
+    Arguments
+    ---------
+    mesh, camera, lights
+        The ``Mesh``, the ``Camera`` and the ``Light`` tuple.
+    fur
+        The ``WetDry`` parameters; ``fu`` the global wetness in [0, 1] (3.20).
+    lift
+        How far hairs stand off the skin: ``T = normalize(T_plane + lift N)`` (SPEC 4).
+    albedo
+        ``(h, w, 3)`` linear texture (sampled by the mesh's UVs) or ``(3,)`` uniform colour.
+    tangent_map
+        ``(h, w, 3)`` dynamic tangent map in [0, 1] (SPEC 4), or ``None``.
+    wetness_map, drying_map
+        ``(h, w)`` images or ``(n,)`` per-vertex values in [0, 1] (SPEC 5.2), or ``None``.
+    name
+        How reports name the scene.
+    two_sided
+        Shade back faces too (open meshes); closed meshes are one-sided (SPEC 4, rev. 2).
+    """
+
     mesh: Mesh
     camera: Camera
     lights: tuple[Light, ...]

@@ -53,10 +53,33 @@ def save_png(path, linear: Float[Array | np.ndarray, "3 h w"]) -> None:
 
     The extension decides the format: ``.png`` (also ``.jpg``/``.jpeg``, ``.tif``/``.tiff``);
     any other is an ``OutputError``.
+
+    Arguments
+    ---------
+    path
+        The file to write (a path, or an ``OutputFile`` checked earlier); never an input.
+    linear
+        ``(3, h, w)`` linear RGB; encoded to sRGB, clipped to [0, 1] and rounded to 8 bits.
+
+    Returns
+    -------
+    None
     """
     write_image(path if isinstance(path, OutputFile) else str(path), to_uint8(linear))
 
 
 def save_npy(path, linear: Float[Array | np.ndarray, "3 h w"]) -> None:
-    """Write the linear float32 image as ``.npy`` (the name must end in ``.npy``), atomically."""
+    """Write the linear float32 image as ``.npy`` (the name must end in ``.npy``), atomically.
+
+    Arguments
+    ---------
+    path
+        The ``.npy`` file to write (a path, or an ``OutputFile`` checked earlier).
+    linear
+        ``(3, h, w)`` linear RGB, stored as float32 without clipping.
+
+    Returns
+    -------
+    None
+    """
     write_npy(path if isinstance(path, OutputFile) else str(path), np.asarray(linear, np.float32))

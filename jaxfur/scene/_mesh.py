@@ -15,6 +15,21 @@ from ._errors import MeshError as MeshError
 
 @dataclass(frozen=True)
 class Mesh:
+    """A triangle mesh with what the G-buffer pass reads per vertex.
+
+    Arguments
+    ---------
+    positions, normals
+        ``(n, 3)`` float32 vertex positions and unit normals.
+    uvs
+        ``(n, 2)`` float32 texture coordinates, or ``None``.
+    faces
+        ``(m, 3)`` uint32 vertex indices.
+    combs
+        ``(n, 3)`` per-vertex combing direction (the hair flow), or ``None`` (the mesh
+        tangent; ``with_comb`` sets one direction everywhere).
+    """
+
     positions: np.ndarray  # (n, 3) float32
     normals: np.ndarray  # (n, 3) float32, unit
     uvs: np.ndarray | None  # (n, 2) float32 or None
@@ -42,6 +57,22 @@ def load_mesh(path, need_uvs: bool = False, what: str = "mesh file") -> Mesh:
     has them (SPEC 4: authored normals are the artist's; docs/model.md R22), else from the
     geometry (area-weighted face normals); a file of several geometries is joined into one
     mesh, whose normals are computed.
+
+    Arguments
+    ---------
+    path
+        The ``.obj`` or ``.ply`` file (read through ``jaxfur.io``'s input layer).
+    need_uvs
+        Whether a texture map will be sampled: a file without UVs is then an error.
+    what
+        How errors name the file (e.g. ``"[mesh] path"`` of a scene file).
+
+    Returns
+    -------
+    Mesh
+        float32 positions and normals, uint32 faces, UVs (the file's or planar).
+
+    Raises ``MeshError`` (a ``jaxfur.io.InputError``) naming the file and the problem.
     """
     import trimesh  # local: it pulls in scipy and networkx (~1 s), needed only for files
 
