@@ -161,7 +161,7 @@ if "solvers" in PARTS:
             )
             worst = max(
                 abs(value(res.params, k) - value(TRUTH, k)) / value(TRUTH, k)
-                for k in unknowns(free)
+                for k in (u.name for u in unknowns(free))
             )
             t10, t14 = first_time_below(res.history, 1e-10), first_time_below(res.history, 1e-14)
             reached[solver] = t10

@@ -35,7 +35,7 @@ _API = {
     "render": ("SSAA_FACTORS", "parity", "render_scene", "scene_gbuffer"),
     "fitting": (
         "DEFAULT_FREE", "SOLVERS", "Adam", "LevenbergMarquardt", "FitResult", "fit",
-        "stack_views", "BatchFitResult", "fit_batch", "Calibration", "calibrate",
+        "stack_views", "BatchFitResult", "fit_batch", "Calibration", "calibrate", "FitProblem",
     ),
 }  # fmt: skip
 _WHERE = {name: sub for sub, names in _API.items() for name in names}

@@ -24,9 +24,9 @@ import sys
 import time
 
 from ..io._keys import Path, Str, check_table, show
-from ._fit import parse_target, settings, write_fit
-from ._interrupt import check_interrupt, writing_outputs
-from ._util import UsageError, progress_bar
+from ._fit import params_error, parse_target, progress_bar_of, settings, write_fit
+from ._interrupt import writing_outputs
+from ._util import UsageError
 
 MANIFEST_KEYS = {
     "name": Str(),
@@ -100,6 +100,7 @@ def fit_batch_command(args) -> int:
 
     from ..fitting._batch import fit_batch
     from ..fitting._distributed import gather, initialize, share
+    from ..fitting._unknowns import FreeSetError
     from ..io._budget import check_memory, fit_bytes, max_pixels_override
     from ..io._errors import InputError
     from ..io._input import current_inputs
@@ -176,19 +177,7 @@ def fit_batch_command(args) -> int:
         f"fit-batch: {len(entries)} fits x {fus.shape[1]} targets, {w}x{h}, {n_dev} device(s)",
         file=sys.stderr,
     )
-    t0 = time.perf_counter()
-
-    def progress(step, n, losses, done):
-        check_interrupt()  # a safe point: between batched solver steps
-        worst = float(np.max(losses))
-        progress_bar(
-            step,
-            n,
-            f"fit-batch [{args.solver}]",
-            t0,
-            f"{done}/{len(losses)} done, worst loss {worst:.3e}",
-        )
-
+    progress = progress_bar_of(f"fit-batch [{args.solver}]", time.perf_counter(), batch=True)
     try:
         res = fit_batch(
             gb,
@@ -202,6 +191,8 @@ def fit_batch_command(args) -> int:
             space=args.space or "linear",
             progress=progress,
         )
+    except FreeSetError as e:
+        raise params_error(e) from None
     except ValueError as e:  # fit_batch's own checks of its inputs, made before it solves
         raise InputError(str(e)) from None
     if int(res.steps.max()) < args.max_steps:

@@ -231,7 +231,7 @@ def load_mask(path: str, shape, where: str):
 def settings(args):
     """``(free, n_unknowns_of_free, start, truth)`` from the common options, all checked."""
     from ..fitting._solvers import SOLVERS
-    from ..fitting._unknowns import default_free, unknowns
+    from ..fitting._unknowns import FreeSetError, default_free, unknowns
     from ..model._params import WetDry
     from ..scene._params_file import load_params
 
@@ -246,11 +246,34 @@ def settings(args):
         raise UsageError(f"--params {args.free}: a field is given twice")
     try:
         keys = unknowns(free)
-    except ValueError as e:
-        raise UsageError(str(e)) from None
+    except FreeSetError as e:  # the library names its argument (free=); here it is --params
+        raise params_error(e) from None
     start = load_params(args.start, "--start") if args.start is not None else WetDry.default()
     truth = load_params(args.truth, "--truth") if args.truth is not None else None
     return free, len(keys), start, truth
+
+
+def params_error(e) -> UsageError:
+    """A ``FreeSetError`` of the library (``free=``) in the command line's words."""
+    return UsageError(f"--params: {e.detail}")
+
+
+def progress_bar_of(what: str, t0: float, batch: bool = False):
+    """The progress callback of ``fit`` and ``fit_batch`` (one signature: ``step,
+    max_steps, losses, n_done``) drawing one bar: the loss of one fit, or (``batch``) how
+    many fits are done and the worst loss."""
+    import numpy as np
+
+    def progress(step, n, losses, done):
+        check_interrupt()  # a safe point: between solver steps (before the bar is redrawn)
+        losses = np.asarray(losses)
+        if not batch:
+            extra = f"loss {float(losses.reshape(-1)[0]):.3e}"
+        else:
+            extra = f"{done}/{losses.size} done, worst loss {float(np.max(losses)):.3e}"
+        progress_bar(step, n, what, t0, extra)
+
+    return progress
 
 
 def command_line() -> str | None:
@@ -313,6 +336,7 @@ def fit_command(args) -> int:
     import numpy as np
 
     from ..fitting._fit import fit, stack_views
+    from ..fitting._unknowns import FreeSetError
     from ..io._budget import check_memory, fit_bytes, max_pixels_override
     from ..io._errors import InputError
     from ..io._input import current_inputs
@@ -372,12 +396,7 @@ def fit_command(args) -> int:
             gb, lights = stack_views([gbs[k] for k in keys], [scenes[k].lights for k in keys])
         except ValueError as e:
             raise UsageError(f"--target ... :scene=: {e}") from None
-    t0 = time.perf_counter()
-
-    def progress(step, n, loss):
-        check_interrupt()  # a safe point: between solver steps (before the bar is redrawn)
-        progress_bar(step, n, f"fit [{args.solver}]", t0, f"loss {loss:.3e}")
-
+    progress = progress_bar_of(f"fit [{args.solver}]", time.perf_counter())
     try:
         res = fit(
             gb,
@@ -398,6 +417,8 @@ def fit_command(args) -> int:
             pyramid=args.pyramid,
             target_kind=args.target_kind,
         )
+    except FreeSetError as e:  # e.g. light[3] of a scene with 2 lights
+        raise params_error(e) from None
     except ValueError as e:  # fit's own checks of its inputs, made before it solves
         raise InputError(str(e)) from None
     if res.steps < args.max_steps:

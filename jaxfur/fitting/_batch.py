@@ -5,34 +5,24 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding
-from jax.sharding import PartitionSpec as P
 
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
-from ._fit import FitResult
-from ._identifiability import gram, identify, jacobian_fn
-from ._residuals import image_residual, to_space
+from ._problem import FitProblem
+from ._result import outcome
 from ._solvers import solver as make_solver
-from ._stepping import run_steps_batched
-from ._unknowns import (
-    DEFAULT_FREE,
-    bounds_plan,
-    dnatural_du,
-    is_param,
-    natural,
-    start_values,
-    to_params,
-    to_params_checked,
-    unconstrained,
-    unknowns,
-)
+from ._stepping import Progress, run_steps_batched
+from ._unknowns import DEFAULT_FREE, FreeSetError
 
 
 @dataclass
 class BatchFitResult:
+    """The fits of a batch: ``params`` (one ``WetDry`` per fit), ``losses``, ``steps``,
+    ``converged`` (``(b,)`` arrays), ``compile_s``, ``run_s`` (the whole batch) and
+    ``fits`` (one ``FitResult`` per fit: standard errors and correlations each; times:
+    the whole batch's)."""
+
     params: list  # one WetDry per fit
     losses: np.ndarray
     steps: np.ndarray
@@ -41,18 +31,6 @@ class BatchFitResult:
     run_s: float
     # one FitResult per fit (standard errors and correlations each; times: the whole batch)
     fits: list
-
-
-def _message(ok: bool, out_of_steps: bool, valid: str | None) -> str:
-    if valid is not None:
-        return f"the solution leaves the model ({valid}); the reported parameters are the start"
-    if ok:
-        return "converged"
-    return (
-        "the solver reached max_steps"
-        if out_of_steps
-        else "the solver failed (diverged or non-finite values)"
-    )
 
 
 def fit_batch(
@@ -68,22 +46,51 @@ def fit_batch(
     shard: bool = True,
     uncertainty: bool = True,
     space: str = "linear",
-    progress=None,
+    progress: Progress | None = None,
 ) -> BatchFitResult:
     """Many independent fits (e.g. one per animal) as one batched solve.
 
-    ``gbuffers`` has a leading batch axis on every plane (``(b, 3, h, w)``), ``targets`` is
-    ``(b, n, 3, h, w)``, ``fus`` ``(b, n)``; ``lights`` are shared. With ``shard`` and
-    several JAX devices the batch axis is split over them with ``jax.sharding`` (on CPUs:
-    ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before JAX starts; on several
-    GPUs or hosts, JAX's own distributed runtime). With ``uncertainty`` each fit also gets
-    its standard errors and correlations (one Jacobian per fit, after the solve).
-    ``space``: the loss space, as in ``fit``. The fits advance together, one compiled
-    ``vmap``ped step per call (``stepping.run_steps_batched``); ``progress(step, max_steps,
-    losses, n_done)`` after every step.
+    Every fit is a ``FitProblem`` of one structure (the first fit's, ``with_data`` for the
+    others: one compile for all); the fits advance together, one compiled ``vmap``ped
+    solver step per call (``stepping.run_steps_batched``) on ``FitProblem.residual``. A fit
+    that has stopped is frozen while the others go on.
+
+    Arguments
+    ---------
+    gbuffers
+        A leading batch axis on every plane (``(b, 3, h, w)``): one view per fit.
+    lights
+        ``Light``s, shared by every fit.
+    targets
+        ``(b, n, 3, h, w)`` linear images.
+    fus
+        ``(b, n)`` wetness of each target.
+    start
+        The start parameters, shared.
+    free
+        Field names (``unknowns.unknowns``): ``FurParams`` fields only.
+    solver
+        A name of ``SOLVERS`` or an optimistix solver instance.
+    max_steps
+        Solver steps at most.
+    shard
+        With several JAX devices, split the batch axis over them with ``jax.sharding``
+        (on CPUs: ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before JAX
+        starts; on several GPUs or hosts, JAX's own distributed runtime).
+    uncertainty
+        Also each fit's standard errors and correlations (one pass at its solution).
+    space
+        The loss space, as in ``fit``.
+    progress
+        ``progress(step, max_steps, losses, n_done)`` after every step, as ``fit``'s:
+        ``losses`` a ``(b,)`` array (one per fit), ``n_done`` the fits that have stopped.
+
+    Returns
+    -------
+    A ``BatchFitResult``. Bad input raises ``ValueError`` (naming the fit) before solving.
     """
-    targets = jnp.asarray(targets, jnp.float32)
-    fus = jnp.asarray(fus, jnp.float32)
+    targets = np.asarray(targets, np.float32)
+    fus = np.asarray(fus, np.float32)
     b = targets.shape[0]
     if targets.ndim != 5 or fus.shape != targets.shape[:2]:
         raise ValueError(
@@ -95,95 +102,64 @@ def fit_batch(
             f"gbuffers need a leading batch axis of {b}, got normal of shape "
             f"{tuple(gbuffers.normal.shape)}"
         )
-    if gbuffers.normal.shape[-2:] != targets.shape[-2:]:
-        raise ValueError(
-            f"targets are {targets.shape[-1]}x{targets.shape[-2]} but the G-buffers "
-            f"{gbuffers.normal.shape[-1]}x{gbuffers.normal.shape[-2]}"
-        )
-    if not bool(jnp.isfinite(targets).all()):
-        raise ValueError("a target image holds NaN or Inf pixels")
-    masks = gbuffers.mask.astype(jnp.float32)
-    if bool((masks.reshape(b, -1).sum(1) == 0).any()):
-        raise ValueError(
-            f"fit {int(np.argmax(np.asarray(masks.reshape(b, -1).sum(1)) == 0))} has an empty "
-            "mask: no pixel to fit"
-        )
-    lights = tuple(lights)
-    keys = unknowns(free, len(lights))
-    if not all(is_param(k) for k in keys):
-        raise ValueError(
-            f"fit_batch fits FurParams fields only; {[k for k in keys if not is_param(k)]} "
-            "are not (use fit for albedo, skin and light factors)"
-        )
-    plan = bounds_plan(keys, start)
-    y0 = {
-        k: jnp.asarray(v, jnp.result_type(float))
-        for k, v in unconstrained(start_values(keys, start), plan).items()
-    }
-    opt = make_solver(solver)
-
-    def residual(y, args):
-        gb, tg, fu = args
-        wd = to_params(natural(y, plan, jnp), start)
-        return image_residual(gb, wd, lights, tg, fu, gb.mask.astype(jnp.float32), space=space)
-
-    args = (gbuffers, to_space(targets, space), fus)
-    devices = jax.local_devices()  # this process's: with jax.distributed, each fits its share
-    sharding = None
-    if shard and len(devices) > 1:
-        if b % len(devices):
-            raise ValueError(
-                f"fit_batch: batch of {b} fits is not divisible by {len(devices)} devices"
-            )
-        sharding = NamedSharding(Mesh(np.array(devices), ("batch",)), P("batch"))
-        args = jax.device_put(args, sharding)
-    run = run_steps_batched(
-        opt, residual, y0, args, max_steps=max_steps, progress=progress, sharding=sharding
-    )
-    y, compile_s, run_s, steps = run.y, run.compile_s, run.run_s, run.steps
-    ok, out_of_steps = run.converged, ~run.converged & ~run.failed
-    losses = run.history[-1][1]
-    params, fits = [], []
-    slice_ = lambda i: jax.tree_util.tree_map(lambda x: x[i], args)  # noqa: E731
-    jac = jacobian_fn(residual, y0, slice_(0)) if uncertainty else None  # one compile for every fit
+    problems = []
     for i in range(b):
-        yi = {k: v[i] for k, v in y.items()}
-        valid = None
+        gb = jax.tree_util.tree_map(lambda x, i=i: x[i], gbuffers)
         try:
-            p = to_params_checked(natural({k: np.float64(v) for k, v in yi.items()}, plan), start)
-        except ValueError as e:
-            valid, p, yi = str(e), start, y0
-        params.append(p)
-        if uncertainty:
-            JTJ, rr = gram(*jac(yi, slice_(i)), yi, keys)
-            D = dnatural_du({k: np.float64(v) for k, v in yi.items()}, plan)
-            n_eff = int(3 * float(masks[i].sum()) * targets.shape[1])
-            se, corr, und, _ = identify(JTJ, rr, n_eff, keys, D)
-        else:
-            se, corr, und = {}, {}, []
-        good = bool(ok[i]) and valid is None
+            if not problems:
+                p = FitProblem.make(gb, lights, targets[i], fus[i], start, free, space=space)
+            else:
+                p = problems[0].with_data(gb, targets[i], fus[i])
+        except FreeSetError:
+            raise
+        except ValueError as e:  # the fit's data: name it
+            raise ValueError(f"fit {i}: {e}") from None
+        problems.append(p)
+    first = problems[0]
+    if not all(k.is_param for k in first.unknowns):
+        other = [k.name for k in first.unknowns if not k.is_param]
+        raise ValueError(
+            f"fit_batch fits FurParams fields only; {other} are not (use fit for albedo, skin "
+            "and light factors)"
+        )
+    opt = make_solver(solver)
+    args, sharding = FitProblem.stack(problems, shard)
+    run = run_steps_batched(
+        opt,
+        first.residual,
+        first.y0,
+        args,
+        max_steps=max_steps,
+        progress=progress,
+        sharding=sharding,
+    )
+    y, steps = run.y, run.steps
+    out_of_steps = ~run.converged & ~run.failed
+    losses = run.history[-1][1]
+    fits = []
+    for i, p in enumerate(problems):
+        yi = {k: np.float64(v[i]) for k, v in jax.device_get(y).items()}
+        G, meat = p.normal_equations(yi) if uncertainty else (None, None)
         fits.append(
-            FitResult(
-                p,
-                float(losses[i]),
-                int(steps[i]),
-                good,
-                _message(bool(ok[i]), bool(out_of_steps[i]), valid),
-                compile_s,
-                run_s,
-                se,
-                corr,
-                und,
-                [(t, float(h[i])) for t, h in run.history[: steps[i] + 1]],
-                [float(f) for f in fus[i]],
+            p.result(
+                yi,
+                {},
+                G,
+                meat,
+                converged=bool(run.converged[i]),
+                message=outcome(bool(run.converged[i]), bool(out_of_steps[i])),
+                steps=int(steps[i]),
+                compile_s=run.compile_s,
+                run_s=run.run_s,
+                history=[(t, float(h[i])) for t, h in run.history[: steps[i] + 1]],
             )
         )
     return BatchFitResult(
-        params,
+        [f.params for f in fits],
         np.asarray(losses),
         np.asarray(steps),
         np.array([f.converged for f in fits]),
-        compile_s,
-        run_s,
+        run.compile_s,
+        run.run_s,
         fits,
     )

@@ -33,7 +33,7 @@ from ..model._colour import linear_to_lab
 from ..model._features import Features
 from ..model._split import ShadingSplit, root_values
 from ._losses import blur_rows_cols, gaussian_kernel, halo, rho, weight
-from ._unknowns import CHANNELS, LINEAR, is_param, natural
+from ._unknowns import CHANNELS, LINEAR, Unknown, natural
 
 TILE = 8  # sandwich tiles are TILE x TILE pixels (all targets and channels together)
 BLOCK_PIXELS = 16384  # pixels per block of rows: the block's tangents stay in cache
@@ -53,14 +53,9 @@ def block_rows(h: int, w: int) -> int:
     return TILE * max(1, min(math.ceil(h / TILE), want))
 
 
-def root_of(key: str) -> str:
-    """The shading root of a parameter key: a shared field reads ``dry.<field>``."""
-    return key if key.startswith(("dry.", "wet.")) else f"dry.{key}"
-
-
 def _features(gb, start, n_lights: int, keys) -> Features:
     f = Features.of(gb, start, n_lights)
-    fields = {k.split(".")[-1] for k in keys if is_param(k)}
+    fields = {k.field for k in keys if k.is_param}
     import dataclasses
 
     return dataclasses.replace(
@@ -100,8 +95,7 @@ class Program:
         dirs = jnp.stack([jnp.asarray(li.direction) for li in lights], axis=-2)
         cols = jnp.stack([jnp.asarray(li.color) for li in lights], axis=-2)
         one = jax.tree_util.tree_map(lambda x: x[0], gbuffer) if self.per_view else gbuffer
-        free_roots = {root_of(k) for k in keys_nl if is_param(k)}
-        free_roots |= {f"I_{k[6:-1]}" for k in keys_nl if k.startswith("light[")}
+        free_roots = {k.root for k in keys_nl if k.is_param or k.kind == "light"}
         if any(self.fit_fu):
             free_roots.add("fu")
         self.features = _features(one, start, n_l, keys_nl)
@@ -112,15 +106,21 @@ class Program:
         per_target = {"fu"} | (view_roots if self.per_view else set())
         self.split = ShadingSplit.make(self.features, free_roots, per_target, roots)
         self.free_roots = free_roots
+        self._dirs, self._cols, self._per_target = dirs, cols, per_target
         # the data: everything that is not free, as arguments
-        allr = root_values(gbuffer, dirs, cols, start)
-        self.view_data = {
-            k: v for k, v in allr.items() if k not in per_target and k not in free_roots
-        }
-        self.target_data = {k: v for k, v in allr.items() if k in per_target and k != "fu"}
+        self.view_data, self.target_data = self.data_of(gbuffer)
         self.n_lights = n_l
         self._compiled = {}
         self.compile_times = {}  # program -> seconds (tracing, lowering, compiling)
+
+    def data_of(self, gbuffer):
+        """``(view_data, target_data)``: the roots of ``gbuffer`` (under this program's
+        lights and start) that ``prepare`` takes, for another G-buffer of the same layout."""
+        allr = root_values(gbuffer, self._dirs, self._cols, self.start)
+        per_target, free = self._per_target, self.free_roots
+        view = {k: v for k, v in allr.items() if k not in per_target and k not in free}
+        target = {k: v for k, v in allr.items() if k in per_target and k != "fu"}
+        return view, target
 
     # -- the layout of the padded arrays: halo rows, the image, padding to whole blocks ---
     def _pad(self, x):
@@ -159,11 +159,13 @@ class Program:
         }
         return state
 
-    def prepare(self, fus, targets, masks):
-        """The hoisted state (compiled once, data as arguments)."""
+    def prepare(self, fus, targets, masks, data=None):
+        """The hoisted state (compiled once, data as arguments); ``data``: ``data_of``
+        another G-buffer (default: the one the program was made with)."""
+        view, target = (self.view_data, self.target_data) if data is None else data
         args = (
-            self.view_data,
-            self.target_data,
+            view,
+            target,
             jnp.asarray(fus, self.dt),
             jnp.asarray(targets, self.dt),
             jnp.asarray(masks, self.dt),
@@ -197,21 +199,19 @@ class Program:
         nat = natural(u, self.plan, jnp) if u else {}
         fv, dt = {}, self.dt
         for k in self.keys_nl:
-            if is_param(k):
-                fv[root_of(k)] = nat[k].astype(dt)
-            elif k.startswith("light["):
-                fv[f"I_{k[6:-1]}"] = nat[k].astype(dt)
+            if k.is_param or k.kind == "light":
+                fv[k.root] = nat[k].astype(dt)
         ft = {}
         if "fu" in self.free_roots:
             fus = []
             for i, on in enumerate(self.fit_fu):
-                fus.append(nat[f"fu[{i}]"].astype(dt) if on else None)
+                fus.append(nat[Unknown.fu(i)].astype(dt) if on else None)
             ft["fu"] = fus
         factors = {}
         for g in LINEAR:
             vals = []
             for c in CHANNELS:
-                key = f"{g}.{c}"
+                key = Unknown.factor(g, c)
                 v = lin.get(key, nat.get(key))
                 vals.append(jnp.ones((), dt) if v is None else jnp.asarray(v).astype(dt))
             factors[g] = jnp.stack(vals)
@@ -400,14 +400,14 @@ def solve_linear(G1, keys_lin, start: dict, ridge: float = 1e-10) -> dict:
     a ridge of ``ridge`` times the largest diagonal towards ``start`` (keeps a factor the
     images do not see at its start). Returns ``{key: value}``."""
     G1 = np.asarray(G1, np.float64)
-    groups = [g for g in LINEAR if f"{g}.r" in keys_lin]
+    groups = [g for g in LINEAR if Unknown.factor(g, "r") in keys_lin]
     out = {}
     for c, ch in enumerate(CHANNELS):
-        idx = [keys_lin.index(f"{g}.{ch}") for g in groups]
+        idx = [keys_lin.index(Unknown.factor(g, ch)) for g in groups]
         m = len(idx)
         M = G1[c][np.ix_(idx, idx)]
         g = G1[c][idx, -1]
-        x0 = np.array([start.get(f"{gr}.{ch}", 1.0) for gr in groups])
+        x0 = np.array([start.get(Unknown.factor(gr, ch), 1.0) for gr in groups])
         lam = ridge * max(float(np.max(np.diag(M))), np.finfo(np.float64).tiny)
         Mr, rhs = M + lam * np.eye(m), -g + lam * x0
         best, best_f = np.zeros(m), np.inf
@@ -423,7 +423,7 @@ def solve_linear(G1, keys_lin, start: dict, ridge: float = 1e-10) -> dict:
             if np.all(x >= 0) and fval < best_f:
                 best, best_f = x, fval
         for j, gr in enumerate(groups):
-            out[f"{gr}.{ch}"] = float(best[j])
+            out[Unknown.factor(gr, ch)] = float(best[j])
     return out
 
 

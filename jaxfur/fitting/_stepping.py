@@ -25,6 +25,10 @@ from ._solvers import is_least_squares
 
 _OPTIONS: dict = {}
 _TAGS: frozenset = frozenset()
+# the one progress callback of every driver (fit, fit_batch, run_steps, run_lm):
+# progress(step, max_steps, losses, n_done); losses: (b,) array, one loss per solve
+# (b = 1 for one fit); n_done: how many of the b solves have stopped
+Progress = Callable[[int, int, np.ndarray, int], None]
 
 
 @dataclass
@@ -80,12 +84,14 @@ def run_steps(
     args,
     *,
     max_steps: int,
-    progress: Callable[[int, int, float], None] | None = None,
+    progress: Progress | None = None,
     jacobian: Callable | None = None,
 ) -> StepRun:
     """Minimise ``sum(residual(y, args)**2)`` with ``solver``, one compiled step per
-    call; ``progress(step, max_steps, loss)`` after every step. ``history`` holds the mean
-    squared residual at the start and after every step, with its wall time.
+    call; ``progress(step, max_steps, losses, n_done)`` after every step (``losses``: a
+    ``(1,)`` array of the mean squared residual; ``n_done``: 1 once the solve has stopped,
+    as ``run_steps_batched`` calls it). ``history`` holds the mean squared residual at the
+    start and after every step, with its wall time.
 
     ``jacobian(y) -> (J, r)``, if given, is the caller's compiled residual and Jacobian
     (unknowns in ``ravel_pytree`` order, as ``LevenbergMarquardt.evaluate``): it gives the
@@ -143,7 +149,7 @@ def run_steps(
         )  # one sync
         history.append((time.perf_counter() - t0, float(value)))
         if progress is not None:
-            progress(steps, max_steps, history[-1][1])
+            progress(steps, max_steps, np.array([history[-1][1]]), int(bool(terminate) or not ok))
         if not ok:
             break  # keep the last finite iterate
         y = new_y
@@ -174,7 +180,7 @@ def run_steps_batched(
     args,
     *,
     max_steps: int,
-    progress: Callable[[int, int, object, int], None] | None = None,
+    progress: Progress | None = None,
     sharding=None,
 ) -> BatchStepRun:
     """Many independent solves from the same start ``y0``, ``args`` with a leading batch
@@ -281,21 +287,40 @@ def _reduce(G, k: int, m: int, active):
     return A - B @ np.linalg.solve(C, B.T)
 
 
-def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_steps, progress=None):
-    """Our Levenberg-Marquardt on a ``_program.Program``: one pass over the pixels per
-    step gives ``JᵀWJ``, ``JᵀWr``, the loss and the exact reduction, and the update
+def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None) -> LMRun:
+    """Our Levenberg-Marquardt on a ``FitProblem``'s programs: one pass over the pixels
+    per step gives ``JᵀWJ``, ``JᵀWr``, the loss and the exact reduction, and the update
     (``_lm.update``) runs on the host in float64 (k x k: no program to compile); with
-    linear unknowns, one primal pass first solves them in closed form at the trial point
-    and the step is taken in the others (variable projection)."""
+    linear unknowns (``problem.projected``), one primal pass first solves them in closed
+    form at the trial point and the step is taken in the others (variable projection).
+
+    Arguments
+    ---------
+    solver
+        A ``LevenbergMarquardt`` (its tolerances).
+    problem
+        The ``FitProblem``: starts from ``problem.y0`` (and ``lin0``) with ``problem.args``.
+    max_steps
+        Steps at most.
+    progress
+        ``progress(step, max_steps, losses, n_done)`` after every step (``losses``: a
+        ``(1,)`` array; ``n_done``: 1 once stopped).
+
+    Returns
+    -------
+    An ``LMRun``.
+    """
     from . import _lm
     from ._program import solve_linear
 
+    program = problem.program
+    state, fus, delta = problem.args
     vp = bool(program.keys_lin)
     keys, k, m = program.keys_nl, len(program.keys_nl), len(program.keys_lin)
     acc = program.acc
-    n = program.n * 3 * program.h * program.w
-    fus = jnp.asarray(fus, acc)
-    delta = jnp.asarray(delta, acc)
+    n = problem.size
+    u0 = problem.u0
+    lin0 = {kk: float(problem.start_point[kk]) for kk in problem.projected}
     cfg = solver.config()
     eps = float(jnp.finfo(program.dt).eps)  # what the residuals resolve
     st = _lm.init_state(k, np.float64, solver.tau, np.array([u0[kk] for kk in keys], np.float64))
@@ -334,7 +359,7 @@ def run_lm(solver, program, state, u0: dict, lin0: dict, fus, delta, *, max_step
             steps += 1
             history.append((time.perf_counter() - t0, loss))
             if progress is not None:
-                progress(steps, max_steps, loss)
+                progress(steps, max_steps, np.array([loss]), int(bool(term)))
         if not np.isfinite(float(f)) and not history[1:]:  # the start itself is not finite
             finite = False
             break

@@ -1,10 +1,12 @@
 """The unknowns of a fit, their bounds and the default free sets.
 
-Keys: ``dry.Kd`` / ``wet.Kd`` for the wet-varying fields (``WET_FIELDS``), the bare name
-(``D``) for a field the SPEC shares between dry and wet, ``fu[i]`` for a fitted wetness,
-``light[i]`` for a light's intensity factor, and ``albedo.r|g|b`` / ``skin.r|g|b`` for
-the factors of the hair albedo and of the skin colour (linear unknowns: ``fit`` solves them
-in closed form inside each LM step, see ``_program``).
+An unknown is an ``Unknown`` (a typed key: its ``kind``, the field or channel, the side,
+the index); its ``name`` is what reports print: ``dry.Kd`` / ``wet.Kd`` for the wet-varying
+fields (``WET_FIELDS``), the bare name (``D``) for a field the SPEC shares between dry and
+wet, ``fu[i]`` for a fitted wetness, ``light[i]`` for a light's intensity factor, and
+``albedo.r|g|b`` / ``skin.r|g|b`` for the factors of the hair albedo and of the skin colour
+(linear unknowns: ``fit`` solves them in closed form inside each LM step, see ``_program``).
+The free set a user gives (``free=``) is written in the same names and read by ``unknowns``.
 
 Bounds come from the reparametrisation, so no iterate of any solver leaves the model:
 every unknown is ``lo + exp(u)`` (no upper bound; ``lo (1 + exp(u))`` for the strict
@@ -18,6 +20,7 @@ rb_wet) sigmoid(u)``, then ``l = rb (1 + exp(u))``; ``wmax``, then ``wmin``.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,6 +28,7 @@ from ..model._params import FIELDS, WET_FIELDS, FurParams, WetDry
 
 CHANNELS = ("r", "g", "b")
 LINEAR = ("albedo", "skin")  # RGB factors that enter the image linearly
+KINDS = ("param", "fu", "light") + LINEAR
 _NOT_FITTED = ("ni",)  # an integer-like count of the thesis; its range has a hole at inf
 
 # Degeneracy (SPEC 5.1, docs/model.md R27): (rho_reflect, rho_transmit) x c with
@@ -33,17 +37,116 @@ _NOT_FITTED = ("ni",)  # an integer-like count of the thesis; its range has a ho
 DEFAULT_FREE = ("l", "rb", "Kd", "Ks", "p", "rho_transmit", "D")
 
 
+@dataclass(frozen=True)
+class Unknown:
+    """One unknown of a fit: a typed key (no string parsing), printed as ``name``.
+
+    Arguments
+    ---------
+    kind
+        ``"param"`` (a ``FurParams`` field), ``"fu"`` (a target's wetness), ``"light"``
+        (a light's intensity factor), ``"albedo"`` or ``"skin"`` (an RGB factor).
+    field
+        The ``FurParams`` field of a ``param``; the channel ``r|g|b`` of a factor.
+    side
+        ``"dry"`` or ``"wet"`` for a wet-varying field, ``""`` for a shared one.
+    index
+        The target of a ``fu``, the light of a ``light``; ``-1`` otherwise.
+
+    Unknowns order as their names do, so a dict of them flattens (``jax.tree_util``) in the
+    order of the printed names.
+    """
+
+    kind: str
+    field: str = ""
+    side: str = ""
+    index: int = -1
+
+    @staticmethod
+    def param(field: str, side: str = "") -> Unknown:
+        """The unknown of ``FurParams`` field ``field`` (``side`` only if it varies wet)."""
+        return Unknown("param", field, side if field in WET_FIELDS else "")
+
+    @staticmethod
+    def fu(i: int) -> Unknown:
+        """The wetness of target ``i``."""
+        return Unknown("fu", index=int(i))
+
+    @staticmethod
+    def light(i: int) -> Unknown:
+        """The intensity factor of light ``i``."""
+        return Unknown("light", index=int(i))
+
+    @staticmethod
+    def factor(group: str, channel: str) -> Unknown:
+        """Channel ``channel`` of the ``albedo`` or ``skin`` factor."""
+        return Unknown(group, channel)
+
+    @property
+    def name(self) -> str:
+        """The printed name (reports, ``params.json``'s companions, error messages)."""
+        if self.kind == "param":
+            return f"{self.side}.{self.field}" if self.side else self.field
+        if self.kind in ("fu", "light"):
+            return f"{self.kind}[{self.index}]"
+        return f"{self.kind}.{self.field}"
+
+    @property
+    def is_param(self) -> bool:
+        """A ``FurParams`` field."""
+        return self.kind == "param"
+
+    @property
+    def is_linear(self) -> bool:
+        """An albedo or skin factor (enters the image linearly)."""
+        return self.kind in LINEAR
+
+    @property
+    def root(self) -> str:
+        """The shading root it sets (``model._split``): a shared field reads ``dry.<field>``."""
+        if self.kind == "param":
+            return f"{self.side or 'dry'}.{self.field}"
+        if self.kind == "light":
+            return f"I_{self.index}"
+        if self.kind == "fu":
+            return "fu"
+        return self.name
+
+    def __lt__(self, other: Unknown) -> bool:
+        return self.name < other.name
+
+    def __str__(self) -> str:
+        return self.name
+
+
+class FreeSetError(ValueError):
+    """A free set (``free=``) that cannot be fitted. ``detail`` is the message without the
+    argument's name, so that a caller that took the set under another name (the command
+    line's ``--params``) can say it in its own words."""
+
+    def __init__(self, detail: str):
+        super().__init__(f"free: {detail}")
+        self.detail = detail
+
+
 def default_free(target_kind: str = "render") -> tuple[str, ...]:
     """The free set a fit uses when none is given.
 
-    ``render`` (the target is a render of this model): ``DEFAULT_FREE``. ``photo`` (a
-    photograph or a strand-level render: what the model did not make): also the surface
-    shadow ``rho_surface, wmin, wmax`` (Goldman's hair diffuse has no cosine; the surface
-    shadow is what darkens the side away from the light), the hair albedo and the skin
-    colour as RGB factors, and the wet-skin factor ``wet.Kdskin`` when ``Kdskin`` varies
-    with wetness. One scale only, again: the albedo factor takes the diffuse scale, so
-    ``Kd`` is free only wet (``wet.Kd``: the darkening); the skin factor takes the skin
-    scale, so ``Kdskin`` is free only wet.
+    Arguments
+    ---------
+    target_kind
+        ``render`` (the target is a render of this model): ``DEFAULT_FREE``. ``photo`` (a
+        photograph or a strand-level render: what the model did not make): also the surface
+        shadow ``rho_surface, wmin, wmax`` (Goldman's hair diffuse has no cosine; the surface
+        shadow is what darkens the side away from the light), the hair albedo and the skin
+        colour as RGB factors, and the wet-skin factor ``wet.Kdskin`` when ``Kdskin`` varies
+        with wetness. One scale only, again: the albedo factor takes the diffuse scale, so
+        ``Kd`` is free only wet (``wet.Kd``: the darkening); the skin factor takes the skin
+        scale, so ``Kdskin`` is free only wet.
+
+    Returns
+    -------
+    The free set, as names ``unknowns`` reads.
     """
     if target_kind == "render":
         return DEFAULT_FREE
@@ -54,54 +157,65 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
     raise ValueError(f"target kind {target_kind!r}: choose 'render' or 'photo'")
 
 
-def unknowns(free, n_lights: int | None = None) -> list[str]:
-    """The keys of ``free``: a field name (``Kd`` gives ``dry.Kd, wet.Kd`` for a wet-varying
-    field, ``D`` for a shared one), one side of a wet-varying field (``wet.Kd``), ``albedo``
-    or ``skin`` (three RGB factors each), ``light[i]`` or ``lights`` (every light's
-    intensity factor; needs ``n_lights``)."""
+def _light_index(name: str) -> int | None:
+    """``i`` of the name ``light[i]`` a user wrote, else ``None``."""
+    inner = name[len("light[") : -1]
+    if name[: len("light[")] == "light[" and name[-1:] == "]" and inner.isdigit():
+        return int(inner)
+    return None
+
+
+def unknowns(free, n_lights: int | None = None) -> list[Unknown]:
+    """The unknowns of a free set.
+
+    Arguments
+    ---------
+    free
+        Names: a field (``Kd`` gives ``dry.Kd, wet.Kd`` for a wet-varying field, ``D`` for
+        a shared one), one side of a wet-varying field (``wet.Kd``), ``albedo`` or ``skin``
+        (three RGB factors each), ``light[i]`` or ``lights`` (every light's intensity
+        factor).
+    n_lights
+        The scene's number of lights, if known (``lights`` then gives one factor per light,
+        and ``light[i]`` is checked against it).
+
+    Returns
+    -------
+    The ``Unknown``s, in the order given. A name that cannot be fitted, a light the scene
+    does not have or an unknown given twice raises ``FreeSetError``.
+    """
     out = []
     fittable = [f for f in FIELDS if f not in _NOT_FITTED]
     for name in free:
         side, _, field = name.rpartition(".")
+        light = _light_index(name)
         if name in LINEAR:
-            out += [f"{name}.{c}" for c in CHANNELS]
+            out += [Unknown.factor(name, c) for c in CHANNELS]
         elif name == "lights":  # without n_lights (a check before the scene is read): one
-            out += [f"light[{i}]" for i in range(1 if n_lights is None else n_lights)]
-        elif name.startswith("light[") and name.endswith("]") and name[6:-1].isdigit():
-            i = int(name[6:-1])
-            if n_lights is not None and i >= n_lights:
-                raise ValueError(f"--params: {name!r}: the scene has {n_lights} light(s)")
-            out.append(name)
+            out += [Unknown.light(i) for i in range(1 if n_lights is None else n_lights)]
+        elif light is not None:
+            if n_lights is not None and light >= n_lights:
+                raise FreeSetError(f"{name!r}: the scene has {n_lights} light(s)")
+            out.append(Unknown.light(light))
         elif side in ("dry", "wet") and field in WET_FIELDS:
-            out.append(name)
+            out.append(Unknown("param", field, side))
         elif not side and name in fittable:
-            out += [f"dry.{name}", f"wet.{name}"] if name in WET_FIELDS else [name]
+            sides = ("dry", "wet") if name in WET_FIELDS else ("",)
+            out += [Unknown("param", name, s) for s in sides]
         else:
             allowed = fittable + [f"dry.X / wet.X for X in {list(WET_FIELDS)}"]
-            raise ValueError(
-                f"--params: {name!r} cannot be fitted; choose from {allowed}, albedo, skin, "
+            raise FreeSetError(
+                f"{name!r} cannot be fitted; choose from {allowed}, albedo, skin, "
                 "light[i] or lights"
             )
     if len(set(out)) != len(out):
-        raise ValueError(f"--params: an unknown is given twice ({', '.join(free)})")
+        raise FreeSetError(f"an unknown is given twice ({', '.join(free)})")
     return out
 
 
-def field_of(key: str) -> str:
-    return key.split(".")[-1]
-
-
-def is_param(key: str) -> bool:
-    return field_of(key) in FIELDS and not key.startswith(LINEAR)
-
-
-def is_linear(key: str) -> bool:
-    return key.startswith(tuple(f"{g}." for g in LINEAR))
-
-
-def _base_value(base: WetDry, key: str) -> float:
-    side = base.wet if key.startswith("wet.") else base.dry
-    return float(np.asarray(getattr(side, field_of(key)), np.float64))
+def _base_value(base: WetDry, key: Unknown) -> float:
+    side = base.wet if key.side == "wet" else base.dry
+    return float(np.asarray(getattr(side, key.field), np.float64))
 
 
 _INSIDE = 1e-3  # a start on a bound moves this far inside (relative to the interval): the
@@ -109,65 +223,85 @@ _INSIDE = 1e-3  # a start on a bound moves this far inside (relative to the inte
 _POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin"}
 
 
-def _bounds_plan(keys, base: WetDry):
-    """For each free parameter key in evaluation order: ``(key, lo, hi)`` where ``lo`` and
-    ``hi`` are a number or the key of a value computed before (``"min:a,b"`` for a minimum)."""
-    free = set(keys)
+@dataclass(frozen=True)
+class Min:
+    """A bound that is the smaller of two (an ``Unknown`` computed before, or a number)."""
 
-    def val(key):  # the key of a free value, or the fixed number
+    a: object
+    b: object
+
+
+def _bounds_plan(keys, base: WetDry):
+    """For each free parameter in evaluation order: ``(unknown, lo, hi)`` where ``lo`` and
+    ``hi`` are a number, an ``Unknown`` computed before, or a ``Min`` of two."""
+    free = set(keys)
+    P = Unknown.param
+
+    def val(key):  # the free unknown itself, or its fixed number
         return key if key in free else _base_value(base, key)
 
-    def shared(field):
-        return field  # shared fields have bare keys
-
     plan = []
+    rt = P("rt")
     for side in ("dry", "wet"):
-        rb, l = f"{side}.rb", f"{side}.l"
+        rb, l = P("rb", side), P("l", side)
         if rb in free:
-            lo = 0.0 if "rt" in free else _base_value(base, "rt")
+            lo = 0.0 if rt in free else _base_value(base, rt)
             hi = math.inf if l in free else _base_value(base, l)
             plan.append((rb, lo, hi))
-    if "rt" in free:
-        plan.append(("rt", 0.0, ("min", val("dry.rb"), val("wet.rb"))))
+    if rt in free:
+        plan.append((rt, 0.0, Min(val(P("rb", "dry")), val(P("rb", "wet")))))
     for side in ("dry", "wet"):
-        if f"{side}.l" in free:
-            plan.append((f"{side}.l", val(f"{side}.rb"), math.inf))
-    if "wmax" in free:
-        plan.append(("wmax", -1.0 if "wmin" in free else _base_value(base, "wmin"), 1.0))
-    if "wmin" in free:
-        plan.append(("wmin", -1.0, val(shared("wmax"))))
+        if P("l", side) in free:
+            plan.append((P("l", side), val(P("rb", side)), math.inf))
+    wmin, wmax = P("wmin"), P("wmax")
+    if wmax in free:
+        plan.append((wmax, -1.0 if wmin in free else _base_value(base, wmin), 1.0))
+    if wmin in free:
+        plan.append((wmin, -1.0, val(wmax)))
     done = {p[0] for p in plan}
     for k in keys:
-        if k in done or not is_param(k):
+        if k in done or not k.is_param:
             continue
-        f = field_of(k)
-        plan.append((k, 0.0, math.inf) if f in _POSITIVE else (k, 0.0, 1.0))
+        plan.append((k, 0.0, math.inf) if k.field in _POSITIVE else (k, 0.0, 1.0))
     return plan
 
 
-def bounds_plan(keys, base: WetDry):
-    """The evaluation order and bounds of every unknown of ``keys`` (see the module doc)."""
-    plan = _bounds_plan([k for k in keys if is_param(k)], base)
+def bounds_plan(keys, base: WetDry) -> list:
+    """The evaluation order and bounds of every unknown (see the module doc).
+
+    Arguments
+    ---------
+    keys
+        The ``Unknown``s.
+    base
+        The parameters the fixed fields take (the bounds of the ordered fields read them).
+
+    Returns
+    -------
+    ``[(unknown, lo, hi), ...]`` in evaluation order: ``lo`` and ``hi`` are numbers, an
+    ``Unknown`` evaluated before, or a ``Min`` of two.
+    """
+    plan = _bounds_plan([k for k in keys if k.is_param], base)
     for k in keys:
-        if k.startswith("fu["):
+        if k.kind == "fu":
             plan.append((k, 0.0, 1.0))
-        elif k.startswith("light[") or is_linear(k):
+        elif k.kind == "light" or k.is_linear:
             plan.append((k, 0.0, math.inf))
     return plan
 
 
 def _resolve(b, values, xp):
-    if isinstance(b, tuple):  # ("min", a, b)
-        return xp.minimum(_resolve(b[1], values, xp), _resolve(b[2], values, xp))
-    if isinstance(b, str):
+    if isinstance(b, Min):
+        return xp.minimum(_resolve(b.a, values, xp), _resolve(b.b, values, xp))
+    if isinstance(b, Unknown):
         return values[b]
     return b
 
 
-def _strict(key: str) -> bool:
+def _strict(key: Unknown) -> bool:
     """An unknown whose lower bound must be exceeded strictly: the length, over the base
     radius (``l > rb``)."""
-    return key.endswith(".l")
+    return key.is_param and key.field == "l"
 
 
 # The sigmoid's argument stays in [-U_UNIT, U_UNIT] and a strict gap above its bound at
@@ -177,8 +311,21 @@ U_UNIT = 15.0
 
 
 def natural(y: dict, plan, xp=np) -> dict:
-    """Unconstrained ``y`` -> natural values (every key of ``plan``), through the bounds;
-    ``xp = jax.numpy`` inside a compiled program, ``numpy`` on the host."""
+    """Unconstrained coordinates to natural values, through the bounds.
+
+    Arguments
+    ---------
+    y
+        ``{Unknown: u}`` for every unknown of ``plan``.
+    plan
+        ``bounds_plan``'s.
+    xp
+        ``jax.numpy`` inside a compiled program, ``numpy`` on the host.
+
+    Returns
+    -------
+    ``{Unknown: value}`` in plan order.
+    """
     out = {}
     for key, lo, hi in plan:
         lo_v, hi_v = _resolve(lo, out, xp), _resolve(hi, out, xp)
@@ -194,8 +341,20 @@ def natural(y: dict, plan, xp=np) -> dict:
 
 
 def unconstrained(values: dict, plan) -> dict:
-    """Natural ``values`` (float64, host) -> unconstrained coordinates: the inverse of
-    ``natural``. A value on (or outside) a bound moves ``_INSIDE`` of its interval inside."""
+    """Natural values to unconstrained coordinates: the inverse of ``natural``.
+
+    Arguments
+    ---------
+    values
+        ``{Unknown: value}`` (host, float64) for every unknown of ``plan``. A value on (or
+        outside) a bound moves ``_INSIDE`` of its interval inside.
+    plan
+        ``bounds_plan``'s.
+
+    Returns
+    -------
+    ``{Unknown: u}`` (Python floats).
+    """
     out, nat = {}, {}
     for key, lo, hi in plan:
         lo_v, hi_v = float(_resolve(lo, nat, np)), float(_resolve(hi, nat, np))
@@ -217,13 +376,28 @@ def unconstrained(values: dict, plan) -> dict:
 
 
 def start_values(keys, base: WetDry, fus=None, linear_start=None) -> dict:
-    """The natural start value of every key: the base parameters, the given wetness, light
-    factors 1, and the linear factors ``linear_start`` (default 1)."""
+    """The natural start value of every unknown.
+
+    Arguments
+    ---------
+    keys
+        The ``Unknown``s.
+    base
+        The start parameters.
+    fus
+        The given wetness of each target (read by the ``fu`` unknowns).
+    linear_start
+        ``{Unknown: value}`` of the albedo, skin and light factors (default 1).
+
+    Returns
+    -------
+    ``{Unknown: value}`` (Python floats).
+    """
     out = {}
     for k in keys:
-        if k.startswith("fu["):
-            out[k] = float(fus[int(k[3:-1])])
-        elif k.startswith("light[") or is_linear(k):
+        if k.kind == "fu":
+            out[k] = float(fus[k.index])
+        elif k.kind == "light" or k.is_linear:
             out[k] = 1.0 if linear_start is None else float(linear_start.get(k, 1.0))
         else:
             out[k] = _base_value(base, k)
@@ -231,17 +405,28 @@ def start_values(keys, base: WetDry, fus=None, linear_start=None) -> dict:
 
 
 def to_params(values: dict, base: WetDry) -> WetDry:
-    """Natural values of the parameter keys on top of ``base``; values may be traced."""
+    """The parameters: natural values of the ``param`` unknowns of ``values`` on top of
+    ``base`` (values may be traced; the other unknowns are ignored).
+
+    Arguments
+    ---------
+    values
+        ``{Unknown: value}``.
+    base
+        The parameters the fixed fields keep.
+
+    Returns
+    -------
+    A ``WetDry``.
+    """
     dry, wet = {}, {}
     for k, v in values.items():
-        if not is_param(k):
+        if not k.is_param:
             continue
-        if k.startswith("dry."):
-            dry[field_of(k)] = v
-        elif k.startswith("wet."):
-            wet[field_of(k)] = v
-        else:
-            dry[k] = wet[k] = v
+        if k.side != "wet":
+            dry[k.field] = v
+        if k.side != "dry":
+            wet[k.field] = v
     return WetDry(base.dry.replace(**dry), base.wet.replace(**wet))
 
 
@@ -253,7 +438,7 @@ def to_params_checked(values: dict, base: WetDry) -> WetDry:
 
 
 def dnatural_du(y: dict, plan) -> np.ndarray:
-    """``d natural / d u`` (k x k, keys in ``plan`` order) on the host by central
+    """``d natural / d u`` (k x k, unknowns in ``plan`` order) on the host by central
     differences in float64 (the ordered bounds couple the unknowns: ``l = rb + exp(u)``)."""
     keys = [p[0] for p in plan]
     u = {k: np.float64(y[k]) for k in keys}
@@ -267,10 +452,11 @@ def dnatural_du(y: dict, plan) -> np.ndarray:
 
 
 def on_bounds(y: dict, plan, start: dict) -> dict:
-    """Unknowns that settled on a bound: ``{key: "lower" | "upper" | "runaway"}``. On a
+    """Unknowns that settled on a bound: ``{Unknown: "lower" | "upper" | "runaway"}``. On a
     bound: within ``1e-3`` of the interval (relative), where the slope of the sigmoid or the
     exponential has all but vanished; ``runaway``: an unbounded unknown above 1000x its
-    start's distance from its lower bound (``p`` -> 2e5, ``Ks`` -> 1e3)."""
+    start's distance from its lower bound (``p`` -> 2e5, ``Ks`` -> 1e3). ``y``: the
+    unconstrained point, ``start``: the natural start values."""
     nat = natural({k: np.float64(v) for k, v in y.items()}, plan)
     out = {}
     for key, lo, hi in plan:

@@ -256,8 +256,10 @@ def test_targets_in_16_bit_and_palette_png_decode_like_8_bit(tmp_path):
     [
         (["--solver", "newton"], "--solver 'newton': choose from lm, lm-qr"),
         (["--max-steps", "0"], "--max-steps 0: expected 1 to 10000"),
-        (["--params", "Kd,ni"], "'ni' cannot be fitted"),
-        (["--params", "colour"], "'colour' cannot be fitted"),
+        (["--params", "Kd,ni"], "--params: 'ni' cannot be fitted"),
+        (["--params", "colour"], "--params: 'colour' cannot be fitted"),
+        # found by the library when it knows the scene (free=), said with the CLI's flag
+        (["--params", "Kd,light[4]"], "--params: 'light[4]': the scene has 2 light(s)"),
     ],
 )
 def test_fit_bad_options_exit_2(tmp_path, capsys, extra, message):
@@ -273,7 +275,8 @@ def test_fit_bad_options_exit_2(tmp_path, capsys, extra, message):
         str(tmp_path / "o"),
     ]
     assert main(args + extra) == 2
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert message in err and "free:" not in err
 
 
 def test_fit_bad_targets_exit_2(tmp_path, capsys):

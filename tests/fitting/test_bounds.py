@@ -11,6 +11,7 @@ from jaxfur.fitting import fit
 from jaxfur.fitting._solvers import LevenbergMarquardt
 from jaxfur.fitting._stepping import run_steps
 from jaxfur.fitting._unknowns import (
+    Unknown,
     bounds_plan,
     default_free,
     dnatural_du,
@@ -22,7 +23,8 @@ from jaxfur.fitting._unknowns import (
     unknowns,
 )
 
-CHAINS = ["dry.l", "wet.l", "dry.rb", "wet.rb", "rt", "wmin", "wmax"]
+CHAINS = unknowns(["dry.l", "wet.l", "dry.rb", "wet.rb", "rt", "wmin", "wmax"])
+P = Unknown.param
 
 
 @pytest.mark.parametrize("mask", range(1, 2**7, 5))  # 26 of the 127 free subsets
@@ -50,10 +52,11 @@ def test_round_trip_and_starts_on_a_bound_move_inside():
     back = natural(unconstrained(nat, plan), plan)
     for k in keys:
         assert back[k] == pytest.approx(nat[k], rel=1e-12), k
-    on = dict(nat, rho_surface=1.0, rt=float(base.dry.rb))  # starts on a bound
+    on = {**nat, P("rho_surface"): 1.0, P("rt"): float(base.dry.rb)}  # starts on a bound
     u = unconstrained(on, plan)
     inside = natural(u, plan)
-    assert 0 < inside["rho_surface"] < 1 and inside["rt"] < min(inside["dry.rb"], inside["wet.rb"])
+    assert 0 < inside[P("rho_surface")] < 1
+    assert inside[P("rt")] < min(inside[P("rb", "dry")], inside[P("rb", "wet")])
     assert np.all(np.isfinite(list(u.values())))
 
 
@@ -72,16 +75,16 @@ def test_the_coupled_derivatives_of_the_bounds():
 
     ref = np.asarray(jax.jacfwd(f)(jnp.array([u[k] for k in order])))
     assert np.max(np.abs(D - ref)) <= 1e-7 * np.max(np.abs(ref))
-    assert D[order.index("dry.l"), order.index("dry.rb")] != 0  # l = rb + exp(u): coupled
+    assert D[order.index(P("l", "dry")), order.index(P("rb", "dry"))] != 0  # l = rb + exp(u)
 
 
 def test_on_bounds_names_lower_upper_and_runaway():
     base = jaxfur.WetDry.default()
-    keys = ["dry.Ks", "rho_surface", "dry.p"]
+    keys = unknowns(["dry.Ks", "rho_surface", "dry.p"])
     plan = bounds_plan(keys, base)
     start = start_values(keys, base)
-    u = {"dry.Ks": np.log(1e-8), "rho_surface": 20.0, "dry.p": np.log(2e5)}
-    assert on_bounds(u, plan, start) == {
+    u = dict(zip(keys, (np.log(1e-8), 20.0, np.log(2e5))))
+    assert {k.name: v for k, v in on_bounds(u, plan, start).items()} == {
         "dry.Ks": "lower",
         "rho_surface": "upper",
         "dry.p": "runaway",
@@ -100,8 +103,8 @@ def test_default_free_sets_free_one_scale_only():
     assert "Kdskin" not in photo and "dry.Kdskin" not in photo
     with pytest.raises(ValueError, match="target kind"):
         default_free("painting")
-    with pytest.raises(ValueError, match="cannot be fitted"):
-        unknowns(("wet.D",))  # D is shared: no wet side
+    with pytest.raises(ValueError, match="^free: 'wet.D' cannot be fitted"):
+        unknowns(("wet.D",))  # D is shared: no wet side; the library names its argument
 
 
 @pytest.fixture(scope="module")

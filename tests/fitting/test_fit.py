@@ -29,8 +29,8 @@ def kdksp_fit(setup):
 
 
 def _value(wd, key):
-    side = wd.wet if key.startswith("wet.") else wd.dry
-    return float(getattr(side, key.split(".")[-1]))
+    side = wd.wet if key.side == "wet" else wd.dry
+    return float(getattr(side, key.field))
 
 
 def test_recovers_the_tiger_preset(setup, kdksp_fit):
@@ -47,7 +47,8 @@ def test_noise_is_consistent_with_the_standard_errors(setup):
     rng = np.random.default_rng(0)
     noisy = targets + 0.01 * rng.normal(size=targets.shape).astype(np.float32) * np.asarray(gb.mask)
     res = fit(gb, sc.lights, noisy, [0.0, 1.0], start, free=KDKSP)
-    for key, se in res.std_errors.items():
+    for key in res.unknowns:
+        se = res.std_errors[key.name]
         assert se > 0
         assert abs(_value(res.params, key) - _value(truth, key)) <= 3 * se, key
 
@@ -177,7 +178,8 @@ def test_recovers_the_default_free_set_and_names_the_combinations(setup):
     sc, gb, truth, targets, start = setup
     res = fit(gb, sc.lights, targets, [0.0, 1.0], jaxfur.WetDry.default(), DEFAULT_FREE)
     assert res.converged and len(res.std_errors) == 12
-    for key in res.std_errors:
+    assert [k.name for k in res.unknowns] == list(res.std_errors)
+    for key in res.unknowns:
         assert _value(res.params, key) == pytest.approx(_value(truth, key), rel=1e-3), key
     text = " ".join(res.undetermined)
     assert "dry.l and dry.rb" in text and "wet.l and wet.rb" in text

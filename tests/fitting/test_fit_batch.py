@@ -89,5 +89,5 @@ def test_batch_reports_standard_errors_per_fit_and_bad_input(ks_batch):
             gbs, sc.lights, targets.at[1, 0, 0, 3, 3].set(jnp.inf), fus, jaxfur.WetDry.default()
         )
     empty = eqx.tree_at(lambda g: g.mask, gbs, gbs.mask.at[1].set(False))
-    with pytest.raises(ValueError, match="fit 1 has an empty mask"):
+    with pytest.raises(ValueError, match="fit 1: the mask is empty"):
         fit_batch(empty, sc.lights, targets, fus, jaxfur.WetDry.default())

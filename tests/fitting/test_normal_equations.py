@@ -20,6 +20,7 @@ from jaxfur.fitting import _program
 from jaxfur.fitting._program import Options, Program
 from jaxfur.fitting._regions import blur_within
 from jaxfur.fitting._unknowns import (
+    Unknown,
     bounds_plan,
     natural,
     start_values,
@@ -55,8 +56,13 @@ def _reference(
     def residual(u, lin):
         nat = natural(u, plan, jnp)
         wd = to_params(nat, start)
-        a = jnp.stack([lin.get(f"albedo.{c}", nat.get(f"albedo.{c}", 1.0)) for c in "rgb"])
-        b = jnp.stack([lin.get(f"skin.{c}", nat.get(f"skin.{c}", 1.0)) for c in "rgb"])
+
+        def factor(g, c):
+            k = Unknown.factor(g, c)
+            return lin.get(k, nat.get(k, 1.0))
+
+        a = jnp.stack([factor("albedo", c) for c in "rgb"])
+        b = jnp.stack([factor("skin", c) for c in "rgb"])
         out = []
         for t in range(n):
             g = jax.tree_util.tree_map(lambda x, t=t: x[t], gb) if gb.normal.ndim == 4 else gb
@@ -66,14 +72,14 @@ def _reference(
                 else list(lights)
             )
             lt = [
-                Light(li.direction, li.color * nat.get(f"light[{i}]", 1.0))
+                Light(li.direction, li.color * nat.get(Unknown.light(i), 1.0))
                 for i, li in enumerate(lt)
             ]
             skin = g.skin if g.skin is not None else g.albedo
             g2 = dataclasses.replace(
                 g, albedo=g.albedo * a[:, None, None], skin=skin * b[:, None, None], mask=None
             )
-            fu = nat[f"fu[{t}]"] if fit_fu[t] else fus[t]
+            fu = nat[Unknown.fu(t)] if fit_fu[t] else fus[t]
             img = jaxfur.shade(g2, wd, lt, fu=fu)
             tg = jnp.asarray(targets[t])
             if opts.space == "lab":
@@ -152,14 +158,14 @@ def _case(
     mask = np.asarray(tg_gb.mask, np.float64)
     masks = np.stack([mask] * n)
     masks[-1, :, : hw[1] // 3] = 0  # one target narrowed by a user mask
-    keys = unknowns(free, len(lights)) + [f"fu[{i}]" for i, on in enumerate(fit_fu) if on]
-    keys_lin = [k for k in keys if k.startswith(("albedo.", "skin."))] if vp else []
+    keys = unknowns(free, len(lights)) + [Unknown.fu(i) for i, on in enumerate(fit_fu) if on]
+    keys_lin = [k for k in keys if k.kind in ("albedo", "skin")] if vp else []
     keys_nl = [k for k in keys if k not in keys_lin]
     plan = bounds_plan(keys_nl, start)
     nat = start_values(keys, start, fus)
-    nat = {k: v * (1.1 if not k.startswith("fu[") else 1) for k, v in nat.items()}  # off start
+    nat = {k: v * (1.1 if k.kind != "fu" else 1) for k, v in nat.items()}  # off start
     nat = {
-        k: (min(v, 0.9) if k.startswith("fu[") or k in ("rho_surface", "s") else v)
+        k: (min(v, 0.9) if k.kind == "fu" or k.name in ("rho_surface", "s") else v)
         for k, v in nat.items()
     }
     u = unconstrained({k: nat[k] for k in keys_nl}, plan)
@@ -244,7 +250,9 @@ def test_wetness_lights_and_linear_factors_by_projection(dog64):
     prog, out, G_ref, f_ref, cols, r_old, d = _case(
         gb, lights, ("wet.Ks", "light[1]", "albedo", "skin"), fit_fu=(False, True),
         fus=(0.0, 0.6), vp=True)  # fmt: skip
-    assert prog.keys_lin == [f"{g}.{c}" for g in ("albedo", "skin") for c in "rgb"]
+    assert [k.name for k in prog.keys_lin] == [
+        f"{g}.{c}" for g in ("albedo", "skin") for c in "rgb"
+    ]
     _check(out, G_ref, f_ref, prog, r_old, cols, d)
 
 

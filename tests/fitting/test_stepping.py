@@ -32,12 +32,16 @@ def test_progress_and_history_per_step():
         y0,
         args,
         max_steps=100,
-        progress=lambda i, n, loss: calls.append((i, n, loss)),
+        progress=lambda i, n, losses, done: calls.append((i, n, losses, done)),
     )
     assert [c[0] for c in calls] == list(range(1, run.steps + 1)) and all(
         c[1] == 100 for c in calls
     )
     assert len(run.history) == run.steps + 1
+    # one signature with run_steps_batched (and fit / fit_batch): a (1,) array of losses,
+    # and how many solves have stopped (1 at the last step only)
+    assert all(c[2].shape == (1,) and c[2][0] == h[1] for c, h in zip(calls, run.history[1:]))
+    assert [c[3] for c in calls] == [0] * (run.steps - 1) + [1]
     times = [h[0] for h in run.history]
     assert times == sorted(times) and times[0] == 0.0
     # the start's loss is the mean squared residual at y0, computed here independently

@@ -1,0 +1,548 @@
+"""One fit problem: its unknowns, its data and its loss, behind ``fit`` and ``fit_batch``.
+
+``FitProblem.make`` checks the data (targets, masks, wetness, lights), reads the free set
+into ``Unknown``s with their bounds (``_unknowns``) and builds the compiled programs
+(``_program``: the data are arguments, the part that does not depend on the unknowns is
+hoisted). ``residual(y, args)`` has optimistix's signature, so any optimistix solver runs
+on it directly::
+
+    problem = FitProblem.make(gbuffer, lights, targets, fus, start, free=("Kd", "Ks"))
+    sol = optx.least_squares(
+        problem.residual, optx.LevenbergMarquardt(1e-8, 1e-8), problem.y0, args=problem.args
+    )
+    fitted = problem.params(sol.value)
+
+``fit`` drives it step by step (our LM on the normal equations, or any solver on the
+residual, over an image pyramid if asked); ``fit_batch`` solves many problems of one
+structure (``with_data``) as one vmapped, optionally sharded solve (``stack``). Both read
+the result through ``result``: one residual count, one failure message, one report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from ..model._gbuffer import GBuffer
+from ..model._params import WetDry
+from ._identifiability import identify
+from ._losses import check_loss, pool_gbuffer, pool_images, pool_masks, pyramid_levels
+from ._losses import robust_scale as _robust_scale
+from ._program import Options, Program
+from ._residuals import SPACES
+from ._result import FitResult, leaves_model
+from ._unknowns import (
+    CHANNELS,
+    LINEAR,
+    Unknown,
+    bounds_plan,
+    default_free,
+    dnatural_du,
+    natural,
+    on_bounds,
+    start_values,
+    to_params_checked,
+    unconstrained,
+    unknowns,
+)
+
+
+def _check(gbuffer, targets, fus, mask, fit_fu):
+    targets = np.asarray(targets, np.float32)  # checks on the host: no XLA dispatch yet
+    fus = np.asarray(fus, np.float32)
+    hw = tuple(gbuffer.normal.shape[-2:])
+    per_view = gbuffer.normal.ndim == 4  # one G-buffer per target: several views or cameras
+    if targets.ndim != 4 or targets.shape[1:] != (3, *hw):
+        raise ValueError(
+            f"targets have shape {tuple(targets.shape)}; expected (n, 3, {hw[0]}, {hw[1]})"
+        )
+    n = targets.shape[0]
+    if per_view and gbuffer.normal.shape[0] != n:
+        raise ValueError(f"{gbuffer.normal.shape[0]} G-buffers for {n} targets")
+    if fus.shape != (n,):
+        raise ValueError(f"{n} targets but {fus.shape} wetness values")
+    if not np.isfinite(targets).all():
+        raise ValueError("a target image holds NaN or Inf pixels")
+    m = np.asarray(gbuffer.mask, np.float32) if gbuffer.mask is not None else np.ones(hw)
+    m = np.broadcast_to(m, (n, *hw)).astype(np.float32)
+    if mask is not None:  # the user's mask narrows the object's: (h, w) or (n, h, w)
+        user = np.asarray(mask, np.float32)
+        if user.shape not in (hw, (n, *hw)):
+            raise ValueError(f"mask has shape {user.shape}; expected {hw} or {(n, *hw)}")
+        m = m * user
+    if float(m.sum()) == 0:
+        raise ValueError("the mask is empty: no pixel to fit")
+    fit_fu = [False] * n if fit_fu is None else [bool(v) for v in fit_fu]
+    if len(fit_fu) != n:
+        raise ValueError(f"fit_fu has {len(fit_fu)} entries for {n} targets")
+    return targets, fus, m, tuple(fit_fu), per_view
+
+
+def _lights(lights, n, per_view):
+    lights = tuple(lights)
+    if not lights:
+        raise ValueError("fit: no lights")
+    if per_view and jnp.ndim(lights[0].direction) == 1:  # one lighting for all views
+        lights = tuple(
+            jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), li)
+            for li in lights
+        )
+    elif per_view and lights[0].direction.shape[0] != n:
+        raise ValueError(f"{lights[0].direction.shape[0]} light sets for {n} targets")
+    return lights
+
+
+def batch_sharding(b: int, shard: bool = True):
+    """The ``jax.sharding`` of a batch of ``b`` fits over this process's devices.
+
+    Arguments
+    ---------
+    b
+        The number of fits (the leading axis of the stacked data).
+    shard
+        ``False``: no sharding.
+
+    Returns
+    -------
+    A ``NamedSharding`` of the batch axis over ``jax.local_devices()`` (with
+    ``jax.distributed`` each process fits its share on its own devices), or ``None`` for
+    one device. A batch that does not divide over the devices raises ``ValueError``.
+    """
+    devices = jax.local_devices()
+    if not shard or len(devices) <= 1:
+        return None
+    if b % len(devices):
+        raise ValueError(f"fit_batch: batch of {b} fits is not divisible by {len(devices)} devices")
+    return NamedSharding(Mesh(np.array(devices), ("batch",)), P("batch"))
+
+
+@dataclass(frozen=True, eq=False)
+class FitProblem:
+    """A fit problem: the unknowns, the fixed data and the loss, with a public residual.
+
+    A frozen dataclass, not an ``eqx.Module``: a problem is host-side configuration (names,
+    bounds, options) and a handle on its compiled programs; its data reach every compiled
+    program as the explicit ``args`` (``residual(y, args)``), never through the module's
+    own pytree, so nothing image-sized is ever baked into a program (issue 10) and no
+    equinox filtering is needed around it. Make one with ``FitProblem.make``.
+
+    Fields: ``unknowns`` (every ``Unknown``: those a solver moves, then those projected
+    out), ``moved`` (the keys of ``y``), ``projected`` (albedo/skin factors our LM solves in
+    closed form; empty unless ``project_linear``), ``plan`` (``bounds_plan`` of ``moved``),
+    ``start`` (``WetDry``), ``gbuffer``, ``lights``, ``targets`` (``(n, 3, h, w)`` linear),
+    ``fus`` (``(n,)``), ``fit_fu``, ``masks`` (``(n, h, w)``: the object's mask narrowed by
+    the user's), ``per_view``, ``options`` (loss space, loss, blur), ``robust_scale`` (as
+    given), ``free`` (the free set as given), ``program`` (``_program.Program``),
+    ``origin`` (natural start values of every unknown) and ``start_point`` (the point
+    ``y0`` is at: ``origin``, or a coarser level's solution, ``at``).
+    """
+
+    unknowns: tuple
+    moved: tuple
+    projected: tuple
+    plan: tuple
+    start: WetDry
+    gbuffer: GBuffer
+    lights: tuple
+    targets: np.ndarray
+    fus: np.ndarray
+    fit_fu: tuple
+    masks: np.ndarray
+    per_view: bool
+    options: Options
+    robust_scale: float | None
+    free: tuple
+    program: Program
+    origin: dict
+    start_point: dict
+    data: tuple | None = None  # another G-buffer's roots for ``program`` (``with_data``)
+    timings: dict = field(default_factory=dict, repr=False)  # seconds: "prepare"
+
+    @classmethod
+    def make(
+        cls,
+        gbuffer: GBuffer,
+        lights,
+        targets,
+        fus,
+        start: WetDry,
+        free=None,
+        *,
+        mask=None,
+        fit_fu=None,
+        space: str | None = None,
+        loss: str = "l2",
+        robust_scale: float | None = None,
+        blur: float = 0.0,
+        target_kind: str = "render",
+        project_linear: bool = False,
+    ) -> FitProblem:
+        """Check the data and build the problem.
+
+        Arguments
+        ---------
+        gbuffer
+            One view (``(3, h, w)`` planes), or one per target (a leading target axis:
+            ``stack_views``).
+        lights
+            ``Light``s (stacked per target with a per-target G-buffer, or shared).
+        targets
+            ``(n, 3, h, w)`` linear images.
+        fus
+            ``(n,)`` wetness of each target (the start, where ``fit_fu`` fits it).
+        start
+            The start parameters; the fixed fields keep theirs.
+        free
+            Names of the unknowns (``unknowns``); default ``default_free(target_kind)``.
+        mask
+            ``(h, w)`` or ``(n, h, w)``: narrows the G-buffer's own mask.
+        fit_fu
+            ``n`` booleans: which targets' wetness is an unknown.
+        space, loss, robust_scale, blur
+            The loss: ``linear`` or ``lab`` (default ``lab`` for ``target_kind="photo"``),
+            ``l2``, ``huber`` or ``cauchy`` with its scale (default: from the start's
+            residuals), a Gaussian blur of ``blur`` pixels of the masked residual.
+        target_kind
+            ``render`` or ``photo``: the default free set and loss space.
+        project_linear
+            Solve the albedo and skin factors in closed form (variable projection; linear
+            space only): they are then not in ``y``, and ``residual`` holds them at their
+            start.
+
+        Returns
+        -------
+        The ``FitProblem``. Bad data raise ``ValueError``; a free set that cannot be fitted
+        raises ``FreeSetError`` (a ``ValueError`` naming ``free``).
+        """
+        check_loss(loss)
+        if space is None:  # ΔE is what a photo fit is judged by; a render is matched exactly
+            space = "lab" if target_kind == "photo" else "linear"
+        if space not in SPACES:
+            raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
+        if not (blur >= 0 and math.isfinite(blur)):
+            raise ValueError(f"blur = {blur!r}: expected a sigma >= 0 in pixels")
+        targets, fus, m, fit_fu, per_view = _check(gbuffer, targets, fus, mask, fit_fu)
+        n = targets.shape[0]
+        lights = _lights(lights, n, per_view)
+        free = default_free(target_kind) if free is None else tuple(free)
+        keys = unknowns(free, len(lights)) + [Unknown.fu(i) for i, on in enumerate(fit_fu) if on]
+        projected = [k for k in keys if k.is_linear] if project_linear and space == "linear" else []
+        moved = [k for k in keys if k not in projected]
+        if not moved:  # nothing but linear unknowns: solve them as ordinary ones
+            moved, projected = keys, []
+        plan = bounds_plan(moved, start)
+        opts = Options(space, loss, float(blur))
+        program = Program(gbuffer, lights, n, start, moved, projected, plan, fit_fu, opts)
+        nat = start_values(keys, start, fus)
+        return cls(
+            tuple(moved + projected),
+            tuple(moved),
+            tuple(projected),
+            tuple(plan),
+            start,
+            gbuffer,
+            lights,
+            targets,
+            fus,
+            fit_fu,
+            m,
+            per_view,
+            opts,
+            robust_scale,
+            free,
+            program,
+            nat,
+            dict(nat),
+        )
+
+    # -- other problems of the same structure ----------------------------------------------
+    def with_data(self, gbuffer: GBuffer, targets, fus, mask=None) -> FitProblem:
+        """The same problem (unknowns, bounds, lights, options, compiled programs) on other
+        data of the same shapes and maps: one fit of a batch.
+
+        Arguments
+        ---------
+        gbuffer, targets, fus, mask
+            As ``make``'s.
+
+        Returns
+        -------
+        A ``FitProblem`` sharing ``program``; data that do not fit its shapes or maps
+        raise ``ValueError``.
+        """
+        targets, fus, m, _, per_view = _check(gbuffer, targets, fus, mask, self.fit_fu)
+        if per_view != self.per_view or targets.shape != self.targets.shape:
+            raise ValueError(
+                f"targets of shape {targets.shape} for a problem of {self.targets.shape}"
+            )
+        data = self.program.data_of(gbuffer)
+        ref = (self.program.view_data, self.program.target_data)
+        for a, b in zip(data, ref):
+            if set(a) != set(b):
+                raise ValueError(
+                    f"the G-buffer has the maps {sorted(a)}, the problem {sorted(b)}: "
+                    "the same maps are needed"
+                )
+        nat = start_values(self.unknowns, self.start, fus)
+        return dataclasses.replace(
+            self,
+            gbuffer=gbuffer,
+            targets=targets,
+            fus=fus,
+            masks=m,
+            data=data,
+            origin=nat,
+            start_point=dict(nat),
+            timings={},
+        )
+
+    def at(self, values: dict) -> FitProblem:
+        """The problem started from other natural ``values`` (``{Unknown: value}``, e.g. a
+        coarser level's solution); the bounds and ``origin`` are kept."""
+        return dataclasses.replace(self, start_point={**self.start_point, **values}, timings={})
+
+    def pyramid(self, levels: int) -> list:
+        """The problem at up to ``levels`` sizes, finest first (2x2 pooling while the
+        coarsest side stays >= 16 pixels: ``_losses.pyramid_levels``)."""
+        h, w = self.targets.shape[-2:]
+        out = [self]
+        for _ in range(pyramid_levels(h, w, int(levels)) - 1):
+            p = out[-1]
+            g, t, mm = pool_gbuffer(p.gbuffer), pool_images(p.targets), pool_masks(p.masks)
+            prog = Program(
+                g,
+                self.lights,
+                len(t),
+                self.start,
+                self.moved,
+                self.projected,
+                self.plan,
+                self.fit_fu,
+                self.options,
+            )
+            out.append(
+                dataclasses.replace(p, gbuffer=g, targets=t, masks=mm, program=prog, timings={})
+            )
+        return out
+
+    # -- the residual ----------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple:
+        """The residual's shape ``(n, 3, h, w)``."""
+        return tuple(self.targets.shape)
+
+    @property
+    def size(self) -> int:
+        """The number of residuals (what a mean squared residual divides by)."""
+        return int(np.prod(self.shape))
+
+    @property
+    def n_eff(self) -> int:
+        """The residuals that see the unknowns: 3 channels of every masked pixel."""
+        return int(3 * float(self.masks.sum()))
+
+    @cached_property
+    def u0(self) -> dict:
+        """The start on the host: ``{Unknown: u}`` of ``moved``, unconstrained (floats)."""
+        return unconstrained({k: self.start_point[k] for k in self.moved}, self.plan)
+
+    @cached_property
+    def y0(self) -> dict:
+        """The start: ``{Unknown: u}`` of ``moved``, unconstrained, in the sums' dtype."""
+        return {k: jnp.asarray(v, self.program.acc) for k, v in self.u0.items()}
+
+    @property
+    def lin0(self) -> dict:
+        """The start of the ``projected`` unknowns (natural values)."""
+        return {k: jnp.asarray(self.start_point[k], self.program.acc) for k in self.projected}
+
+    @cached_property
+    def state(self) -> dict:
+        """The hoisted data (``prepare``: computed once per problem)."""
+        compiled = "prepare" in self.program.compile_times
+        t0 = time.perf_counter()
+        st = self.program.prepare(self.fus, self.targets, self.masks, self.data)
+        jax.block_until_ready(st)
+        dt = time.perf_counter() - t0
+        self.timings["prepare"] = dt - (0.0 if compiled else self.program.compile_times["prepare"])
+        return st
+
+    def zeros_r(self):
+        """A zero residual in the padded layout of the normal equations' ``r_old``."""
+        p = self.program
+        return jnp.zeros((p.n, 3, p.h_pad, p.w), p.dt)
+
+    @cached_property
+    def scale(self) -> float | None:
+        """The robust loss's scale: as given, else from the residuals at ``y0`` (``None``
+        for least squares with none given)."""
+        if self.robust_scale is not None or self.options.loss == "l2":
+            return self.robust_scale
+        acc = self.program.acc
+        out = self.program.normal_equations(
+            self.y0,
+            self.lin0,
+            self.state,
+            self.zeros_r(),
+            jnp.asarray(self.fus, acc),
+            jnp.ones((), acc),
+        )
+        r0 = np.asarray(out["r"])[:, :, : self.program.h]
+        mask = np.broadcast_to(self.masks[:, None] > 0, r0.shape)
+        return _robust_scale(r0, mask, self.options.loss)
+
+    @cached_property
+    def args(self) -> tuple:
+        """The data ``residual`` takes: ``(state, fus, scale)`` (no image is a constant of
+        any program: pass these, or ``stack``'s, as optimistix's ``args``)."""
+        acc = self.program.acc
+        d = 1.0 if self.scale is None else float(self.scale)
+        return (self.state, jnp.asarray(self.fus, acc), jnp.asarray(d, acc))
+
+    def residual(self, y: dict, args) -> jax.Array:
+        """The transformed residual, with optimistix's signature.
+
+        Arguments
+        ---------
+        y
+            ``{Unknown: u}`` of ``moved``, unconstrained (``y0`` is the start).
+        args
+            ``args`` (or one fit's slice of ``stack``'s).
+
+        Returns
+        -------
+        ``(n, 3, h, w)`` in the unknowns' dtype: ``(image - target) * mask`` in the loss
+        space, blurred if asked; for a robust loss ``sign(r) sqrt(2 rho(r))``, whose
+        squares sum to the robust loss.
+        """
+        return self.program._residual(y, self.lin0, *args)
+
+    # -- reading a solution ----------------------------------------------------------------
+    def natural(self, y: dict) -> dict:
+        """``{Unknown: value}`` (host, float64) of the moved unknowns at ``y``."""
+        return natural({k: np.float64(v) for k, v in jax.device_get(y).items()}, self.plan)
+
+    def params(self, y: dict) -> WetDry:
+        """The parameters at ``y`` (checked as ``FurParams``: ``ValueError`` if an iterate
+        left what float can represent)."""
+        return to_params_checked({**self.start_point, **self.natural(y)}, self.start)
+
+    def normal_equations(self, y: dict, lin: dict | None = None, args=None, with_meat=True):
+        """``[J r]ᵀ W [J r]`` (unknowns ``moved + projected``, the residual last) and the
+        sandwich's tile sums at ``y`` (and ``lin``: default the start), host float64."""
+        state, fus, d = self.args if args is None else args
+        acc = self.program.acc
+        lin = self.lin0 if lin is None else lin
+        out = self.program.normal_equations(
+            {k: jnp.asarray(v, acc) for k, v in y.items()},
+            {k: jnp.asarray(v, acc) for k, v in lin.items()},
+            state,
+            self.zeros_r(),
+            fus,
+            d,
+            with_meat,
+        )
+        return np.asarray(out["G"], np.float64), np.asarray(out["meat"], np.float64)
+
+    def result(self, y, lin, G, meat, *, converged: bool, message: str, **run) -> FitResult:
+        """The ``FitResult`` at ``y`` (moved, unconstrained) and ``lin`` (projected,
+        natural): parameters (checked), standard errors from ``G`` (``None``: none),
+        unknowns on a bound, factors, fitted wetness. ``run``: ``steps``, ``compile_s``,
+        ``run_s``, ``history`` and optionally ``prepare_s``, ``levels``, ``options``."""
+        y = {k: np.float64(v) for k, v in jax.device_get(y).items()}
+        lin = {k: float(v) for k, v in jax.device_get(lin).items()}
+        nat = {**self.start_point, **natural(y, self.plan), **lin}
+        ok = bool(converged)
+        try:
+            params = to_params_checked(nat, self.start)
+        except ValueError as e:  # an iterate past what float can represent: keep the start
+            message, params, ok = leaves_model(str(e)), self.start, False
+        names = [k.name for k in self.unknowns]
+        if G is None:
+            se, corr, undetermined, se_sw = {}, {}, [], None
+        else:
+            k = len(names)
+            D = np.eye(k)
+            D[: len(self.moved), : len(self.moved)] = dnatural_du(y, self.plan)
+            rel = 1e-8 if jnp.dtype(self.program.acc) == jnp.float64 else 1e-5  # the sums'
+            se, corr, undetermined, se_sw = identify(
+                G[:k, :k], float(G[k, k]), self.n_eff, names, D, meat, rel
+            )
+        bounds = on_bounds(y, self.plan, self.origin)
+        for kk in self.projected:
+            if nat[kk] <= 0:
+                bounds[kk] = "lower"
+        for kk, where in bounds.items():
+            word = {"lower": "its lower bound", "upper": "its upper bound"}.get(where)
+            undetermined.append(
+                f"{kk.name} sits on {word} ({nat[kk]:.4g})"
+                if word
+                else f"{kk.name} ran away to {nat[kk]:.4g} (over 1000x its start's distance "
+                "from its bound)"
+            )
+        factors = {
+            g: [float(nat.get(Unknown.factor(g, c), 1.0)) for c in CHANNELS]
+            for g in LINEAR
+            if any(Unknown.factor(g, c) in nat for c in CHANNELS)
+        }
+        factors.update({kk.name: float(nat[kk]) for kk in self.unknowns if kk.kind == "light"})
+        fus = [
+            float(nat[Unknown.fu(i)]) if on else float(self.fus[i])
+            for i, on in enumerate(self.fit_fu)
+        ]
+        history = run["history"]
+        return FitResult(
+            params=params,
+            loss=history[-1][1] if history else float("nan"),
+            steps=int(run["steps"]),
+            converged=ok,
+            message=message,
+            compile_s=run["compile_s"],
+            run_s=run["run_s"],
+            std_errors=se,
+            correlations=corr,
+            undetermined=undetermined,
+            history=history,
+            fus=fus,
+            std_errors_sandwich=se_sw,
+            on_bounds={kk.name: v for kk, v in bounds.items()},
+            factors=factors,
+            memory=self.program.memory(self.state),
+            prepare_s=run.get("prepare_s", 0.0),
+            levels=run.get("levels", []),
+            options=run.get("options", {}),
+            unknowns=list(self.unknowns),
+        )
+
+    # -- many problems of one structure ----------------------------------------------------
+    @staticmethod
+    def stack(problems, shard: bool = True):
+        """The ``args`` of several problems of one structure (``with_data``) stacked along a
+        leading batch axis and, with several devices, sharded over them.
+
+        Arguments
+        ---------
+        problems
+            ``FitProblem``s sharing one ``program``.
+        shard
+            Split the batch over this process's devices (``batch_sharding``).
+
+        Returns
+        -------
+        ``(args, sharding)``: ``args`` for ``vmap(problem.residual)``, and the sharding of
+        the batch axis (``None`` on one device).
+        """
+        args = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[p.args for p in problems])
+        sharding = batch_sharding(len(problems), shard)
+        if sharding is not None:
+            args = jax.device_put(args, sharding)
+        return args, sharding

@@ -1,0 +1,126 @@
+"""What a fit returns (``FitResult``) and the one wording of how a solve ended."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..model._params import WetDry
+
+
+def outcome(converged: bool, out_of_steps: bool, detail: str | None = None) -> str:
+    """How a solve ended, in words (every driver says it the same way).
+
+    Arguments
+    ---------
+    converged
+        The solver's stopping test was met.
+    out_of_steps
+        It ran to ``max_steps`` without meeting it.
+    detail
+        What went wrong otherwise (e.g. ``"the start is not finite"``).
+
+    Returns
+    -------
+    ``"converged"``, ``"the solver reached max_steps"``, ``detail`` or ``"the solver failed
+    (diverged or non-finite values)"``.
+    """
+    if converged:
+        return "converged"
+    if out_of_steps:
+        return "the solver reached max_steps"
+    return detail or "the solver failed (diverged or non-finite values)"
+
+
+def leaves_model(error: str) -> str:
+    """The message of a solution whose parameters ``FurParams`` refuses (``error``)."""
+    return f"the solution leaves the model ({error}); the reported parameters are the start"
+
+
+@dataclass
+class FitResult:
+    """One fit's outcome.
+
+    Attributes: ``params`` (the fitted ``WetDry``; the start if the solution left the
+    model), ``loss`` (mean squared transformed residual, or the robust loss, at the end),
+    ``steps``, ``converged``, ``message`` (``outcome``'s words), ``compile_s``, ``run_s``,
+    ``std_errors`` and ``correlations`` (by printed name: ``dry.Kd``, ``fu[1]``,
+    ``light[0]``, ...), ``undetermined`` (sentences), ``history`` (``(seconds, loss)``: the
+    start, then every step), ``fus`` (each target's wetness, given or fitted),
+    ``std_errors_sandwich``, ``on_bounds`` (name -> ``"lower" | "upper" | "runaway"``),
+    ``factors`` (albedo/skin RGB and ``light[i]`` factors), ``memory`` (bytes kept between
+    steps), ``prepare_s``, ``levels`` (per pyramid level: size, steps, loss), ``options``
+    and ``unknowns`` (the ``Unknown``s, in the order of ``std_errors``).
+    """
+
+    params: WetDry
+    loss: float
+    steps: int
+    converged: bool
+    message: str
+    compile_s: float
+    run_s: float
+    std_errors: dict
+    correlations: dict
+    undetermined: list
+    history: list = field(
+        default_factory=list
+    )  # (seconds since the first step, loss): the start, then every step
+    fus: list = field(default_factory=list)  # the wetness of each target (given or fitted)
+    std_errors_sandwich: dict | None = None  # honest under model mismatch (tiles of pixels)
+    on_bounds: dict = field(default_factory=dict)  # unknown -> "lower" | "upper" | "runaway"
+    factors: dict = field(default_factory=dict)  # albedo/skin RGB and light factors
+    memory: dict = field(default_factory=dict)  # bytes kept between steps
+    prepare_s: float = 0.0  # the hoisted part, computed once
+    levels: list = field(default_factory=list)  # per pyramid level: size, steps, loss
+    options: dict = field(default_factory=dict)
+    unknowns: list = field(default_factory=list)  # the Unknowns (typed keys)
+
+    def report(self, truth: WetDry | None = None) -> dict:
+        """The JSON-able report (``report.json``).
+
+        Arguments
+        ---------
+        truth
+            The true parameters, if known: adds ``parameter_error`` per fitted field.
+
+        Returns
+        -------
+        A dict of plain values, unknowns by their printed names.
+        """
+        out = {
+            "loss": self.loss,
+            "steps": self.steps,
+            "converged": self.converged,
+            "message": self.message,
+            "compile_seconds": self.compile_s,
+            "prepare_seconds": self.prepare_s,
+            "run_seconds": self.run_s,
+            "std_errors": self.std_errors,
+            "std_errors_sandwich": self.std_errors_sandwich,
+            "correlations": self.correlations,
+            "undetermined": self.undetermined,
+            "on_bounds": self.on_bounds,
+            "params": self.params.to_dict(),
+            "factors": self.factors,
+            "fu": self.fus,
+            "memory_bytes": self.memory,
+            "levels": self.levels,
+            "options": self.options,
+            "history": [[round(t, 6), v] for t, v in self.history],  # (seconds, loss) per step
+        }
+        if truth is not None:
+            err = {}
+            for u in self.unknowns:
+                if not u.is_param:
+                    continue
+                side = "wet" if u.side == "wet" else "dry"
+                fit_v = float(getattr(getattr(self.params, side), u.field))
+                true_v = float(getattr(getattr(truth, side), u.field))
+                err[u.name] = {
+                    "fit": fit_v,
+                    "truth": true_v,
+                    "abs_error": abs(fit_v - true_v),
+                    "rel_error": abs(fit_v - true_v) / max(abs(true_v), 1e-12),
+                }
+            out["parameter_error"] = err
+        return out
