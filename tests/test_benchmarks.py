@@ -18,6 +18,7 @@ PLOTS = {"plot_error_time.py"}  # draws benchmarks/results/*.json (committed), n
 SMALLEST = {
     "bench_gl.py": (["--size", "16", "--repeats", "1"], True),
     "bench_grad.py": (["--size", "16", "--repeats", "1"], False),
+    "bench_adjoint.py": (["--sizes", "16", "--repeats", "1"], False),
     "bench_shade.py": (["--size", "16", "--repeats", "1"], False),
     "bench_render.py": (["--repeats", "1", "--frames", "2"], False),  # fixed sizes (512² up)
     "bench_fit_speed.py": (["--parts", "command", "--runs", "1"], False),  # fixed sizes

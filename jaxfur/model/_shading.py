@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ._adjoint import radiance_hand
 from ._features import Features
 from ._gbuffer import GBuffer, Light
 from ._hair import (
@@ -40,6 +41,7 @@ def shade(
     fu=None,
     drying: bool = False,
     features: Features | None = None,
+    adjoint: str = "jax",
 ) -> Float[Array, "3 h w"]:
     """Linear RGB radiance ``lambda`` of (3.19), summed over ``lights``, shape ``(3, h, w)``.
 
@@ -48,7 +50,12 @@ def shade(
     the inverted wetness map) gives each pixel its local wetness (SPEC 5.2).
     The computation runs in the G-buffer's dtype. ``features`` overrides the automatic
     choice of terms (``Features.of``); ``Features.of(...).general()`` is the general path.
+    ``adjoint="hand"`` gives reverse mode (``jax.grad``) in the parameters the
+    hand-derived adjoint of ``_adjoint.py`` (one recompute-and-reduce pass; no forward
+    mode); the default ``"jax"`` is JAX's own differentiation of the equations.
     """
+    if adjoint not in ("jax", "hand"):
+        raise ValueError(f"shade: adjoint = {adjoint!r}; allowed: 'jax' or 'hand'")
     if not isinstance(gbuffer, GBuffer):
         raise ValueError(f"shade: gbuffer must be a GBuffer, got {type(gbuffer).__name__}")
     if isinstance(params, WetDry):
@@ -84,18 +91,19 @@ def shade(
         colors = jnp.stack([jnp.asarray(light.color, dt) for light in lights])
     else:
         dirs = colors = jnp.zeros((0, 3), dt)
-    return _shade(gbuffer, params.astype(dt), dirs, colors, jnp.asarray(fu, dt), features)
+    return _shade(gbuffer, params.astype(dt), dirs, colors, jnp.asarray(fu, dt), features, adjoint)
 
 
 @eqx.filter_jit
-def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features):
+def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features, adjoint: str = "jax"):
     # the bool mask stays outside the custom_jvp (it has no tangent)
     unmasked = (
         gb
         if gb.mask is None
         else eqx.tree_at(lambda g: g.mask, gb, None, is_leaf=lambda x: x is None)
     )
-    out = _radiance(f, unmasked, params, dirs, colors, fu)
+    radiance = radiance_hand if adjoint == "hand" else _radiance
+    out = radiance(f, unmasked, params, dirs, colors, fu)
     return jnp.where(gb.mask, out, 0) if f.mask else out
 
 

@@ -1,0 +1,291 @@
+"""A hand-derived adjoint of (3.19) for the fur parameters (issue 10, item 4).
+
+``radiance_hand`` computes the same image as ``radiance_one_pass``; its reverse-mode
+derivative (a ``jax.custom_vjp``) is one recompute-and-reduce pass: the backward
+re-evaluates the per-pixel tree from the inputs (nothing but the inputs is stored) and
+applies the partial derivatives of the equations written out below, then sums each
+parameter's per-pixel gradient over the pixels it broadcast to (a scalar field: all of
+them; a per-pixel map: none).
+
+With ``g_i = w_hair_i f_dir_i f_surface_i`` (3.8, 3.18), ``c_i = w_skin_i`` (3.17) and the
+light colour ``I_i``, (3.19) is, per channel ``k``,
+
+    out_k = sum_i I_ik [ g_i Kd sin(T,L_i) albedo_k + g_i Ks lobe_i + c_i Kdskin S_k ],
+
+``S`` the skin colour (the albedo without one, 3.16) and ``lobe_i = max(0, base_i)^p``
+(3.2). With the output cotangent ``u`` (``(3, h, w)``), the three per-pixel sums
+``gd_i = sum_k u_k I_ik albedo_k``, ``gb_i = sum_k u_k I_ik`` and
+``gs_i = sum_k u_k I_ik S_k`` carry everything the backward needs of the colour axis.
+
+What it does not derive by hand: the cotangents of the G-buffer and of the lights (the
+geometry). When those are asked for (a perturbed G-buffer, light or colour input), the
+backward adds JAX's own reverse mode of ``radiance_one_pass`` for them. A ``custom_vjp``
+has no forward mode: ``jax.jvp`` of ``shade(..., adjoint="hand")`` is an error; the default
+path (``adjoint="jax"``) serves forward mode.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+from jax.custom_derivatives import SymbolicZero
+
+from ._features import Features
+from ._gbuffer import GBuffer
+from ._hair import K_dihedral, specular_base
+from ._one_pass import radiance_one_pass
+from ._opacity import C_SATURATE, A_h
+from ._params import FIELDS, WET_FIELDS, FurParams, WetDry
+from ._safe import dot, eps, normalize, safe_div, sin_between, tiny
+from ._tangents import hair_frame
+from ._wetness import local_wetness
+
+
+def _min_weight(x, bound):
+    """d min(x, bound) / dx as JAX's ``minimum`` defines it (1/2 at a tie)."""
+    return jnp.where(x < bound, 1.0, jnp.where(x == bound, 0.5, 0.0)).astype(x.dtype)
+
+
+def alpha_f_partials(sin_VT, VN, DA, ni, *, finite_ni: bool):
+    """``alpha_f`` of (3.15) (the same operations as ``_opacity.alpha_f``) and its partial
+    derivatives in ``DA = D A_h`` and ``ni``.
+
+    With ``c0 = DA g``, ``g = sin(V,T)/V.N`` (3.13, 3.14), ``a = c0/ni`` (alpha_h, clamped
+    below 1), ``c = -ni log1p(-a)`` and ``alpha = 1 - exp(-c)``:
+    ``d alpha/dc = exp(-c)``, ``dc/dc0 = 1/(1 - a)``, ``dc/dni = -log1p(-a) - a/(1 - a)``
+    (``-log1p(-a)`` where the clamp holds: ``a`` then does not move); the Poisson limit
+    ``ni = inf``: ``c = c0``, ``dc/dni = 0``. Saturated pixels (R8, R9): 0.
+
+    Returns:
+        ``(alpha, d alpha / d DA, d alpha / d ni)``.
+    """
+    num = DA * sin_VT
+    vn_ok = VN > tiny(VN) ** 0.5
+    limit = jnp.minimum(ni, C_SATURATE) if finite_ni else C_SATURATE
+    ok = vn_ok & (num < limit * jnp.where(vn_ok, VN, 0))
+    c = safe_div(num, VN, ok, 0)  # D A_h g                                  (3.13, 3.14)
+    g = safe_div(sin_VT, VN, ok, 0)  # g (3.14): d c0 / d DA
+    if finite_ni:
+        fin = jnp.isfinite(ni)
+        ni_f = jnp.where(fin, ni, 1)
+        r = c * (1 / ni_f)
+        top = 1 - jnp.finfo(c.dtype).eps
+        a = jnp.minimum(r, top)  # alpha_h (3.13)
+        free = _min_weight(r, top)  # d a / d r
+        log1m = jnp.log1p(-a)
+        inv = 1 / (1 - a)  # a <= 1 - eps: finite
+        dc_dc0 = jnp.where(fin, free * inv, 1)
+        dc_dni = jnp.where(fin, -log1m - free * a * inv, 0)
+        c = jnp.where(fin, -ni_f * log1m, c)  # -ni log1p(-alpha_h)
+    else:
+        dc_dc0, dc_dni = 1.0, 0.0
+    alpha = jnp.where(ok, -jnp.expm1(-c), 1)  # (3.15)
+    da_dc = jnp.where(ok, jnp.exp(-c), 0)
+    return alpha, da_dc * dc_dc0 * g, da_dc * dc_dni
+
+
+def pow_and_log(base, one_minus_base, p):
+    """``safe_pow(base, 1 - base, p)`` (3.2, R6) and the log of its base, so that
+    ``d lobe / dp = lobe log(base)`` (0 where the lobe is 0)."""
+    ok = base > tiny(base) ** 0.5
+    near_one = base >= 0.5
+    log_small = jnp.log(jnp.where(ok & ~near_one, base, 1))
+    log_near_one = jnp.log1p(-jnp.where(near_one, one_minus_base, 0))
+    log_b = jnp.where(near_one, log_near_one, log_small)
+    lobe = jnp.where(ok, jnp.exp(p * log_b), 0)
+    return lobe, jnp.where(ok, log_b, 0)
+
+
+def smoothstep_partials(x, a, b):
+    """``smoothstep37(x, a, b)`` (3.7) and its derivatives in ``a`` and ``b``.
+
+    ``t = (x - a)/(b - a)``: ``dt/da = (t - 1)/(b - a)``, ``dt/db = -t/(b - a)`` inside
+    (0, 1), 0 where clamped or where ``a == b`` (a step); ``d(3t² - 2t³)/dt = 6t(1 - t)``.
+    """
+    width = b - a
+    ok = width > eps(x) ** 2
+    tr = safe_div(x - a, width, ok, 0)
+    t = jnp.clip(tr, 0, 1)
+    t = jnp.where(ok, t, (x > a).astype(t.dtype))
+    inv_w = safe_div(jnp.ones_like(width), width, ok, 0)
+    ds = 6 * t * (1 - t)  # 0 at the clamp (t = 0 or 1) and for a step
+    return t * t * (3 - 2 * t), ds * (tr - 1) * inv_w, -ds * tr * inv_w
+
+
+def _sum_to(x, shape):
+    """Sum ``x`` down to ``shape`` (the reverse of broadcasting)."""
+    x = jnp.asarray(x)
+    if x.shape == tuple(shape):
+        return x
+    if x.ndim < len(shape):  # a gradient that does not vary over the pixels
+        return jnp.broadcast_to(x, shape)
+    lead = x.ndim - len(shape)
+    axes = tuple(range(lead)) + tuple(
+        lead + i for i, n in enumerate(shape) if n == 1 and x.shape[lead + i] != 1
+    )
+    return jnp.sum(x, axis=axes).reshape(shape) if axes else x.reshape(shape)
+
+
+def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
+    """Per-pixel gradients of ``sum(u * out)`` in the interpolated parameters ``P``
+    (a dict by field, each ``(h, w)`` or broadcastable; absent = 0), ``fu_local`` and
+    ``P`` itself."""
+    N, T, E = hair_frame(gb.normal, gb.tangent, gb.view, gb.tangent_map if f.tangent_map else None)
+    if f.wet_dry:
+        if f.local_wetness:
+            maps = (gb.wetness if f.wetness_map else None, gb.drying if f.drying_map else None)
+            fu = local_wetness(fu, *maps, drying=f.drying)  # SPEC 5.2
+        P = params.interpolate(fu)  # (3.20)
+    else:
+        P = params
+    S = gb.skin if f.skin else gb.albedo
+    alb = gb.albedo
+    sin_TE, cTE = sin_between(T, E)
+    cos_TE = dot(T, E)
+    Ah = A_h(P.l, P.rb, P.rt)  # (3.9)
+    DA = P.D * Ah
+    aE, daE_dDA, daE_dni = alpha_f_partials(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)
+    grad = {n: 0.0 for n in FIELDS}
+    g_aE = g_DA = g_ni = 0.0
+    for i in range(f.n_lights):
+        I = colors[i]
+        gd = sum(u[k] * (I[k] * alb[k]) for k in range(3))  # d lambda / d(diffuse plane)
+        gbs = sum(u[k] * I[k] for k in range(3))  # ... / d(specular plane)
+        gs = gd if not f.skin else sum(u[k] * (I[k] * S[k]) for k in range(3))  # ... skin
+        L = normalize((dirs[i, 0], dirs[i, 1], dirs[i, 2]), (0.0, 0.0, 1.0))
+        sin_TL, cTL = sin_between(T, L)
+        NL = dot(N, L)
+        aL, daL_dDA, daL_dni = alpha_f_partials(sin_TL, NL, DA, P.ni, finite_ni=f.finite_ni)
+        if f.directional:
+            K = K_dihedral(cTL, cTE, sin_TL, sin_TE)  # (3.4)
+            fd = (1 + K) / 2 * P.rho_reflect + (1 - K) / 2 * P.rho_transmit  # (3.5)
+        else:
+            fd = P.rho_reflect
+        if f.surface_shadow:  # (3.6, 3.7)
+            sm, dsm_da, dsm_db = smoothstep_partials(NL, P.wmin, P.wmax)
+            fs = 1 + P.rho_surface * (sm - 1)
+        else:
+            fs = 1.0
+        w = aE * (1 - P.s * aL) if f.hair_shadow else aE  # (3.18)
+        c = (1 - aE) * (1 - aL)  # (3.17)
+        g = w * (fd * fs)
+        diff = P.Kd * sin_TL  # (3.1)
+        # d/d g of g (Kd sin albedo + Ks lobe) . u, the terms of (3.8)
+        G = gd * diff
+        if f.specular:
+            base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
+            lobe, log_b = pow_and_log(*base, P.p)  # (3.2)
+            gl = gbs * g * lobe
+            grad["Ks"] = grad["Ks"] + gl
+            grad["p"] = grad["p"] + gl * P.Ks * log_b  # d lobe / dp = lobe log(base)
+            G = G + gbs * (P.Ks * lobe)
+        grad["Kd"] = grad["Kd"] + gd * g * sin_TL  # (3.1)
+        grad["Kdskin"] = grad["Kdskin"] + gs * c  # (3.16)
+        gw = G * (fd * fs)
+        gfd = G * w * fs
+        if f.directional:  # (3.5)
+            grad["rho_reflect"] = grad["rho_reflect"] + gfd * (1 + K) / 2
+            grad["rho_transmit"] = grad["rho_transmit"] + gfd * (1 - K) / 2
+        else:
+            grad["rho_reflect"] = grad["rho_reflect"] + gfd
+        if f.surface_shadow:  # (3.6): d f_surface = (sm - 1) d rho_surface + rho_surface d sm
+            gfs = G * w * fd
+            grad["rho_surface"] = grad["rho_surface"] + gfs * (sm - 1)
+            grad["wmin"] = grad["wmin"] + gfs * P.rho_surface * dsm_da
+            grad["wmax"] = grad["wmax"] + gfs * P.rho_surface * dsm_db
+        gc = gs * P.Kdskin
+        if f.hair_shadow:  # (3.18): w = aE (1 - s aL)
+            grad["s"] = grad["s"] - gw * aE * aL
+            g_aE = g_aE + gw * (1 - P.s * aL) - gc * (1 - aL)
+            g_aL = -gw * aE * P.s - gc * (1 - aE)
+        else:
+            g_aE = g_aE + gw - gc * (1 - aL)
+            g_aL = -gc * (1 - aE)
+        g_DA = g_DA + g_aL * daL_dDA
+        g_ni = g_ni + g_aL * daL_dni
+    g_DA = g_DA + g_aE * daE_dDA
+    grad["ni"] = g_ni + g_aE * daE_dni
+    # DA = D l (rb + rt) / 2 (3.9)
+    grad["D"] = g_DA * Ah
+    grad["l"] = g_DA * P.D * (P.rb + P.rt) / 2
+    grad["rb"] = grad["rt"] = g_DA * P.D * P.l / 2
+    return grad, fu, P
+
+
+def _fold(f: Features, params, grad, fu_l, fu, gb):
+    """The per-pixel gradients in ``P`` to the cotangents of ``params`` and ``fu``
+    (3.20: ``dP/d dry = 1 - fu_local``, ``dP/d wet = fu_local``, ``dP/d fu_local =
+    wet - dry``), each summed to its leaf's shape."""
+    dt = gb.dtype
+
+    def put(side: FurParams, values: dict) -> FurParams:
+        kw = {}
+        for n in FIELDS:
+            shape = jnp.shape(getattr(side, n))
+            kw[n] = jnp.broadcast_to(_sum_to(values[n], shape), shape).astype(dt)
+        return _as_params(side, kw)
+
+    if not f.wet_dry:
+        return put(params, grad), None
+    dry = {n: grad[n] * (1 - fu_l) if n in WET_FIELDS else grad[n] for n in FIELDS}
+    wet = {n: grad[n] * fu_l if n in WET_FIELDS else 0.0 for n in FIELDS}
+    g_ful = sum(grad[n] * (getattr(params.wet, n) - getattr(params.dry, n)) for n in WET_FIELDS)
+    if f.local_wetness:  # fu_local of SPEC 5.2, a per-pixel function of fu: its own JVP
+        maps = (gb.wetness if f.wetness_map else None, gb.drying if f.drying_map else None)
+        _, dful = jax.jvp(
+            lambda x: local_wetness(x, *maps, drying=f.drying), (fu,), (jnp.ones_like(fu),)
+        )
+        g_ful = g_ful * dful
+    g_fu = jnp.sum(g_ful).astype(dt)
+    return WetDry(put(params.dry, dry), put(params.wet, wet)), g_fu
+
+
+def _as_params(like: FurParams, kw: dict) -> FurParams:
+    """A FurParams cotangent (unflattened: the constructor's validation would refuse
+    negative values); its leaves are the fields in ``FIELDS`` order."""
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(like), [kw[n] for n in FIELDS])
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def radiance_hand(f: Features, gb: GBuffer, params, dirs, colors, fu):
+    """lambda of (3.19) summed over the lights, before the mask (``radiance_one_pass``),
+    with the hand-derived reverse mode of this module."""
+    return radiance_one_pass(f, gb, params, dirs, colors, fu)
+
+
+def _perturbed(tree) -> bool:
+    return any(x.perturbed for x in jax.tree_util.tree_leaves(tree))
+
+
+def _value(tree):
+    return jax.tree_util.tree_map(lambda x: x.value, tree)
+
+
+def _fwd(f, gb, params, dirs, colors, fu):
+    geometry = _perturbed((gb, dirs, colors))
+    gb, params, dirs, colors, fu = (_value(x) for x in (gb, params, dirs, colors, fu))
+    out = radiance_one_pass(f, gb, params, dirs, colors, fu)
+    # the inputs are the only residuals; () / None says whether the geometry needs JAX AD
+    return out, (gb, params, dirs, colors, fu, () if geometry else None)
+
+
+def _bwd(f, res, u):
+    gb, params, dirs, colors, fu, geometry = res
+    if isinstance(u, SymbolicZero):
+        return None, None, None, None, None
+    grad, fu_l, _ = pixel_gradients(f, gb, params, dirs, colors, fu, u)
+    g_params, g_fu = _fold(f, params, grad, fu_l, fu, gb)
+    if g_fu is None:
+        g_fu = jnp.zeros_like(fu)
+    if geometry is None:
+        return None, g_params, None, None, g_fu
+    _, vjp = jax.vjp(
+        lambda gb_, d, c: radiance_one_pass(f, gb_, params, d, c, fu), gb, dirs, colors
+    )
+    g_gb, g_dirs, g_colors = vjp(u)
+    return g_gb, g_params, g_dirs, g_colors, g_fu
+
+
+radiance_hand.defvjp(_fwd, _bwd, symbolic_zeros=True)
