@@ -18,10 +18,20 @@ from ._unknowns import DEFAULT_FREE, FreeSetError
 
 @dataclass
 class BatchFitResult:
-    """The fits of a batch: ``params`` (one ``WetDry`` per fit), ``losses``, ``steps``,
-    ``converged`` (``(b,)`` arrays), ``compile_s``, ``run_s`` (the whole batch) and
-    ``fits`` (one ``FitResult`` per fit: standard errors and correlations each; times:
-    the whole batch's)."""
+    """The fits of a batch.
+
+    Arguments
+    ---------
+    params
+        One ``WetDry`` per fit.
+    losses, steps, converged
+        ``(b,)`` arrays.
+    compile_s, run_s
+        Seconds, the whole batch.
+    fits
+        One ``FitResult`` per fit (standard errors and correlations each; times: the whole
+        batch's).
+    """
 
     params: list  # one WetDry per fit
     losses: np.ndarray

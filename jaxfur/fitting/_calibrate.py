@@ -30,6 +30,24 @@ Box = tuple[int, int, int, int]  # x0, y0, x1, y1 in pixels, x1/y1 exclusive
 
 @dataclass(frozen=True)
 class Calibration:
+    """The outcome of ``calibrate``.
+
+    Arguments
+    ---------
+    params
+        The calibrated ``WetDry``: the base's, with ``Kd`` and ``Ks`` of the wet side set.
+    L_dry_median, L_wet_median
+        Median L* of the diffuse patches, dry and wet.
+    delta_diffuse
+        ``(L*_dry - L*_wet) / L*_dry``: the relative darkening that lowers ``Kd``.
+    L_dry_grey_mean, L_wet_grey_mean
+        Mean L* of the grey-converted specular patches (eq. 4.1), dry and wet.
+    delta_specular
+        ``(L*_wet - L*_dry) / L*_dry`` of those: the relative change that raises ``Ks``.
+    n_pixels
+        Pixels in the diffuse patches (per image).
+    """
+
     params: WetDry
     L_dry_median: float
     L_wet_median: float
@@ -40,6 +58,12 @@ class Calibration:
     n_pixels: int
 
     def report(self) -> dict:
+        """The JSON-able report: every field, ``params`` as its ``to_dict()``.
+
+        Returns
+        -------
+        A dict of plain values.
+        """
         return {
             k: (v if not isinstance(v, WetDry) else v.to_dict()) for k, v in self.__dict__.items()
         }
@@ -70,7 +94,26 @@ def calibrate(
     spec_boxes: list[Box] | None = None,
     base: WetDry | None = None,
 ) -> Calibration:
-    """Dry/wet parameters from two sRGB photographs (``(h, w, 3)`` in [0, 1]) of one animal."""
+    """Dry/wet parameters from two sRGB photographs of one animal (the module doc).
+
+    Arguments
+    ---------
+    dry, wet
+        ``(h, w, 3)`` sRGB images in [0, 1], dry and wet, of the same view.
+    boxes
+        The diffuse patches: ``(x0, y0, x1, y1)`` pixel rectangles (``x1``/``y1``
+        exclusive), the same in both images.
+    spec_boxes
+        The specular patches (default: ``boxes``).
+    base
+        The parameters to start from (default ``WetDry.default()``): the dry side and the
+        wet fields other than ``Kd`` and ``Ks`` are kept.
+
+    Returns
+    -------
+    A ``Calibration``. A box outside an image, black patches or a negative coefficient
+    raise ``ValueError`` naming the image and the box.
+    """
     base = base or WetDry.default()
     spec_boxes = spec_boxes or boxes
     pd, pw = _patches(dry, boxes, "dry image"), _patches(wet, boxes, "wet image")
@@ -78,7 +121,10 @@ def calibrate(
     if L_dry <= 0:
         raise ValueError("dry image: the diffuse patches are black (median L* = 0); choose lit fur")
     delta_d = (L_dry - L_wet) / L_dry
-    grey = lambda p: np.repeat((p @ np.array([0.299, 0.587, 0.114]))[:, None], 3, axis=1)  # noqa: E731  (4.1)
+
+    def grey(p):  # eq. 4.1 on the sRGB values, as three equal channels
+        return np.repeat((p @ np.array([0.299, 0.587, 0.114]))[:, None], 3, axis=1)
+
     gd, gw = (
         grey(_patches(dry, spec_boxes, "dry image")),
         grey(_patches(wet, spec_boxes, "wet image")),

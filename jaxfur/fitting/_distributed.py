@@ -17,8 +17,20 @@ import numpy as np
 
 
 def initialize(coordinator: str | None, num_processes: int | None, process_id: int | None):
-    """Join the multi-process runtime; ``(process_id, process_count)``. With no arguments
-    JAX detects a cluster environment (SLURM, Open MPI, Kubernetes...)."""
+    """Join JAX's multi-process runtime (CPU collectives through Gloo).
+
+    Arguments
+    ---------
+    coordinator
+        Process 0's ``HOST:PORT``; ``None`` (with the other two ``None``): JAX detects a
+        cluster environment (SLURM, Open MPI, Kubernetes...).
+    num_processes, process_id
+        The process count and this process's id.
+
+    Returns
+    -------
+    ``(process_id, process_count)`` as JAX sees them.
+    """
     import jax
 
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
@@ -32,16 +44,38 @@ def initialize(coordinator: str | None, num_processes: int | None, process_id: i
 
 
 def share(n_items: int, process_id: int, n_processes: int) -> list[int]:
-    """The items process ``process_id`` of ``n_processes`` takes: every ``n_processes``-th,
-    from its id on (balanced to one item; every item in exactly one share)."""
+    """The items one process takes: every ``n_processes``-th, from its id on (balanced to
+    one item; every item in exactly one share).
+
+    Arguments
+    ---------
+    n_items
+        How many items (fits) in all.
+    process_id, n_processes
+        This process and the count.
+
+    Returns
+    -------
+    The item indices. An id outside ``[0, n_processes)`` raises ``ValueError``.
+    """
     if not (0 <= process_id < n_processes):
         raise ValueError(f"process id {process_id} is not in [0, {n_processes})")
     return list(range(process_id, n_items, n_processes))
 
 
 def gather(obj) -> list:
-    """Every process's ``obj`` (JSON-able), in process order, on every process: the JSON
-    bytes padded to one length and gathered by ``multihost_utils.process_allgather``."""
+    """Every process's object on every process: the JSON bytes padded to one length and
+    gathered by ``multihost_utils.process_allgather``.
+
+    Arguments
+    ---------
+    obj
+        A JSON-able object (NaN allowed).
+
+    Returns
+    -------
+    The objects of all processes, in process order (``[obj]`` for one process).
+    """
     import jax
     from jax.experimental import multihost_utils
 
@@ -56,7 +90,17 @@ def gather(obj) -> list:
 
 
 def barrier(name: str) -> None:
-    """Wait until every process gets here."""
+    """Wait until every process gets here.
+
+    Arguments
+    ---------
+    name
+        The barrier's name (the same on every process).
+
+    Returns
+    -------
+    ``None``.
+    """
     import jax
     from jax.experimental import multihost_utils
 

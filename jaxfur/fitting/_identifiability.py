@@ -12,8 +12,22 @@ from ._solvers import LevenbergMarquardt
 
 
 def jacobian_fn(residual, y0, args):
-    """``(y, a=args) -> (J, r)``: the residual and its forward-mode Jacobian (unknowns in
-    ``ravel_pytree`` order), compiled ahead of time for arguments shaped like ``args``."""
+    """The residual and its forward-mode Jacobian as one program, compiled ahead of time.
+
+    Arguments
+    ---------
+    residual
+        ``residual(y, args)``: a pytree of residuals.
+    y0
+        A point (a dict of scalars) shaped like those the function will be called at.
+    args
+        Arguments shaped like those it will be called with (the default ``a``).
+
+    Returns
+    -------
+    ``(y, a=args) -> (J, r)``: ``J`` of shape ``r.shape + (k,)``, unknowns in
+    ``ravel_pytree`` order.
+    """
     flat0, _ = ravel_pytree(y0)
     compiled = (
         jax.jit(
@@ -27,7 +41,21 @@ def jacobian_fn(residual, y0, args):
 
 
 def gram(J, r, y, keys):
-    """``JᵀJ`` (rows and columns in the order of ``keys``) and ``|r|²``, in float64."""
+    """``JᵀJ`` and ``|r|²`` in float64, from ``jacobian_fn``'s output.
+
+    Arguments
+    ---------
+    J, r
+        The Jacobian (unknowns in ``ravel_pytree`` order of ``y``) and the residual.
+    y
+        The point (its keys give the ``ravel_pytree`` order).
+    keys
+        The order wanted for the rows and columns.
+
+    Returns
+    -------
+    ``(JᵀJ, |r|²)``.
+    """
     names = list(y)
     flat_order = [
         names[int(i)]
@@ -40,17 +68,38 @@ def gram(J, r, y, keys):
 
 
 def identify(JTJ, rr: float, n: int, keys, D, meat=None, rel: float = 1e-8):
-    """Standard errors and correlations (natural units) from ``JᵀJ`` in the solver's
-    coordinates (``keys`` order), ``|r|²``, the number ``n`` of residuals that see the
-    unknowns and ``D = d natural / d coordinates`` (``k x k``: the ordered bounds couple
-    unknowns, ``l = rb + exp(u)``). Gauss-Newton: ``sigma² (JᵀJ)⁻¹`` with ``sigma² =
-    |r|² / (n - k)``. With ``meat`` (``sum_tiles (Jᵀψ)(Jᵀψ)ᵀ``), also the sandwich
-    ``(JᵀJ)⁻¹ meat (JᵀJ)⁻¹``, honest under model mismatch and spatially correlated
-    residuals (tiles of pixels are the independent units). Returns ``(se, corr,
-    undetermined, se_sandwich)``. ``rel``: eigenvalues of the scaled ``JᵀJ`` below ``rel``
-    of the largest count as zero (1e-8 for sums in float64; a float32 ``JᵀJ`` resolves
-    only ~1e-5). An unknown that moves along such a direction gets an infinite standard
-    error: the images do not determine it."""
+    """Standard errors, correlations and what the images do not determine.
+
+    Gauss-Newton: ``sigma² (JᵀJ)⁻¹`` with ``sigma² = |r|² / (n - k)``, mapped to natural
+    units by ``D``; with ``meat`` also the sandwich ``(JᵀJ)⁻¹ meat (JᵀJ)⁻¹``, honest under
+    model mismatch and spatially correlated residuals (tiles of pixels are the independent
+    units). An unknown that moves along a direction of ``JᵀJ`` whose eigenvalue counts as
+    zero gets an infinite standard error: the images do not determine it.
+
+    Arguments
+    ---------
+    JTJ
+        ``JᵀJ`` (``k x k``) in the solver's coordinates, rows in ``keys`` order.
+    rr
+        ``|r|²`` at the solution.
+    n
+        The number of residuals that see the unknowns.
+    keys
+        The unknowns' printed names.
+    D
+        ``d natural / d coordinates`` (``k x k``: the ordered bounds couple unknowns,
+        ``l = rb + exp(u)``).
+    meat
+        ``sum_tiles (Jᵀψ)(Jᵀψ)ᵀ`` for the sandwich, or ``None``.
+    rel
+        Eigenvalues of the scaled ``JᵀJ`` below ``rel`` of the largest count as zero
+        (1e-8 for sums in float64; a float32 ``JᵀJ`` resolves only ~1e-5).
+
+    Returns
+    -------
+    ``(se, corr, undetermined, se_sandwich)``: standard errors by name, correlations by
+    ``"a~b"``, sentences, and the sandwich's standard errors (``None`` without ``meat``).
+    """
     k = len(keys)
     JTJ = np.asarray(JTJ, np.float64)
     sigma2 = rr / max(n - k, 1)
@@ -129,7 +178,23 @@ def null_combinations(JTJ, keys, flat, rel: float = 1e-8) -> list[str]:
     """The directions the images do not see, in words: eigenvectors of the correlation-
     scaled ``JᵀJ`` (unknowns in their unconstrained coordinates: log for positive fields)
     with eigenvalue below ``rel`` of the largest, listing the unknowns that move along them.
-    Pairs are left to the correlation test; an unknown with no effect at all is named apart."""
+    Pairs are left to the correlation test; an unknown with no effect at all is named apart.
+
+    Arguments
+    ---------
+    JTJ
+        ``JᵀJ`` (``k x k``).
+    keys
+        The unknowns' printed names.
+    flat
+        ``(k,)`` bool: the unknowns with no effect at all (left out).
+    rel
+        The relative eigenvalue below which a direction is not seen.
+
+    Returns
+    -------
+    One sentence per unseen combination of three or more unknowns.
+    """
     live = ~flat
     if live.sum() < 3:
         return []

@@ -33,6 +33,25 @@ def _jnp_solve(A, b):
 
 
 def init_state(k: int, dt, tau: float, y, xp=np) -> dict:
+    """The state before the first update.
+
+    Arguments
+    ---------
+    k
+        The number of unknowns.
+    dt
+        The state's dtype.
+    tau
+        The initial damping.
+    y
+        ``(k,)``: the start.
+    xp
+        ``numpy`` or ``jax.numpy``.
+
+    Returns
+    -------
+    The state dict (module doc).
+    """
     z = xp.zeros((k,), dt)
     return dict(
         y=y, y_eval=y, f=xp.asarray(np.inf, dt), jtj=xp.zeros((k, k), dt), jtr=z,
@@ -45,7 +64,23 @@ def update(st: dict, G, f_eval, actual, noise, cfg: dict, eps: float, xp=np):
     """``(new state, accepted, terminate)`` from the normal equations of ``st["y_eval"]``:
     ``G = [J r]ᵀ W [J r]`` (the residual last), the loss ``f_eval`` there, ``actual`` the
     reduction from the accepted point and ``noise`` the loss's rounding. ``cfg``: ``rtol,
-    atol, ftol, ftol_start, gtol, max_step``; ``eps`` of the precision the residuals have."""
+    atol, ftol, ftol_start, gtol, max_step``; ``eps`` of the precision the residuals have.
+
+    Arguments
+    ---------
+    st
+        The state (``init_state``'s, or the last update's).
+    G, f_eval, actual, noise
+        As above, at ``st["y_eval"]``.
+    cfg, eps
+        As above.
+    xp
+        ``numpy`` (host) or ``jax.numpy`` (traced).
+
+    Returns
+    -------
+    ``(state, accepted, terminate)``.
+    """
     solve = _np_solve if xp is np else _jnp_solve
     dt = st["jtr"].dtype
     G = xp.asarray(G, dt)

@@ -29,14 +29,38 @@ TUNING = {"huber": 1.345, "cauchy": 2.385}
 
 
 def check_loss(loss: str) -> str:
+    """A loss name of ``ROBUST``.
+
+    Arguments
+    ---------
+    loss
+        ``l2``, ``huber`` or ``cauchy``.
+
+    Returns
+    -------
+    ``loss``; another name raises ``ValueError`` listing ``ROBUST``.
+    """
     if loss not in ROBUST:
         raise ValueError(f"unknown loss {loss!r}; choose from {', '.join(ROBUST)}")
     return loss
 
 
 def rho(r, delta, loss: str):
-    """The loss of each residual: ``r²/2`` (l2), Huber's or Cauchy's ``rho`` with scale
-    ``delta`` (both equal to ``r²/2`` for small ``r``)."""
+    """The loss of each residual (both robust ones equal ``r²/2`` for small ``r``).
+
+    Arguments
+    ---------
+    r
+        Residuals (any shape).
+    delta
+        The robust scale (loss units).
+    loss
+        ``l2`` (``r²/2``), ``huber`` or ``cauchy``.
+
+    Returns
+    -------
+    ``rho(r)``, same shape.
+    """
     if loss == "l2":
         return 0.5 * r * r
     delta = jnp.asarray(delta, r.dtype)
@@ -47,7 +71,17 @@ def rho(r, delta, loss: str):
 
 
 def weight(r, delta, loss: str):
-    """IRLS weight ``rho'(r) / r`` (1 for l2)."""
+    """The IRLS weight ``rho'(r) / r``.
+
+    Arguments
+    ---------
+    r, delta, loss
+        As ``rho``'s.
+
+    Returns
+    -------
+    The weights, same shape (1 for l2).
+    """
     if loss == "l2":
         return jnp.ones_like(r)
     delta = jnp.asarray(delta, r.dtype)
@@ -58,8 +92,22 @@ def weight(r, delta, loss: str):
 
 
 def robust_scale(r: np.ndarray, mask: np.ndarray, loss: str) -> float:
-    """Default ``delta``: the tuning constant times the robust sigma (1.4826 MAD) of the
-    residuals over the mask (host, float64); a floor keeps it positive for a perfect start."""
+    """The default ``delta``: the tuning constant times the robust sigma (1.4826 MAD) of the
+    residuals over the mask (host, float64); a floor keeps it positive for a perfect start.
+
+    Arguments
+    ---------
+    r
+        Residuals.
+    mask
+        Where they count (broadcast to ``r``).
+    loss
+        ``huber`` or ``cauchy`` (their ``TUNING``; 1 otherwise).
+
+    Returns
+    -------
+    The scale (> 0).
+    """
     v = np.asarray(r, np.float64)[np.broadcast_to(np.asarray(mask, bool), r.shape)]
     if v.size == 0:
         return 1.0
@@ -68,7 +116,17 @@ def robust_scale(r: np.ndarray, mask: np.ndarray, loss: str) -> float:
 
 
 def gaussian_kernel(sigma: float) -> np.ndarray:
-    """Normalised 1-D Gaussian taps out to 3 sigma."""
+    """Normalised 1-D Gaussian taps.
+
+    Arguments
+    ---------
+    sigma
+        In pixels.
+
+    Returns
+    -------
+    The taps out to 3 sigma (an odd count), summing to 1.
+    """
     half = max(1, int(math.ceil(3 * sigma)))
     x = np.arange(-half, half + 1, dtype=np.float64)
     k = np.exp(-0.5 * (x / sigma) ** 2)
@@ -76,7 +134,17 @@ def gaussian_kernel(sigma: float) -> np.ndarray:
 
 
 def halo(sigma: float) -> int:
-    """Rows a blurred block reads above and below itself."""
+    """Rows a blurred block reads above and below itself.
+
+    Arguments
+    ---------
+    sigma
+        The blur in pixels (0: none).
+
+    Returns
+    -------
+    The number of rows (0 without a blur).
+    """
     return 0 if sigma <= 0 else (len(gaussian_kernel(sigma)) - 1) // 2
 
 
@@ -84,7 +152,21 @@ def blur_rows_cols(x, kernel: np.ndarray, valid_rows: bool):
     """Separable blur of ``x`` (``(..., rows, w)``): along the columns with zero padding
     (``same`` size), along the rows ``valid`` (the result loses ``2 halo`` rows) or
     ``same``. Two 1-D convolutions (``lax.conv``: one op each, which keeps the fit's
-    program small to compile where a sum of shifted slices is one op per tap)."""
+    program small to compile where a sum of shifted slices is one op per tap).
+
+    Arguments
+    ---------
+    x
+        ``(..., rows, w)``.
+    kernel
+        ``gaussian_kernel``'s taps.
+    valid_rows
+        Along the rows ``valid`` (``True``) or ``same``.
+
+    Returns
+    -------
+    ``(..., rows', w)``.
+    """
     lead, (rows, w) = x.shape[:-2], x.shape[-2:]
     k = jnp.asarray(kernel, x.dtype)
     half = (len(kernel) - 1) // 2
@@ -97,7 +179,17 @@ def blur_rows_cols(x, kernel: np.ndarray, valid_rows: bool):
 
 def pool_gbuffer(gb: GBuffer) -> GBuffer:
     """The G-buffer at half the size (2x2 box; odd edges dropped); a pooled pixel is
-    covered only if all four are, so no silhouette pixel mixes fur and background."""
+    covered only if all four are, so no silhouette pixel mixes fur and background.
+
+    Arguments
+    ---------
+    gb
+        A ``GBuffer`` (any leading axes).
+
+    Returns
+    -------
+    The pooled ``GBuffer`` (vectors averaged: the shader renormalises them).
+    """
     h, w = gb.shape[-2:]
     h2, w2 = h // 2, w // 2
 
@@ -122,26 +214,56 @@ def pool_gbuffer(gb: GBuffer) -> GBuffer:
 
 
 def pool_images(x: np.ndarray) -> np.ndarray:
-    """``(..., h, w)`` images at half the size (2x2 mean, odd edges dropped)."""
+    """Images at half the size (2x2 mean, odd edges dropped).
+
+    Arguments
+    ---------
+    x
+        ``(..., h, w)``.
+
+    Returns
+    -------
+    ``(..., h // 2, w // 2)``.
+    """
     h2, w2 = x.shape[-2] // 2, x.shape[-1] // 2
     x = np.asarray(x)[..., : 2 * h2, : 2 * w2]
     return x.reshape(*x.shape[:-2], h2, 2, w2, 2).mean(axis=(-3, -1))
 
 
 def pool_masks(m: np.ndarray) -> np.ndarray:
-    """Masks at half the size: a pooled pixel is kept only if all four are."""
+    """Masks at half the size: a pooled pixel is kept only if all four are.
+
+    Arguments
+    ---------
+    m
+        ``(..., h, w)``.
+
+    Returns
+    -------
+    ``(..., h // 2, w // 2)``.
+    """
     h2, w2 = m.shape[-2] // 2, m.shape[-1] // 2
     m = np.asarray(m)[..., : 2 * h2, : 2 * w2]
     return m.reshape(*m.shape[:-2], h2, 2, w2, 2).min(axis=(-3, -1))
 
 
 def pyramid_levels(h: int, w: int, levels: int, min_side: int = 16) -> int:
-    """How many of ``levels`` can be made while the coarsest side stays >= ``min_side``."""
+    """How many pyramid levels can be made.
+
+    Arguments
+    ---------
+    h, w
+        The finest size.
+    levels
+        Levels asked for.
+    min_side
+        The coarsest side allowed.
+
+    Returns
+    -------
+    The levels (>= 1) while the coarsest side stays >= ``min_side``.
+    """
     n = 1
     while n < levels and min(h, w) >> n >= min_side:
         n += 1
     return n
-
-
-def stack_tree(trees):
-    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *trees)

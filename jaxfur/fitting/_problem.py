@@ -135,15 +135,39 @@ class FitProblem:
     own pytree, so nothing image-sized is ever baked into a program (issue 10) and no
     equinox filtering is needed around it. Make one with ``FitProblem.make``.
 
-    Fields: ``unknowns`` (every ``Unknown``: those a solver moves, then those projected
-    out), ``moved`` (the keys of ``y``), ``projected`` (albedo/skin factors our LM solves in
-    closed form; empty unless ``project_linear``), ``plan`` (``bounds_plan`` of ``moved``),
-    ``start`` (``WetDry``), ``gbuffer``, ``lights``, ``targets`` (``(n, 3, h, w)`` linear),
-    ``fus`` (``(n,)``), ``fit_fu``, ``masks`` (``(n, h, w)``: the object's mask narrowed by
-    the user's), ``per_view``, ``options`` (loss space, loss, blur), ``robust_scale`` (as
-    given), ``free`` (the free set as given), ``program`` (``_program.Program``),
-    ``origin`` (natural start values of every unknown) and ``start_point`` (the point
-    ``y0`` is at: ``origin``, or a coarser level's solution, ``at``).
+    Arguments
+    ---------
+    unknowns
+        Every ``Unknown``: those a solver moves, then those projected out.
+    moved
+        The keys of ``y``.
+    projected
+        Albedo/skin factors our LM solves in closed form (empty unless ``project_linear``).
+    plan
+        ``bounds_plan`` of ``moved``.
+    start
+        The start ``WetDry``; the fixed fields keep theirs.
+    gbuffer, lights
+        The view(s) and lights.
+    targets, fus, fit_fu
+        ``(n, 3, h, w)`` linear targets, their ``(n,)`` wetness, which wetness is fitted.
+    masks
+        ``(n, h, w)``: the object's mask narrowed by the user's.
+    per_view
+        One G-buffer per target.
+    options, robust_scale
+        The loss (space, loss, blur) and the robust scale as given.
+    free
+        The free set as given.
+    program
+        The compiled programs (``_program.Program``), shared by ``with_data``'s problems.
+    origin, start_point
+        Natural values of every unknown: at the start, and where ``y0`` is (``origin``,
+        or a coarser level's solution: ``at``).
+    data
+        Another G-buffer's roots for ``program`` (``with_data``), or ``None``.
+    timings
+        Seconds (``"prepare"``).
     """
 
     unknowns: tuple
@@ -306,13 +330,32 @@ class FitProblem:
         )
 
     def at(self, values: dict) -> FitProblem:
-        """The problem started from other natural ``values`` (``{Unknown: value}``, e.g. a
-        coarser level's solution); the bounds and ``origin`` are kept."""
+        """The problem started from other natural values.
+
+        Arguments
+        ---------
+        values
+            ``{Unknown: value}``, e.g. a coarser level's solution.
+
+        Returns
+        -------
+        A ``FitProblem`` whose ``y0`` is there; the bounds and ``origin`` are kept.
+        """
         return dataclasses.replace(self, start_point={**self.start_point, **values}, timings={})
 
     def pyramid(self, levels: int) -> list:
-        """The problem at up to ``levels`` sizes, finest first (2x2 pooling while the
-        coarsest side stays >= 16 pixels: ``_losses.pyramid_levels``)."""
+        """The problem at several sizes, for a coarse-to-fine fit.
+
+        Arguments
+        ---------
+        levels
+            Sizes at most (2x2 pooling while the coarsest side stays >= 16 pixels:
+            ``_losses.pyramid_levels``).
+
+        Returns
+        -------
+        A list of ``FitProblem``s, finest (``self``) first.
+        """
         h, w = self.targets.shape[-2:]
         out = [self]
         for _ in range(pyramid_levels(h, w, int(levels)) - 1):
@@ -428,17 +471,53 @@ class FitProblem:
 
     # -- reading a solution ----------------------------------------------------------------
     def natural(self, y: dict) -> dict:
-        """``{Unknown: value}`` (host, float64) of the moved unknowns at ``y``."""
+        """The natural values at a point.
+
+        Arguments
+        ---------
+        y
+            ``{Unknown: u}`` of ``moved`` (e.g. ``optx.least_squares(...).value``).
+
+        Returns
+        -------
+        ``{Unknown: value}`` (host, float64) of the moved unknowns.
+        """
         return natural({k: np.float64(v) for k, v in jax.device_get(y).items()}, self.plan)
 
     def params(self, y: dict) -> WetDry:
-        """The parameters at ``y`` (checked as ``FurParams``: ``ValueError`` if an iterate
-        left what float can represent)."""
+        """The parameters at a point.
+
+        Arguments
+        ---------
+        y
+            ``{Unknown: u}`` of ``moved``.
+
+        Returns
+        -------
+        The ``WetDry`` (checked as ``FurParams``: ``ValueError`` if an iterate left what
+        float can represent).
+        """
         return to_params_checked({**self.start_point, **self.natural(y)}, self.start)
 
     def normal_equations(self, y: dict, lin: dict | None = None, args=None, with_meat=True):
-        """``[J r]ᵀ W [J r]`` (unknowns ``moved + projected``, the residual last) and the
-        sandwich's tile sums at ``y`` (and ``lin``: default the start), host float64."""
+        """The normal equations at a point, in one pass over the pixels.
+
+        Arguments
+        ---------
+        y
+            ``{Unknown: u}`` of ``moved``.
+        lin
+            ``{Unknown: value}`` of ``projected`` (default: their start).
+        args
+            The data (default ``self.args``).
+        with_meat
+            Also the sandwich's tile sums.
+
+        Returns
+        -------
+        ``(G, meat)`` on the host in float64: ``G = [J r]ᵀ W [J r]`` (unknowns ``moved +
+        projected``, the residual last) and ``Σ_tiles (Jᵀψ)(Jᵀψ)ᵀ``.
+        """
         state, fus, d = self.args if args is None else args
         acc = self.program.acc
         lin = self.lin0 if lin is None else lin
@@ -454,10 +533,28 @@ class FitProblem:
         return np.asarray(out["G"], np.float64), np.asarray(out["meat"], np.float64)
 
     def result(self, y, lin, G, meat, *, converged: bool, message: str, **run) -> FitResult:
-        """The ``FitResult`` at ``y`` (moved, unconstrained) and ``lin`` (projected,
-        natural): parameters (checked), standard errors from ``G`` (``None``: none),
-        unknowns on a bound, factors, fitted wetness. ``run``: ``steps``, ``compile_s``,
-        ``run_s``, ``history`` and optionally ``prepare_s``, ``levels``, ``options``."""
+        """The ``FitResult`` of a solution, as every driver reports it.
+
+        Arguments
+        ---------
+        y
+            ``{Unknown: u}`` of ``moved`` (unconstrained).
+        lin
+            ``{Unknown: value}`` of ``projected`` (natural).
+        G, meat
+            ``normal_equations`` at the solution (``None``: no standard errors).
+        converged, message
+            The solver's verdict and ``outcome``'s words (replaced when the parameters
+            leave the model).
+        run
+            ``steps``, ``compile_s``, ``run_s``, ``history`` and optionally
+            ``prepare_s``, ``levels``, ``options``.
+
+        Returns
+        -------
+        A ``FitResult``: parameters (checked), standard errors, unknowns on a bound,
+        factors, fitted wetness.
+        """
         y = {k: np.float64(v) for k, v in jax.device_get(y).items()}
         lin = {k: float(v) for k, v in jax.device_get(lin).items()}
         nat = {**self.start_point, **natural(y, self.plan), **lin}

@@ -42,13 +42,35 @@ _NOISE_ULPS = 4.0  # rounding of one residual, in ulps of the image (a guess, ke
 
 @dataclass(frozen=True)
 class Options:
+    """The loss of a fit.
+
+    Arguments
+    ---------
+    space
+        ``linear`` or ``lab``.
+    loss
+        ``l2``, ``huber`` or ``cauchy``.
+    blur
+        Sigma in pixels of the blurred residual (0: none).
+    """
+
     space: str = "linear"  # "linear" | "lab"
     loss: str = "l2"  # "l2" | "huber" | "cauchy"
     blur: float = 0.0  # sigma in pixels of the blurred residual; 0: none
 
 
 def block_rows(h: int, w: int) -> int:
-    """Rows per block: a multiple of ``TILE`` near ``BLOCK_PIXELS`` pixels, at most the image."""
+    """Rows per block of the pass.
+
+    Arguments
+    ---------
+    h, w
+        The image size.
+
+    Returns
+    -------
+    A multiple of ``TILE`` near ``BLOCK_PIXELS`` pixels, at most the image (rounded up).
+    """
     want = max(1, round(BLOCK_PIXELS / (TILE * w)))
     return TILE * max(1, min(math.ceil(h / TILE), want))
 
@@ -68,13 +90,29 @@ def _features(gb, start, n_lights: int, keys) -> Features:
 
 
 class Program:
-    """The compiled programs of one fit problem (one image size, free set and options).
+    """The compiled programs of one fit problem (one image size, free set and options);
+    ``FitProblem`` makes and holds one.
 
-    ``gbuffer`` (one view, or one per target with a leading axis when ``per_view``),
-    ``lights`` (``Light``s, stacked per target when ``per_view``), ``n_targets``, the
-    ``start`` parameters (``WetDry``), ``keys_nl`` (the unknowns a solver moves, in
-    unconstrained coordinates), ``keys_lin`` (linear unknowns solved in closed form),
-    ``plan`` (bounds of ``keys_nl``, ``unknowns.bounds_plan``), ``fit_fu`` and ``opts``.
+    Arguments
+    ---------
+    gbuffer
+        One view, or one per target with a leading axis (``per_view``).
+    lights
+        ``Light``s, stacked per target when ``per_view``.
+    n_targets
+        The number of targets.
+    start
+        The start parameters (``WetDry``).
+    keys_nl
+        The ``Unknown``s a solver moves, in unconstrained coordinates.
+    keys_lin
+        Linear ``Unknown``s solved in closed form.
+    plan
+        Bounds of ``keys_nl`` (``unknowns.bounds_plan``).
+    fit_fu
+        Which targets' wetness is an unknown.
+    opts
+        ``Options``.
     """
 
     def __init__(self, gbuffer, lights, n_targets, start, keys_nl, keys_lin, plan, fit_fu, opts):
@@ -374,6 +412,7 @@ class Program:
         return self._compile("pass", self._pass, *args)(*args)
 
     def linear_solve_gram(self, u, state, r_old, fus_given, delta):
+        """The linear unknowns' per-channel normal equations at ``u`` (``_linear``)."""
         args = (u, state, r_old, fus_given, delta)
         return self._compile("linear", self._linear, *args)(*args)
 
@@ -398,7 +437,23 @@ def solve_linear(G1, keys_lin, start: dict, ridge: float = 1e-10) -> dict:
     for ``[columns, r(0)]``, host): ``min |A a + r0|²`` with ``a >= 0`` per channel,
     exactly (every subset of the unknowns of a channel: at most two, albedo and skin), with
     a ridge of ``ridge`` times the largest diagonal towards ``start`` (keeps a factor the
-    images do not see at its start). Returns ``{key: value}``."""
+    images do not see at its start).
+
+    Arguments
+    ---------
+    G1
+        ``(3, m + 1, m + 1)``: per channel, the normal equations of ``[columns, r(0)]``.
+    keys_lin
+        The linear ``Unknown``s (the columns' order).
+    start
+        ``{Unknown: value}``: what the ridge pulls towards (default 1).
+    ridge
+        Relative to the largest diagonal.
+
+    Returns
+    -------
+    ``{Unknown: value}`` (>= 0).
+    """
     G1 = np.asarray(G1, np.float64)
     groups = [g for g in LINEAR if Unknown.factor(g, "r") in keys_lin]
     out = {}

@@ -30,7 +30,17 @@ _WHITE = np.array(D65_WHITE)
 
 
 def lab(rgb) -> np.ndarray:
-    """Planar linear sRGB ``(3, ...)`` -> CIE L*a*b* (D65), float64 (as ``linear_to_lab``)."""
+    """CIE L*a*b* (D65) on the host, as ``linear_to_lab``.
+
+    Arguments
+    ---------
+    rgb
+        Planar linear sRGB ``(3, ...)``.
+
+    Returns
+    -------
+    ``(3, ...)`` L*, a*, b* in float64.
+    """
     rgb = np.asarray(rgb, np.float64)
     xyz = [
         (_M[i, 0] * rgb[0] + _M[i, 1] * rgb[1] + _M[i, 2] * rgb[2]) / _WHITE[i] for i in range(3)
@@ -41,7 +51,17 @@ def lab(rgb) -> np.ndarray:
 
 
 def delta_e(a, b) -> np.ndarray:
-    """ΔE*ab (CIE 1976) per pixel between two planar linear images ``(3, h, w)``."""
+    """ΔE*ab (CIE 1976) per pixel.
+
+    Arguments
+    ---------
+    a, b
+        Planar linear images ``(3, h, w)``.
+
+    Returns
+    -------
+    ``(h, w)`` float64.
+    """
     return np.sqrt(np.sum((lab(a) - lab(b)) ** 2, axis=0))
 
 
@@ -59,8 +79,21 @@ def _blur1(x, sigma: float, axis: int) -> np.ndarray:
 
 
 def blur_within(img, mask, sigma: float = BLUR_PX) -> np.ndarray:
-    """Gaussian blur of ``img`` (``(c, h, w)``) inside ``mask``: ``B(m x) / B(m)``, defined
-    wherever the blurred mask is (0 where it is not)."""
+    """Gaussian blur inside a mask: ``B(m x) / B(m)`` (normalised convolution).
+
+    Arguments
+    ---------
+    img
+        ``(c, h, w)``.
+    mask
+        ``(h, w)``.
+    sigma
+        In pixels (taps out to 3 sigma).
+
+    Returns
+    -------
+    ``(c, h, w)`` float64, defined wherever the blurred mask is (0 where it is not).
+    """
     img, m = np.asarray(img, np.float64), np.asarray(mask, np.float64)
     num = _blur1(_blur1(img * m, sigma, -1), sigma, -2)
     den = _blur1(_blur1(m, sigma, -1), sigma, -2)
@@ -76,8 +109,23 @@ def _erode(mask, px: int) -> np.ndarray:
 
 
 def regions(normal, mask, lights, target) -> dict:
-    """The region masks ``{name: (h, w) bool}`` of one view (see the module doc).
-    ``normal`` ``(3, h, w)``, ``lights`` a sequence of ``Light``, ``target`` linear."""
+    """The regions of one view (see the module doc).
+
+    Arguments
+    ---------
+    normal
+        ``(3, h, w)`` surface normals.
+    mask
+        ``(h, w)``: the object.
+    lights
+        A sequence of ``Light`` (the brightest is the key light).
+    target
+        ``(3, h, w)`` linear (its brightest pixels are the highlights).
+
+    Returns
+    -------
+    ``{name: (h, w) bool}`` for every name of ``REGIONS``.
+    """
     mask = np.asarray(mask, bool)
     n = np.asarray(normal, np.float64)
     n = n / np.maximum(np.linalg.norm(n, axis=0, keepdims=True), 1e-12)
@@ -97,8 +145,23 @@ def regions(normal, mask, lights, target) -> dict:
 
 
 def region_stats(fitted, target, masks: dict, object_mask) -> dict:
-    """Per region: ``pixels``, ``mean_dE``, ``p95_dE``, ``blurred_mean_dE`` (σ =
-    ``BLUR_PX`` px within the object), ``target_L`` and ``fit_L`` (mean L*)."""
+    """ΔE statistics per region.
+
+    Arguments
+    ---------
+    fitted, target
+        ``(3, h, w)`` linear images.
+    masks
+        ``regions``' masks.
+    object_mask
+        ``(h, w)``: the object (the blur stays within it).
+
+    Returns
+    -------
+    Per region: ``pixels``, ``mean_dE``, ``p95_dE``, ``blurred_mean_dE`` (σ = ``BLUR_PX``
+    px within the object), ``target_L`` and ``fit_L`` (mean L*); ``{"pixels": 0}`` for an
+    empty region.
+    """
     fitted, target = np.asarray(fitted, np.float64), np.asarray(target, np.float64)
     om = np.asarray(object_mask, bool)
     lab_f, lab_t = lab(fitted), lab(target)
@@ -122,8 +185,21 @@ def region_stats(fitted, target, masks: dict, object_mask) -> dict:
 
 
 def heat(values, mask, vmax: float = 20.0) -> np.ndarray:
-    """A ``(h, w, 3)`` uint8 heat map of ``values`` (0 black, ``vmax`` and above white,
-    through red and yellow); outside ``mask`` mid grey."""
+    """A heat map: 0 black, ``vmax`` and above white, through red and yellow.
+
+    Arguments
+    ---------
+    values
+        ``(h, w)`` (ΔE per pixel).
+    mask
+        ``(h, w)``: outside it, mid grey.
+    vmax
+        The value shown white.
+
+    Returns
+    -------
+    ``(h, w, 3)`` uint8.
+    """
     t = np.clip(np.asarray(values, np.float64) / vmax, 0, 1)
     rgb = np.stack([np.clip(3 * t, 0, 1), np.clip(3 * t - 1, 0, 1), np.clip(3 * t - 2, 0, 1)], -1)
     out = np.round(255 * rgb).astype(np.uint8)

@@ -14,8 +14,20 @@ SPACES = ("linear", "lab")
 
 
 def to_space(images, space: str):
-    """Linear ``(..., 3, h, w)`` images in the loss space: ``linear`` RGB, or CIE L*a*b*
-    divided by 100 (``lab``: a residual of 0.01 is one ΔE*ab unit, perceptually even)."""
+    """Images in the loss space.
+
+    Arguments
+    ---------
+    images
+        Linear ``(..., 3, h, w)`` images.
+    space
+        ``linear`` RGB, or ``lab``: CIE L*a*b* divided by 100 (a residual of 0.01 is one
+        ΔE*ab unit, perceptually even).
+
+    Returns
+    -------
+    The images, same shape. An unknown space raises ``ValueError``.
+    """
     if space == "linear":
         return images
     if space == "lab":
@@ -34,11 +46,29 @@ def image_residual(
     per_view: bool = False,
     space: str = "linear",
 ):
-    """``(shade - target) * mask`` of every target through ``vmap``: an ``(n, 3, h, w)``
-    array in the dtype of the unknowns (float64 when x64 is on), as optimistix requires.
-    With ``per_view`` the G-buffer, the mask and the lights (see ``stack_views``) carry a
-    leading target axis; a mask of shape ``(n, h, w)`` is one per target in any case.
-    ``targets`` are in the loss ``space`` (``to_space``).
+    """``(shade - target) * mask`` of every target through ``vmap`` (the plain residual,
+    without the hoisting of ``FitProblem.residual``: a reference and a building block).
+
+    Arguments
+    ---------
+    gb, wd, lights
+        The G-buffer, the parameters and the lights (``shade``'s).
+    targets
+        ``(n, 3, h, w)`` in the loss ``space`` (``to_space``).
+    fus
+        ``(n,)`` wetness of each target.
+    mask
+        ``(h, w)``, or ``(n, h, w)``: one per target.
+    per_view
+        The G-buffer, the mask and the lights (see ``stack_views``) carry a leading target
+        axis.
+    space
+        ``linear`` or ``lab``.
+
+    Returns
+    -------
+    An ``(n, 3, h, w)`` array in the dtype of the unknowns (float64 when x64 is on), as
+    optimistix requires.
 
     Not flattened on purpose: optimistix takes any pytree of residuals, and on XLA CPU a
     ``reshape(-1)`` of the vmapped image de-fuses the shading kernel (25 ms instead of
@@ -59,9 +89,21 @@ def image_residual(
 
 def stack_views(gbuffers, lights) -> tuple[GBuffer, tuple]:
     """One G-buffer and one set of lights per target (several views or lightings) as the
-    stacked ``GBuffer`` and lights ``fit`` takes: every plane and light field gains a
-    leading target axis. The views must have the same size and the same optional maps;
-    a view with fewer lights than another gets black ones."""
+    stacked ``GBuffer`` and lights ``fit`` takes.
+
+    Arguments
+    ---------
+    gbuffers
+        One ``GBuffer`` per target: the same size and the same optional maps.
+    lights
+        One sequence of ``Light``s per target; a view with fewer lights than another gets
+        black ones (colour 0 adds exactly nothing).
+
+    Returns
+    -------
+    ``(gbuffer, lights)``: every plane and light field with a leading target axis. Views of
+    different sizes or maps raise ``ValueError``.
+    """
     gbuffers, lights = list(gbuffers), [tuple(li) for li in lights]
     if len(gbuffers) != len(lights) or not gbuffers:
         raise ValueError(

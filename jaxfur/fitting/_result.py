@@ -38,18 +38,39 @@ def leaves_model(error: str) -> str:
 
 @dataclass
 class FitResult:
-    """One fit's outcome.
+    """One fit's outcome (``fit``, and each fit of ``fit_batch``).
 
-    Attributes: ``params`` (the fitted ``WetDry``; the start if the solution left the
-    model), ``loss`` (mean squared transformed residual, or the robust loss, at the end),
-    ``steps``, ``converged``, ``message`` (``outcome``'s words), ``compile_s``, ``run_s``,
-    ``std_errors`` and ``correlations`` (by printed name: ``dry.Kd``, ``fu[1]``,
-    ``light[0]``, ...), ``undetermined`` (sentences), ``history`` (``(seconds, loss)``: the
-    start, then every step), ``fus`` (each target's wetness, given or fitted),
-    ``std_errors_sandwich``, ``on_bounds`` (name -> ``"lower" | "upper" | "runaway"``),
-    ``factors`` (albedo/skin RGB and ``light[i]`` factors), ``memory`` (bytes kept between
-    steps), ``prepare_s``, ``levels`` (per pyramid level: size, steps, loss), ``options``
-    and ``unknowns`` (the ``Unknown``s, in the order of ``std_errors``).
+    Arguments
+    ---------
+    params
+        The fitted ``WetDry`` (the start if the solution left the model).
+    loss
+        The mean squared transformed residual (or the robust loss) at the end.
+    steps, converged, message
+        Solver steps, whether the stopping test was met, and ``outcome``'s words.
+    compile_s, run_s, prepare_s
+        Seconds compiling, solving, and computing the hoisted part.
+    std_errors, correlations, std_errors_sandwich
+        By printed name (``dry.Kd``, ``fu[1]``, ``light[0]``, ...; ``"a~b"`` pairs); the
+        sandwich's are honest under model mismatch.
+    undetermined
+        Sentences: what the images do not determine, unknowns on a bound.
+    history
+        ``(seconds, loss)``: the start, then every step.
+    fus
+        Each target's wetness, given or fitted.
+    on_bounds
+        Name -> ``"lower" | "upper" | "runaway"``.
+    factors
+        ``albedo`` / ``skin`` RGB factors and ``light[i]`` factors.
+    memory
+        Bytes kept between steps (the hoisted state).
+    levels
+        Per pyramid level: size, steps, loss, converged.
+    options
+        The loss options and solver, as used.
+    unknowns
+        The ``Unknown``s (typed keys), in the order of ``std_errors``.
     """
 
     params: WetDry

@@ -88,6 +88,22 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     loss, or the loss's rounding, when known), or when the gradient is orthogonal
     to the residual to ``gtol`` (MINPACK's three tests: scale-free, so the same problem in
     other units, or read from a PNG instead of a ``.npy``, stops the same way).
+
+    Arguments
+    ---------
+    rtol, atol
+        The step test: every unknown's next step below ``atol + rtol·|y_i|``.
+    norm
+        Optimistix's norm field (unused by the tests above; kept for the interface).
+    tau
+        The initial damping, relative to the unit diagonal.
+    max_step
+        The largest step of any unknown (unconstrained units: ``e²`` = 7.4x for a log).
+    ftol, ftol_start
+        The loss test: a step that changes the loss by less than ``ftol`` of it, or (a
+        crawl) by less than ``ftol_start`` of the start's loss.
+    gtol
+        The gradient test: the cosine between the residual and every Jacobian column.
     """
 
     rtol: float = RTOL
@@ -215,7 +231,17 @@ class _AdamState(eqx.Module):
 
 class Adam(optx.AbstractMinimiser):
     """Adam on the scalar loss. "Converged" when a step changes the loss by less than
-    ``rtol`` relative (Adam has no natural stopping test)."""
+    ``rtol`` relative (Adam has no natural stopping test).
+
+    Arguments
+    ---------
+    rtol, atol
+        The stopping test: ``|f_old - f| <= rtol·|f| + atol``.
+    norm
+        Optimistix's norm field.
+    learning_rate, b1, b2, eps
+        Adam's step size, moment decay rates and denominator floor (Kingma & Ba 2015).
+    """
 
     rtol: float = 1e-7
     atol: float = 0.0
@@ -254,8 +280,18 @@ class Adam(optx.AbstractMinimiser):
 
 
 def solver(name):
-    """The solver called ``name`` (one of ``SOLVERS``); an optimistix least-squares solver
-    or minimiser instance is passed through (e.g. ``optx.Dogleg(rtol, atol)``)."""
+    """The solver of a name.
+
+    Arguments
+    ---------
+    name
+        One of ``SOLVERS``, or an optimistix least-squares solver or minimiser instance,
+        passed through (e.g. ``optx.Dogleg(rtol, atol)``).
+
+    Returns
+    -------
+    The solver. An unknown name raises ``ValueError`` listing ``SOLVERS``.
+    """
     if isinstance(name, (optx.AbstractLeastSquaresSolver, optx.AbstractMinimiser)):
         return name
     if name == "lm":
@@ -274,4 +310,5 @@ def solver(name):
 
 
 def is_least_squares(s) -> bool:
+    """Whether ``s`` is a least-squares solver (else a minimiser of ``0.5 |r|²``)."""
     return isinstance(s, optx.AbstractLeastSquaresSolver)

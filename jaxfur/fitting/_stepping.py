@@ -33,6 +33,9 @@ Progress = Callable[[int, int, np.ndarray, int], None]
 
 @dataclass
 class StepRun:
+    """``run_steps``' outcome: the last accepted iterate ``y``, the optimistix ``result``,
+    the ``steps`` taken, ``compile_s`` and ``run_s`` seconds and the ``history``."""
+
     y: object
     result: object  # optimistix.RESULTS
     steps: int
@@ -93,11 +96,32 @@ def run_steps(
     as ``run_steps_batched`` calls it). ``history`` holds the mean squared residual at the
     start and after every step, with its wall time.
 
-    ``jacobian(y) -> (J, r)``, if given, is the caller's compiled residual and Jacobian
-    (unknowns in ``ravel_pytree`` order, as ``LevenbergMarquardt.evaluate``): it gives the
-    start's loss, and a solver with an ``update`` half (our LM) then runs as
-    ``update(jacobian(trial point))``, so that the expensive pass is compiled once for the
-    solve and whatever else the caller needs it for (the standard errors)."""
+    Arguments
+    ---------
+    solver
+        An optimistix least-squares solver or minimiser (``solvers.solver``).
+    residual
+        ``residual(y, args)``: the residuals (any shape), e.g. ``FitProblem.residual``.
+    y0
+        The start (a pytree of arrays).
+    args
+        The data ``residual`` takes (arguments of the compiled step, not constants).
+    max_steps
+        Steps at most.
+    progress
+        The callback, or ``None``.
+    jacobian
+        ``jacobian(y) -> (J, r)``, if given, is the caller's compiled residual and Jacobian
+        (unknowns in ``ravel_pytree`` order, as ``LevenbergMarquardt.evaluate``): it gives
+        the start's loss, and a solver with an ``update`` half (our LM) then runs as
+        ``update(jacobian(trial point))``, so that the expensive pass is compiled once for
+        the solve and whatever else the caller needs it for (the standard errors).
+
+    Returns
+    -------
+    A ``StepRun``: a failed (non-finite) step keeps the last finite iterate; running out
+    of steps gives ``RESULTS.nonlinear_max_steps_reached``.
+    """
     n = jax.eval_shape(residual, y0, args).size
     fn = _objective(solver, residual)
 
@@ -163,6 +187,8 @@ def run_steps(
 
 @dataclass
 class BatchStepRun:
+    """``run_steps_batched``' outcome, per fit along a leading axis (see the fields)."""
+
     y: object  # the unknowns, with a leading batch axis
     converged: object  # (b,) bool: the solver's stopping test was met
     # (b,) bool: a step went non-finite or the solver failed (y is the last finite iterate)
@@ -183,11 +209,31 @@ def run_steps_batched(
     progress: Progress | None = None,
     sharding=None,
 ) -> BatchStepRun:
-    """Many independent solves from the same start ``y0``, ``args`` with a leading batch
-    axis: ``vmap`` of one solver step per call, so a batch reports progress per step too
-    (``progress(step, max_steps, losses, n_done)``). A fit that has stopped (converged or
-    failed) is frozen while the others go on, as under optimistix's vmapped ``while_loop``.
-    ``sharding`` (a ``jax.sharding.Sharding`` of the batch axis) places the batch on devices."""
+    """Many independent solves from the same start: ``vmap`` of one solver step per call,
+    so a batch reports progress per step too. A fit that has stopped (converged or failed)
+    is frozen while the others go on, as under optimistix's vmapped ``while_loop``.
+
+    Arguments
+    ---------
+    solver, residual
+        As ``run_steps``'.
+    y0
+        The start, shared by every solve.
+    args
+        The data, with a leading batch axis on every leaf.
+    max_steps
+        Steps at most.
+    progress
+        ``progress(step, max_steps, losses, n_done)``: ``losses`` ``(b,)``, ``n_done`` the
+        solves that have stopped.
+    sharding
+        A ``jax.sharding.Sharding`` of the batch axis (places the batch on devices), or
+        ``None``.
+
+    Returns
+    -------
+    A ``BatchStepRun``.
+    """
     b = jax.tree_util.tree_leaves(args)[0].shape[0]
     args0 = jax.tree_util.tree_map(lambda x: x[0], args)
     n = jax.eval_shape(residual, y0, args0).size
@@ -258,6 +304,9 @@ def run_steps_batched(
 
 @dataclass
 class LMRun:
+    """``run_lm``'s outcome: the accepted point, the normal equations there (with the
+    linear unknowns) for the standard errors, and the run's times and history."""
+
     y: dict  # the unknowns the solver moved (unconstrained), at the accepted point
     lin: dict  # the linear unknowns (natural) at the accepted point
     converged: bool

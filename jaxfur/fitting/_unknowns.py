@@ -431,15 +431,39 @@ def to_params(values: dict, base: WetDry) -> WetDry:
 
 
 def to_params_checked(values: dict, base: WetDry) -> WetDry:
-    """``to_params`` on the host, validated as ``FurParams``: a ``ValueError`` names the
-    field when an iterate has left what float can represent."""
+    """``to_params`` on the host, validated as ``FurParams``.
+
+    Arguments
+    ---------
+    values
+        ``{Unknown: value}`` (natural).
+    base
+        The parameters the fixed fields keep.
+
+    Returns
+    -------
+    A ``WetDry`` of checked ``FurParams``; a ``ValueError`` names the field when an
+    iterate has left what float can represent.
+    """
     wd = to_params({k: float(v) for k, v in values.items()}, base)
     return WetDry(FurParams(**wd.dry.to_dict()), FurParams(**wd.wet.to_dict()))
 
 
 def dnatural_du(y: dict, plan) -> np.ndarray:
-    """``d natural / d u`` (k x k, unknowns in ``plan`` order) on the host by central
-    differences in float64 (the ordered bounds couple the unknowns: ``l = rb + exp(u)``)."""
+    """``d natural / d u`` on the host by central differences in float64 (the ordered
+    bounds couple the unknowns: ``l = rb + exp(u)``).
+
+    Arguments
+    ---------
+    y
+        ``{Unknown: u}`` for every unknown of ``plan``.
+    plan
+        ``bounds_plan``'s.
+
+    Returns
+    -------
+    ``(k, k)``, unknowns in ``plan`` order.
+    """
     keys = [p[0] for p in plan]
     u = {k: np.float64(y[k]) for k in keys}
     out = np.zeros((len(keys), len(keys)))
@@ -452,11 +476,24 @@ def dnatural_du(y: dict, plan) -> np.ndarray:
 
 
 def on_bounds(y: dict, plan, start: dict) -> dict:
-    """Unknowns that settled on a bound: ``{Unknown: "lower" | "upper" | "runaway"}``. On a
-    bound: within ``1e-3`` of the interval (relative), where the slope of the sigmoid or the
-    exponential has all but vanished; ``runaway``: an unbounded unknown above 1000x its
-    start's distance from its lower bound (``p`` -> 2e5, ``Ks`` -> 1e3). ``y``: the
-    unconstrained point, ``start``: the natural start values."""
+    """Unknowns that settled on a bound. On a bound: within ``1e-3`` of the interval
+    (relative), where the slope of the sigmoid or the exponential has all but vanished;
+    ``runaway``: an unbounded unknown above 1000x its start's distance from its lower bound
+    (``p`` -> 2e5, ``Ks`` -> 1e3).
+
+    Arguments
+    ---------
+    y
+        ``{Unknown: u}``: the unconstrained point.
+    plan
+        ``bounds_plan``'s.
+    start
+        ``{Unknown: value}``: the natural start values.
+
+    Returns
+    -------
+    ``{Unknown: "lower" | "upper" | "runaway"}``.
+    """
     nat = natural({k: np.float64(v) for k, v in y.items()}, plan)
     out = {}
     for key, lo, hi in plan:
