@@ -40,33 +40,6 @@ def jacobian_fn(residual, y0, args):
     return lambda y, a=args: compiled({k: jnp.asarray(v, dt) for k, v in y.items()}, a)
 
 
-def gram(J, r, y, keys):
-    """``JᵀJ`` and ``|r|²`` in float64, from ``jacobian_fn``'s output.
-
-    Arguments
-    ---------
-    J, r
-        The Jacobian (unknowns in ``ravel_pytree`` order of ``y``) and the residual.
-    y
-        The point (its keys give the ``ravel_pytree`` order).
-    keys
-        The order wanted for the rows and columns.
-
-    Returns
-    -------
-    ``(JᵀJ, |r|²)``.
-    """
-    names = list(y)
-    flat_order = [
-        names[int(i)]
-        for i in np.asarray(ravel_pytree({k: float(i) for i, k in enumerate(names)})[0])
-    ]
-    idx = [flat_order.index(k) for k in keys]
-    J = np.asarray(J, np.float64).reshape(-1, J.shape[-1])[:, idx]
-    r = np.asarray(r, np.float64).reshape(-1)
-    return J.T @ J, float(r @ r)
-
-
 def identify(JTJ, rr: float, n: int, keys, D, meat=None, rel: float = 1e-8):
     """Standard errors, correlations and what the images do not determine.
 

@@ -29,100 +29,25 @@ from functools import cached_property
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding
-from jax.sharding import PartitionSpec as P
 
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
-from ._identifiability import identify
+from ._checks import batch_sharding, check_data, check_lights
 from ._losses import check_loss, pool_gbuffer, pool_images, pool_masks, pyramid_levels
 from ._losses import robust_scale as _robust_scale
 from ._program import Options, Program
 from ._residuals import SPACES
-from ._result import FitResult, leaves_model
+from ._result import FitResult, result_of
 from ._unknowns import (
-    CHANNELS,
-    LINEAR,
     Unknown,
     bounds_plan,
     default_free,
-    dnatural_du,
     natural,
-    on_bounds,
     start_values,
     to_params_checked,
     unconstrained,
     unknowns,
 )
-
-
-def _check(gbuffer, targets, fus, mask, fit_fu):
-    targets = np.asarray(targets, np.float32)  # checks on the host: no XLA dispatch yet
-    fus = np.asarray(fus, np.float32)
-    hw = tuple(gbuffer.normal.shape[-2:])
-    per_view = gbuffer.normal.ndim == 4  # one G-buffer per target: several views or cameras
-    if targets.ndim != 4 or targets.shape[1:] != (3, *hw):
-        raise ValueError(
-            f"targets have shape {tuple(targets.shape)}; expected (n, 3, {hw[0]}, {hw[1]})"
-        )
-    n = targets.shape[0]
-    if per_view and gbuffer.normal.shape[0] != n:
-        raise ValueError(f"{gbuffer.normal.shape[0]} G-buffers for {n} targets")
-    if fus.shape != (n,):
-        raise ValueError(f"{n} targets but {fus.shape} wetness values")
-    if not np.isfinite(targets).all():
-        raise ValueError("a target image holds NaN or Inf pixels")
-    m = np.asarray(gbuffer.mask, np.float32) if gbuffer.mask is not None else np.ones(hw)
-    m = np.broadcast_to(m, (n, *hw)).astype(np.float32)
-    if mask is not None:  # the user's mask narrows the object's: (h, w) or (n, h, w)
-        user = np.asarray(mask, np.float32)
-        if user.shape not in (hw, (n, *hw)):
-            raise ValueError(f"mask has shape {user.shape}; expected {hw} or {(n, *hw)}")
-        m = m * user
-    if float(m.sum()) == 0:
-        raise ValueError("the mask is empty: no pixel to fit")
-    fit_fu = [False] * n if fit_fu is None else [bool(v) for v in fit_fu]
-    if len(fit_fu) != n:
-        raise ValueError(f"fit_fu has {len(fit_fu)} entries for {n} targets")
-    return targets, fus, m, tuple(fit_fu), per_view
-
-
-def _lights(lights, n, per_view):
-    lights = tuple(lights)
-    if not lights:
-        raise ValueError("fit: no lights")
-    if per_view and jnp.ndim(lights[0].direction) == 1:  # one lighting for all views
-        lights = tuple(
-            jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *x.shape)), li)
-            for li in lights
-        )
-    elif per_view and lights[0].direction.shape[0] != n:
-        raise ValueError(f"{lights[0].direction.shape[0]} light sets for {n} targets")
-    return lights
-
-
-def batch_sharding(b: int, shard: bool = True):
-    """The ``jax.sharding`` of a batch of ``b`` fits over this process's devices.
-
-    Arguments
-    ---------
-    b
-        The number of fits (the leading axis of the stacked data).
-    shard
-        ``False``: no sharding.
-
-    Returns
-    -------
-    A ``NamedSharding`` of the batch axis over ``jax.local_devices()`` (with
-    ``jax.distributed`` each process fits its share on its own devices), or ``None`` for
-    one device. A batch that does not divide over the devices raises ``ValueError``.
-    """
-    devices = jax.local_devices()
-    if not shard or len(devices) <= 1:
-        return None
-    if b % len(devices):
-        raise ValueError(f"fit_batch: batch of {b} fits is not divisible by {len(devices)} devices")
-    return NamedSharding(Mesh(np.array(devices), ("batch",)), P("batch"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,9 +179,9 @@ class FitProblem:
             raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
         if not (blur >= 0 and math.isfinite(blur)):
             raise ValueError(f"blur = {blur!r}: expected a sigma >= 0 in pixels")
-        targets, fus, m, fit_fu, per_view = _check(gbuffer, targets, fus, mask, fit_fu)
+        targets, fus, m, fit_fu, per_view = check_data(gbuffer, targets, fus, mask, fit_fu)
         n = targets.shape[0]
-        lights = _lights(lights, n, per_view)
+        lights = check_lights(lights, n, per_view)
         free = default_free(target_kind) if free is None else tuple(free)
         keys = unknowns(free, len(lights)) + [Unknown.fu(i) for i, on in enumerate(fit_fu) if on]
         projected = [k for k in keys if k.is_linear] if project_linear and space == "linear" else []
@@ -303,7 +228,7 @@ class FitProblem:
         A ``FitProblem`` sharing ``program``; data that do not fit its shapes or maps
         raise ``ValueError``.
         """
-        targets, fus, m, _, per_view = _check(gbuffer, targets, fus, mask, self.fit_fu)
+        targets, fus, m, _, per_view = check_data(gbuffer, targets, fus, mask, self.fit_fu)
         if per_view != self.per_view or targets.shape != self.targets.shape:
             raise ValueError(
                 f"targets of shape {targets.shape} for a problem of {self.targets.shape}"
@@ -467,7 +392,7 @@ class FitProblem:
         space, blurred if asked; for a robust loss ``sign(r) sqrt(2 rho(r))``, whose
         squares sum to the robust loss.
         """
-        return self.program._residual(y, self.lin0, *args)
+        return self.program.residual(y, self.lin0, *args)
 
     # -- reading a solution ----------------------------------------------------------------
     def natural(self, y: dict) -> dict:
@@ -555,70 +480,7 @@ class FitProblem:
         A ``FitResult``: parameters (checked), standard errors, unknowns on a bound,
         factors, fitted wetness.
         """
-        y = {k: np.float64(v) for k, v in jax.device_get(y).items()}
-        lin = {k: float(v) for k, v in jax.device_get(lin).items()}
-        nat = {**self.start_point, **natural(y, self.plan), **lin}
-        ok = bool(converged)
-        try:
-            params = to_params_checked(nat, self.start)
-        except ValueError as e:  # an iterate past what float can represent: keep the start
-            message, params, ok = leaves_model(str(e)), self.start, False
-        names = [k.name for k in self.unknowns]
-        if G is None:
-            se, corr, undetermined, se_sw = {}, {}, [], None
-        else:
-            k = len(names)
-            D = np.eye(k)
-            D[: len(self.moved), : len(self.moved)] = dnatural_du(y, self.plan)
-            rel = 1e-8 if jnp.dtype(self.program.acc) == jnp.float64 else 1e-5  # the sums'
-            se, corr, undetermined, se_sw = identify(
-                G[:k, :k], float(G[k, k]), self.n_eff, names, D, meat, rel
-            )
-        bounds = on_bounds(y, self.plan, self.origin)
-        for kk in self.projected:
-            if nat[kk] <= 0:
-                bounds[kk] = "lower"
-        for kk, where in bounds.items():
-            word = {"lower": "its lower bound", "upper": "its upper bound"}.get(where)
-            undetermined.append(
-                f"{kk.name} sits on {word} ({nat[kk]:.4g})"
-                if word
-                else f"{kk.name} ran away to {nat[kk]:.4g} (over 1000x its start's distance "
-                "from its bound)"
-            )
-        factors = {
-            g: [float(nat.get(Unknown.factor(g, c), 1.0)) for c in CHANNELS]
-            for g in LINEAR
-            if any(Unknown.factor(g, c) in nat for c in CHANNELS)
-        }
-        factors.update({kk.name: float(nat[kk]) for kk in self.unknowns if kk.kind == "light"})
-        fus = [
-            float(nat[Unknown.fu(i)]) if on else float(self.fus[i])
-            for i, on in enumerate(self.fit_fu)
-        ]
-        history = run["history"]
-        return FitResult(
-            params=params,
-            loss=history[-1][1] if history else float("nan"),
-            steps=int(run["steps"]),
-            converged=ok,
-            message=message,
-            compile_s=run["compile_s"],
-            run_s=run["run_s"],
-            std_errors=se,
-            correlations=corr,
-            undetermined=undetermined,
-            history=history,
-            fus=fus,
-            std_errors_sandwich=se_sw,
-            on_bounds={kk.name: v for kk, v in bounds.items()},
-            factors=factors,
-            memory=self.program.memory(self.state),
-            prepare_s=run.get("prepare_s", 0.0),
-            levels=run.get("levels", []),
-            options=run.get("options", {}),
-            unknowns=list(self.unknowns),
-        )
+        return result_of(self, y, lin, G, meat, converged=converged, message=message, **run)
 
     # -- many problems of one structure ----------------------------------------------------
     @staticmethod

@@ -16,7 +16,8 @@ without compiling.
 - ``linear_solve`` (variable projection): the albedo and skin factors enter the image
   linearly, ``a ⊙ H + b ⊙ Q + S``; one primal pass gives their per-channel normal
   equations, solved in closed form (non-negative least squares of two unknowns).
-- ``residual`` is the whole transformed residual, for the optimistix solvers.
+- ``residual`` is the whole transformed residual, for the optimistix solvers
+  (``FitProblem.residual``).
 """
 
 from __future__ import annotations
@@ -388,7 +389,7 @@ class Program:
 
         return jax.lax.fori_loop(0, self.nb, body, jnp.zeros((3, m1, m1), self.acc))
 
-    def _residual(self, u, lin, state, fus_given, delta):
+    def residual(self, u, lin, state, fus_given, delta):
         """The whole transformed residual ``(n, 3, h, w)`` (robust losses as
         ``sign(r) sqrt(2 rho(r))``, whose squares sum to the robust loss)."""
 
@@ -415,10 +416,6 @@ class Program:
         """The linear unknowns' per-channel normal equations at ``u`` (``_linear``)."""
         args = (u, state, r_old, fus_given, delta)
         return self._compile("linear", self._linear, *args)(*args)
-
-    def residual_fn(self):
-        """``(u, args) -> residual`` for the optimistix solvers, ``args = (state, fus, delta)``."""
-        return lambda u, a: self._residual(u, {}, a[0], a[1], a[2])
 
     def compile_all(self, u, lin, state, fus_given, delta, solver_kind="lm"):
         """Compile the programs a solve needs now, so compile and run time are reported apart."""

@@ -4,7 +4,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import jax
+import jax.numpy as jnp
+import numpy as np
+
 from ..model._params import WetDry
+from ._identifiability import identify
+from ._unknowns import (
+    CHANNELS,
+    LINEAR,
+    Unknown,
+    dnatural_du,
+    natural,
+    on_bounds,
+    to_params_checked,
+)
 
 
 def outcome(converged: bool, out_of_steps: bool, detail: str | None = None) -> str:
@@ -145,3 +159,71 @@ class FitResult:
                 }
             out["parameter_error"] = err
         return out
+
+
+def result_of(problem, y, lin, G, meat, *, converged: bool, message: str, **run) -> FitResult:
+    """``FitProblem.result``: the ``FitResult`` of ``problem`` at a solution (see there)."""
+    y = {k: np.float64(v) for k, v in jax.device_get(y).items()}
+    lin = {k: float(v) for k, v in jax.device_get(lin).items()}
+    nat = {**problem.start_point, **natural(y, problem.plan), **lin}
+    ok = bool(converged)
+    try:
+        params = to_params_checked(nat, problem.start)
+    except ValueError as e:  # an iterate past what float can represent: keep the start
+        message, params, ok = leaves_model(str(e)), problem.start, False
+    names = [k.name for k in problem.unknowns]
+    if G is None:
+        se, corr, undetermined, se_sw = {}, {}, [], None
+    else:
+        k = len(names)
+        D = np.eye(k)
+        D[: len(problem.moved), : len(problem.moved)] = dnatural_du(y, problem.plan)
+        rel = 1e-8 if jnp.dtype(problem.program.acc) == jnp.float64 else 1e-5  # the sums'
+        se, corr, undetermined, se_sw = identify(
+            G[:k, :k], float(G[k, k]), problem.n_eff, names, D, meat, rel
+        )
+    bounds = on_bounds(y, problem.plan, problem.origin)
+    for kk in problem.projected:
+        if nat[kk] <= 0:
+            bounds[kk] = "lower"
+    for kk, where in bounds.items():
+        word = {"lower": "its lower bound", "upper": "its upper bound"}.get(where)
+        undetermined.append(
+            f"{kk.name} sits on {word} ({nat[kk]:.4g})"
+            if word
+            else f"{kk.name} ran away to {nat[kk]:.4g} (over 1000x its start's distance "
+            "from its bound)"
+        )
+    factors = {
+        g: [float(nat.get(Unknown.factor(g, c), 1.0)) for c in CHANNELS]
+        for g in LINEAR
+        if any(Unknown.factor(g, c) in nat for c in CHANNELS)
+    }
+    factors.update({kk.name: float(nat[kk]) for kk in problem.unknowns if kk.kind == "light"})
+    fus = [
+        float(nat[Unknown.fu(i)]) if on else float(problem.fus[i])
+        for i, on in enumerate(problem.fit_fu)
+    ]
+    history = run["history"]
+    return FitResult(
+        params=params,
+        loss=history[-1][1] if history else float("nan"),
+        steps=int(run["steps"]),
+        converged=ok,
+        message=message,
+        compile_s=run["compile_s"],
+        run_s=run["run_s"],
+        std_errors=se,
+        correlations=corr,
+        undetermined=undetermined,
+        history=history,
+        fus=fus,
+        std_errors_sandwich=se_sw,
+        on_bounds={kk.name: v for kk, v in bounds.items()},
+        factors=factors,
+        memory=problem.program.memory(problem.state),
+        prepare_s=run.get("prepare_s", 0.0),
+        levels=run.get("levels", []),
+        options=run.get("options", {}),
+        unknowns=list(problem.unknowns),
+    )

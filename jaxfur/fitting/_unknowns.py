@@ -20,6 +20,7 @@ rb_wet) sigmoid(u)``, then ``l = rb (1 + exp(u))``; ``wmax``, then ``wmin``.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,10 +160,8 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
 
 def _light_index(name: str) -> int | None:
     """``i`` of the name ``light[i]`` a user wrote, else ``None``."""
-    inner = name[len("light[") : -1]
-    if name[: len("light[")] == "light[" and name[-1:] == "]" and inner.isdigit():
-        return int(inner)
-    return None
+    m = re.fullmatch(r"light\[([0-9]+)\]", name)
+    return int(m.group(1)) if m else None
 
 
 def unknowns(free, n_lights: int | None = None) -> list[Unknown]:

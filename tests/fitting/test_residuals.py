@@ -14,7 +14,10 @@ def setup(tiger_fit_problem):
 
 
 def test_stack_views_pads_with_black_lights(setup):
-    """A view with fewer lights gets colour-0 lights, which must add exactly nothing."""
+    """A view with fewer lights gets colour-0 lights, which must add nothing: their terms
+    are exact zeros, but the two-light program is another program than the one-light one,
+    and its codegen may contract the other sums differently (seen with LLVM's optimisations
+    off: 1.5 ulp), so the images agree to float32 rounding, not bit for bit."""
     from jaxfur.fitting import stack_views
 
     sc, gb, truth, targets, start = setup
@@ -25,9 +28,11 @@ def test_stack_views_pads_with_black_lights(setup):
         lights[0].__class__(lights[0].direction[0], lights[0].color[0]),
         lights[1].__class__(lights[1].direction[0], lights[1].color[0]),
     )
-    np.testing.assert_array_equal(
-        np.asarray(jaxfur.shade(gb, truth, padded, fu=0.3)),
-        np.asarray(jaxfur.shade(gb, truth, one, fu=0.3)),
-    )
+    got = np.asarray(jaxfur.shade(gb, truth, padded, fu=0.3))
+    want = np.asarray(jaxfur.shade(gb, truth, one, fu=0.3))
+    assert got.dtype == want.dtype == np.float32
+    eps = np.finfo(np.float32).eps
+    assert np.all(np.abs(got - want) <= 4 * eps * np.abs(want))  # promised: rounding only
+    assert np.all(np.abs(got - want) <= 2 * eps * np.abs(want))  # regression: 1.5 ulp seen
     with pytest.raises(ValueError, match="views must have one size"):
         stack_views([gb, scene_gbuffer(small_default_scene(20, 10))], [one, one])
