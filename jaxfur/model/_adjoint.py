@@ -5,7 +5,9 @@ derivative (a ``jax.custom_vjp``) is one recompute-and-reduce pass: the backward
 re-evaluates the per-pixel tree from the inputs (nothing but the inputs is stored) and
 applies the partial derivatives of the equations written out below, then sums each
 parameter's per-pixel gradient over the pixels it broadcast to (a scalar field: all of
-them; a per-pixel map: none).
+them, every such sum in one loop; a per-pixel map: none). Inside one compiled
+``value_and_grad`` XLA may share the recomputed planes with the forward's (it did: common
+subexpressions of the two passes are computed once).
 
 With ``g_i = w_hair_i f_dir_i f_surface_i`` (3.8, 3.18), ``c_i = w_skin_i`` (3.17) and the
 light colour ``I_i``, (3.19) is, per channel ``k``,
@@ -214,6 +216,11 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
     return grad, fu, P
 
 
+# Pixels a row summed in the one loop before the partial sums are added up: a float32 sum
+# of a whole 1024² image in one sequential loop was off by 2e-3 (relative, measured).
+_BLOCK = 16
+
+
 def _fold(f: Features, params, grad, fu_l, fu, gb):
     """The per-pixel gradients in ``P`` to the cotangents of ``params`` and ``fu``
     (3.20: ``dP/d dry = 1 - fu_local``, ``dP/d wet = fu_local``, ``dP/d fu_local =
@@ -222,7 +229,8 @@ def _fold(f: Features, params, grad, fu_l, fu, gb):
     Every sum down to a scalar is one variadic ``lax.reduce`` over the pixels: one loop
     that evaluates the per-pixel gradients once and accumulates them all (XLA's CPU
     backend otherwise runs one loop a sum and materialises every shared intermediate as
-    an image plane: 2.5x the memory traffic, measured).
+    an image plane: 2.5x the memory traffic, measured), into partial sums of ``_BLOCK``
+    pixels, then summed.
     """
     dt = gb.dtype
     sides = ((None, params, grad),) if not f.wet_dry else ()
@@ -251,12 +259,18 @@ def _fold(f: Features, params, grad, fu_l, fu, gb):
     if g_fu is not None:
         scalars.append((("fu", None), g_fu))
     if scalars:
-        planes = tuple(jnp.broadcast_to(jnp.asarray(x, dt), gb.shape) for _, x in scalars)
-        zeros = tuple(jnp.zeros((), dt) for _ in planes)
-        sums = jax.lax.reduce(
-            planes, zeros, lambda a, b: tuple(x + y for x, y in zip(a, b)), (0, 1)
+        h, w = gb.shape
+        block = _BLOCK if w % _BLOCK == 0 else w
+        planes = tuple(
+            jnp.broadcast_to(jnp.asarray(x, dt), gb.shape).reshape(h, w // block, block)
+            for _, x in scalars
         )
-        out.update({key: x for (key, _), x in zip(scalars, sums)})
+        zeros = tuple(jnp.zeros((), dt) for _ in planes)
+        partial = jax.lax.reduce(
+            planes, zeros, lambda a, b: tuple(x + y for x, y in zip(a, b)), (2,)
+        )
+        # the partial sums (one per `block` pixels) summed by XLA's own reduction
+        out.update({key: jnp.sum(x) for (key, _), x in zip(scalars, partial)})
 
     def put(side, p):
         return _as_params(p, {n: out[side, n] for n in FIELDS})

@@ -241,3 +241,22 @@ def test_geometry_skin_drying_and_parameter_maps_agree_with_jax():
     assert np.shape(g_hand[0].dry.Kd) == (10, 12) and np.shape(g_hand[0].dry.D) == (12,)
     _agree((g_jax[0], g_jax[3]), (g_hand[0], g_hand[3]))
     _agree(g_jax[1:3], g_hand[1:3])
+
+
+@pytest.mark.extensive
+def test_float32_sums_over_a_large_image():
+    """The float32 reduction over 512² pixels (partial sums of ``_BLOCK`` pixels): the
+    gradient agrees with JAX's to 1e-5 of its largest component (measured 2e-8; one
+    sequential loop over the image was off by 2e-3 at 1024²)."""
+    gb, lights = scene("sphere", 512)
+    target = shade(gb, preset("tiger").at(0.5), lights)
+    p = FurParams()
+
+    def loss(q, adjoint):
+        r = (shade(gb, q, lights, adjoint=adjoint) - target) * gb.mask.astype(jnp.float32)
+        return jnp.sum(r * r)
+
+    g_jax, g_hand = (jax.jit(jax.grad(lambda q, a=a: loss(q, a)))(p) for a in ("jax", "hand"))
+    a, b = np.array(_leaves(g_jax)), np.array(_leaves(g_hand))
+    err = np.abs(a - b).max() / np.abs(a).max()
+    assert err <= 1e-5, err
