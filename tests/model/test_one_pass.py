@@ -23,12 +23,19 @@ REGRESSION = {jnp.float32: 3e-7, jnp.float64: 2e-15}
 
 
 def _channel_first(gb, params, lights, fu, drying=False):
-    """The channel-first kernel on the same inputs (masked as shade masks); traceable."""
-    dt = gb.dtype
+    """The channel-first kernel on the same inputs (masked as shade masks); traceable.
+    Compiled as one program (``eqx.filter_jit``: not op by op, which is slower to run)."""
     f = Features.of(gb, params, len(lights), drying)
+    fu = 0.0 if fu is None else fu
+    return _channel_first_jit(f, gb, params, tuple(lights), fu)
+
+
+@eqx.filter_jit
+def _channel_first_jit(f, gb, params, lights, fu):
+    dt = gb.dtype
     dirs = jnp.stack([jnp.asarray(l.direction, dt) for l in lights])
     cols = jnp.stack([jnp.asarray(l.color, dt) for l in lights])
-    fu = jnp.asarray(0.0 if fu is None else fu, dt)
+    fu = jnp.asarray(fu, dt)
     unmasked = eqx.tree_at(lambda g: g.mask, gb, None, is_leaf=lambda x: x is None)
     out = _radiance_impl(f, unmasked, params.astype(dt), dirs, cols, fu, channels_first=True)
     return jnp.where(gb.mask, out, 0) if f.mask else out
