@@ -222,8 +222,12 @@ def test_twins_are_what_shade_runs(name):
     with ExitStack() as stack:
         for module in where[name]:
             stack.enter_context(mock.patch.object(module, name, spy))
+        # traced, not compiled: the spy is seen while JAX traces shade (and its JVP rule)
         if name == "psi_hair":
-            jax.jvp(lambda f: jaxfur.shade(gb, wd, lights, fu=f), (fu,), (jnp.ones_like(fu),))
+            jvp = lambda f: jax.jvp(  # noqa: E731
+                lambda g: jaxfur.shade(gb, wd, lights, fu=g), (f,), (jnp.ones_like(f),)
+            )
+            jax.make_jaxpr(jvp)(fu)
         else:
-            jaxfur.shade(gb, wd, lights, fu=fu)
+            jax.make_jaxpr(lambda f: jaxfur.shade(gb, wd, lights, fu=f))(fu)
     assert calls
