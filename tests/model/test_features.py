@@ -115,7 +115,7 @@ def test_traced_params_get_the_general_program():
         seen.append(Features.of(sc.gbuffer, p, 2))
         return shade(sc.gbuffer, p, sc.lights).sum()
 
-    jax.grad(f)(jnp.asarray(0.0, jnp.float32))
+    jax.make_jaxpr(jax.grad(f))(jnp.asarray(0.0, jnp.float32))  # traced: what Features sees
     assert seen[0].specular  # Ks = 0 numerically, but traced: keep the term (its gradient is not 0)
 
 
