@@ -303,20 +303,21 @@ def _value(tree):
 
 def _fwd(f, gb, params, dirs, colors, fu):
     geometry = _perturbed((gb, dirs, colors))
+    fur = _perturbed((params, fu))
     gb, params, dirs, colors, fu = (_value(x) for x in (gb, params, dirs, colors, fu))
     out = radiance_one_pass(f, gb, params, dirs, colors, fu)
-    # the inputs are the only residuals; () / None says whether the geometry needs JAX AD
-    return out, (gb, params, dirs, colors, fu, () if geometry else None)
+    # the inputs are the only residuals; () / None: which cotangents are asked for
+    return out, (gb, params, dirs, colors, fu, () if fur else None, () if geometry else None)
 
 
 def _bwd(f, res, u):
-    gb, params, dirs, colors, fu, geometry = res
+    gb, params, dirs, colors, fu, fur, geometry = res
     if isinstance(u, SymbolicZero):
         return None, None, None, None, None
-    grad, fu_l, _ = pixel_gradients(f, gb, params, dirs, colors, fu, u)
-    g_params, g_fu = _fold(f, params, grad, fu_l, fu, gb)
-    if g_fu is None:
-        g_fu = jnp.zeros_like(fu)
+    g_params = g_fu = None
+    if fur is not None:  # the hand-derived part
+        grad, fu_l, _ = pixel_gradients(f, gb, params, dirs, colors, fu, u)
+        g_params, g_fu = _fold(f, params, grad, fu_l, fu, gb)
     if geometry is None:
         return None, g_params, None, None, g_fu
     _, vjp = jax.vjp(

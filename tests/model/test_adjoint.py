@@ -260,3 +260,32 @@ def test_float32_sums_over_a_large_image():
     a, b = np.array(_leaves(g_jax)), np.array(_leaves(g_hand))
     err = np.abs(a - b).max() / np.abs(a).max()
     assert err <= 1e-5, err
+
+
+@pytest.mark.extensive
+def test_under_vmap_and_geometry_alone():
+    """``vmap`` over the global wetness of the hand gradient; the G-buffer's gradient
+    alone (no parameter cotangent asked for)."""
+    params, gb, lights, w, _ = _sphere("tiger", 0.0)
+
+    def g(fu, adjoint):
+        return jax.grad(_loss, argnums=(0, 4))(params, gb, lights, w, fu, adjoint)
+
+    fus = jnp.asarray([0.0, 0.5, 1.0])
+    _agree(
+        jax.jit(jax.vmap(lambda u: g(u, "jax")))(fus),
+        jax.jit(jax.vmap(lambda u: g(u, "hand")))(fus),
+    )
+
+    def g_view(view, adjoint):
+        def loss(v):
+            keep = ("normal", "tangent", "albedo", "mask", "wetness", "tangent_map")
+            gb_ = GBuffer(view=v, **{n: getattr(gb, n) for n in keep})
+            return _loss(params, gb_, lights, w, jnp.asarray(0.3), adjoint)
+
+        return jax.grad(loss)(view)
+
+    assert float(jnp.abs(jax.jit(lambda v: g_view(v, "jax"))(gb.view)).max()) > 0
+    _agree(
+        jax.jit(lambda v: g_view(v, "jax"))(gb.view), jax.jit(lambda v: g_view(v, "hand"))(gb.view)
+    )
