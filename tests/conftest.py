@@ -11,6 +11,8 @@
   within the run; every run still starts cold. The processes the tests start (without
   x64: other programs) share another one (``XDG_CACHE_HOME`` there, which ``jaxfur fit``
   uses), so nothing is written to the user's cache folder and no rerun starts warm.
+  pytest-xdist's workers (``-n 2``) share the session's folders: a program one worker
+  compiled is not compiled again by the other.
 - ``--extensive`` runs the tests marked ``@pytest.mark.extensive`` (slow fits, fresh
   processes, many examples); without it they are skipped, as in optimistix's suite.
 """
@@ -25,8 +27,10 @@ import jaxtyping
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
-_CACHES = tempfile.mkdtemp(prefix="jaxfur-tests-cache-")
-atexit.register(shutil.rmtree, _CACHES, ignore_errors=True)
+if "JAXFUR_TESTS_CACHES" not in os.environ:  # the first process; xdist's workers inherit it
+    os.environ["JAXFUR_TESTS_CACHES"] = tempfile.mkdtemp(prefix="jaxfur-tests-cache-")
+    atexit.register(shutil.rmtree, os.environ["JAXFUR_TESTS_CACHES"], ignore_errors=True)
+_CACHES = os.environ["JAXFUR_TESTS_CACHES"]
 os.environ["XDG_CACHE_HOME"] = os.path.join(_CACHES, "subprocesses")
 os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
 jax.config.update("jax_compilation_cache_dir", os.path.join(_CACHES, "xla"))
