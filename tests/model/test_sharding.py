@@ -3,7 +3,10 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
 
+
+@pytest.mark.extensive  # a two-device run in a fresh process (README: the slow cases)
 def test_rows_sharded_over_two_host_devices_give_the_same_image():
     """XLA_FLAGS must be set before JAX starts, hence a subprocess."""
     code = textwrap.dedent(
