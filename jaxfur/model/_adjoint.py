@@ -23,7 +23,8 @@ What it does not derive by hand: the cotangents of the G-buffer and of the light
 geometry). When those are asked for (a perturbed G-buffer, light or colour input), the
 backward adds JAX's own reverse mode of ``radiance_one_pass`` for them. A ``custom_vjp``
 has no forward mode: ``jax.jvp`` of ``shade(..., adjoint="hand")`` is an error; the default
-path (``adjoint="jax"``) serves forward mode.
+path (``adjoint="jax"``) serves forward mode. The lights are unrolled at any count (the
+default path scans beyond 16), so the program grows with them.
 """
 
 from __future__ import annotations

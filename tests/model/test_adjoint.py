@@ -12,9 +12,9 @@ finite gradients only.
 
 One compiled program (returning both gradients, parameters traced: the general path of
 every term) serves every case: a 1 x (PIXELS + 120) G-buffer holding the stiff pixels of
-``stability_cases`` (their tangent-map texels mid-grey: they decode to ~zero and fall back
-to the case's tangent, SPEC 4) and the 120 pixels of a 12 x 10 sphere with a wetness map
-and a tangent map; a loss weight selects the pixels of one case. Two lights: the case's
+``stability_cases`` and the 120 pixels of a 12 x 10 sphere with a wetness map; a loss
+weight selects the pixels of one case. (A tangent map nearly doubles the compile time of
+that program: it is in the --extensive geometry test.) Two lights: the case's
 and a second one of zero intensity, or the sphere's two.
 """
 
@@ -91,10 +91,10 @@ def _agree(a, b):
 def _gbuffer():
     """The planes: ``PIXELS`` stiff pixels (``PAD_PIXEL`` until a case sets them), then
     the sphere's 120; and the sphere's lights."""
-    gb, lights = scene("sphere", 12, 10, dtype=jnp.float64, wetness="height", tangent_map=True)
+    gb, lights = scene("sphere", 12, 10, dtype=jnp.float64, wetness="height")
     N, T, E = (np.asarray(v, np.float64)[:, None, None] for v in PAD_PIXEL)
     pad = {"normal": N, "tangent": T, "view": E, "albedo": np.asarray(ALBEDO)[:, None, None]}
-    pad |= {"tangent_map": np.full((3, 1, 1), 128 / 255), "wetness": 0.3, "mask": True}
+    pad |= {"wetness": 0.3, "mask": True}
     out = {}
     for n, v in pad.items():
         x = np.asarray(getattr(gb, n), np.float64)
@@ -158,7 +158,6 @@ def test_presets_wet_dry_and_fu_agree_with_jax(name):
         _agree(g_jax, g_hand)
 
 
-@pytest.mark.extensive
 def test_stiff_cases_finite_in_float32():
     """The double-where guards of the backward: one float32 program for every case."""
     for name in CASES:
