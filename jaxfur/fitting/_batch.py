@@ -9,11 +9,12 @@ import numpy as np
 
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
+from ._checks import batch_sharding
 from ._problem import FitProblem
 from ._result import outcome
 from ._solvers import solver as make_solver
 from ._stepping import Progress, run_steps_batched
-from ._unknowns import DEFAULT_FREE, FreeSetError
+from ._unknowns import DEFAULT_FREE, FreeSetError, unknowns
 
 
 @dataclass
@@ -112,6 +113,15 @@ def fit_batch(
             f"gbuffers need a leading batch axis of {b}, got normal of shape "
             f"{tuple(gbuffers.normal.shape)}"
         )
+    lights = tuple(lights)
+    other = [k.name for k in unknowns(free, len(lights)) if not k.is_param]
+    if other:
+        raise ValueError(
+            f"fit_batch fits FurParams fields only; {other} are not (use fit for albedo, skin "
+            "and light factors)"
+        )
+    batch_sharding(b, shard)  # the batch splits over the devices (checked before any work)
+    opt = make_solver(solver)
     problems = []
     for i in range(b):
         gb = jax.tree_util.tree_map(lambda x, i=i: x[i], gbuffers)
@@ -126,13 +136,6 @@ def fit_batch(
             raise ValueError(f"fit {i}: {e}") from None
         problems.append(p)
     first = problems[0]
-    if not all(k.is_param for k in first.unknowns):
-        other = [k.name for k in first.unknowns if not k.is_param]
-        raise ValueError(
-            f"fit_batch fits FurParams fields only; {other} are not (use fit for albedo, skin "
-            "and light factors)"
-        )
-    opt = make_solver(solver)
     args, sharding = FitProblem.stack(problems, shard)
     run = run_steps_batched(
         opt,
