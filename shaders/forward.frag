@@ -7,6 +7,9 @@
 uniform vec3 eye;
 uniform float lift;
 uniform sampler2D albedo_tex;
+#ifdef HAS_SKIN
+uniform sampler2D skin_tex;
+#endif
 #ifdef HAS_WETNESS
 uniform sampler2D wetness_tex;
 #endif
@@ -31,6 +34,7 @@ in vec2 v_maps;  // per-vertex map values, interpolated
 #endif
 #define TANGENT_OF(ij) comb_tangent(NORMAL_OF(ij), v_comb, lift)
 #define ALBEDO_OF(ij) texture(albedo_tex, v_uv).rgb
+#define SKIN_OF(ij) texture(skin_tex, v_uv).rgb  // read only with SKIN (HAS_SKIN)
 #define MASK_OF(ij) 1.0  // every fragment of the mesh is covered
 #if defined(VERTEX_WETNESS)
 #define WETNESS_OF(ij) v_maps.x

@@ -1,9 +1,13 @@
 // G-buffer pass: the planes of jaxfur.GBuffer, one render target each (alpha of the first
-// marks coverage). Prepended by the loader (jaxfur/gl/_program.py): #version, the generated
+// marks coverage; the tangent map + drying target and the skin target only when the scene
+// has them). Prepended by the loader (jaxfur/gl/_program.py): #version, the generated
 // constants and map #defines (HAS_*, TWO_SIDED), safe.glsl, tangents.glsl.
 uniform vec3 eye;
 uniform float lift;
 uniform sampler2D albedo_map;
+#ifdef HAS_SKIN
+uniform sampler2D skin_map;
+#endif
 #ifdef HAS_WETNESS
 uniform sampler2D wetness_map;
 #endif
@@ -24,6 +28,11 @@ layout(location = 2) out vec4 out_view;
 layout(location = 3) out vec4 out_albedo_wetness;
 #if defined(HAS_TANGENT_MAP) || defined(HAS_DRYING)
 layout(location = 4) out vec4 out_tangent_map_drying;  // only when the scene has these maps
+#ifdef HAS_SKIN
+layout(location = 5) out vec4 out_skin;  // the skin colour, when the scene has its own
+#endif
+#elif defined(HAS_SKIN)
+layout(location = 4) out vec4 out_skin;
 #endif
 
 void main() {
@@ -43,6 +52,9 @@ void main() {
     w = texture(wetness_map, v_uv).r;
 #endif
     out_albedo_wetness = vec4(texture(albedo_map, v_uv).rgb, w);
+#ifdef HAS_SKIN
+    out_skin = vec4(texture(skin_map, v_uv).rgb, 0.0);
+#endif
 #if defined(HAS_TANGENT_MAP) || defined(HAS_DRYING)
     vec3 tm = vec3(0.5);
     float d = 0.0;

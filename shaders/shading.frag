@@ -47,6 +47,7 @@ out vec4 frag;
 #define TANGENT_OF(ij) texelFetch(gb_tangent, ij, 0).rgb
 #define VIEW_OF(ij) texelFetch(gb_view, ij, 0).rgb
 #define ALBEDO_OF(ij) texelFetch(gb_albedo, ij, 0).rgb
+#define SKIN_OF(ij) texelFetch(gb_skin, ij, 0).rgb
 #define TANGENT_MAP_OF(ij) texelFetch(gb_tangent_map, ij, 0).rgb
 #ifdef GBUFFER_PACKED
 #define MASK_OF(ij) texelFetch(gb_normal, ij, 0).a
@@ -99,7 +100,7 @@ void main() {
 #endif
     vec3 albedo = ALBEDO_OF(ij);
 #ifdef SKIN
-    vec3 psi_skin = texelFetch(gb_skin, ij, 0).rgb * P.Kdskin;  // (3.16)
+    vec3 psi_skin = SKIN_OF(ij) * P.Kdskin;  // (3.16)
 #else
     vec3 psi_skin = albedo * P.Kdskin;
 #endif

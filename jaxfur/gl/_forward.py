@@ -68,7 +68,7 @@ class ForwardRenderer(_SceneRenderer):
     def _build(self) -> None:
         ctx, sc = self.ctx, self.scene
         mesh, wetness, drying = sc.mesh, sc.wetness_map, sc.drying_map
-        flags = surface_flags(mesh, wetness, sc.tangent_map, drying, sc.two_sided)
+        flags = surface_flags(mesh, wetness, sc.tangent_map, drying, sc.two_sided, sc.skin)
         vert, frag = forward_sources(self.features, tuple(k for k, on in flags.items() if on))
         self.prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
         self.maps, vbo, ibo = upload_surface(
@@ -77,9 +77,9 @@ class ForwardRenderer(_SceneRenderer):
             self.prog,
             mesh,
             flags,
-            (sc.albedo, wetness, sc.tangent_map, drying),
+            (sc.albedo, wetness, sc.tangent_map, drying, sc.skin),
             sc.lift,
-            ("albedo_tex", "wetness_tex", "tangent_tex", "drying_tex"),
+            ("albedo_tex", "wetness_tex", "tangent_tex", "drying_tex", "skin_tex"),
         )
         self.vao = self._own(mesh_vertex_array(ctx, self.prog, vbo, ibo))
         vert, frag = depth_sources()

@@ -47,9 +47,10 @@ def _per_vertex(values, mesh: Mesh, what: str) -> bool:
     return True
 
 
-def surface_flags(mesh: Mesh, wetness, tangent_map, drying, two_sided: bool) -> dict:
+def surface_flags(mesh: Mesh, wetness, tangent_map, drying, two_sided: bool, skin=None) -> dict:
     """The surface stage's shader flags (gbuffer.frag's; forward.frag shares its code)."""
     return {
+        "HAS_SKIN": skin is not None,
         "HAS_WETNESS": wetness is not None,
         "HAS_TANGENT_MAP": tangent_map is not None,
         "HAS_DRYING": drying is not None,
@@ -61,22 +62,22 @@ def surface_flags(mesh: Mesh, wetness, tangent_map, drying, two_sided: bool) -> 
 
 def upload_surface(ctx, own, prog, mesh: Mesh, flags: dict, maps: tuple, lift: float, names):
     """The surface stage's inputs on the GPU, for ``prog``: the ``maps`` (albedo, wetness,
-    tangent map, drying; ``None`` where absent; a per-vertex wetness or drying map goes into
-    the vertex buffer instead of a texture) bound to the sampler uniforms ``names`` (in the
-    same order), ``lift``, and the mesh's vertex and index buffers. ``own`` registers every
-    GL object made.
+    tangent map, drying, skin; ``None`` where absent; a per-vertex wetness or drying map
+    goes into the vertex buffer instead of a texture; a ``(3,)`` albedo or skin is a
+    uniform colour) bound to the sampler uniforms ``names`` (in the same order), ``lift``,
+    and the mesh's vertex and index buffers. ``own`` registers every GL object made.
 
     Returns ``(textures, vbo, ibo)``: the ``(unit, texture)`` pairs to bind before drawing
     and the buffers (for ``mesh_vertex_array``).
     """
-    albedo, wetness, tangent_map, drying = maps
-    if np.ndim(albedo) == 1:
-        albedo = np.broadcast_to(np.asarray(albedo, np.float32), (2, 2, 3))
+    albedo, wetness, tangent_map, drying, skin = maps
+    uniform = lambda c: np.broadcast_to(np.asarray(c, np.float32), (2, 2, 3))  # noqa: E731
     images = (
-        albedo,
+        uniform(albedo) if np.ndim(albedo) == 1 else albedo,
         None if flags["VERTEX_WETNESS"] else wetness,  # else an attribute
         tangent_map,
         None if flags["VERTEX_DRYING"] else drying,
+        uniform(skin) if skin is not None and np.ndim(skin) == 1 else skin,
     )
     textures = []
     for unit, (name, img) in enumerate((k, v) for k, v in zip(names, images) if v is not None):
@@ -113,6 +114,8 @@ class GBufferPass:
         What to draw and from where.
     albedo
         ``(h, w, 3)`` linear texture (row 0 at the top) or ``(3,)`` uniform colour.
+    skin
+        The skin colour, as ``albedo`` (SPEC 3, 3.16), or ``None``: the skin is the albedo.
     wetness, tangent_map, drying
         Optional ``(h, w)`` / ``(h, w, 3)`` maps, linear values in [0, 1]; ``wetness`` and
         ``drying`` may also be ``(n,)`` per-vertex values (one per mesh vertex),
@@ -139,6 +142,7 @@ class GBufferPass:
         wetness=None,
         tangent_map=None,
         drying=None,
+        skin=None,
         lift: float = DEFAULT_LIFT,
         two_sided: bool = False,
         scale: int = 1,
@@ -148,13 +152,14 @@ class GBufferPass:
         self.two_sided = bool(two_sided)
         self.camera, self.scale = camera, scale
         self.has = {
+            "skin": skin is not None,
             "wetness": wetness is not None,
             "tangent_map": tangent_map is not None,
             "drying": drying is not None,
         }
         self._owned = []  # every GL object made here, released in reverse order
         try:
-            self._build(mesh, albedo, wetness, tangent_map, drying, lift)
+            self._build(mesh, albedo, wetness, tangent_map, drying, skin, lift)
         except BaseException:
             self.release()  # nothing half-made is left behind
             raise
@@ -163,9 +168,9 @@ class GBufferPass:
         self._owned.append(obj)
         return obj
 
-    def _build(self, mesh, albedo, wetness, tangent_map, drying, lift) -> None:
+    def _build(self, mesh, albedo, wetness, tangent_map, drying, skin, lift) -> None:
         ctx = self.ctx
-        flags = surface_flags(mesh, wetness, tangent_map, drying, self.two_sided)
+        flags = surface_flags(mesh, wetness, tangent_map, drying, self.two_sided, skin)
         vert, frag = gbuffer_sources(tuple(k for k, on in flags.items() if on))
         self.prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
         self.maps, self.vbo, self.ibo = upload_surface(
@@ -174,14 +179,16 @@ class GBufferPass:
             self.prog,
             mesh,
             flags,
-            (albedo, wetness, tangent_map, drying),
+            (albedo, wetness, tangent_map, drying, skin),
             lift,
-            ("albedo_map", "wetness_map", "tangent_map", "drying_map"),
+            ("albedo_map", "wetness_map", "tangent_map", "drying_map", "skin_map"),
         )
         self.vao = self._own(mesh_vertex_array(ctx, self.prog, self.vbo, self.ibo))
         w, h = self.size
-        # the fifth target (tangent map + drying map) only when the scene has one of them
-        self.n_targets = 5 if (tangent_map is not None or drying is not None) else 4
+        # the tangent map + drying map target only when the scene has one of them, then the
+        # skin target when it has a skin colour (gbuffer.frag's locations 4 and 5)
+        self.has_td = tangent_map is not None or drying is not None
+        self.n_targets = 4 + self.has_td + (skin is not None)
         self.targets = [
             self._own(ctx.texture((w, h), 4, dtype=GBUFFER_DTYPE)) for _ in range(self.n_targets)
         ]
@@ -227,9 +234,11 @@ class GBufferPass:
                 self.fbo.read(components=4, attachment=i, dtype="f4"), np.float32
             ).reshape(h, w, 4)[::-1]
             for i in range(self.n_targets)
-        ] + [None] * (5 - self.n_targets)
+        ]
         planar = lambda a: jnp.asarray(np.ascontiguousarray(a.transpose(2, 0, 1)))  # noqa: E731
-        n, t, e, aw, td = planes
+        n, t, e, aw = planes[:4]
+        td = planes[4] if self.has_td else None
+        sk = planes[-1] if self.has["skin"] else None
         return GBuffer(
             normal=planar(n[..., :3]),
             tangent=planar(t[..., :3]),
@@ -239,6 +248,7 @@ class GBufferPass:
             wetness=jnp.asarray(np.clip(aw[..., 3], 0, 1)) if self.has["wetness"] else None,
             tangent_map=planar(td[..., :3]) if self.has["tangent_map"] else None,
             drying=jnp.asarray(np.clip(td[..., 3], 0, 1)) if self.has["drying"] else None,
+            skin=planar(sk[..., :3]) if self.has["skin"] else None,
         )
 
     def release(self) -> None:
@@ -255,6 +265,7 @@ def rasterize(
     wetness=None,
     tangent_map=None,
     drying=None,
+    skin=None,
     lift: float = DEFAULT_LIFT,
     two_sided: bool = False,
     scale: int = 1,
@@ -264,9 +275,9 @@ def rasterize(
 
     Arguments
     ---------
-    mesh, camera, albedo, wetness, tangent_map, drying, lift, two_sided, scale, ctx
+    mesh, camera, albedo, wetness, tangent_map, drying, skin, lift, two_sided, scale, ctx
         As for ``GBufferPass``: texture images are ``(h, w[, c])`` float arrays, row 0 at
-        the top, linear values; ``albedo`` may be ``(3,)`` for a uniform colour.
+        the top, linear values; ``albedo`` and ``skin`` may be ``(3,)`` uniform colours.
 
     Returns
     -------
@@ -279,6 +290,7 @@ def rasterize(
         wetness=wetness,
         tangent_map=tangent_map,
         drying=drying,
+        skin=skin,
         lift=lift,
         two_sided=two_sided,
         scale=scale,

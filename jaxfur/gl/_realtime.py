@@ -36,6 +36,7 @@ def _features(scene: Scene, drying: bool) -> Features:
         wetness=z1 if scene.wetness_map is not None else None,
         tangent_map=z3 if scene.tangent_map is not None else None,
         drying=z1 if scene.drying_map is not None else None,
+        skin=z3 if scene.skin is not None else None,
     )
     return Features.of(stand_in, scene.fur, len(scene.lights), drying)
 
@@ -148,6 +149,7 @@ class RealtimeRenderer(_SceneRenderer):
             wetness=scene.wetness_map,
             tangent_map=scene.tangent_map,
             drying=scene.drying_map,
+            skin=scene.skin,
             lift=scene.lift,
             two_sided=scene.two_sided,
             scale=ssaa,
@@ -167,10 +169,12 @@ class RealtimeRenderer(_SceneRenderer):
             "gb_albedo": t[3],
             "gb_wetness": t[3],  # albedo + wetness map
         }
-        if f.drying_map:
-            self.bindings["gb_drying"] = t[4]  # tangent map + drying map
-        if len(t) == 5:
-            self.bindings["gb_tangent_map"] = t[4]
+        if self.gpass.has_td:
+            self.bindings["gb_tangent_map"] = t[4]  # tangent map + drying map
+            if f.drying_map:
+                self.bindings["gb_drying"] = t[4]
+        if f.skin:
+            self.bindings["gb_skin"] = t[-1]
         w, h = self.gpass.size
         self.samples = self._own(ctx.texture((w, h), 4, dtype="f4"))
         self.samples.filter = (ctx.NEAREST, ctx.NEAREST)

@@ -39,6 +39,7 @@ from ._keys import Float as Float
 from ._keys import Int as Int
 from ._keys import Kind as Kind
 from ._keys import ListOf as ListOf
+from ._keys import OneOf as OneOf
 from ._keys import Path as Path
 from ._keys import Str as Str
 from ._keys import Vec as Vec

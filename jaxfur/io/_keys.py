@@ -185,6 +185,25 @@ class ListOf(Kind):
         return [self.item.check(x) for x in v]
 
 
+@dataclass(frozen=True)
+class OneOf(Kind):
+    """A value of the first of ``kinds`` that takes it (e.g. an image name or a colour)."""
+
+    kinds: tuple[Kind, ...]
+
+    @property
+    def allowed(self):
+        return " or ".join(k.allowed for k in self.kinds)
+
+    def check(self, v):
+        for kind in self.kinds:
+            try:
+                return kind.check(v)
+            except (ValueError, TypeError):
+                pass
+        raise ValueError
+
+
 def check_value(kind: Kind, value, label: str):
     """``kind.check(value)``; an ``InputError`` ``"<label> = <value>: expected <allowed>"``."""
     try:

@@ -39,6 +39,7 @@ def scene_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
         wetness=scene.wetness_map,
         tangent_map=scene.tangent_map,
         drying=scene.drying_map,
+        skin=scene.skin,
         lift=scene.lift,
         two_sided=scene.two_sided,
         scale=ssaa,

@@ -3,6 +3,7 @@
     [mesh]      path = "dog.obj" | builtin = "dachshund"; albedo = "dalmatian" | "fur.png";
                 tangent_map = "t.png" | "flow"; wetness_map = "w.png" | "rain" | "height";
                 drying_map = "d.png" | "sun"; sun = [x, y, z];
+                skin = "skin.png" | [r, g, b] (linear; default: the albedo);
                 two_sided = true (an open mesh; closed meshes are shaded one-sided)
     [camera]    eye, target, up, fov_y, width, height (a mesh file without eye and target:
                 fitted to its bounds)
@@ -25,7 +26,7 @@ import numpy as np
 
 from ..io._budget import LLVMPIPE_MAX_TEXTURE, texture_limit
 from ..io._input import read_toml
-from ..io._keys import Bool, Float, Int, Path, Str, Vec, check_table, show
+from ..io._keys import Bool, Float, Int, OneOf, Path, Str, Vec, check_table, show
 from ..model._gbuffer import Light
 from ..model._params import WetDry
 from ..model._presets import PRESET_ALBEDO, PRESETS
@@ -67,6 +68,8 @@ SCENE_KEYS = {
         "wetness_map": Path("a grey image file name", names=WETNESS_MAPS),
         "drying_map": Path("a grey image file name", names=DRYING_MAPS),
         "sun": Vec(3, nonzero=True),  # toward the sun, for drying_map = "sun"
+        # the skin's colour (SPEC 3, 3.16): an sRGB image in the mesh's UVs or linear RGB
+        "skin": OneOf((Vec(3, 0.0, 1.0), Path("an sRGB image file name"))),
         "two_sided": Bool(),  # an open mesh: shade both sides (SPEC 4), default false
     },
     "camera": {
@@ -108,6 +111,8 @@ class Scene:
         How far hairs stand off the skin: ``T = normalize(T_plane + lift N)`` (SPEC 4).
     albedo
         ``(h, w, 3)`` linear texture (sampled by the mesh's UVs) or ``(3,)`` uniform colour.
+    skin
+        The skin's colour, as ``albedo``, or ``None``: the albedo (SPEC 3, 3.16).
     tangent_map
         ``(h, w, 3)`` dynamic tangent map in [0, 1] (SPEC 4), or ``None``.
     wetness_map, drying_map
@@ -125,6 +130,7 @@ class Scene:
     fu: float = 0.0
     lift: float = DEFAULT_LIFT
     albedo: np.ndarray = field(default=None)  # (h, w, 3) linear, or (3,) uniform
+    skin: np.ndarray | None = None  # as albedo; None: the skin is the albedo (SPEC 3)
     tangent_map: np.ndarray | None = None
     wetness_map: np.ndarray | None = None
     drying_map: np.ndarray | None = None
@@ -264,8 +270,10 @@ def scene_from_dict(
     if "path" in m and "builtin" in m:
         raise SceneError(f"{where}: [mesh] gives both path and builtin; choose one")
     maps = {k: m[k] for k in _MAPS if k in m}
+    if isinstance(m.get("skin"), str):  # a skin image is a map of the mesh's UVs
+        maps["skin"] = m["skin"]
     builtin = "path" not in m
-    named = {k: v for k, v in maps.items() if v in SCENE_KEYS["mesh"][k].names}
+    named = {k: v for k, v in maps.items() if v in getattr(SCENE_KEYS["mesh"][k], "names", ())}
     for k in ("albedo", "tangent_map"):  # atlas textures of the built-in mesh
         if k in named and not builtin:
             raise SceneError(
@@ -324,6 +332,10 @@ def scene_from_dict(
             f"{where}: [mesh] tangent_map decodes to zero everywhere (mid-grey); see SPEC 4"
         )
     wetness = data_map("wetness_map")
+    if "skin" in maps:
+        skin = image("skin", colour=True)
+    else:
+        skin = None if "skin" not in m else np.asarray(m["skin"], np.float32)
     return Scene(
         mesh=mesh,
         camera=camera,
@@ -332,6 +344,7 @@ def scene_from_dict(
         fu=fu,
         lift=fur.get("lift", DEFAULT_LIFT),
         albedo=albedo,
+        skin=skin,
         tangent_map=tangent_map,
         wetness_map=wetness,
         drying_map=data_map("drying_map"),
