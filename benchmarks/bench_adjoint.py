@@ -1,13 +1,15 @@
 """Value + gradient in all 15 FurParams fields: the hand-derived adjoint against JAX's AD.
 
-    python benchmarks/bench_adjoint.py [--sizes 256,1024] [--repeats 7] [--json]
+    python benchmarks/bench_adjoint.py [--sizes 256,1024] [--repeats 7] [--wet] [--json]
 
 Loss: mean squared error (linear RGB, covered pixels) between ``shade(params)`` and a
 target rendered with other parameters (the images are arguments, not constants). Per size,
 in one process and interleaved: the forward (loss only), ``jax.value_and_grad`` with
 JAX's own reverse mode (``adjoint="jax"``, the default) and with the hand-derived adjoint
 (``adjoint="hand"``, model/_adjoint.py). First call (trace + compile + run, caches cleared)
-apart from the median of the later calls; ratios against the forward of the same run. The
+apart from the median of the later calls; ratios against the forward of the same run.
+``--wet``: a ``WetDry`` (the brown dachshund) at ``fu = 0.5`` through a wetness map, the
+gradient in its 30 fields and ``fu`` (what a fit of dry and wet parameters asks). The
 last column: the largest difference of the two gradients, relative to the largest gradient
 component (float32). ``--json`` also writes the numbers to
 ``benchmarks/results/bench_adjoint.json``.
@@ -22,6 +24,7 @@ ap = argparse.ArgumentParser(
 )
 ap.add_argument("--sizes", default="256,1024", help="comma-separated image sizes")
 ap.add_argument("--repeats", type=int, default=7)
+ap.add_argument("--wet", action="store_true", help="a WetDry and fu through a wetness map")
 ap.add_argument("--json", action="store_true", help="write benchmarks/results/bench_adjoint.json")
 args = ap.parse_args()
 
@@ -34,19 +37,27 @@ from _common import machine, timed_interleaved, write_results  # noqa: E402
 
 import jaxfur  # noqa: E402
 
-print(f"# bench_adjoint: 2 lights, float32; {machine()}")
+what = "WetDry + fu, wetness map" if args.wet else "FurParams, 15 fields"
+print(f"# bench_adjoint: 2 lights, float32, {what}; {machine()}")
 print(f"# medians of {args.repeats} runs; first call = trace + compile + one run")
 print("| size | computation | first call s | run ms | vs forward | grad rel. diff |")
 print("|---|---|---:|---:|---:|---:|")
 results = {}
 for n in (int(s) for s in args.sizes.split(",")):
-    gb, lights = jaxfur.analytic_scene("sphere", n)
-    target = jaxfur.shade(gb, jaxfur.preset("tiger").at(0.5), lights)
-    p0 = jaxfur.FurParams()
+    gb, lights = jaxfur.analytic_scene("sphere", n, wetness="height" if args.wet else None)
+    truth = jaxfur.preset("tiger")
+    if args.wet:
+        target = jaxfur.shade(gb, truth, lights, fu=0.7)
+        p0 = (jaxfur.preset("brown_dachshund"), jnp.asarray(0.5, jnp.float32))
+    else:
+        target = jaxfur.shade(gb, truth.at(0.5), lights)
+        p0 = (jaxfur.FurParams(), None)
     m = gb.mask.astype(jnp.float32)
 
     def loss(p, gb, target, m, adjoint="jax"):
-        r = (jaxfur.shade(gb, p, lights, adjoint=adjoint) - target) * m
+        params, fu = p
+        img = jaxfur.shade(gb, params, lights, fu=fu, adjoint=adjoint)
+        r = (img - target) * m
         return jnp.sum(r * r) / (3 * jnp.sum(m))
 
     fwd = jax.jit(loss)
@@ -70,4 +81,5 @@ for n in (int(s) for s in args.sizes.split(",")):
     results[n]["grad_rel_diff"] = diff
     sys.stdout.flush()
 if args.json:
-    print("# wrote", write_results("bench_adjoint", {"machine": machine(), "sizes": results}))
+    name = "bench_adjoint_wet" if args.wet else "bench_adjoint"
+    print("# wrote", write_results(name, {"machine": machine(), "what": what, "sizes": results}))

@@ -220,6 +220,9 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
 # Pixels a row summed in the one loop before the partial sums are added up: a float32 sum
 # of a whole 1024² image in one sequential loop was off by 2e-3 (relative, measured).
 _BLOCK = 16
+# Outputs of one variadic reduction at most: XLA's CPU loop for 22 outputs ran 2.4x slower
+# than two loops of 11 (measured at 256², a WetDry with a wetness map); 15 in one is fine.
+_GROUP = 16
 
 
 def _fold(f: Features, params, grad, fu_l, fu, gb):
@@ -231,7 +234,7 @@ def _fold(f: Features, params, grad, fu_l, fu, gb):
     that evaluates the per-pixel gradients once and accumulates them all (XLA's CPU
     backend otherwise runs one loop a sum and materialises every shared intermediate as
     an image plane: 2.5x the memory traffic, measured), into partial sums of ``_BLOCK``
-    pixels, then summed.
+    pixels, then summed; more than ``_GROUP`` sums are split into balanced loops.
     """
     dt = gb.dtype
     sides = ((None, params, grad),) if not f.wet_dry else ()
@@ -259,19 +262,24 @@ def _fold(f: Features, params, grad, fu_l, fu, gb):
                 out[side, n] = jnp.broadcast_to(x, shape).astype(dt)
     if g_fu is not None:
         scalars.append((("fu", None), g_fu))
-    if scalars:
-        h, w = gb.shape
-        block = _BLOCK if w % _BLOCK == 0 else w
+    zero = [key for key, x in scalars if isinstance(x, float) and x == 0.0]
+    out.update({key: jnp.zeros((), dt) for key in zero})  # a term the features leave out
+    scalars = [(key, x) for key, x in scalars if key not in zero]
+    h, w = gb.shape
+    block = _BLOCK if w % _BLOCK == 0 else w
+    size = -(-len(scalars) // -(-len(scalars) // _GROUP)) if scalars else 1  # balanced
+    for start in range(0, len(scalars), size):
+        group = scalars[start : start + size]
         planes = tuple(
             jnp.broadcast_to(jnp.asarray(x, dt), gb.shape).reshape(h, w // block, block)
-            for _, x in scalars
+            for _, x in group
         )
         zeros = tuple(jnp.zeros((), dt) for _ in planes)
         partial = jax.lax.reduce(
             planes, zeros, lambda a, b: tuple(x + y for x, y in zip(a, b)), (2,)
         )
         # the partial sums (one per `block` pixels) summed by XLA's own reduction
-        out.update({key: jnp.sum(x) for (key, _), x in zip(scalars, partial)})
+        out.update({key: jnp.sum(x) for (key, _), x in zip(group, partial)})
 
     def put(side, p):
         return _as_params(p, {n: out[side, n] for n in FIELDS})
