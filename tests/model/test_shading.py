@@ -1,5 +1,6 @@
 import inspect
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jaxtyping
@@ -248,8 +249,10 @@ def test_value_and_derivative_layouts_agree(sphere32, sphere64, preset):
         dirs = jnp.stack([jnp.asarray(l.direction, gb.dtype) for l in lights])
         cols = jnp.stack([jnp.asarray(l.color, gb.dtype) for l in lights])
         fu = jnp.asarray(0.7, gb.dtype)
-        a = _radiance_impl(f, gb, wd, dirs, cols, fu, channels_first=True)
-        b = _radiance_impl(f, gb, wd, dirs, cols, fu, channels_first=False)
+        # compiled, not run op by op (the same computation, far quicker to run here)
+        layout = eqx.filter_jit(_radiance_impl)
+        a = layout(f, gb, wd, dirs, cols, fu, channels_first=True)
+        b = layout(f, gb, wd, dirs, cols, fu, channels_first=False)
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=tol, atol=tol)
 
 
