@@ -75,15 +75,6 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys):
     report = json.loads((tmp_path / "bad" / "report.json").read_text())
     assert not report["converged"] and report["message"]
     assert (tmp_path / "bad" / "params.json").exists()  # written anyway (issue 11.3)
-    # a target of unknown wetness (inside (0, 1): the bounds are the limits of a sigmoid)
-    np.save(tmp_path / "t2.npy", np.asarray(jaxfur.shade(gb, truth, sc.lights, fu=0.6)))
-    assert (
-        main(common + ["--out", str(tmp_path / "fu"), "--target", f"{tmp_path / 't2.npy'}:fu=?0.5"])
-        == 0
-    )
-    assert json.loads((tmp_path / "fu" / "report.json").read_text())["fu"][2] == pytest.approx(
-        0.6, abs=1e-3
-    )
     # wrong size and out-of-range fu
     np.save(tmp_path / "small.npy", np.zeros((3, 4, 4), np.float32))
     assert (
@@ -116,6 +107,25 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys):
     )
 
 
+@pytest.mark.extensive  # the library fits a target's wetness (test_fit.py), quick
+def test_fit_command_fits_the_wetness_of_a_target(tmp_path, setup):
+    """A target of unknown wetness (inside (0, 1): the bounds are the limits of a sigmoid)."""
+    sc, gb, truth, targets, start = setup
+    (tmp_path / "s.toml").write_text("[camera]\nwidth = 48\nheight = 36\n")
+    np.save(tmp_path / "t0.npy", np.asarray(targets[0]))
+    np.save(tmp_path / "t2.npy", np.asarray(jaxfur.shade(gb, truth, sc.lights, fu=0.6)))
+    args = ["fit", "--scene", str(tmp_path / "s.toml"), "--params", "Kd,Ks,p"]
+    args += [
+        "--target",
+        f"{tmp_path / 't0.npy'}:fu=0",
+        "--target",
+        f"{tmp_path / 't2.npy'}:fu=?0.5",
+    ]
+    assert main(args + ["--out", str(tmp_path / "fu")]) == 0
+    report = json.loads((tmp_path / "fu" / "report.json").read_text())
+    assert report["fu"][1] == pytest.approx(0.6, abs=1e-3)
+
+
 def _save_views(tmp_path, truth):
     """Three targets: the front view dry, the side view wet, the front under a rim light at
     fu = 0.5."""
@@ -129,6 +139,7 @@ def _save_views(tmp_path, truth):
     return out
 
 
+@pytest.mark.extensive  # the library's several-views fit (tests/fitting/test_fit.py) is quick
 def test_fit_several_views_and_lightings(tmp_path, setup):
     sc, gb, truth, targets, start = setup
     specs = _save_views(tmp_path, truth)

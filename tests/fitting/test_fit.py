@@ -53,7 +53,9 @@ def test_noise_is_consistent_with_the_standard_errors(setup):
         assert abs(_value(res.params, key) - _value(truth, key)) <= 3 * se, key
 
 
-@pytest.mark.parametrize("solver", ["gn", "bfgs", "adam"])
+@pytest.mark.parametrize(
+    "solver", [pytest.param("gn", marks=pytest.mark.extensive), "bfgs", "adam"]
+)
 def test_other_solvers(setup, solver):
     sc, gb, truth, targets, start = setup
     start = jaxfur.WetDry(

@@ -245,6 +245,7 @@ def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch)
     _check(out, G_ref, f_ref, prog, r_old, cols, d, loss="huber")
 
 
+@pytest.mark.extensive  # the projection itself: test_losses.py, in the default suite
 def test_wetness_lights_and_linear_factors_by_projection(dog64):
     gb, lights = dog64
     prog, out, G_ref, f_ref, cols, r_old, d = _case(
