@@ -54,7 +54,13 @@ def test_noise_is_consistent_with_the_standard_errors(setup):
 
 
 @pytest.mark.parametrize(
-    "solver", [pytest.param("gn", marks=pytest.mark.extensive), "bfgs", "adam"]
+    "solver",
+    [
+        pytest.param("gn", marks=pytest.mark.extensive),
+        # BFGS runs in the default suite in test_bounds.py (it must stay in the valid set)
+        pytest.param("bfgs", marks=pytest.mark.extensive),
+        "adam",
+    ],
 )
 def test_other_solvers(setup, solver):
     sc, gb, truth, targets, start = setup

@@ -31,6 +31,9 @@ def ks_batch():
     return (sc, gbs, targets, truths, fus), res
 
 
+# The batched fit itself runs in the default suite through the CLI (test_cli_fit.py's
+# test_fit_batch_command: the same two animals, recovery and standard errors per fit).
+@pytest.mark.extensive
 def test_batched_fits_recover_each_animal(ks_batch):
     (sc, gbs, targets, truths, fus), res = ks_batch
     assert res.converged.all() and (res.losses < 1e-12).all()
@@ -75,13 +78,20 @@ def test_batched_fits_sharded_over_two_host_devices():
     assert r.stdout.strip().endswith("ok")
 
 
-def test_batch_reports_standard_errors_per_fit_and_bad_input(ks_batch):
+@pytest.mark.extensive
+def test_batch_reports_standard_errors_per_fit(ks_batch):
     (sc, gbs, targets, truths, fus), res = ks_batch
     for f, t in zip(res.fits, truths):
         assert f.converged and f.message == "converged"
         assert set(f.std_errors) == {"dry.Ks", "wet.Ks"}
         rep = f.report(t)
         assert rep["parameter_error"]["wet.Ks"]["rel_error"] < 1e-3
+
+
+def test_batch_bad_input():
+    """Checked before any problem is built: no fit runs."""
+    sc, gbs, targets, truths = _batch_problem()
+    fus = jnp.array([[0.0, 1.0]] * 2)
     with pytest.raises(ValueError, match="expected \\(b, n, 3, h, w\\)"):
         fit_batch(gbs, sc.lights, targets[0], fus, jaxfur.WetDry.default())
     with pytest.raises(ValueError, match="NaN or Inf"):

@@ -14,6 +14,7 @@ def setup(tiger_fit_problem):
     return (*tiger_fit_problem, jaxfur.WetDry.default())
 
 
+@pytest.mark.extensive  # the default suite keeps the combination test below
 def test_reports_what_the_images_do_not_determine(setup):
     sc, gb, truth, targets, start = setup
     res = fit(gb, sc.lights, targets, [0.0, 1.0], start, max_steps=30)
