@@ -158,6 +158,7 @@ def test_several_views(setup):
         fit(gbs, sc.lights, jnp.concatenate([tg, tg[:1]]), [0.0, 1.0, 0.0], start)
 
 
+@pytest.mark.extensive  # optimistix on our residual: test_problem.py, in the default suite
 def test_an_optimistix_solver_instance_can_be_given(setup):
     import optimistix as optx
 
