@@ -112,6 +112,7 @@ def tiger(tiger_fit_problem):
     return tiger_fit_problem
 
 
+@pytest.mark.extensive  # the report's rule: test_on_bounds_names_lower_upper_and_runaway
 def test_a_bound_settled_on_is_reported_and_stops_the_fit(tiger):
     """Targets without a specular term, made with the other specular convention: Ks
     crawls to its lower bound 0 (each step ~1 % of a loss already 1e-7 of the start's,

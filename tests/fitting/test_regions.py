@@ -80,6 +80,7 @@ def test_region_statistics_and_the_heat_map():
     assert hm[0, 2].tolist() == [128, 128, 128]
 
 
+@pytest.mark.extensive  # the statistics and heat map above; the files: test_bad_input.py
 def test_the_fit_command_writes_what_it_could_not_explain(tmp_path, tiger_fit_problem):
     """A fit that runs out of steps still writes params.json (issue 11: it did not), and
     per target a ΔE map, a reference | fit | ΔE figure and the region statistics."""

@@ -48,7 +48,8 @@ def sphere32_drying(sphere32):
     return eqx.tree_at(lambda g: g.drying, gb, dry, is_leaf=lambda x: x is None), lights
 
 
-@pytest.mark.parametrize("fu", [0.0, 0.5, 1.0])
+# fu = 0.5 for every preset: tests/render/test_render.py (the dog, both GL paths' G-buffer)
+@pytest.mark.parametrize("fu", [0.0, pytest.param(0.5, marks=pytest.mark.extensive), 1.0])
 @pytest.mark.parametrize("name", list(jaxfur.PRESETS))
 def test_presets_at_wetness_levels(sphere32, sphere32_drying, name, fu):
     """Every preset at fu 0, 0.5, 1 with the maps: wetting (wetness map), drying with the
