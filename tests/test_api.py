@@ -163,6 +163,31 @@ def test_the_lazy_api_table_matches_the_subpackages():
         jaxfur.not_a_name  # noqa: B018
 
 
+def test_public_functions_and_classes_document_arguments_and_returns():
+    """Sections on every name of the public API (issue 8, item 7): an ``Arguments``
+    section on every function and class (exceptions aside), ``Returns`` on every function
+    (NumPy's underlined headings or the older ``Arguments:`` form)."""
+    import inspect
+    import re
+
+    def has(doc, section):
+        return re.search(rf"^{section}(:|\n-+$)", doc, re.MULTILINE) is not None
+
+    missing = []
+    for names in jaxfur._API.values():
+        for name in names:
+            obj = getattr(jaxfur, name)
+            if isinstance(obj, type) and issubclass(obj, Exception):
+                continue
+            doc = inspect.getdoc(obj) or ""
+            if inspect.isfunction(obj) or isinstance(obj, type):
+                if not has(doc, "Arguments"):
+                    missing.append(f"{name}: Arguments")
+                if inspect.isfunction(obj) and not has(doc, "Returns"):
+                    missing.append(f"{name}: Returns")
+    assert not missing, missing
+
+
 def test_version_is_the_package_metadata():
     assert jaxfur.__version__ == importlib.metadata.version("jaxfur")
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]

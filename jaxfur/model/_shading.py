@@ -53,6 +53,29 @@ def shade(
     ``adjoint="hand"`` gives reverse mode (``jax.grad``) in the parameters the
     hand-derived adjoint of ``_adjoint.py`` (one recompute-and-reduce pass; no forward
     mode); the default ``"jax"`` is JAX's own differentiation of the equations.
+
+    Arguments
+    ---------
+    gbuffer
+        The ``GBuffer`` (its dtype is the computation's).
+    params
+        ``FurParams``, or ``WetDry`` (then ``fu`` is required).
+    lights
+        A sequence of ``Light`` (zero lights give black).
+    fu
+        The global wetness in [0, 1], for a ``WetDry``; traced values are fine.
+    drying
+        Drive the drying map instead of the wetness map (SPEC 5.2).
+    features
+        Which terms to evaluate (default: ``Features.of`` the inputs).
+    adjoint
+        ``"jax"`` (default) or ``"hand"``.
+
+    Returns
+    -------
+    ``(3, h, w)`` array
+        Linear RGB radiance; 0 outside ``gbuffer.mask`` (if any). Differentiable in every
+        parameter field, ``fu`` and the G-buffer planes.
     """
     if adjoint not in ("jax", "hand"):
         raise ValueError(f"shade: adjoint = {adjoint!r}; allowed: 'jax' or 'hand'")

@@ -29,6 +29,10 @@ def default_lights() -> tuple[Light, ...]:
     """The analytic scenes' two lights: a warm key from the upper left front and a cool rim
     from behind right.
 
+    Arguments
+    ---------
+    None.
+
     Returns
     -------
     tuple of two ``Light``
