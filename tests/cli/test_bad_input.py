@@ -537,6 +537,7 @@ def test_option_values(files, capsys, args, needle):
 # -- 10. work that runs: a failed fit leaves no stale params.json ---------------------------
 
 
+@pytest.mark.extensive  # a not-converged fit writes params.json: test_cli_fit.py (default)
 def test_a_failed_fit_replaces_an_earlier_params_json(files, capsys):
     """Every fit writes its params.json (issue 11.3), converged or not: an earlier run's is
     replaced, never left to read as this run's, and the report says it did not converge."""

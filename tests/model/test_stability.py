@@ -95,8 +95,19 @@ def _case(name, convention, dtype):
     }
 
 
-@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64], ids=["f32", "f64"])
-@pytest.mark.parametrize("convention", ["goldman", "mirror"])
+@pytest.mark.parametrize(
+    ("convention", "dtype"),
+    [
+        pytest.param("goldman", jnp.float32, id="goldman-f32"),
+        pytest.param("goldman", jnp.float64, id="goldman-f64"),
+        pytest.param("mirror", jnp.float32, id="mirror-f32"),
+        # its own compiled programs; in the default suite JAX's float64 gradients of the
+        # mirror form on every stiff case are compared with the hand adjoint's
+        # (test_adjoint.py), and checked against finite differences on interior pixels
+        # (test_check_grads_params_and_vectors)
+        pytest.param("mirror", jnp.float64, id="mirror-f64", marks=pytest.mark.extensive),
+    ],
+)
 @pytest.mark.parametrize("name", CASES)
 def test_values_and_gradients_finite_and_bounded(name, convention, dtype):
     c = _case(name, convention, dtype)
@@ -292,6 +303,10 @@ def test_check_grads_params_and_vectors():
         programs.check(args, i, atol=1e-6, rtol=1e-6, eps=1e-6)
 
 
+# In the default suite the derivatives in fu and at ni = inf are checked through the hand
+# adjoint (test_adjoint.py: finite differences in every field and fu; the adjoint equals
+# JAX's reverse mode on every stiff case, the Poisson limit included).
+@pytest.mark.extensive
 def test_check_grads_wetdry_fu_and_ni_inf():
     N, T, E, L = _interior_pixels(4, seed=1)
     gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float64)
