@@ -1,4 +1,5 @@
 import os
+import select
 import shutil
 import subprocess
 import time
@@ -77,13 +78,32 @@ def xvfb(monkeypatch):
         if os.environ.get("CI"):
             pytest.fail("Xvfb is not installed; .ci/run installs it for the window test")
         pytest.skip("Xvfb is not installed (apt-get install xvfb) - the window test runs in CI")
-    display = f":{90 + os.getpid() % 100}"
+    # -displayfd: Xvfb picks a free display number and writes it once it accepts clients
+    # (no fixed number that another server may hold, no sleep)
+    read_end, write_end = os.pipe()
     proc = subprocess.Popen(
-        [exe, display, "-screen", "0", "640x480x24"],
+        [exe, "-displayfd", str(write_end), "-screen", "0", "640x480x24"],
+        pass_fds=(write_end,),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    time.sleep(1.0)
+    os.close(write_end)
+    try:
+        number = b""
+        deadline = time.monotonic() + 30
+        while not number.endswith(b"\n") and time.monotonic() < deadline:
+            ready, _, _ = select.select([read_end], [], [], 0.5)
+            if ready:
+                chunk = os.read(read_end, 16)
+                if not chunk:
+                    break
+                number += chunk
+    finally:
+        os.close(read_end)
+    if not number.strip().isdigit():
+        proc.kill()
+        pytest.fail(f"Xvfb did not start (it wrote {number!r}; exit code {proc.poll()})")
+    display = f":{int(number)}"
     monkeypatch.setenv("DISPLAY", display)
     yield display
     proc.terminate()
