@@ -43,7 +43,7 @@ from ._opacity import C_SATURATE, A_h
 from ._params import FIELDS, WET_FIELDS, FurParams, WetDry
 from ._safe import dot, eps, normalize, safe_div, sin_between, tiny
 from ._tangents import hair_frame
-from ._wetness import local_wetness
+from ._wetness import local_params
 
 
 def _min_weight(x, bound):
@@ -136,13 +136,7 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
     (a dict by field, each ``(h, w)`` or broadcastable; absent = 0), ``fu_local`` and
     ``P`` itself."""
     N, T, E = hair_frame(gb.normal, gb.tangent, gb.view, gb.tangent_map if f.tangent_map else None)
-    if f.wet_dry:
-        if f.local_wetness:
-            maps = (gb.wetness if f.wetness_map else None, gb.drying if f.drying_map else None)
-            fu = local_wetness(fu, *maps, drying=f.drying)  # SPEC 5.2
-        P = params.interpolate(fu)  # (3.20)
-    else:
-        P = params
+    P, fu = local_params(f, params, fu, gb.wetness, gb.drying)  # (3.20), SPEC 5.2
     S = gb.skin if f.skin else gb.albedo
     alb = gb.albedo
     sin_TE, cTE = sin_between(T, E)
@@ -245,10 +239,8 @@ def _fold(f: Features, params, grad, fu_l, fu, gb):
         sides = (("dry", params.dry, dry), ("wet", params.wet, wet))
         g_fu = sum(grad[n] * (getattr(params.wet, n) - getattr(params.dry, n)) for n in WET_FIELDS)
         if f.local_wetness:  # fu_local of SPEC 5.2, a per-pixel function of fu: its own JVP
-            maps = (gb.wetness if f.wetness_map else None, gb.drying if f.drying_map else None)
-            _, dful = jax.jvp(
-                lambda x: local_wetness(x, *maps, drying=f.drying), (fu,), (jnp.ones_like(fu),)
-            )
+            local = lambda x: local_params(f, params, x, gb.wetness, gb.drying)[1]  # noqa: E731
+            _, dful = jax.jvp(local, (fu,), (jnp.ones_like(fu),))
             g_fu = g_fu * dful
     out = {}
     scalars = []  # (key, per-pixel plane) summed over every pixel

@@ -29,7 +29,33 @@ from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_specular, spec
 from ._opacity import A_h, alpha_f
 from ._safe import dot, normalize, sin_between
 from ._tangents import hair_frame
-from ._wetness import local_wetness
+from ._wetness import local_params
+
+
+def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
+    """What one light contributes per pixel, for the direction ``L`` toward it (any
+    length: normalised here): ``(sin_TL, alpha_f(L), f_dir, f_surface, psi_specular,
+    w_hair)``. ``view_terms`` is ``(sin_TE, T x E, T.E)``; terms ``f`` leaves out are their
+    neutral values. Shared by this module's planes and ``_shading``'s per-channel kernel."""
+    sin_TE, cTE, cos_TE = view_terms
+    L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
+    sin_TL, cTL = sin_between(T, L)
+    NL = dot(N, L)
+    aL = alpha_f(sin_TL, NL, DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(L_i)
+    # K drops out of (3.5) when rho_reflect == rho_transmit
+    fd = (
+        f_dir(K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit)
+        if f.directional
+        else P.rho_reflect
+    )
+    fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax) if f.surface_shadow else 1.0
+    if f.specular:
+        base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
+        spec = psi_specular(P.Ks, P.p, *base)
+    else:
+        spec = 0.0
+    w_hair = aE * (1 - P.s * aL) if f.hair_shadow else aE  # alpha_f(E) [1 - s alpha_f(L)]
+    return sin_TL, aL, fd, fs, spec, w_hair
 
 
 def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
@@ -37,35 +63,16 @@ def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
     with a skin colour, else ``(d, b)`` (see module docstring), and the interpolated
     parameters (3.20)."""
     N, T, E = hair_frame(gb.normal, gb.tangent, gb.view, gb.tangent_map if f.tangent_map else None)
-    if f.wet_dry:
-        if f.local_wetness:
-            maps = (gb.wetness if f.wetness_map else None, gb.drying if f.drying_map else None)
-            fu = local_wetness(fu, *maps, drying=f.drying)  # SPEC 5.2
-        P = params.interpolate(fu)  # (3.20)
-    else:
-        P = params
+    P, _ = local_params(f, params, fu, gb.wetness, gb.drying)
     sin_TE, cTE = sin_between(T, E)
-    cos_TE = dot(T, E)
+    view_terms = (sin_TE, cTE, dot(T, E))
     DA = P.D * A_h(P.l, P.rb, P.rt)
     aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
     planes = []
     for i in range(f.n_lights):
-        L = normalize((dirs[i, 0], dirs[i, 1], dirs[i, 2]), (0.0, 0.0, 1.0))
-        sin_TL, cTL = sin_between(T, L)
-        NL = dot(N, L)
-        aL = alpha_f(sin_TL, NL, DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(L_i)
-        fd = (
-            f_dir(K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit)
-            if f.directional
-            else P.rho_reflect
+        sin_TL, aL, fd, fs, spec, w_hair = light_factors(
+            f, P, N, T, view_terms, DA, aE, (dirs[i, 0], dirs[i, 1], dirs[i, 2])
         )
-        fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax) if f.surface_shadow else 1.0
-        if f.specular:
-            base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
-            spec = psi_specular(P.Ks, P.p, *base)
-        else:
-            spec = 0.0
-        w_hair = aE * (1 - P.s * aL) if f.hair_shadow else aE  # (3.18)
         g = w_hair * (fd * fs)  # (3.8) without the albedo
         a, b, c = g * psi_diffuse(P.Kd, sin_TL), g * spec, (1 - aE) * (1 - aL)  # c: (3.17)
         # without a skin colour psi_skin = Kdskin albedo (3.16): a + Kdskin c is one plane

@@ -14,20 +14,15 @@ from ._adjoint import radiance_hand
 from ._features import Features
 from ._gbuffer import GBuffer, Light
 from ._hair import (
-    K_dihedral,
-    f_dir,
-    f_surface,
     psi_diffuse,
     psi_hair,
-    psi_specular,
-    specular_base,
 )
-from ._one_pass import radiance_one_pass
+from ._one_pass import light_factors, radiance_one_pass
 from ._opacity import A_h, alpha_f
 from ._params import FurParams, WetDry, check_fu
-from ._safe import dot, normalize, sin_between
+from ._safe import dot, sin_between
 from ._tangents import hair_frame
-from ._wetness import local_wetness
+from ._wetness import local_params
 
 # Up to this many lights the light loop is unrolled (one fused kernel); beyond, lax.scan.
 _UNROLL_LIGHTS = 16
@@ -175,21 +170,13 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
         per_channel(gb.view),
         per_channel(gb.tangent_map) if f.tangent_map else None,
     )
-    if f.wet_dry:
-        if f.local_wetness:
-            maps = [
-                m if m is None or not channels_first else jnp.broadcast_to(m, (3, h, w))
-                for m in (
-                    gb.wetness if f.wetness_map else None,
-                    gb.drying if f.drying_map else None,
-                )
-            ]
-            fu = local_wetness(fu, *maps, drying=f.drying)  # SPEC 5.2
-        P = params.interpolate(fu)  # (3.20); fu validated in shade()
-    else:
-        P = params
+    maps = [
+        m if m is None or not channels_first else jnp.broadcast_to(m, (3, h, w))
+        for m in (gb.wetness, gb.drying)
+    ]
+    P, _ = local_params(f, params, fu, *maps)  # (3.20), SPEC 5.2; fu validated in shade()
     sin_TE, cTE = sin_between(T, E)
-    cos_TE = dot(T, E)
+    view_terms = (sin_TE, cTE, dot(T, E))
     DA = P.D * A_h(P.l, P.rb, P.rt)
     aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
     # (3.19): the light colour, albedo and skin carry the channel axis
@@ -198,24 +185,8 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
 
     def light_terms(L):
         """The bracket of (3.19) for one light of unit intensity, ``(3, h, w)``."""
-        L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
-        sin_TL, cTL = sin_between(T, L)
-        NL = dot(N, L)
-        aL = alpha_f(sin_TL, NL, DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(L_i)
-        # K drops out of (3.5) when rho_reflect == rho_transmit
-        fd = (
-            f_dir(K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit)
-            if f.directional
-            else P.rho_reflect
-        )
-        fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax) if f.surface_shadow else 1.0
-        if f.specular:
-            base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
-            spec = psi_specular(P.Ks, P.p, *base)
-        else:
-            spec = 0.0
+        sin_TL, aL, fd, fs, spec, w_hair = light_factors(f, P, N, T, view_terms, DA, aE, L)
         hair = psi_hair(fd, fs, psi_diffuse(P.Kd, sin_TL), alb, spec)  # (3.8)
-        w_hair = aE * (1 - P.s * aL) if f.hair_shadow else aE  # alpha_f(E) [1 - s alpha_f(L)]
         w_skin = (1 - aE) * (1 - aL)  # [1 - alpha_f(E)] [1 - alpha_f(L)], (3.17)
         return w_hair * hair + w_skin * skin3
 

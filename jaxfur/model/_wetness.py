@@ -91,3 +91,23 @@ def local_wetness(
     if wetness_map is None:
         return fu
     return map_wetness(fu, wetness_map)
+
+
+def local_params(f, params, fu, wetness_map=None, drying_map=None):
+    """The parameters each pixel is shaded with, and its wetness: ``(P, fu_local)``.
+
+    ``params`` itself for a ``FurParams``; for a ``WetDry`` (``f.wet_dry``) the wetness
+    function (3.20) at ``fu``, or at the local wetness of SPEC 5.2 when ``f.local_wetness``
+    (the maps are read only where ``f`` says: ``f.wetness_map``, ``f.drying_map``).
+    ``f`` is the program's ``Features``; ``fu`` is returned as given without a WetDry.
+    """
+    if not f.wet_dry:
+        return params, fu
+    if f.local_wetness:
+        fu = local_wetness(
+            fu,
+            wetness_map if f.wetness_map else None,
+            drying_map if f.drying_map else None,
+            drying=f.drying,
+        )  # SPEC 5.2
+    return params.interpolate(fu), fu  # (3.20)

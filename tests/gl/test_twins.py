@@ -199,13 +199,13 @@ def test_twins_are_what_shade_runs(name):
     import jax.numpy as jnp
 
     import jaxfur
-    from jaxfur.model import _hair, _one_pass, _shading, _tangents, _wetness
+    from jaxfur.model import _hair, _shading, _tangents, _wetness
 
     owner = {"decode_tangent_map": _tangents, "psi_hair": _hair, "local_wetness": _wetness}
     where = {
         "decode_tangent_map": (_tangents,),
         "psi_hair": (_shading,),
-        "local_wetness": (_shading, _one_pass),
+        "local_wetness": (_wetness,),  # called by _wetness.local_params, which both use
     }
     real = getattr(owner[name], name)
     calls = []
