@@ -77,19 +77,16 @@ def run_window(
     drying: bool = False,
     max_frames: int | None = None,
     path: str = "forward",
-    window=None,
+    *,
+    window,
 ) -> float:
-    """The interactive window; returns the mean fps. ``max_frames`` closes it after N frames;
-    ``path`` as for ``offscreen_fps``; ``window``: a ``window_context`` result to use (sized
-    to the camera and shown here), closed on return like the one opened by default."""
-    from ..gl._context import window_context
-
+    """The interactive window; returns the mean fps. ``max_frames`` ends it after N frames;
+    ``path`` as for ``offscreen_fps``; ``window``: a ``gl._context.window_context`` result,
+    sized to the camera and shown here; the caller closes it (``close_window``)."""
     renderer = _renderer(path)
 
     scene = dataclasses.replace(scene)  # P swaps presets on this copy, not the caller's
     cam = scene.camera
-    if window is None:
-        window = window_context(cam.width, cam.height, "jaxfur")
     glfw, window, ctx = window
     glfw.set_window_size(window, cam.width, cam.height)
     glfw.show_window(window)
@@ -156,6 +153,3 @@ def run_window(
     finally:
         if r is not None:
             r.release()
-        ctx.release()
-        glfw.destroy_window(window)
-        glfw.terminate()

@@ -285,7 +285,7 @@ def animate_command(args) -> int:
 
 
 def preview_command(args) -> int:
-    from ..gl._context import window_context
+    from ..gl._context import close_window, window_context
     from ._preview import offscreen_fps, run_window
 
     if args.frames is not None and not (1 <= args.frames <= 100_000):
@@ -304,21 +304,17 @@ def preview_command(args) -> int:
                 scene, args.frames or 60, ssaa=args.ssaa, drying=args.drying, path=args.path
             )
         else:
-            window, mine = None, window  # run_window closes it from here on
             fps = run_window(
                 scene,
                 ssaa=args.ssaa,
                 drying=args.drying,
                 max_frames=args.frames,
                 path=args.path,
-                window=mine,
+                window=window,
             )
     finally:
-        if window is not None:  # an error before the window ran
-            glfw, win, ctx = window
-            ctx.release()
-            glfw.destroy_window(win)
-            glfw.terminate()
+        if window is not None:
+            close_window(window)
     print(f"fps={fps:.1f}")
     return 0
 

@@ -61,3 +61,11 @@ def window_context(width: int, height: int, title: str, *, visible: bool = True)
     glfw.make_context_current(window)
     glfw.swap_interval(0)
     return glfw, window, moderngl.create_context()
+
+
+def close_window(window) -> None:
+    """Release a ``window_context`` result: its moderngl context, the window, GLFW."""
+    glfw, win, ctx = window
+    ctx.release()
+    glfw.destroy_window(win)
+    glfw.terminate()
