@@ -213,6 +213,13 @@ def pool_gbuffer(gb: GBuffer) -> GBuffer:
     )
 
 
+def _blocks_2x2(x: np.ndarray) -> np.ndarray:
+    """``(..., h, w) -> (..., h // 2, 2, w // 2, 2)``, odd edges dropped."""
+    h2, w2 = x.shape[-2] // 2, x.shape[-1] // 2
+    x = np.asarray(x)[..., : 2 * h2, : 2 * w2]
+    return x.reshape(*x.shape[:-2], h2, 2, w2, 2)
+
+
 def pool_images(x: np.ndarray) -> np.ndarray:
     """Images at half the size (2x2 mean, odd edges dropped).
 
@@ -225,9 +232,7 @@ def pool_images(x: np.ndarray) -> np.ndarray:
     -------
     ``(..., h // 2, w // 2)``.
     """
-    h2, w2 = x.shape[-2] // 2, x.shape[-1] // 2
-    x = np.asarray(x)[..., : 2 * h2, : 2 * w2]
-    return x.reshape(*x.shape[:-2], h2, 2, w2, 2).mean(axis=(-3, -1))
+    return _blocks_2x2(x).mean(axis=(-3, -1))
 
 
 def pool_masks(m: np.ndarray) -> np.ndarray:
@@ -242,9 +247,7 @@ def pool_masks(m: np.ndarray) -> np.ndarray:
     -------
     ``(..., h // 2, w // 2)``.
     """
-    h2, w2 = m.shape[-2] // 2, m.shape[-1] // 2
-    m = np.asarray(m)[..., : 2 * h2, : 2 * w2]
-    return m.reshape(*m.shape[:-2], h2, 2, w2, 2).min(axis=(-3, -1))
+    return _blocks_2x2(m).min(axis=(-3, -1))
 
 
 def pyramid_levels(h: int, w: int, levels: int, min_side: int = 16) -> int:
