@@ -30,7 +30,8 @@ _API = {
     "scene": (
         "Camera", "Mesh", "MeshError", "builtin_mesh", "load_mesh", "AnalyticScene",
         "analytic_scene", "default_lights", "SceneError", "Scene", "load_scene",
-        "load_image", "save_npy", "save_png", "fit_camera", "vertex_map",
+        "load_image", "save_npy", "save_png", "fit_camera", "vertex_map", "ColourFactors",
+        "apply_factors", "factor_gbuffer", "load_fit_params", "load_params",
     ),
     "render": ("SSAA_FACTORS", "parity", "render_scene", "scene_gbuffer"),
     "fitting": (

@@ -1,11 +1,13 @@
 """Fit quality against a strand reference: CIE ΔE*ab per pixel and after a blur, per region.
 
     python benchmarks/references/score_fit.py --reference DIR/NAME.npy --scene DIR/NAME.toml
-        (--fitted FIT.npy | --params FITDIR/params.json|report.json) [--fu F] [--json OUT]
+        (--fitted FIT.npy | --params FITDIR/params.json) [--fu F] [--json OUT]
 
 The fitted image is ``--fitted`` (linear (3, h, w)), or jaxfur's render of the scene with
-the fitted parameters (``params.json``, or the ``params`` of a ``report.json`` when the fit
-wrote no ``params.json``) at the scene's ``fu``. Regions, over jaxfur's object mask:
+the fit's ``params.json`` (read by ``jaxfur.load_fit_params``, as ``jaxfur render
+--params`` reads it: the fur parameters and the colour factors, which multiply the scene's
+albedo, skin colour and light colours) at the scene's ``fu``. Regions, over jaxfur's
+object mask:
 
 - ``silhouette``: the mask's outer band, 3 px wide;
 - ``lit``: the key light (the scene's first) at ``N.L > 0.2``, outside the band;
@@ -102,15 +104,14 @@ def score(reference, fitted, mask, normal, key_dir, noise=None) -> dict:
     return out
 
 
-def _fitted_render(scene, params_path: str, fu: float | None):
-    import dataclasses
-
+def fitted_render(scene_path: str, params_path: str, fu: float | None) -> np.ndarray:
+    """The scene rendered with a fit's ``params.json`` (its fur and colour factors replace
+    the scene's own ``[fur]``, as ``jaxfur render --scene S --params P`` does)."""
     import jaxfur
 
-    with open(params_path) as fh:
-        d = json.load(fh)
-    wd = jaxfur.WetDry.from_dict(d["params"] if "params" in d and "dry" not in d else d)
-    return np.asarray(jaxfur.render_scene(dataclasses.replace(scene, fur=wd), fu=fu))
+    fur = jaxfur.load_fit_params(params_path, "--params")
+    scene = jaxfur.load_scene(scene_path, fur=fur)
+    return np.asarray(jaxfur.render_scene(scene, fu=fu))
 
 
 def main(argv=None) -> int:
@@ -119,7 +120,7 @@ def main(argv=None) -> int:
     p.add_argument("--scene", required=True, help="its jaxfur scene NAME.toml")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--fitted", help="fitted linear image (3, h, w) .npy")
-    g.add_argument("--params", help="params.json or report.json of a fit")
+    g.add_argument("--params", help="params.json of a fit")
     p.add_argument("--fu", type=float, help="wetness to render the fit at (default: scene's)")
     p.add_argument("--json", help="write the scores here")
     p.add_argument("--save-fitted", help="write the fitted render here (.npy)")
@@ -130,7 +131,7 @@ def main(argv=None) -> int:
     scene = jaxfur.load_scene(a.scene)
     gb = jaxfur.scene_gbuffer(scene)
     ref = np.load(a.reference).astype(np.float64)
-    fitted = (np.load(a.fitted) if a.fitted else _fitted_render(scene, a.params, a.fu)).astype(
+    fitted = (np.load(a.fitted) if a.fitted else fitted_render(a.scene, a.params, a.fu)).astype(
         np.float64
     )
     if a.save_fitted:

@@ -33,15 +33,17 @@ def load_cli_scene(args, *, max_texture: int, width=None, height=None, ssaa: int
     """The scene of ``--scene`` with ``--params``/``--preset``/``--fu`` applied; textures
     limited for a render of ``ssaa`` (``--max-pixels`` raises the limit). ``--preset``
     swaps the fur parameters and, on the built-in mesh without an ``albedo`` in the scene
-    file, the breed texture too (``load_scene(preset=...)``)."""
+    file, the breed texture too (``load_scene(preset=...)``); ``--params`` swaps the fur
+    parameters and the colour factors (a fit's params.json: its albedo, skin and light
+    factors replace those of the scene's own ``[fur] params``, ``load_scene(fur=...)``)."""
     from ..scene._file import load_scene
-    from ..scene._params_file import load_params
+    from ..scene._params_file import load_fit_params
 
     check_fu(args.fu)
     check_preset(args.preset)
     if args.params is not None and args.preset is not None:
         raise UsageError("--params and --preset both override the fur; choose one")
-    fur = load_params(args.params, "--params") if args.params is not None else None  # cheap first
+    fur = load_fit_params(args.params, "--params") if args.params is not None else None  # cheap
     scene = load_scene(
         args.scene,
         width=width,
@@ -50,9 +52,8 @@ def load_cli_scene(args, *, max_texture: int, width=None, height=None, ssaa: int
         max_pixels=max_pixels_override(args.max_pixels),
         max_side=max_texture,
         preset=args.preset,
+        fur=fur,
     )
-    if fur is not None:
-        scene.fur = fur
     if args.fu is not None:
         scene.fu = args.fu
     return scene
@@ -134,7 +135,8 @@ def _analytic(args, n, outputs):
     from ..model._presets import PRESET_ALBEDO, preset
     from ..render._render import downsample, shade_with
     from ..scene._analytic import analytic_scene
-    from ..scene._params_file import load_params
+    from ..scene._factors import factor_gbuffer
+    from ..scene._params_file import load_fit_params
 
     check_fu(args.fu)
     check_preset(args.preset)
@@ -142,10 +144,10 @@ def _analytic(args, n, outputs):
         raise UsageError("--analytic renders its own scene; leave out --scene")
     if args.params is not None and args.preset is not None:
         raise UsageError("--params and --preset both give the fur; choose one")
-    params = (
-        load_params(args.params, "--params")
+    params, factors = (
+        load_fit_params(args.params, "--params")
         if args.params is not None
-        else preset(args.preset or "brown_dachshund")
+        else (preset(args.preset or "brown_dachshund"), None)
     )
     w = args.width or 512
     h = args.height or w
@@ -168,13 +170,14 @@ def _analytic(args, n, outputs):
         tangent_map=args.tangent_map,
         dtype=jnp.float64 if args.float64 else jnp.float32,
     )
+    try:  # a fit's colour factors (--params): on the albedo, skin and light colours
+        gb, lights = factor_gbuffer(scene.gbuffer, scene.lights, factors)
+    except ValueError as e:  # factors.lights of another length than the scene's lights
+        raise InputError(f"--analytic {args.analytic}: {e}") from None
 
     def one(fu):
         fu = 0.0 if fu is None else fu
-        return downsample(
-            shade_with(args.backend, scene.gbuffer, params, scene.lights, fu, args.drying),
-            args.ssaa,
-        )
+        return downsample(shade_with(args.backend, gb, params, lights, fu, args.drying), args.ssaa)
 
     return one, w, h
 

@@ -14,12 +14,12 @@ from __future__ import annotations
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from ..model._gbuffer import GBuffer, Light
+from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
+from ..scene._factors import ColourFactors, factor_gbuffer
 from ._problem import FitProblem
 from ._residuals import SPACES, image_residual, stack_views  # noqa: F401  (re-exported)
 from ._result import FitResult, outcome
@@ -28,7 +28,7 @@ from ._solvers import solver as make_solver
 from ._stepping import run_lm, run_steps
 from ._unknowns import DEFAULT_FREE, Unknown
 
-__all__ = ["DEFAULT_FREE", "FitResult", "fit", "fitted_inputs", "stack_views"]
+__all__ = ["DEFAULT_FREE", "FitResult", "fit", "fitted_inputs", "result_factors", "stack_views"]
 
 
 def fit(
@@ -201,6 +201,38 @@ def fit(
     )
 
 
+def result_factors(result: FitResult, n_lights: int) -> ColourFactors | None:
+    """A fit's colour factors as a parameter file carries them (``params.json``'s
+    ``"factors"``).
+
+    Arguments
+    ---------
+    result
+        ``fit``'s result (its ``factors``: ``albedo``, ``skin`` and ``light[i]``).
+    n_lights
+        The scene's number of lights (``lights`` gives one factor each, 1 where not fitted).
+
+    Returns
+    -------
+    The ``ColourFactors``, or ``None`` when the fit had no factor unknowns. A factor that
+    is not finite (a failed solve: its message says so) reads as its start, 1, as the
+    parameters of a solution that leaves the model read as the start.
+    """
+    f = result.factors
+    if not f:
+        return None
+    names = [Unknown.light(i).name for i in range(n_lights)]
+
+    def values(v):
+        return None if v is None else tuple(x if np.isfinite(x) else 1.0 for x in v)
+
+    return ColourFactors(
+        albedo=values(f.get("albedo")),
+        skin=values(f.get("skin")),
+        lights=values([f.get(n, 1.0) for n in names]) if any(n in f for n in names) else None,
+    )
+
+
 def fitted_inputs(gbuffer: GBuffer, lights, result: FitResult):
     """The G-buffer and lights that render ``result`` with ``shade``.
 
@@ -214,29 +246,7 @@ def fitted_inputs(gbuffer: GBuffer, lights, result: FitResult):
     Returns
     -------
     ``(gbuffer, lights)``: the albedo and skin colour times their fitted factors, the
-    light colours times theirs.
+    light colours times theirs (``scene.factor_gbuffer`` of ``result_factors``: the rule a
+    scene applies a parameter file's factors by).
     """
-    f = result.factors
-    alb = gbuffer.albedo
-    skin = gbuffer.skin if gbuffer.skin is not None else alb
-    a = jnp.asarray(f.get("albedo", (1.0, 1.0, 1.0)), alb.dtype)
-    b = jnp.asarray(f.get("skin", (1.0, 1.0, 1.0)), alb.dtype)
-    shape = (3,) + (1,) * (alb.ndim - 1)
-    alb_f = alb * a.reshape(shape) if alb.ndim == 3 else alb * a[..., :, None, None]
-    skin_f = skin * b.reshape(shape) if skin.ndim == 3 else skin * b[..., :, None, None]
-    gb = GBuffer(
-        gbuffer.normal,
-        gbuffer.tangent,
-        gbuffer.view,
-        alb_f,
-        gbuffer.mask,
-        gbuffer.wetness,
-        skin_f,
-        gbuffer.tangent_map,
-        gbuffer.drying,
-    )
-    out = []
-    for i, li in enumerate(lights):
-        s = f.get(Unknown.light(i).name, 1.0)
-        out.append(Light(li.direction, jnp.asarray(li.color) * s))
-    return gb, tuple(out)
+    return factor_gbuffer(gbuffer, lights, result_factors(result, len(lights)))

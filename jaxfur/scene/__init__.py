@@ -9,6 +9,9 @@ from ._builtin import builtin_mesh as builtin_mesh
 from ._builtin import vertex_map as vertex_map
 from ._camera import Camera as Camera
 from ._errors import SceneError as SceneError
+from ._factors import ColourFactors as ColourFactors
+from ._factors import apply_factors as apply_factors
+from ._factors import factor_gbuffer as factor_gbuffer
 from ._file import Scene as Scene
 from ._file import load_scene as load_scene
 from ._framing import fit_camera as fit_camera
@@ -18,3 +21,5 @@ from ._images import save_png as save_png
 from ._mesh import Mesh as Mesh
 from ._mesh import MeshError as MeshError
 from ._mesh import load_mesh as load_mesh
+from ._params_file import load_fit_params as load_fit_params
+from ._params_file import load_params as load_params

@@ -9,6 +9,8 @@
                 fitted to its bounds)
     [[lights]]  direction, color
     [fur]       preset = "tiger" | params = "fits/x/params.json"; fu; comb; lift
+                (a fit's params.json also carries its colour factors: they multiply
+                the albedo, the skin colour and the light colours, ``_factors``)
 
 Every key has a type and a range (``SCENE_KEYS``, a typed key table: a new key is one
 entry); relative paths are relative to the scene file. An unknown section or key, a value
@@ -44,11 +46,12 @@ from ._builtin import (
 )
 from ._camera import Camera
 from ._errors import SceneError
+from ._factors import ColourFactors, apply_factors
 from ._framing import clip_planes, fit_camera
 from ._images import load_image
 from ._maps import BREEDS
 from ._mesh import Mesh, load_mesh
-from ._params_file import load_params
+from ._params_file import load_fit_params
 
 CAMERA_MAX_SIDE = 8192  # Camera's own limit (scene/_camera.py)
 LIFT_MAX = 10.0  # lift = 10: hairs 84 degrees off the skin; beyond, numerically standing up
@@ -147,6 +150,7 @@ def load_scene(
     max_pixels: int | None = None,
     max_side: int = LLVMPIPE_MAX_TEXTURE,
     preset: str | None = None,
+    fur: tuple[WetDry, ColourFactors | None] | None = None,
 ) -> Scene:
     """Parse a scene file (or ``None``: the built-in default).
 
@@ -161,6 +165,9 @@ def load_scene(
     preset: a preset name that replaces the file's ``[fur] preset`` or ``params`` (the
         command line's ``--preset``); the built-in mesh then wears its breed texture too,
         unless the file names an ``albedo``.
+    fur: ``(params, factors)`` that replace the file's ``[fur] preset`` or ``params`` and
+        the colour factors of its params file (the command line's ``--params``, or a fit's
+        start: ``load_fit_params``); the textures stay the file's. Not with ``preset``.
 
     Returns
     -------
@@ -182,6 +189,7 @@ def load_scene(
         max_pixels=max_pixels,
         max_side=max_side,
         preset=preset,
+        fur=fur,
     )
 
 
@@ -236,6 +244,7 @@ def scene_from_dict(
     max_pixels=None,
     max_side=LLVMPIPE_MAX_TEXTURE,
     preset: str | None = None,
+    fur: tuple[WetDry, ColourFactors | None] | None = None,
 ) -> Scene:
     """A scene from a parsed TOML dict (``load_scene`` without the file); same arguments."""
     unknown = sorted(set(d) - set(SCENE_KEYS))
@@ -244,6 +253,9 @@ def scene_from_dict(
             f"{where}: unknown section(s) {', '.join(unknown)}; "
             f"allowed: {', '.join(sorted(SCENE_KEYS))}"
         )
+    if preset is not None and fur is not None:
+        raise ValueError("scene_from_dict: give preset or fur, not both")
+    override = fur  # the argument; from here on, fur is the file's [fur] table
     m, cam, fur = (
         check_table(d.get(s, {}), SCENE_KEYS[s], f"{where}: [{s}]")
         for s in ("mesh", "camera", "fur")
@@ -252,6 +264,7 @@ def scene_from_dict(
     # fur: the override (the command line's --preset) replaces the file's preset or params
     if "preset" in fur and "params" in fur:
         raise SceneError(f"{where}: [fur] gives both preset and params; choose one")
+    factors = None
     if preset is not None:
         if preset not in PRESETS:
             raise SceneError(f"preset {preset!r}: unknown; known presets: {', '.join(PRESETS)}")
@@ -259,13 +272,20 @@ def scene_from_dict(
         wd = preset_params(preset_name)
     elif "params" in fur:
         preset_name = None
-        wd = load_params(rel(fur["params"]), f"{where}: [fur] params")
+        wd, factors = load_fit_params(rel(fur["params"]), f"{where}: [fur] params")
     else:
         preset_name = fur.get("preset", "brown_dachshund")
         wd = preset_params(preset_name)
+    if override is not None:  # the fur and factors of --params, or of a fit's start
+        wd, factors = override
     # the built-in animal defaults to half wet (the "wet-dog default"); other meshes to dry
     fu = fur.get("fu", 0.5 if "path" not in m else 0.0)
     lights = _lights(d, where)
+    if factors is not None:  # one light factor per light: checked before the mesh is read
+        try:
+            factors.light_factors(len(lights))
+        except ValueError as e:
+            raise SceneError(f"{where}: {e}") from None
     # mesh and textures
     if "path" in m and "builtin" in m:
         raise SceneError(f"{where}: [mesh] gives both path and builtin; choose one")
@@ -336,7 +356,7 @@ def scene_from_dict(
         skin = image("skin", colour=True)
     else:
         skin = None if "skin" not in m else np.asarray(m["skin"], np.float32)
-    return Scene(
+    scene = Scene(
         mesh=mesh,
         camera=camera,
         lights=lights,
@@ -351,3 +371,4 @@ def scene_from_dict(
         name=where,
         two_sided=m.get("two_sided", False),
     )
+    return apply_factors(scene, factors)
