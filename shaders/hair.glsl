@@ -37,7 +37,8 @@ float f_surface(float NL, float rho_surface, float wmin, float wmax) {
     return 1.0 + rho_surface * (smoothstep37(NL, wmin, wmax) - 1.0);  // (3.6, 3.7)
 }
 
-// (3.8): the diffuse term takes the albedo's colour, the specular term is white.
-vec3 psi_hair(float f_dir_, float f_surface_, float psi_d, vec3 albedo, float psi_s) {
-    return f_dir_ * f_surface_ * (psi_d * albedo + psi_s);
+// (3.8): the diffuse term takes the albedo's colour; the specular term is white, or
+// (1 - tint) + tint albedo (docs/model.md R29; tint = 0 gives the white lobe exactly).
+vec3 psi_hair(float f_dir_, float f_surface_, float psi_d, vec3 albedo, float psi_s, float tint) {
+    return f_dir_ * f_surface_ * ((psi_d + psi_s * tint) * albedo + psi_s * (1.0 - tint));
 }

@@ -133,7 +133,12 @@ void main() {
 #else
         float spec = 0.0;
 #endif
-        vec3 hair = psi_hair(fd, fs, psi_diffuse(P.Kd, sin_TL), albedo, spec);  // (3.8)
+#ifdef TINT
+        float tint = P.tint;  // R29
+#else
+        float tint = 0.0;  // a white lobe
+#endif
+        vec3 hair = psi_hair(fd, fs, psi_diffuse(P.Kd, sin_TL), albedo, spec, tint);  // (3.8)
 #ifdef HAIR_SHADOW
         float w_hair = aE * (1.0 - P.s * aL);  // (3.18)
 #else

@@ -5,7 +5,9 @@ Written from SPEC.md directly, in the SPEC's own forms (the naive power for 3.15
 ``L.E - (T.L)(T.E)`` form of 3.4), without any of the library's guards, so that it agrees
 with the library only if both follow the equations. Valid at non-degenerate inputs.
 Revision 2: the default lobe is the mirror cone, the drying map is read like a wetness map,
-and ``Kdskin`` is interpolated with the other wet fields (jaxfur's extension).
+and ``Kdskin`` is interpolated with the other wet fields (jaxfur's extension). ``tint``
+(jaxfur's extension, docs/model.md R29) colours the specular lobe ``(1 - tint) + tint
+albedo``; absent means 0.
 """
 
 import math
@@ -59,7 +61,8 @@ def psi_hair(T, L, E, N, P, albedo, specular="mirror"):  # (3.1)-(3.8)
     K = (_dot(L, E) - tl * te) / (sTL * sTE)
     fdir = (1 + K) / 2 * P["rho_reflect"] + (1 - K) / 2 * P["rho_transmit"]
     fsurf = 1 + P["rho_surface"] * (smoothstep(_dot(N, L), P["wmin"], P["wmax"]) - 1)
-    return [fdir * fsurf * (diffuse * a + spec) for a in albedo]
+    t = P.get("tint", 0.0)  # jaxfur's extension: the lobe's colour (1 - t) + t albedo
+    return [fdir * fsurf * (diffuse * a + spec * ((1 - t) + t * a)) for a in albedo]
 
 
 def shade_pixel(N, T, E, albedo, P, lights, skin=None, specular="mirror"):

@@ -104,6 +104,7 @@ def defines(f: Features) -> list[str]:
         "SKIN": f.skin,
         "MASK": f.mask,
         "SPECULAR": f.specular,
+        "TINT": f.specular and f.tint,
         "DIRECTIONAL": f.directional,
         "SURFACE_SHADOW": f.surface_shadow,
         "HAIR_SHADOW": f.hair_shadow,

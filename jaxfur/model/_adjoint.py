@@ -12,12 +12,13 @@ subexpressions of the two passes are computed once).
 With ``g_i = w_hair_i f_dir_i f_surface_i`` (3.8, 3.18), ``c_i = w_skin_i`` (3.17) and the
 light colour ``I_i``, (3.19) is, per channel ``k``,
 
-    out_k = sum_i I_ik [ g_i Kd sin(T,L_i) albedo_k + g_i Ks lobe_i + c_i Kdskin S_k ],
+    out_k = sum_i I_ik [ g_i Kd sin(T,L_i) albedo_k + g_i Ks lobe_i t_k + c_i Kdskin S_k ],
 
-``S`` the skin colour (the albedo without one, 3.16) and ``lobe_i = max(0, base_i)^p``
-(3.2). With the output cotangent ``u`` (``(3, h, w)``), the three per-pixel sums
-``gd_i = sum_k u_k I_ik albedo_k``, ``gb_i = sum_k u_k I_ik`` and
-``gs_i = sum_k u_k I_ik S_k`` carry everything the backward needs of the colour axis.
+``S`` the skin colour (the albedo without one, 3.16), ``lobe_i = max(0, base_i)^p``
+(3.2) and ``t_k = (1 - tint) + tint albedo_k`` the lobe's colour (R29). With the output
+cotangent ``u`` (``(3, h, w)``), the three per-pixel sums ``gd_i = sum_k u_k I_ik albedo_k``,
+``gb_i = sum_k u_k I_ik`` and ``gs_i = sum_k u_k I_ik S_k`` carry everything the backward
+needs of the colour axis.
 
 What it does not derive by hand: the cotangents of the G-buffer and of the lights (the
 geometry). When those are asked for (a perturbed G-buffer, light or colour input), the
@@ -174,10 +175,14 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
         if f.specular:
             base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
             lobe, log_b = pow_and_log(*base, P.p)  # (3.2)
-            gl = gbs * g * lobe
+            # the lobe's colour (1 - t) + t albedo (R29): its cotangent (1 - t) gbs + t gd
+            gsp = gbs + P.tint * (gd - gbs) if f.tint else gbs
+            if f.tint:
+                grad["tint"] = grad["tint"] + g * (P.Ks * lobe) * (gd - gbs)
+            gl = gsp * g * lobe
             grad["Ks"] = grad["Ks"] + gl
             grad["p"] = grad["p"] + gl * P.Ks * log_b  # d lobe / dp = lobe log(base)
-            G = G + gbs * (P.Ks * lobe)
+            G = G + gsp * (P.Ks * lobe)
         grad["Kd"] = grad["Kd"] + gd * g * sin_TL  # (3.1)
         grad["Kdskin"] = grad["Kdskin"] + gs * c  # (3.16)
         gw = G * (fd * fs)

@@ -132,24 +132,27 @@ def psi_hair(
     psi_d: ArrayLike,
     albedo: Array,
     psi_s: ArrayLike,
-    *,
-    specular_color=None,
+    tint: ArrayLike | None = None,
 ) -> Array:
-    """``f_dir f_surface (psi_diffuse albedo + psi_specular specular_color)`` (3.8).
+    """``f_dir f_surface (psi_diffuse albedo + psi_specular [(1 - tint) + tint albedo])``
+    (3.8).
 
-    The diffuse term takes the albedo's colour, the specular term does not (thesis 3.2.1:
-    the air-water surface reflects colourless light; docs/model.md R4). ``albedo`` carries
-    the channel axis first (``(3, ...)``), the scalars broadcast against it; the specular
-    colour defaults to white (``None``: no multiplication).
+    The diffuse term takes the albedo's colour; the specular term is white (thesis 3.2.1:
+    the air-water surface reflects colourless light; docs/model.md R4) unless ``tint``
+    gives part of it the albedo's colour, as light that entered a strand and left it
+    again does (jaxfur's extension, R29; ``None`` or 0: white). ``albedo`` carries the
+    channel axis first (``(3, ...)``), the scalars broadcast against it.
 
     Arguments:
         f_dir_, f_surface_: the attenuations of (3.5) and (3.6).
         psi_d, psi_s: diffuse and specular light of (3.1) and (3.2).
         albedo: ``(3, ...)`` linear RGB.
-        specular_color: optional ``(3, ...)`` colour of the specular term.
+        tint: optional share in [0, 1] of the specular term coloured by the albedo.
 
     Returns:
         ``(3, ...)`` light reflected by the reference hair.
     """
-    spec = psi_s if specular_color is None else psi_s * specular_color
-    return f_dir_ * f_surface_ * (psi_d * albedo + spec)
+    if tint is None:
+        return f_dir_ * f_surface_ * (psi_d * albedo + psi_s)
+    # psi_s [(1 - t) + t albedo] = psi_s (1 - t) + (psi_s t) albedo              (R29)
+    return f_dir_ * f_surface_ * ((psi_d + psi_s * tint) * albedo + psi_s * (1 - tint))

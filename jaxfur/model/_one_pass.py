@@ -7,7 +7,8 @@
 so everything but the light colour, the albedo and the skin colour is one per-pixel scalar
 tree. ``pixel_weights`` evaluates it once per pixel into planes a light
 (``a = w_hair f_dir f_surface psi_diffuse``, ``b = w_hair f_dir f_surface psi_specular``,
-``c = w_skin``); ``channel_tail`` forms ``sum_i I_ic (a_i albedo_c + b_i + c_i skin_c)``.
+``c = w_skin``; with a specular tint, R29, ``a + tint b`` and ``(1 - tint) b``);
+``channel_tail`` forms ``sum_i I_ic (a_i albedo_c + b_i + c_i skin_c)``.
 Without a separate skin colour ``skin_c = Kdskin albedo_c`` (3.16), so two planes a light
 suffice: ``d = a + Kdskin c`` and ``b``, and the tail is ``sum_i I_ic (d_i albedo_c + b_i)``.
 
@@ -75,6 +76,8 @@ def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
         )
         g = w_hair * (fd * fs)  # (3.8) without the albedo
         a, b, c = g * psi_diffuse(P.Kd, sin_TL), g * spec, (1 - aE) * (1 - aL)  # c: (3.17)
+        if f.tint:  # the lobe's coloured share joins the albedo's plane (R29)
+            a, b = a + P.tint * b, (1 - P.tint) * b
         # without a skin colour psi_skin = Kdskin albedo (3.16): a + Kdskin c is one plane
         ws = (a, b, c) if f.skin else (a + P.Kdskin * c, b)
         planes.append(tuple(jnp.broadcast_to(x, sin_TE.shape) for x in ws))

@@ -47,6 +47,7 @@ FIELDS = (
     "wmax",
     "s",
     "Kdskin",
+    "tint",
 )
 
 # field -> (low, high, low inclusive, high inclusive, human description)
@@ -66,6 +67,7 @@ _RANGES: dict[str, tuple[float, float, bool, bool, str]] = {
     "wmax": (-1.0, 1.0, True, True, "shadow end cosine in [-1, 1] (and >= wmin)"),
     "s": (0.0, 1.0, True, True, "hair-on-hair shadow density in [0, 1]"),
     "Kdskin": (0.0, math.inf, True, False, "skin diffuse coefficient, >= 0"),
+    "tint": (0.0, 1.0, True, True, "specular tint in [0, 1] (0: a white lobe)"),
 }
 
 
@@ -113,6 +115,10 @@ class FurParams(eqx.Module):
         Hair-on-hair shadow (3.18).
     Kdskin
         Diffuse coefficient of the skin (3.16).
+    tint
+        How much of the specular lobe takes the albedo's colour: its colour is
+        ``(1 - tint) + tint albedo`` (jaxfur's extension of 3.8, docs/model.md R29; 0, the
+        default, is the thesis' white lobe).
     specular
         ``"mirror"`` or ``"goldman"`` (static).
 
@@ -136,6 +142,7 @@ class FurParams(eqx.Module):
     wmax: Scalar = _param(0.3)
     s: Scalar = _param(0.5)
     Kdskin: Scalar = _param(1.00)
+    tint: Scalar = _param(0.0)  # coloured share of the specular lobe (R29)
     specular: str = eqx.field(default="mirror", static=True)  # "mirror" | "goldman"
 
     def __check_init__(self):

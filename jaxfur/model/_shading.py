@@ -186,7 +186,8 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
     def light_terms(L):
         """The bracket of (3.19) for one light of unit intensity, ``(3, h, w)``."""
         sin_TL, aL, fd, fs, spec, w_hair = light_factors(f, P, N, T, view_terms, DA, aE, L)
-        hair = psi_hair(fd, fs, psi_diffuse(P.Kd, sin_TL), alb, spec)  # (3.8)
+        tint = P.tint if f.tint else None  # R29
+        hair = psi_hair(fd, fs, psi_diffuse(P.Kd, sin_TL), alb, spec, tint)  # (3.8)
         w_skin = (1 - aE) * (1 - aL)  # [1 - alpha_f(E)] [1 - alpha_f(L)], (3.17)
         return w_hair * hair + w_skin * skin3
 

@@ -18,8 +18,9 @@ The outputs are the three colour terms of (3.19), each ``(3, h, w)``:
 - ``S = sum_i I_i w_hair_i psi_specular_i`` (hair specular, colourless),
 
 so that ``H + Q + S`` is ``shade`` before its mask, and a fit can scale the albedo or the
-skin colour (both enter linearly) without re-evaluating anything. Tests check the sum
-against ``shade`` for every free set.
+skin colour (both enter linearly) without re-evaluating anything. With a specular tint
+(R29) ``H`` gains ``tint S_0 albedo`` and ``S`` is ``(1 - tint) S_0``, ``S_0`` the sum
+above. Tests check the sum against ``shade`` for every free set.
 
 Roots (the names a caller provides): the G-buffer planes ``normal, tangent, view, albedo,
 skin, tangent_map, wetness, drying``, the lights ``dirs`` ``(n, 3)`` and ``colors``
@@ -160,10 +161,14 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
     for out, pairs in terms.items():
         if pairs:
             node("sum" + out, tuple(n for p in pairs for n in p), light_sum, cheap=True)
-    node("H", ("sumH", "albedo"), lambda s, a: s * a, cheap=True)
+    if f.tint and terms["S"]:  # the lobe's colour (1 - t) + t albedo (R29)
+        node("H", ("sumH", "sumS", "P.tint", "albedo"), lambda h, s, t, a: (h + t * s) * a, True)
+        node("S", ("sumS", "P.tint"), lambda s, t: (1 - t) * s, cheap=True)
+    else:
+        node("H", ("sumH", "albedo"), lambda s, a: s * a, cheap=True)
+        if terms["S"]:
+            node("S", ("sumS",), lambda s: s, cheap=True)
     node("Q", ("sumQ", "skin3"), lambda s, k: s * k, cheap=True)
-    if terms["S"]:
-        node("S", ("sumS",), lambda s: s, cheap=True)
     return g
 
 

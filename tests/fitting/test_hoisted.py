@@ -16,6 +16,7 @@ import pytest
 from conftest import small_default_scene
 
 import jaxfur
+from jaxfur import WetDry
 from jaxfur.fitting._program import Options, Program
 from jaxfur.fitting._unknowns import bounds_plan, start_values, unconstrained, unknowns
 from jaxfur.model import Features
@@ -29,6 +30,7 @@ FREE_SETS = [
     ("dry.rho_reflect", "dry.rho_transmit", "dry.rho_surface", "dry.wmin", "dry.wmax"),
     ("dry.s", "dry.Kdskin", "wet.p", "I_1"),
     ("fu", "dry.Ks"),
+    ("dry.tint", "wet.Ks"),
 ]
 
 
@@ -38,6 +40,7 @@ def test_prepare_then_finish_is_shade(sphere64, free):
     wetness map and a tangent map: every term of the model is on)."""
     gb, lights = sphere64.gbuffer, sphere64.lights
     wd = jaxfur.preset("dalmatian")
+    wd = WetDry(wd.dry.replace(tint=0.4), wd.wet.replace(tint=0.4))  # a coloured lobe (R29)
     f = Features.of(gb, wd, len(lights)).general()
     dirs = jnp.stack([li.direction for li in lights])
     cols = jnp.stack([li.color for li in lights])

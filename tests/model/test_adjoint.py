@@ -127,8 +127,9 @@ def _sphere(name, fu, seed=0):
     w = np.zeros((3, 1, WIDTH))
     w[:, 0, PIXELS:] = np.random.default_rng(seed).normal(size=(3, SPHERE))
     params = preset(name)
-    if name == "tiger":  # rho_reflect inside (0, 1): room for finite differences either side
-        params = WetDry(params.dry.replace(rho_reflect=0.9), params.wet.replace(rho_reflect=0.9))
+    if name == "tiger":  # rho_reflect and tint inside [0, 1]: room for finite differences
+        kw = {"rho_reflect": 0.9, "tint": 0.3}
+        params = WetDry(params.dry.replace(**kw), params.wet.replace(**kw))
     f64 = jnp.float64
     gb = _as_gbuffer(planes, f64)
     return params.astype(f64), gb, lights, jnp.asarray(w, f64), jnp.asarray(fu, f64)

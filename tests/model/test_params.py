@@ -26,6 +26,7 @@ SPEC_DRY = dict(
     wmax=0.3,
     s=0.5,
     Kdskin=1.0,
+    tint=0.0,  # jaxfur's extension (docs/model.md R29): 0 is the thesis' white lobe
 )
 SPEC_WET = dict(SPEC_DRY, l=2.448, rb=0.36, Kd=0.70, Ks=0.195, p=7.3)
 
@@ -84,6 +85,8 @@ def test_at_is_differentiable_and_traceable():
         ("wmax", 1.2),
         ("s", 1.1),
         ("Kdskin", -1.0),
+        ("tint", -0.1),
+        ("tint", 1.5),
         ("l", math.nan),
         ("Ks", math.inf),
         ("D", math.nan),

@@ -1,0 +1,36 @@
+"""Parameter files written before a field existed still read (docs/model.md R29)."""
+
+import json
+
+import pytest
+
+from jaxfur import WetDry
+from jaxfur.io import InputError
+from jaxfur.scene._params_file import load_params
+
+
+def _file(tmp_path, drop=(), **dry_changes):
+    d = WetDry.default().to_dict()
+    for side in ("dry", "wet"):
+        d[side].update(dry_changes)
+        for k in drop:
+            del d[side][k]
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(d))
+    return path
+
+
+def test_a_file_without_tint_is_the_white_lobe(tmp_path):
+    wd = load_params(_file(tmp_path, drop=("tint",)))
+    assert float(wd.dry.tint) == float(wd.wet.tint) == 0.0
+
+
+def test_a_file_with_tint_keeps_it_and_checks_it(tmp_path):
+    assert float(load_params(_file(tmp_path, tint=0.25)).wet.tint) == 0.25
+    with pytest.raises(InputError, match=r"tint.*\[0, 1\]"):
+        load_params(_file(tmp_path, tint=1.5))
+
+
+def test_other_fields_are_still_required(tmp_path):
+    with pytest.raises(InputError, match="missing field.*Kdskin"):
+        load_params(_file(tmp_path, drop=("Kdskin",)))
