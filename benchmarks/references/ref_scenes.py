@@ -37,7 +37,7 @@ CAMERAS = {
     # the dog's right flank (away from the key light) and its lit back
     "dog": {
         "eye": (1.2, 1.6, -4.2),
-        "target": (0.25, 0.55, 0.0),
+        "target": (0.04, 0.53, 0.0),  # the mesh's bounding-box centre
         "up": (0.0, 1.0, 0.0),
         "fov_y": 32.0,
     },

@@ -40,6 +40,11 @@ FILE_LIMITS = {
 }
 
 
+# Fields added after files were written: a file may leave them out (then the FurParams
+# default: the thesis' model).
+OPTIONAL_FIELDS = ("tint",)  # docs/model.md R29
+
+
 def _numbers(v) -> np.ndarray | None:
     """A number or a nested list of numbers as float64, else ``None``."""
     if isinstance(v, bool):
@@ -65,7 +70,7 @@ def _check_set(d, where: str) -> None:
         raise InputError(
             f"{where}: unknown field(s) {', '.join(unknown)}; fields: {', '.join(FIELDS)}, specular"
         )
-    missing = [f for f in FIELDS if f not in d]
+    missing = [f for f in FIELDS if f not in d and f not in OPTIONAL_FIELDS]
     if missing:
         raise InputError(
             f"{where}: missing field(s) {', '.join(missing)}; a parameter file gives every field "
@@ -76,6 +81,8 @@ def _check_set(d, where: str) -> None:
             f'{where}.specular = {show(d["specular"])}: expected "goldman" or "mirror"'
         )
     for f in FIELDS:
+        if f not in d:  # an OPTIONAL_FIELDS field
+            continue
         v = d[f]
         if f == "ni" and v in ("inf", "Infinity"):
             continue
