@@ -38,10 +38,12 @@ KEY_LIT_COS = 0.2
 
 def delta_e(a, b) -> np.ndarray:
     """CIE76 ΔE*ab of two planar linear sRGB images (3, h, w) -> (h, w)."""
+    import jax.numpy as jnp
+
     import jaxfur
 
-    la = np.asarray(jaxfur.linear_to_lab(np.asarray(a, np.float64)))
-    lb = np.asarray(jaxfur.linear_to_lab(np.asarray(b, np.float64)))
+    la = np.asarray(jaxfur.linear_to_lab(jnp.asarray(a)), np.float64)
+    lb = np.asarray(jaxfur.linear_to_lab(jnp.asarray(b)), np.float64)
     return np.sqrt(((la - lb) ** 2).sum(axis=0))
 
 

@@ -24,7 +24,7 @@ import sys
 import time
 
 from ..io._keys import Path, Str, check_table, show
-from ._fit import params_error, parse_target, progress_bar_of, settings, write_fit
+from ._fit import fit_factors, params_error, parse_target, progress_bar_of, settings, write_fit
 from ._interrupt import writing_outputs
 from ._util import UsageError
 
@@ -114,7 +114,7 @@ def fit_batch_command(args) -> int:
     pid, n_proc = _processes(args, initialize)
     compile_cache(args)
     output_folder(args.out, "--out")  # the folder itself, before anything is read
-    free, n_free, start, truth_all = settings(args)
+    free, n_free, start, truth_all, start_factors = settings(args)
     all_entries = read_manifest(args.manifest)
     entries = [all_entries[i] for i in share(len(all_entries), pid, n_proc)]
     if not entries:
@@ -130,7 +130,11 @@ def fit_batch_command(args) -> int:
         if os.path.lexists(sub) and not os.path.isdir(sub):
             raise UsageError(f"--out {args.out}: {sub} (fit {n}) exists and is not a folder")
     mp, max_texture = max_pixels_override(args.max_pixels), gl_max_texture()
-    scenes = [load_scene(scene, max_pixels=mp, max_side=max_texture) for _, scene, _, _ in entries]
+    fur = (start, start_factors)  # the fits' fur; the scenes wear the start's factors
+    scenes = [
+        load_scene(scene, max_pixels=mp, max_side=max_texture, fur=fur)
+        for _, scene, _, _ in entries
+    ]
     h, w = scenes[0].camera.height, scenes[0].camera.width
     for name, s in zip(names, scenes):
         if (s.camera.height, s.camera.width) != (h, w):
@@ -212,7 +216,8 @@ def fit_batch_command(args) -> int:
         for (name, scene, targets, _), truth, r in zip(entries, truths, res.fits):
             report = r.report(truth)
             report["targets"] = [{"image": t.image, "fu": t.fu, "scene": scene} for t in targets]
-            write_fit(folder, name, r, report)
+            factors = fit_factors(r, report, start_factors, len(scenes[0].lights))
+            write_fit(folder, name, r, report, factors)
             summary["fits"][name] = {
                 "converged": r.converged,
                 "message": r.message,

@@ -133,9 +133,18 @@ def _common(p) -> None:
     )
     p.add_argument("--params", dest="free", help=_FIELDS_HELP)
     p.add_argument(
-        "--start", metavar="JSON", help="starting parameters (default: WetDry.default())"
+        "--start",
+        metavar="JSON",
+        help="starting parameters (default: WetDry.default()); a fit's params.json also gives "
+        "its colour factors: the scene wears them, so the free factors start from them and the "
+        "others keep them (params.json then carries both)",
     )
-    p.add_argument("--truth", metavar="JSON", help="true parameters, to report the parameter error")
+    p.add_argument(
+        "--truth",
+        metavar="JSON",
+        help="true parameters, to report the parameter error (of the fur parameters only: the "
+        "colour factors of a fit's params.json are not compared)",
+    )
     p.add_argument("--max-steps", type=int, default=100, help="solver steps at most (default: 100)")
     p.add_argument(
         "--space",
@@ -229,11 +238,12 @@ def load_mask(path: str, shape, where: str):
 
 
 def settings(args):
-    """``(free, n_unknowns_of_free, start, truth)`` from the common options, all checked."""
+    """``(free, n_unknowns_of_free, start, truth, start_factors)`` from the common options,
+    all checked (``start_factors``: the colour factors of ``--start``, or ``None``)."""
     from ..fitting._solvers import SOLVERS
     from ..fitting._unknowns import FreeSetError, default_free, unknowns
     from ..model._params import WetDry
-    from ..scene._params_file import load_params
+    from ..scene._params_file import load_fit_params, load_params
 
     if args.solver not in SOLVERS:
         raise UsageError(f"--solver {args.solver!r}: choose from {', '.join(SOLVERS)}")
@@ -248,9 +258,13 @@ def settings(args):
         keys = unknowns(free)
     except FreeSetError as e:  # the library names its argument (free=); here it is --params
         raise params_error(e) from None
-    start = load_params(args.start, "--start") if args.start is not None else WetDry.default()
+    start, start_factors = (
+        load_fit_params(args.start, "--start")
+        if args.start is not None
+        else (WetDry.default(), None)
+    )
     truth = load_params(args.truth, "--truth") if args.truth is not None else None
-    return free, len(keys), start, truth
+    return free, len(keys), start, truth, start_factors
 
 
 def params_error(e) -> UsageError:
@@ -280,14 +294,72 @@ def command_line() -> str | None:
     return "jaxfur " + " ".join(sys.argv[1:]) if os.path.basename(sys.argv[0]) == "jaxfur" else None
 
 
-def write_fit(folder, name: str | None, res, report) -> None:
-    """``params.json`` and the report, whether the fit converged or not: the report says
-    which (``converged``, ``message``) and which parameters sit on a bound (``on_bounds``)."""
+def fit_factors(res, report: dict, start_factors, n_lights: int):
+    """The colour factors ``params.json`` carries: the fit's, times those of ``--start``
+    (the scene the fit saw wore them, so the fit's are relative to them). The report's
+    ``factors`` and the factors' standard errors are made absolute alike (the start's are
+    constants: a standard error scales with its factor), and ``start_factors`` records the
+    start's.
+
+    Arguments
+    ---------
+    res
+        The ``FitResult``.
+    report
+        Its report (changed in place).
+    start_factors
+        ``--start``'s ``ColourFactors``, or ``None``.
+    n_lights
+        The scene's number of lights.
+
+    Returns
+    -------
+    The ``ColourFactors`` for ``params.json``, or ``None`` (no factor fitted or given).
+    """
+    from ..fitting._fit import result_factors
+    from ..fitting._unknowns import CHANNELS, Unknown
+
+    fitted = result_factors(res, n_lights)
+    if start_factors is None:
+        return fitted
+    report["start_factors"] = start_factors.to_dict()
+    scale = {}
+    for group in ("albedo", "skin"):
+        for c, v in zip(CHANNELS, getattr(start_factors, group) or (1.0,) * 3):
+            scale[Unknown.factor(group, c).name] = v
+    for i, v in enumerate(start_factors.light_factors(n_lights)):
+        scale[Unknown.light(i).name] = v
+    # new dicts: the report's are the result's own (fitted_inputs reads res.factors)
+    f = report["factors"] = dict(report.get("factors") or {})
+    for group in ("albedo", "skin"):
+        if group in f:
+            f[group] = [
+                x * scale[Unknown.factor(group, c).name] for x, c in zip(f[group], CHANNELS)
+            ]
+    for k in f:
+        if k in scale:
+            f[k] = f[k] * scale[k]
+    for key in ("std_errors", "std_errors_sandwich"):
+        if report.get(key) is not None:
+            report[key] = {
+                k: v * scale[k] if k in scale and v is not None else v
+                for k, v in report[key].items()
+            }
+    return start_factors.then(fitted)
+
+
+def write_fit(folder, name: str | None, res, report, factors=None) -> None:
+    """``params.json`` (with the colour ``factors``, ``ColourFactors`` or ``None``, as its
+    ``"factors"``) and the report, whether the fit converged or not: the report says which
+    (``converged``, ``message``) and which parameters sit on a bound (``on_bounds``)."""
     from ..io._output import write_json
 
     sub = folder if name is None else type(folder)(os.path.join(folder.path, name), folder.flag)
     sub.create()
-    write_json(sub.file("params.json"), res.params.to_dict())
+    params = res.params.to_dict()
+    if factors is not None:
+        params["factors"] = factors.to_dict()
+    write_json(sub.file("params.json"), params)
     write_json(sub.file("report.json"), report)
 
 
@@ -349,7 +421,7 @@ def fit_command(args) -> int:
     targets = [parse_target(s) for s in args.target]
     per_target = [f"{n}_{i}.png" for i in range(len(targets)) for n in ("residual", "compare")]
     folder = output_folder(args.out, "--out", FIT_FILES + tuple(per_target))
-    free, n_free, start, truth = settings(args)
+    free, n_free, start, truth, start_factors = settings(args)
     for flag, v, ok in (
         ("--blur", args.blur, args.blur >= 0),
         ("--pyramid", args.pyramid, 1 <= args.pyramid <= 8),
@@ -360,7 +432,11 @@ def fit_command(args) -> int:
     compile_cache(args)
     mp, max_texture = max_pixels_override(args.max_pixels), gl_max_texture()
     keys = [t.scene or args.scene for t in targets]
-    scenes = {k: load_scene(k, max_pixels=mp, max_side=max_texture) for k in dict.fromkeys(keys)}
+    # the start (not the scenes' own [fur]) is the fit's fur; the scenes wear its factors
+    fur = (start, start_factors)
+    scenes = {
+        k: load_scene(k, max_pixels=mp, max_side=max_texture, fur=fur) for k in dict.fromkeys(keys)
+    }
     shape = {k: (s.camera.height, s.camera.width) for k, s in scenes.items()}
     if len(set(shape.values())) > 1:
         sizes = ", ".join(f"{k or 'default'}: {w}x{h}" for k, (h, w) in shape.items())
@@ -437,12 +513,13 @@ def fit_command(args) -> int:
         for t, k in zip(targets, keys)
     ]
     report["command"] = command_line()
+    factors = fit_factors(res, report, start_factors, len(scenes[keys[0]].lights))
     with writing_outputs():  # params, report, plots: all or nothing
         folder.create()
         view = [gbs[k] for k in keys]
         light_sets = [scenes[k].lights for k in keys]
         report["regions"] = diagnostics(folder, res, view, light_sets, images, masks)
-        write_fit(folder, None, res, report)
+        write_fit(folder, None, res, report, factors)
         loss_plot(res.history, folder.file("loss.png"), title=f"{args.solver}")
     print(
         f"{res.message}: loss {res.loss:.3e} after {res.steps} steps "

@@ -8,11 +8,11 @@ and of the skin colour and intensity factors of the lights. They multiply
 - its light colours, one factor per light: ``lights``.
 
 A parameter file holds them as ``"factors": {"albedo": [r, g, b], "skin": [r, g, b],
-"lights": [f0, f1, ...]}``, each key only where the fit solved it (README, "Parameter
-files"). ``apply_factors`` scales a ``Scene`` (before the G-buffer pass: textures are
-filtered linearly, so the G-buffer is scaled alike) and ``factor_gbuffer`` a G-buffer and
-its lights (what ``fitting.fitted_inputs`` renders a fit with); the two follow one rule
-(``_scaled``) and are tested against each other.
+"lights": [f0, f1, ...]}``, each key only where the fit solved it (README, "The fitted
+colours travel with params.json"). ``apply_factors`` scales a ``Scene`` (before the
+G-buffer pass: textures are filtered linearly, so the G-buffer is scaled alike) and
+``factor_gbuffer`` a G-buffer and its lights (what ``fitting.fitted_inputs`` renders a fit
+with); the two follow one rule (``_scaled``) and are tested against each other.
 """
 
 from __future__ import annotations
