@@ -19,14 +19,14 @@ import optimistix as optx
 
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
-from ..scene._factors import ColourFactors, factor_gbuffer
+from ..scene._factors import factor_gbuffer
 from ._problem import FitProblem
 from ._residuals import SPACES, image_residual, stack_views  # noqa: F401  (re-exported)
-from ._result import FitResult, outcome
+from ._result import FitResult, outcome, result_factors
 from ._solvers import SOLVERS, LevenbergMarquardt  # noqa: F401  (SOLVERS: re-exported)
 from ._solvers import solver as make_solver
 from ._stepping import run_lm, run_steps
-from ._unknowns import DEFAULT_FREE, Unknown
+from ._unknowns import DEFAULT_FREE
 
 __all__ = ["DEFAULT_FREE", "FitResult", "fit", "fitted_inputs", "result_factors", "stack_views"]
 
@@ -198,38 +198,6 @@ def fit(
         history=history,
         levels=report_levels,
         options=options,
-    )
-
-
-def result_factors(result: FitResult, n_lights: int) -> ColourFactors | None:
-    """A fit's colour factors as a parameter file carries them (``params.json``'s
-    ``"factors"``).
-
-    Arguments
-    ---------
-    result
-        ``fit``'s result (its ``factors``: ``albedo``, ``skin`` and ``light[i]``).
-    n_lights
-        The scene's number of lights (``lights`` gives one factor each, 1 where not fitted).
-
-    Returns
-    -------
-    The ``ColourFactors``, or ``None`` when the fit had no factor unknowns. A factor that
-    is not finite (a failed solve: its message says so) reads as its start, 1, as the
-    parameters of a solution that leaves the model read as the start.
-    """
-    f = result.factors
-    if not f:
-        return None
-    names = [Unknown.light(i).name for i in range(n_lights)]
-
-    def values(v):
-        return None if v is None else tuple(x if np.isfinite(x) else 1.0 for x in v)
-
-    return ColourFactors(
-        albedo=values(f.get("albedo")),
-        skin=values(f.get("skin")),
-        lights=values([f.get(n, 1.0) for n in names]) if any(n in f for n in names) else None,
     )
 
 

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model._params import WetDry
+from ..scene._factors import ColourFactors
 from ._identifiability import identify
 from ._unknowns import (
     CHANNELS,
@@ -226,4 +227,36 @@ def result_of(problem, y, lin, G, meat, *, converged: bool, message: str, **run)
         levels=run.get("levels", []),
         options=run.get("options", {}),
         unknowns=list(problem.unknowns),
+    )
+
+
+def result_factors(result: FitResult, n_lights: int) -> ColourFactors | None:
+    """A fit's colour factors as a parameter file carries them (``params.json``'s
+    ``"factors"``).
+
+    Arguments
+    ---------
+    result
+        ``fit``'s result (its ``factors``: ``albedo``, ``skin`` and ``light[i]``).
+    n_lights
+        The scene's number of lights (``lights`` gives one factor each, 1 where not fitted).
+
+    Returns
+    -------
+    The ``ColourFactors``, or ``None`` when the fit had no factor unknowns. A factor that
+    is not finite (a failed solve: its message says so) reads as its start, 1, as the
+    parameters of a solution that leaves the model read as the start.
+    """
+    f = result.factors
+    if not f:
+        return None
+    names = [Unknown.light(i).name for i in range(n_lights)]
+
+    def values(v):
+        return None if v is None else tuple(x if np.isfinite(x) else 1.0 for x in v)
+
+    return ColourFactors(
+        albedo=values(f.get("albedo")),
+        skin=values(f.get("skin")),
+        lights=values([f.get(n, 1.0) for n in names]) if any(n in f for n in names) else None,
     )

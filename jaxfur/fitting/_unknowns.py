@@ -141,9 +141,9 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
         shadow ``rho_surface, wmin, wmax`` (Goldman's hair diffuse has no cosine; the surface
         shadow is what darkens the side away from the light), the hair albedo and the skin
         colour as RGB factors, and the wet-skin factor ``wet.Kdskin`` when ``Kdskin`` varies
-        with wetness. One scale only, again: the albedo factor takes the diffuse scale, so
-        ``Kd`` is free only wet (``wet.Kd``: the darkening); the skin factor takes the skin
-        scale, so ``Kdskin`` is free only wet.
+        with wetness, and the specular tint ``tint`` (R29). One scale only, again: the
+        albedo factor takes the diffuse scale, so ``Kd`` is free only wet (``wet.Kd``: the
+        darkening); the skin factor takes the skin scale, so ``Kdskin`` is free only wet.
 
     Returns
     -------
@@ -152,10 +152,43 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
     if target_kind == "render":
         return DEFAULT_FREE
     if target_kind == "photo":
-        out = ("l", "rb", "wet.Kd", "Ks", "p", "rho_transmit", "D")
+        out = ("l", "rb", "wet.Kd", "Ks", "p", "tint", "rho_transmit", "D")
         out += ("rho_surface", "wmin", "wmax", "albedo", "skin")
         return out + (("wet.Kdskin",) if "Kdskin" in WET_FIELDS else ())
     raise ValueError(f"target kind {target_kind!r}: choose 'render' or 'photo'")
+
+
+# A photo fit's start: the SPEC's parameters, with the specular tint (R29) in the middle of
+# its interval, where the images see it (from the bound tint = 0 the slope of the sigmoid
+# has all but vanished, and on the strand sphere the fit never left it).
+PHOTO_START = {"tint": 0.5}
+
+
+def default_start(target_kind: str = "render", free=None) -> WetDry:
+    """The start parameters a fit uses when none are given.
+
+    Arguments
+    ---------
+    target_kind
+        ``render``: ``WetDry.default()`` (the SPEC's values). ``photo``: the same with
+        ``PHOTO_START`` for the fields among the free unknowns (the specular tint at 0.5,
+        inside its interval); a field that is not free keeps the SPEC's value (a fixed
+        ``tint`` stays 0, the thesis' white lobe).
+    free
+        The free set (names, as ``unknowns`` reads them); default ``default_free``.
+
+    Returns
+    -------
+    The ``WetDry``.
+    """
+    keys = unknowns(default_free(target_kind) if free is None else free)
+    wd = WetDry.default()
+    if target_kind == "photo":
+        moved = {
+            f: v for f, v in PHOTO_START.items() if any(k.is_param and k.field == f for k in keys)
+        }
+        wd = WetDry(wd.dry.replace(**moved), wd.wet.replace(**moved))
+    return wd
 
 
 def _light_index(name: str) -> int | None:
