@@ -109,6 +109,12 @@ void main() {
     float cos_TE = dot(T, E);
     float DA = P.D * A_h(P.l, P.rb, P.rt);
     float aE = alpha_f(sin_TE, dot(E, N), DA, P.ni);  // alpha_f(E)
+#if defined(SPECULAR) && defined(SHIFT)
+    vec3 Ts = specular_tangent(T, N, P.shift);  // the lobe's tilted tangent (R30)
+    vec3 cTsE;
+    float sin_TsE = sin_between(Ts, E, cTsE);
+    float cos_TsE = dot(Ts, E);
+#endif
     vec3 radiance = vec3(0.0);
     for (int i = 0; i < N_LIGHTS; ++i) {
         vec3 L = normalize_or(light_dir[i], vec3(0.0, 0.0, 1.0), EPS);
@@ -128,7 +134,13 @@ void main() {
 #endif
 #ifdef SPECULAR
         float one_minus_base;
+#ifdef SHIFT
+        vec3 cTsL;
+        float sin_TsL = sin_between(Ts, L, cTsL);
+        float base = specular_base(dot(Ts, L), cos_TsE, sin_TsL, sin_TsE, one_minus_base);
+#else
         float base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, one_minus_base);
+#endif
         float spec = psi_specular(P.Ks, P.p, base, one_minus_base);
 #else
         float spec = 0.0;

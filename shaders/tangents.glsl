@@ -24,3 +24,9 @@ void hair_frame(vec3 normal, vec3 tangent, vec3 view, vec3 tangent_map, out vec3
 #endif
     T = normalize_or(T, N, EPS);
 }
+
+// The tangent the specular lobe sees: T tilted toward N (docs/model.md R30); T where the sum
+// vanishes. Twin of specular_tangent in _tangents.py.
+vec3 specular_tangent(vec3 T, vec3 N, float shift) {
+    return normalize_or(T + shift * N, T, EPS);
+}

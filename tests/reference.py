@@ -7,7 +7,8 @@ with the library only if both follow the equations. Valid at non-degenerate inpu
 Revision 2: the default lobe is the mirror cone, the drying map is read like a wetness map,
 and ``Kdskin`` is interpolated with the other wet fields (jaxfur's extension). ``tint``
 (jaxfur's extension, docs/model.md R29) colours the specular lobe ``(1 - tint) + tint
-albedo``; absent means 0.
+albedo``, ``shift`` (R30) tilts the lobe's tangent, ``normalize(T + shift N)``; absent
+means 0.
 """
 
 import math
@@ -55,8 +56,11 @@ def psi_hair(T, L, E, N, P, albedo, specular="mirror"):  # (3.1)-(3.8)
     sTL, sTE = _sin(T, L), _sin(T, E)
     tl, te = _dot(T, L), _dot(T, E)
     diffuse = P["Kd"] * sTL
+    # jaxfur's extension (R30): the lobe sees T tilted toward N
+    Ts = _unit([t + P.get("shift", 0.0) * n for t, n in zip(T, N)])
+    sl, se, cl, ce = _sin(Ts, L), _sin(Ts, E), _dot(Ts, L), _dot(Ts, E)
     # SPEC 1 rev. 2: "mirror" -(T.L)(T.E) + sin sin (the default); "goldman" as printed
-    base = (-tl * te if specular == "mirror" else tl * te) + sTL * sTE
+    base = (-cl * ce if specular == "mirror" else cl * ce) + sl * se
     spec = P["Ks"] * max(0.0, base) ** P["p"]
     K = (_dot(L, E) - tl * te) / (sTL * sTE)
     fdir = (1 + K) / 2 * P["rho_reflect"] + (1 - K) / 2 * P["rho_transmit"]

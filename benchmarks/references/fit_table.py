@@ -68,7 +68,7 @@ def score_targets(refs: str, fit: dict, out: str) -> list[dict]:
         with contextlib.redirect_stdout(io.StringIO()):  # score_fit prints its JSON
             score_fit.main(args)
         with open(path) as fh:
-            rows.append({"reference": name, **json.load(fh)})
+            rows.append({**json.load(fh), "reference": name})
     return rows
 
 

@@ -135,8 +135,7 @@ def _common(p) -> None:
     p.add_argument(
         "--start",
         metavar="JSON",
-        help="starting parameters (default: WetDry.default(); for --target-kind photo with "
-        "the specular tint at 0.5, inside its range); a fit's params.json also gives "
+        help="starting parameters (default: WetDry.default()); a fit's params.json also gives "
         "its colour factors: the scene wears them, so the free factors start from them and the "
         "others keep them (params.json then carries both)",
     )
@@ -242,7 +241,8 @@ def settings(args):
     """``(free, n_unknowns_of_free, start, truth, start_factors)`` from the common options,
     all checked (``start_factors``: the colour factors of ``--start``, or ``None``)."""
     from ..fitting._solvers import SOLVERS
-    from ..fitting._unknowns import FreeSetError, default_free, default_start, unknowns
+    from ..fitting._unknowns import FreeSetError, default_free, unknowns
+    from ..model._params import WetDry
     from ..scene._params_file import load_fit_params, load_params
 
     if args.solver not in SOLVERS:
@@ -261,7 +261,7 @@ def settings(args):
     start, start_factors = (
         load_fit_params(args.start, "--start")
         if args.start is not None
-        else (default_start(kind, free), None)
+        else (WetDry.default(), None)
     )
     truth = load_params(args.truth, "--truth") if args.truth is not None else None
     return free, len(keys), start, truth, start_factors

@@ -22,5 +22,4 @@ from ._unknowns import DEFAULT_FREE as DEFAULT_FREE
 from ._unknowns import FreeSetError as FreeSetError
 from ._unknowns import Unknown as Unknown
 from ._unknowns import default_free as default_free
-from ._unknowns import default_start as default_start
 from ._unknowns import unknowns as unknowns

@@ -83,7 +83,9 @@ def _features(gb, start, n_lights: int, keys) -> Features:
 
     return dataclasses.replace(
         f,
-        specular=f.specular or bool(fields & {"Ks", "p"}),
+        specular=f.specular or bool(fields & {"Ks", "p", "tint", "shift"}),
+        tint=f.tint or "tint" in fields,  # a free tint or shift starting at 0 is still seen
+        shift=f.shift or "shift" in fields,
         directional=f.directional or bool(fields & {"rho_reflect", "rho_transmit"}),
         surface_shadow=f.surface_shadow or bool(fields & {"rho_surface", "wmin", "wmax"}),
         hair_shadow=f.hair_shadow or "s" in fields,

@@ -152,43 +152,10 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
     if target_kind == "render":
         return DEFAULT_FREE
     if target_kind == "photo":
-        out = ("l", "rb", "wet.Kd", "Ks", "p", "tint", "rho_transmit", "D")
+        out = ("l", "rb", "wet.Kd", "Ks", "p", "tint", "shift", "rho_transmit", "D")
         out += ("rho_surface", "wmin", "wmax", "albedo", "skin")
         return out + (("wet.Kdskin",) if "Kdskin" in WET_FIELDS else ())
     raise ValueError(f"target kind {target_kind!r}: choose 'render' or 'photo'")
-
-
-# A photo fit's start: the SPEC's parameters, with the specular tint (R29) in the middle of
-# its interval, where the images see it (from the bound tint = 0 the slope of the sigmoid
-# has all but vanished, and on the strand sphere the fit never left it).
-PHOTO_START = {"tint": 0.5}
-
-
-def default_start(target_kind: str = "render", free=None) -> WetDry:
-    """The start parameters a fit uses when none are given.
-
-    Arguments
-    ---------
-    target_kind
-        ``render``: ``WetDry.default()`` (the SPEC's values). ``photo``: the same with
-        ``PHOTO_START`` for the fields among the free unknowns (the specular tint at 0.5,
-        inside its interval); a field that is not free keeps the SPEC's value (a fixed
-        ``tint`` stays 0, the thesis' white lobe).
-    free
-        The free set (names, as ``unknowns`` reads them); default ``default_free``.
-
-    Returns
-    -------
-    The ``WetDry``.
-    """
-    keys = unknowns(default_free(target_kind) if free is None else free)
-    wd = WetDry.default()
-    if target_kind == "photo":
-        moved = {
-            f: v for f, v in PHOTO_START.items() if any(k.is_param and k.field == f for k in keys)
-        }
-        wd = WetDry(wd.dry.replace(**moved), wd.wet.replace(**moved))
-    return wd
 
 
 def _light_index(name: str) -> int | None:
@@ -253,6 +220,7 @@ def _base_value(base: WetDry, key: Unknown) -> float:
 _INSIDE = 1e-3  # a start on a bound moves this far inside (relative to the interval): the
 # slope of sigmoid/exp vanishes at a bound, and a solver could never leave it
 _POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin"}
+_INTERVALS = {"shift": (-1.0, 1.0)}  # FurParams' range; every other bounded field's is [0, 1]
 
 
 @dataclass(frozen=True)
@@ -294,7 +262,10 @@ def _bounds_plan(keys, base: WetDry):
     for k in keys:
         if k in done or not k.is_param:
             continue
-        plan.append((k, 0.0, math.inf) if k.field in _POSITIVE else (k, 0.0, 1.0))
+        if k.field in _POSITIVE:
+            plan.append((k, 0.0, math.inf))
+        else:
+            plan.append((k, *_INTERVALS.get(k.field, (0.0, 1.0))))
     return plan
 
 

@@ -105,6 +105,7 @@ def defines(f: Features) -> list[str]:
         "MASK": f.mask,
         "SPECULAR": f.specular,
         "TINT": f.specular and f.tint,
+        "SHIFT": f.specular and f.shift,
         "DIRECTIONAL": f.directional,
         "SURFACE_SHADOW": f.surface_shadow,
         "HAIR_SHADOW": f.hair_shadow,

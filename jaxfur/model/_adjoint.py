@@ -20,6 +20,9 @@ cotangent ``u`` (``(3, h, w)``), the three per-pixel sums ``gd_i = sum_k u_k I_i
 ``gb_i = sum_k u_k I_ik`` and ``gs_i = sum_k u_k I_ik S_k`` carry everything the backward
 needs of the colour axis.
 
+One partial derivative is not written out: the lobe's in ``shift`` (R30), where ``T_s``
+normalises ``T + shift N``; it is a forward-mode JVP of the lobe alone, per pixel.
+
 What it does not derive by hand: the cotangents of the G-buffer and of the lights (the
 geometry). When those are asked for (a perturbed G-buffer, light or colour input), the
 backward adds JAX's own reverse mode of ``radiance_one_pass`` for them. A ``custom_vjp``
@@ -43,7 +46,7 @@ from ._one_pass import radiance_one_pass
 from ._opacity import C_SATURATE, A_h
 from ._params import FIELDS, WET_FIELDS, FurParams, WetDry
 from ._safe import dot, eps, normalize, safe_div, sin_between, tiny
-from ._tangents import hair_frame
+from ._tangents import hair_frame, specular_tangent
 from ._wetness import local_params
 
 
@@ -132,6 +135,22 @@ def _sum_to(x, shape):
     return jnp.sum(x, axis=axes).reshape(shape) if axes else x.reshape(shape)
 
 
+def _shifted_lobe(f: Features, P, N, T, E, L):
+    """The lobe of (3.2) seen by the tilted tangent ``T_s`` (R30), the log of its base and
+    its derivative in ``shift``: the one partial derivative this module does not write out
+    (``T_s`` is a normalisation of ``T + shift N``), a forward-mode JVP of the lobe alone,
+    per pixel."""
+
+    def lobe_at(shift):
+        Ts = specular_tangent(T, N, shift)
+        sin_TsL, sin_TsE = sin_between(Ts, L)[0], sin_between(Ts, E)[0]
+        base = specular_base(dot(Ts, L), dot(Ts, E), sin_TsL, sin_TsE, convention=f.convention)
+        return pow_and_log(*base, P.p)
+
+    (lobe, log_b), (dlobe, _) = jax.jvp(lobe_at, (P.shift,), (jnp.ones_like(P.shift),))
+    return lobe, log_b, dlobe
+
+
 def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
     """Per-pixel gradients of ``sum(u * out)`` in the interpolated parameters ``P``
     (a dict by field, each ``(h, w)`` or broadcastable; absent = 0), ``fu_local`` and
@@ -172,14 +191,19 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
         diff = P.Kd * sin_TL  # (3.1)
         # d/d g of g (Kd sin albedo + Ks lobe) . u, the terms of (3.8)
         G = gd * diff
-        if f.specular:
+        if f.specular and f.shift:  # the lobe sees T_s (R30): d lobe / d shift by one JVP
+            lobe, log_b, dlobe = _shifted_lobe(f, P, N, T, E, L)
+        elif f.specular:
             base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
             lobe, log_b = pow_and_log(*base, P.p)  # (3.2)
+        if f.specular:
             # the lobe's colour (1 - t) + t albedo (R29): its cotangent (1 - t) gbs + t gd
             gsp = gbs + P.tint * (gd - gbs) if f.tint else gbs
             if f.tint:
                 grad["tint"] = grad["tint"] + g * (P.Ks * lobe) * (gd - gbs)
             gl = gsp * g * lobe
+            if f.shift:
+                grad["shift"] = grad["shift"] + gsp * g * (P.Ks * dlobe)
             grad["Ks"] = grad["Ks"] + gl
             grad["p"] = grad["p"] + gl * P.Ks * log_b  # d lobe / dp = lobe log(base)
             G = G + gsp * (P.Ks * lobe)

@@ -30,7 +30,7 @@ class Features:
         How many lights the program loops over.
     tangent_map, local_wetness, drying, wetness_map, drying_map, wet_dry, skin, mask
         Which inputs it reads (see the comments of each field).
-    specular, tint, directional, surface_shadow, hair_shadow, finite_ni
+    specular, tint, shift, directional, surface_shadow, hair_shadow, finite_ni
         Which terms it evaluates; off only where the term is exactly neutral.
     convention
         The specular sign, ``"mirror"`` or ``"goldman"`` (``FurParams.specular``).
@@ -47,6 +47,7 @@ class Features:
     mask: bool = False  # zero the pixels outside GBuffer.mask
     specular: bool = True  # some Ks != 0: evaluate (3.2)
     tint: bool = True  # some tint != 0 (and a specular term): colour the lobe (R29)
+    shift: bool = True  # some shift != 0 (and a specular term): tilt the lobe's tangent (R30)
     directional: bool = True  # rho_reflect != rho_transmit somewhere: evaluate K (3.4)
     surface_shadow: bool = True  # rho_surface != 0: evaluate (3.6)
     hair_shadow: bool = True  # s != 0: hair-on-hair shadow of (3.18)
@@ -93,6 +94,8 @@ class Features:
             specular=not all_values("Ks", lambda v: (v == 0).all()),
             tint=not all_values("Ks", lambda v: (v == 0).all())
             and not all_values("tint", lambda v: (v == 0).all()),
+            shift=not all_values("Ks", lambda v: (v == 0).all())
+            and not all_values("shift", lambda v: (v == 0).all()),
             directional=differ("rho_reflect", "rho_transmit"),
             surface_shadow=not all_values("rho_surface", lambda v: (v == 0).all()),
             hair_shadow=not all_values("s", lambda v: (v == 0).all()),
@@ -106,6 +109,7 @@ class Features:
             self,
             specular=True,
             tint=True,
+            shift=True,
             directional=True,
             surface_shadow=True,
             hair_shadow=True,

@@ -29,16 +29,27 @@ from ._gbuffer import GBuffer
 from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_specular, specular_base
 from ._opacity import A_h, alpha_f
 from ._safe import dot, normalize, sin_between
-from ._tangents import hair_frame
+from ._tangents import hair_frame, specular_tangent
 from ._wetness import local_params
+
+
+def view_terms(f: Features, P, N, T, E):
+    """What every light reads of the view: ``(sin_TE, T x E, T.E)``, then the specular
+    lobe's tangent ``T_s`` (R30; ``T`` without a shift) with its ``sin(T_s, E)``, ``T_s.E``."""
+    sin_TE, cTE = sin_between(T, E)
+    cos_TE = dot(T, E)
+    if not (f.specular and f.shift):
+        return sin_TE, cTE, cos_TE, T, sin_TE, cos_TE
+    Ts = specular_tangent(T, N, P.shift)
+    return sin_TE, cTE, cos_TE, Ts, sin_between(Ts, E)[0], dot(Ts, E)
 
 
 def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
     """What one light contributes per pixel, for the direction ``L`` toward it (any
     length: normalised here): ``(sin_TL, alpha_f(L), f_dir, f_surface, psi_specular,
-    w_hair)``. ``view_terms`` is ``(sin_TE, T x E, T.E)``; terms ``f`` leaves out are their
+    w_hair)``. ``view_terms`` is ``view_terms(...)``'s; terms ``f`` leaves out are their
     neutral values. Shared by this module's planes and ``_shading``'s per-channel kernel."""
-    sin_TE, cTE, cos_TE = view_terms
+    sin_TE, cTE, cos_TE, Ts, sin_TsE, cos_TsE = view_terms
     L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
     sin_TL, cTL = sin_between(T, L)
     NL = dot(N, L)
@@ -50,7 +61,12 @@ def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
         else P.rho_reflect
     )
     fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax) if f.surface_shadow else 1.0
-    if f.specular:
+    if f.specular and f.shift:  # the lobe sees the tilted tangent T_s (R30)
+        base = specular_base(
+            dot(Ts, L), cos_TsE, sin_between(Ts, L)[0], sin_TsE, convention=f.convention
+        )
+        spec = psi_specular(P.Ks, P.p, *base)
+    elif f.specular:
         base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
         spec = psi_specular(P.Ks, P.p, *base)
     else:
@@ -65,14 +81,14 @@ def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
     parameters (3.20)."""
     N, T, E = hair_frame(gb.normal, gb.tangent, gb.view, gb.tangent_map if f.tangent_map else None)
     P, _ = local_params(f, params, fu, gb.wetness, gb.drying)
-    sin_TE, cTE = sin_between(T, E)
-    view_terms = (sin_TE, cTE, dot(T, E))
+    vt = view_terms(f, P, N, T, E)
+    sin_TE = vt[0]
     DA = P.D * A_h(P.l, P.rb, P.rt)
     aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
     planes = []
     for i in range(f.n_lights):
         sin_TL, aL, fd, fs, spec, w_hair = light_factors(
-            f, P, N, T, view_terms, DA, aE, (dirs[i, 0], dirs[i, 1], dirs[i, 2])
+            f, P, N, T, vt, DA, aE, (dirs[i, 0], dirs[i, 1], dirs[i, 2])
         )
         g = w_hair * (fd * fs)  # (3.8) without the albedo
         a, b, c = g * psi_diffuse(P.Kd, sin_TL), g * spec, (1 - aE) * (1 - aL)  # c: (3.17)

@@ -48,6 +48,7 @@ FIELDS = (
     "s",
     "Kdskin",
     "tint",
+    "shift",
 )
 
 # field -> (low, high, low inclusive, high inclusive, human description)
@@ -68,6 +69,7 @@ _RANGES: dict[str, tuple[float, float, bool, bool, str]] = {
     "s": (0.0, 1.0, True, True, "hair-on-hair shadow density in [0, 1]"),
     "Kdskin": (0.0, math.inf, True, False, "skin diffuse coefficient, >= 0"),
     "tint": (0.0, 1.0, True, True, "specular tint in [0, 1] (0: a white lobe)"),
+    "shift": (-1.0, 1.0, True, True, "specular lobe shift in [-1, 1] (0: none)"),
 }
 
 
@@ -119,6 +121,10 @@ class FurParams(eqx.Module):
         How much of the specular lobe takes the albedo's colour: its colour is
         ``(1 - tint) + tint albedo`` (jaxfur's extension of 3.8, docs/model.md R29; 0, the
         default, is the thesis' white lobe).
+    shift
+        Tilt of the tangent the specular lobe sees, ``T_s = normalize(T + shift N)``: the
+        cuticle's scales tilt the reflecting surface, which moves the highlight along the
+        hair (jaxfur's extension, docs/model.md R30; 0, the default, is the thesis' lobe).
     specular
         ``"mirror"`` or ``"goldman"`` (static).
 
@@ -143,6 +149,7 @@ class FurParams(eqx.Module):
     s: Scalar = _param(0.5)
     Kdskin: Scalar = _param(1.00)
     tint: Scalar = _param(0.0)  # coloured share of the specular lobe (R29)
+    shift: Scalar = _param(0.0)  # tilt of the lobe's tangent toward N (R30)
     specular: str = eqx.field(default="mirror", static=True)  # "mirror" | "goldman"
 
     def __check_init__(self):

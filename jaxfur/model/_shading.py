@@ -17,10 +17,10 @@ from ._hair import (
     psi_diffuse,
     psi_hair,
 )
-from ._one_pass import light_factors, radiance_one_pass
+from ._one_pass import light_factors, radiance_one_pass, view_terms
 from ._opacity import A_h, alpha_f
 from ._params import FurParams, WetDry, check_fu
-from ._safe import dot, sin_between
+from ._safe import dot
 from ._tangents import hair_frame
 from ._wetness import local_params
 
@@ -175,8 +175,8 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
         for m in (gb.wetness, gb.drying)
     ]
     P, _ = local_params(f, params, fu, *maps)  # (3.20), SPEC 5.2; fu validated in shade()
-    sin_TE, cTE = sin_between(T, E)
-    view_terms = (sin_TE, cTE, dot(T, E))
+    vt = view_terms(f, P, N, T, E)  # the view's sines and cosines, the lobe's tangent
+    sin_TE = vt[0]
     DA = P.D * A_h(P.l, P.rb, P.rt)
     aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
     # (3.19): the light colour, albedo and skin carry the channel axis
@@ -185,7 +185,7 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
 
     def light_terms(L):
         """The bracket of (3.19) for one light of unit intensity, ``(3, h, w)``."""
-        sin_TL, aL, fd, fs, spec, w_hair = light_factors(f, P, N, T, view_terms, DA, aE, L)
+        sin_TL, aL, fd, fs, spec, w_hair = light_factors(f, P, N, T, vt, DA, aE, L)
         tint = P.tint if f.tint else None  # R29
         hair = psi_hair(fd, fs, psi_diffuse(P.Kd, sin_TL), alb, spec, tint)  # (3.8)
         w_skin = (1 - aE) * (1 - aL)  # [1 - alpha_f(E)] [1 - alpha_f(L)], (3.17)

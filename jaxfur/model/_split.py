@@ -43,7 +43,7 @@ from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, specular_base
 from ._opacity import A_h, alpha_f
 from ._params import FIELDS, WET_FIELDS
 from ._safe import dot, normalize, safe_pow, sin_between
-from ._tangents import hair_frame
+from ._tangents import hair_frame, specular_tangent
 from ._wetness import local_wetness
 
 OUTPUTS = ("H", "Q", "S")
@@ -100,6 +100,13 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
         ("sinTE", "EN", "DA", "P.ni"),
         lambda s, en, da, ni: alpha_f(s, en, da, ni, finite_ni=f.finite_ni),
     )  # (3.15) of E
+    if f.specular and f.shift:  # the lobe's tilted tangent T_s (R30)
+        node("Ts", ("T", "N", "P.shift"), specular_tangent)
+        node("sinTsE", ("Ts", "E"), lambda t, e: sin_between(t, e)[0])
+        node("cosTsE", ("Ts", "E"), dot)
+        lobe_view = ("cosTsE", "sinTsE")
+    else:
+        lobe_view = ("cosTE", "sinTE")
     terms = {"H": [], "Q": [], "S": []}
     for i in range(f.n_lights):
         x = f"_{i}"
@@ -136,9 +143,15 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
         terms["H"].append(("col" + x, "diff" + x))
         terms["Q"].append(("col" + x, "wskin" + x))
         if f.specular:
+            if f.shift:
+                node("sinTsL" + x, ("Ts", "L" + x), lambda t, v: sin_between(t, v)[0])
+                node("cosTsL" + x, ("Ts", "L" + x), dot)
+                lobe_light = ("cosTsL" + x, "sinTsL" + x)
+            else:
+                lobe_light = ("cosTL" + x, "sinTL" + x)
             node(
                 "sb" + x,
-                ("cosTL" + x, "cosTE", "sinTL" + x, "sinTE"),
+                (lobe_light[0], lobe_view[0], lobe_light[1], lobe_view[1]),
                 lambda a, b, c, d: specular_base(a, b, c, d, convention=f.convention),
             )
             node("lobe" + x, ("sb" + x, "P.p"), lambda sb, p: safe_pow(sb[0], sb[1], p))

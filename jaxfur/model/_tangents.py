@@ -83,6 +83,25 @@ def comb_tangent(
     return jnp.stack(normalize(tuple(t[i] + lift * N[i] for i in range(3)), N))
 
 
+def specular_tangent(T: Vec3, N: Vec3, shift) -> Vec3:
+    """The tangent the specular lobe sees: ``T`` tilted toward ``N``, ``normalize(T +
+    shift N)`` (docs/model.md R30; the reflecting cuticle is tilted, so the highlight moves
+    along the hair). ``T`` itself where the sum vanishes (``T = -shift N``).
+
+    Arguments
+    ---------
+    T, N
+        Unit tangent and normal (component tuples).
+    shift
+        The tilt, in [-1, 1] (0: ``T``).
+
+    Returns
+    -------
+    The unit tangent ``T_s`` (a component tuple).
+    """
+    return normalize(tuple(T[i] + shift * N[i] for i in range(3)), T)
+
+
 _Z = (0.0, 0.0, 1.0)
 
 

@@ -42,7 +42,7 @@ FILE_LIMITS = {
 
 # Fields added after files were written: a file may leave them out (then the FurParams
 # default: the thesis' model).
-OPTIONAL_FIELDS = ("tint",)  # docs/model.md R29
+OPTIONAL_FIELDS = ("tint", "shift")  # docs/model.md R29, R30
 
 
 def _numbers(v) -> np.ndarray | None:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jaxfur
-from jaxfur import FIELDS, WetDry
+from jaxfur import WetDry
 from jaxfur.fitting import fit
 from jaxfur.fitting._solvers import LevenbergMarquardt
 from jaxfur.fitting._stepping import run_steps
@@ -15,7 +15,6 @@ from jaxfur.fitting._unknowns import (
     Unknown,
     bounds_plan,
     default_free,
-    default_start,
     dnatural_du,
     natural,
     on_bounds,
@@ -109,21 +108,20 @@ def test_default_free_sets_free_one_scale_only():
         unknowns(("wet.D",))  # D is shared: no wet side; the library names its argument
 
 
-def test_a_photo_fit_starts_the_free_tint_inside_its_range():
-    """The photo free set holds the specular tint (R29), and its default start puts a free
-    tint at 0.5 (from the bound 0 the sigmoid's slope has all but vanished); a fixed tint,
-    or a render fit, keeps the SPEC's 0 (the thesis' white lobe)."""
-    assert "tint" in default_free("photo") and "tint" not in default_free("render")
-    wd = default_start("photo")
-    assert float(wd.dry.tint) == float(wd.wet.tint) == 0.5
-    assert float(default_start("photo", ("Kd", "Ks")).dry.tint) == 0.0
-    assert float(default_start("render").dry.tint) == 0.0
-    others = {f: float(getattr(wd.dry, f)) for f in FIELDS if f != "tint"}
-    spec = {f: float(getattr(WetDry.default().dry, f)) for f in FIELDS if f != "tint"}
-    assert others == spec
-    keys = unknowns(("tint",))
-    on_bound = unconstrained(start_values(keys, WetDry.default()), bounds_plan(keys, wd))
-    assert next(iter(on_bound.values())) < -6  # the SPEC's 0 would start at sigmoid(-6.9)
+def test_the_lobe_terms_are_free_in_photo_fits_and_seen_from_zero():
+    """The photo free set holds the specular tint (R29) and shift (R30); starting at 0,
+    where a scene's program leaves them out, a fit's program still has them (its
+    features follow the free set), and the shift's interval is its own [-1, 1]."""
+    from jaxfur.fitting._program import _features
+
+    photo = default_free("photo")
+    assert {"tint", "shift"} <= set(photo) and not {"tint", "shift"} & set(default_free("render"))
+    gb, _ = jaxfur.analytic_scene("sphere", 8)
+    keys = unknowns(("tint", "shift"))
+    f = _features(gb, WetDry.default(), 2, keys)
+    assert f.tint and f.shift and f.specular
+    (_, lo_t, hi_t), (_, lo_s, hi_s) = bounds_plan(keys, WetDry.default())
+    assert (lo_t, hi_t, lo_s, hi_s) == (0.0, 1.0, -1.0, 1.0)
 
 
 @pytest.fixture(scope="module")

@@ -31,6 +31,7 @@ FREE_SETS = [
     ("dry.s", "dry.Kdskin", "wet.p", "I_1"),
     ("fu", "dry.Ks"),
     ("dry.tint", "wet.Ks"),
+    ("dry.shift", "dry.p"),
 ]
 
 
@@ -40,7 +41,8 @@ def test_prepare_then_finish_is_shade(sphere64, free):
     wetness map and a tangent map: every term of the model is on)."""
     gb, lights = sphere64.gbuffer, sphere64.lights
     wd = jaxfur.preset("dalmatian")
-    wd = WetDry(wd.dry.replace(tint=0.4), wd.wet.replace(tint=0.4))  # a coloured lobe (R29)
+    kw = {"tint": 0.4, "shift": -0.3}  # a coloured lobe (R29), a tilted one (R30)
+    wd = WetDry(wd.dry.replace(**kw), wd.wet.replace(**kw))
     f = Features.of(gb, wd, len(lights)).general()
     dirs = jnp.stack([li.direction for li in lights])
     cols = jnp.stack([li.color for li in lights])
@@ -55,8 +57,10 @@ def test_prepare_then_finish_is_shade(sphere64, free):
     ref = jnp.stack([jaxfur.shade(gb, wd, lights, fu=x) for x in fus])
     m = np.asarray(gb.mask)
     assert np.max(np.abs(np.asarray(total - ref)[:, :, m])) <= 1e-13
-    # nothing free is stored, and the frame is never stored (only what reads it)
-    assert not set(split.frontier) & (set(free) | {"frame", "N", "T", "E"})
+    # nothing free is stored, and the frame is not stored (only what reads it), but for a
+    # free shift: the lobe's tangent T_s tilts T toward N at every step (R30)
+    frame = {"frame"} | (set() if "dry.shift" in free else {"N", "T", "E"})
+    assert not set(split.frontier) & (set(free) | frame)
 
 
 def test_what_is_stored_for_kd_alone():

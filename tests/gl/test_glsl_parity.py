@@ -96,6 +96,7 @@ def test_explicit_drying_map_and_skin():
         FurParams(D=1e-6, ni=1e6),
         FurParams(wmin=0.2, wmax=0.2),
         FurParams(tint=0.7, Ks=0.8),
+        FurParams(shift=-0.4, Ks=0.8, p=40.0),
     ],
     ids=[
         "goldman",
@@ -108,6 +109,7 @@ def test_explicit_drying_map_and_skin():
         "alpha_tiny",
         "wmin_eq_wmax",
         "tint",
+        "shift",
     ],
 )
 def test_extreme_parameters_on_the_sphere(sphere32, params):
@@ -140,7 +142,7 @@ def test_defines_leave_out_unused_terms():
     gb, lights = jaxfur.analytic_scene("sphere", 8)
     lean = jaxfur.Features.of(gb, jaxfur.preset("dalmatian").dry.replace(ni=math.inf, Ks=0.0), 2)
     src = fragment_source(lean)
-    for flag in ("SPECULAR", "TINT", "DIRECTIONAL", "FINITE_NI", "WET_DRY", "TANGENT_MAP"):
+    for flag in ("SPECULAR", "TINT", "SHIFT", "DIRECTIONAL", "FINITE_NI", "WET_DRY", "TANGENT_MAP"):
         assert f"#define {flag}\n" not in src
     assert "#define SURFACE_SHADOW\n" in src and "#define N_LIGHTS 2\n" in src
 

@@ -127,8 +127,8 @@ def _sphere(name, fu, seed=0):
     w = np.zeros((3, 1, WIDTH))
     w[:, 0, PIXELS:] = np.random.default_rng(seed).normal(size=(3, SPHERE))
     params = preset(name)
-    if name == "tiger":  # rho_reflect and tint inside [0, 1]: room for finite differences
-        kw = {"rho_reflect": 0.9, "tint": 0.3}
+    if name == "tiger":  # rho_reflect, tint, shift inside their ranges: finite differences
+        kw = {"rho_reflect": 0.9, "tint": 0.3, "shift": -0.2}
         params = WetDry(params.dry.replace(**kw), params.wet.replace(**kw))
     f64 = jnp.float64
     gb = _as_gbuffer(planes, f64)

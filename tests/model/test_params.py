@@ -27,6 +27,7 @@ SPEC_DRY = dict(
     s=0.5,
     Kdskin=1.0,
     tint=0.0,  # jaxfur's extension (docs/model.md R29): 0 is the thesis' white lobe
+    shift=0.0,  # jaxfur's extension (R30): 0 is the thesis' lobe
 )
 SPEC_WET = dict(SPEC_DRY, l=2.448, rb=0.36, Kd=0.70, Ks=0.195, p=7.3)
 
@@ -87,6 +88,7 @@ def test_at_is_differentiable_and_traceable():
         ("Kdskin", -1.0),
         ("tint", -0.1),
         ("tint", 1.5),
+        ("shift", -1.5),
         ("l", math.nan),
         ("Ks", math.inf),
         ("D", math.nan),

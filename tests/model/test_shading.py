@@ -98,6 +98,7 @@ def test_matches_reference_float64(specular, N, T, E, L, data):
         s=draw(0, 1),
         Kdskin=draw(0, 1),
         tint=draw(0, 1),
+        shift=draw(-0.6, 0.6),
         specular=specular,
     ).astype(jnp.float64)
     alb, I = [0.6, 0.4, 0.2], [1.0, 0.8, 0.5]
