@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -190,7 +191,7 @@ def pool_gbuffer(gb: GBuffer) -> GBuffer:
     -------
     The pooled ``GBuffer`` (vectors averaged: the shader renormalises them).
     """
-    h, w = gb.shape[-2:]
+    h, w = gb.normal.shape[-2:]  # (a stacked G-buffer has a leading target axis)
     h2, w2 = h // 2, w // 2
 
     def pool(x, reduce=jnp.mean):
@@ -200,16 +201,13 @@ def pool_gbuffer(gb: GBuffer) -> GBuffer:
         x = x.reshape(*x.shape[:-2], h2, 2, w2, 2)
         return reduce(x, axis=(-3, -1))
 
-    return GBuffer(
-        pool(gb.normal),
-        pool(gb.tangent),
-        pool(gb.view),
-        pool(gb.albedo),
-        None if gb.mask is None else pool(gb.mask, jnp.all),
-        pool(gb.wetness),
-        pool(gb.skin),
-        pool(gb.tangent_map),
-        pool(gb.drying),
+    names = ("normal", "tangent", "view", "albedo", "mask", "wetness", "skin", "tangent_map")
+    names += ("drying",)
+    pooled = tuple(pool(getattr(gb, n), jnp.all if n == "mask" else jnp.mean) for n in names)
+    # tree_at, not the constructor: a G-buffer stacked per view (a leading target axis,
+    # stack_views) is pooled alike, and GBuffer() checks one view's (3, h, w)
+    return eqx.tree_at(
+        lambda g: tuple(getattr(g, n) for n in names), gb, pooled, is_leaf=lambda x: x is None
     )
 
 

@@ -2,13 +2,14 @@
 blurred residuals, pyramids, sandwich standard errors, albedo and skin factors by
 variable projection."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxfur
-from jaxfur.fitting import fit
+from jaxfur.fitting import fit, stack_views
 from jaxfur.fitting._losses import pool_gbuffer, pool_masks, rho, weight
 
 KDKSP = ("Kd", "Ks", "p")
@@ -86,6 +87,20 @@ def test_pooling_keeps_only_fully_covered_pixels(problem):
     assert np.array_equal(pool_masks(m.astype(float)) > 0, blocks.all(axis=(1, 3)))
     # the pooled normal is the mean of the four (the shader renormalises it)
     assert np.allclose(half.normal[:, 3, 5], np.asarray(gb.normal)[:, 6:8, 10:12].mean((1, 2)))
+
+
+def test_pooling_a_g_buffer_stacked_per_view(problem):
+    """Several views (each target its own scene: ``stack_views``) pool view by view; the
+    CLI's ``--pyramid`` with ``:scene=`` targets failed on the stacked shape."""
+    sc, gb, *_ = problem
+    flipped = eqx.tree_at(lambda g: g.normal, gb, -gb.normal)
+    stacked, _ = stack_views([gb, flipped], [sc.lights, sc.lights])
+    half = pool_gbuffer(stacked)
+    assert half.normal.shape == (2, 3, 18, 24) and half.mask.shape == (2, 18, 24)
+    for i, one in enumerate((gb, flipped)):
+        ref = pool_gbuffer(one)
+        for name in ("normal", "tangent", "view", "albedo", "mask"):
+            assert np.array_equal(np.asarray(getattr(half, name))[i], getattr(ref, name))
 
 
 def test_sandwich_and_gauss_newton_agree_under_white_noise(problem):
