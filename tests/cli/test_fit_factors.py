@@ -126,9 +126,15 @@ def test_start_from_a_fit_keeps_and_continues_its_factors(fitted):
     report = json.loads((d / "o2" / "report.json").read_text())
     assert report["start_factors"] == {"albedo": [0.7, 0.7, 0.7]}
     np.testing.assert_allclose(report["factors"]["albedo"], K, atol=FACTOR_TOL)
-    # 2. the factors not free: the scene wears them, so a refit from the first fit's
-    # params.json starts from the target's picture and carries them on unchanged; --truth
-    # reads a fit's params.json too (its factors are not compared)
+
+
+@pytest.mark.extensive  # another free set, another program; the default suite keeps the
+# free factors' start above and the render of params.json (the scene wearing the factors)
+def test_a_refit_with_fixed_factors_carries_them_on(fitted):
+    """The factors not free: the scene wears them, so a refit from the first fit's
+    params.json starts from the target's picture and carries them on unchanged; --truth
+    reads a fit's params.json too (its factors are not compared)."""
+    d, target = fitted
     o = str(d / "o" / "params.json")
     assert _fit(d, "o3", "--start", o, "--params", "Kd", "--truth", o) == 0
     report = json.loads((d / "o3" / "report.json").read_text())

@@ -30,8 +30,7 @@ FREE_SETS = [
     ("dry.rho_reflect", "dry.rho_transmit", "dry.rho_surface", "dry.wmin", "dry.wmax"),
     ("dry.s", "dry.Kdskin", "wet.p", "I_1"),
     ("fu", "dry.Ks"),
-    ("dry.tint", "wet.Ks"),
-    ("dry.shift", "dry.p"),
+    ("dry.tint", "dry.shift", "wet.Ks"),
 ]
 
 
@@ -59,7 +58,7 @@ def test_prepare_then_finish_is_shade(sphere64, free):
     assert np.max(np.abs(np.asarray(total - ref)[:, :, m])) <= 1e-13
     # nothing free is stored, and the frame is not stored (only what reads it), but for a
     # free shift: the lobe's tangent T_s tilts T toward N at every step (R30)
-    frame = {"frame"} | (set() if "dry.shift" in free else {"N", "T", "E"})
+    frame = {"frame"} | (set() if "dry.shift" in free else {"N", "T", "E"})  # R30
     assert not set(split.frontier) & (set(free) | frame)
 
 

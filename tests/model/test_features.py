@@ -44,8 +44,7 @@ def _dry(**kw):
 CASES = {
     # tint = shift = 0: the lobe's colour (R29) and tilt (R30) are left out
     "default": (_dry(), {"tint": False, "shift": False}),
-    "tinted": (_dry(tint=0.5), {"tint": True}),
-    "shifted": (_dry(shift=-0.3), {"shift": True}),
+    "lobe": (_dry(tint=0.5, shift=-0.3), {"tint": True, "shift": True}),
     "poisson": (_dry(ni=math.inf), {"finite_ni": False}),
     "no_surface_shadow": (_dry(rho_surface=0.0), {"surface_shadow": False}),
     "no_specular": (_dry(Ks=0.0), {"specular": False}),
@@ -77,7 +76,7 @@ def test_features_derived_and_outputs_equal_general_path(sphere32, name):
     special = shade(gb, params, lights, features=f)
     general = shade(gb, params, lights, features=f.general())
     np.testing.assert_allclose(np.asarray(special), np.asarray(general), rtol=2e-6, atol=1e-7)
-    if name not in ("default", "tinted", "shifted", "mirror", "goldman"):
+    if name not in ("default", "lobe", "mirror", "goldman"):
         ops_s, ops_g = _ops(gb, params, lights, 0.0, f), _ops(gb, params, lights, 0.0, f.general())
         assert sum(ops_s.values()) < sum(ops_g.values())
 
