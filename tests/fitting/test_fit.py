@@ -59,7 +59,8 @@ def test_noise_is_consistent_with_the_standard_errors(setup):
         pytest.param("gn", marks=pytest.mark.extensive),
         # BFGS runs in the default suite in test_bounds.py (it must stay in the valid set)
         pytest.param("bfgs", marks=pytest.mark.extensive),
-        "adam",
+        # a gradient solver's program of its own; BFGS's runs in test_bounds.py
+        pytest.param("adam", marks=pytest.mark.extensive),
     ],
 )
 def test_other_solvers(setup, solver):

@@ -179,7 +179,12 @@ def _grad_fu(drying):
 
 
 @pytest.mark.parametrize("fu", [0.0, 1.0])
-@pytest.mark.parametrize("drying", [False, True])
+@pytest.mark.parametrize(
+    # drying: a program of its own; the default suite keeps the wetting side's, and the
+    # drying map's values are checked in test_wetness.py and the GLSL parity
+    "drying",
+    [False, pytest.param(True, marks=pytest.mark.extensive)],
+)
 def test_gradient_in_fu_at_the_ends(sphere32, fu, drying):
     gb, lights = sphere32
     g = _grad_fu(drying)(jnp.float32(fu), WetDry.default(), gb, lights)
