@@ -308,19 +308,28 @@ class Program:
             def res(uu, ll):
                 return self._block_residual(state, uu, ll, b, fus_given, delta)
 
-            # one tangent per unknown, of that unknown alone: what it does not touch costs
-            # nothing (symbolic zeros); one batched jvp of all traces faster but runs 1.4x
-            # slower (512x384, 6 unknowns)
-            r = res(u, lin)
-            cols = []
-            for k in keys:
-                if k in u:
-                    fn = lambda x, k=k: res({**u, k: x}, lin)  # noqa: E731
-                    x0 = u[k]
-                else:
-                    fn = lambda x, k=k: res(u, {**lin, k: x})  # noqa: E731
-                    x0 = lin[k]
-                cols.append(jax.jvp(fn, (x0,), (jnp.ones_like(x0),))[1])
+            # one tangent per unknown, of that unknown alone (what it does not touch costs
+            # nothing: symbolic zeros), or, for many, one vmapped jvp (BATCHED_TANGENTS_FROM)
+            if len(keys) >= BATCHED_TANGENTS_FROM:
+                # every tangent in one vmapped jvp: one primal, one traced tangent program
+                onehot = {k: i for i, k in enumerate(keys)}
+                tu = {k: (jnp.arange(K - 1) == onehot[k]).astype(v.dtype) for k, v in u.items()}
+                tl = {k: (jnp.arange(K - 1) == onehot[k]).astype(v.dtype) for k, v in lin.items()}
+                r, J = jax.vmap(lambda a, c: jax.jvp(res, (u, lin), (a, c)), out_axes=(None, 0))(
+                    tu, tl
+                )
+                cols = list(J)
+            else:
+                r = res(u, lin)
+                cols = []
+                for k in keys:
+                    if k in u:
+                        fn = lambda x, k=k: res({**u, k: x}, lin)  # noqa: E731
+                        x0 = u[k]
+                    else:
+                        fn = lambda x, k=k: res(u, {**lin, k: x})  # noqa: E731
+                        x0 = lin[k]
+                    cols.append(jax.jvp(fn, (x0,), (jnp.ones_like(x0),))[1])
             w = weight(r, delta, loss) if loss != "l2" else None
             sw = None if w is None else jnp.sqrt(w)
             A = jnp.stack(cols + [r])  # (K, n, 3, R, w)
@@ -426,6 +435,16 @@ class Program:
         if self.keys_lin:
             self._compile("linear", self._linear, u, state, r0, fus_given, delta)
         return r0
+
+
+# From this many tangents (unknowns, linear factors included) the pass takes them all in
+# one vmapped jvp instead of one jvp each. Measured on the strand sphere (two 320x240
+# targets, idle 2-core AMD EPYC, cold compiles): 6 tangents, one each 1.4x faster a step;
+# 10 (l, rb, Kd, Ks, p), one each 2.0x faster a step but 1.6x slower to compile (the same
+# wall time); 22 (the photo set), batched 1.3x faster a step and 3.6x faster to compile
+# (whole command 39 s -> 23 s). One jvp each skips what an unknown does not touch
+# (symbolic zeros); many of them make a program XLA compiles slowly and fuses worse.
+BATCHED_TANGENTS_FROM = 12
 
 
 _GB_NAMES = ("normal", "tangent", "view", "albedo", "skin", "tangent_map", "wetness", "drying")

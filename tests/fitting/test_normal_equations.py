@@ -230,14 +230,19 @@ def _check(out, G_ref, f_ref, prog, r_old, cols, delta, loss="l2"):
     del h
 
 
-def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch):
-    """One unknown of every kind of node (opacity and the ordered fields, specular lobe and
-    exponent, directional and surface shadow, hair shadow, skin) on a sphere with a wetness
-    map and a tangent map; Huber weights, a sigma = 1.5 px blur (halo rows) and blocks of 8
-    rows (2 blocks). The extensive test frees whole fields, dry and wet."""
+@pytest.mark.parametrize("tangents", ["each", "batched"])
+def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch, tangents):
+    """One unknown of every kind of node (opacity and the ordered fields, specular lobe,
+    exponent, tint and shift, directional and surface shadow, hair shadow, skin) on a sphere
+    with a wetness map and a tangent map; Huber weights, a sigma = 1.5 px blur (halo rows)
+    and blocks of 8 rows (2 blocks); the tangents one jvp each or all in one vmapped jvp
+    (what a fit of many unknowns takes). The extensive test frees whole fields, dry and
+    wet."""
     monkeypatch.setattr(_program, "BLOCK_PIXELS", 8 * 16)
+    monkeypatch.setattr(_program, "BATCHED_TANGENTS_FROM", 1 if tangents == "batched" else 10**6)
     gb, lights = sphere16
-    free = ("dry.l", "rt", "D", "wet.Ks", "dry.p", "rho_transmit", "wmin", "s", "wet.Kdskin")
+    free = ("dry.l", "rt", "D", "wet.Ks", "dry.p", "tint", "shift", "rho_transmit", "wmin", "s")
+    free += ("wet.Kdskin",)
     opts = Options(loss="huber", blur=1.5)
     prog, out, G_ref, f_ref, cols, r_old, d = _case(gb, lights, free, fus=(0.3, 0.8), opts=opts,
                                                     delta=0.02)  # fmt: skip
