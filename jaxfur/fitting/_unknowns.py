@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model._params import FIELDS, WET_FIELDS, FurParams, WetDry
+from ..scene._params_file import FILE_LIMITS
 
 CHANNELS = ("r", "g", "b")
 LINEAR = ("albedo", "skin")  # RGB factors that enter the image linearly
@@ -221,6 +222,9 @@ _INSIDE = 1e-3  # a start on a bound moves this far inside (relative to the inte
 # slope of sigmoid/exp vanishes at a bound, and a solver could never leave it
 _POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin"}
 _INTERVALS = {"shift": (-1.0, 1.0)}  # FurParams' range; every other bounded field's is [0, 1]
+# The largest value a fit gives an unbounded field: just under the parameter files' limit
+# (scene/_params_file.FILE_LIMITS), which float32 rounding must not cross.
+_FILE_CAP = {f: v * (1 - 1e-5) for f, v in FILE_LIMITS.items()}
 
 
 @dataclass(frozen=True)
@@ -334,10 +338,15 @@ def natural(y: dict, plan, xp=np) -> dict:
         lo_v, hi_v = _resolve(lo, out, xp), _resolve(hi, out, xp)
         u = y[key]
         if isinstance(hi, (int, float)) and math.isinf(hi):
+            # at most the parameter files' limit (a fit's params.json is always readable:
+            # a value held there is reported as a runaway, on_bounds)
+            cap = _FILE_CAP.get(key.field, math.inf) if key.is_param else math.inf
             if _strict(key):  # l = rb (1 + exp(u)): a relative gap
-                out[key] = lo_v * (1 + xp.exp(xp.clip(u, -U_UNIT, 80.0)))
+                top = 80.0 if math.isinf(cap) else xp.log(xp.maximum(cap / lo_v - 1, 1e-30))
+                out[key] = lo_v * (1 + xp.exp(xp.minimum(xp.clip(u, -U_UNIT, 80.0), top)))
             else:  # a positive normal float32 above lo
-                out[key] = lo_v + xp.exp(xp.clip(u, -80.0, 80.0))
+                top = 80.0 if math.isinf(cap) else xp.log(xp.maximum(cap - lo_v, 1e-30))
+                out[key] = lo_v + xp.exp(xp.minimum(xp.clip(u, -80.0, 80.0), top))
         else:
             out[key] = lo_v + (hi_v - lo_v) / (1 + xp.exp(-xp.clip(u, -U_UNIT, U_UNIT)))
     return out

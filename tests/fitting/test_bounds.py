@@ -108,6 +108,24 @@ def test_default_free_sets_free_one_scale_only():
         unknowns(("wet.D",))  # D is shared: no wet side; the library names its argument
 
 
+def test_no_iterate_goes_beyond_the_parameter_files_limits():
+    """A fit's params.json is always readable: an unbounded field (the dark dog's `Ks` ran
+    to 2010, over the files' 1e3) stops just under its file limit, as a runaway."""
+    from jaxfur.scene._params_file import FILE_LIMITS
+
+    keys = unknowns(("l", "rb", "D", "Ks", "Kd", "p", "wet.Kdskin"))
+    plan = bounds_plan(keys, WetDry.default())
+    start = start_values(keys, WetDry.default())
+    for xp, u in ((np, 200.0), (jnp, jnp.float32(200.0))):
+        nat = natural({k: u for k in keys}, plan, xp)
+        for k, v in nat.items():
+            assert float(v) <= FILE_LIMITS[k.field], (k.name, float(v))
+        wd = to_params_checked({k: float(v) for k, v in nat.items()}, WetDry.default())
+        assert float(wd.dry.Ks) > 0.99 * FILE_LIMITS["Ks"]
+    flagged = on_bounds({k: 200.0 for k in keys}, plan, start)
+    assert flagged[Unknown.param("Ks", "dry")] == "runaway"
+
+
 def test_the_lobe_terms_are_free_in_photo_fits_and_seen_from_zero():
     """The photo free set holds the specular tint (R29) and shift (R30); starting at 0,
     where a scene's program leaves them out, a fit's program still has them (its
