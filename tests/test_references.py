@@ -202,6 +202,10 @@ def test_mitsuba_alignment_with_jaxfur_skin(tmp_path, request):
         pytest.skip("Mitsuba render: only with --extensive")
     if not _have_mitsuba():
         pytest.skip("mitsuba is not installed (pip install '.[references]')")
+    if not os.environ.get("DRJIT_LIBLLVM_PATH"):
+        # Dr.Jit's LLVM backend aborts the whole process on Debian's LLVM 15 (MITSUBA.md):
+        # an xdist worker crashes instead of the test failing
+        pytest.skip("DRJIT_LIBLLVM_PATH is not set (LLVM 19: benchmarks/references/README.md)")
     import make_references as mk
 
     sm = sc.prepare_shape("sphere", str(tmp_path))
