@@ -63,7 +63,30 @@ def pytest_configure(config):
         settings.load_profile("extensive")
 
 
+# The files that take longest, scheduled first: pytest-xdist (--dist loadfile) hands out
+# whole files in collection order, and a long file started last leaves the other worker
+# idle at the end.
+_HEAVY_FIRST = (
+    "tests/model/test_stability.py",
+    "tests/gl/test_glsl_parity.py",
+    "tests/fitting/test_fit.py",
+    "tests/model/test_shading.py",
+    "tests/model/test_one_pass.py",
+    "tests/fitting/test_normal_equations.py",
+    "tests/fitting/test_hoisted.py",
+    "tests/cli/test_cli_fit.py",
+    "tests/render/test_render.py",
+)
+
+
 def pytest_collection_modifyitems(config, items):
+    rank = {f: i for i, f in enumerate(_HEAVY_FIRST)}
+
+    def key(item):
+        path = item.nodeid.split("::")[0]
+        return rank.get(path, len(rank))
+
+    items.sort(key=key)  # stable: each file keeps its order
     if config.getoption("--extensive"):
         return
     skip = pytest.mark.skip(reason="slow: runs with --extensive")

@@ -198,6 +198,8 @@ def test_recovers_the_default_free_set_and_names_the_combinations(setup):
     ), res.undetermined
 
 
+@pytest.mark.extensive  # a program of its own; CIE L*a*b* fits run in the default suite as
+# the CLI's photo fits (tests/cli/test_fit_factors.py: lab is their default space)
 def test_fits_in_cielab(setup):
     """The loss in L*a*b* / 100: the same recovery; at the truth every residual is zero."""
     from jaxfur.fitting import image_residual

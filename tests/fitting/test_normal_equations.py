@@ -243,6 +243,8 @@ def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch,
     gb, lights = sphere16
     free = ("dry.l", "rt", "D", "wet.Ks", "dry.p", "tint", "shift", "rho_transmit", "wmin", "s")
     free += ("wet.Kdskin",)
+    if tangents == "each":  # one program a tangent: every kind of root, fewer of each
+        free = ("dry.l", "wet.Ks", "shift", "wmin", "wet.Kdskin")
     opts = Options(loss="huber", blur=1.5)
     prog, out, G_ref, f_ref, cols, r_old, d = _case(gb, lights, free, fus=(0.3, 0.8), opts=opts,
                                                     delta=0.02)  # fmt: skip

@@ -127,6 +127,7 @@ def test_float32_agrees_with_float64(name):
     assert np.abs(a["out"].astype(np.float64) - b["out"]).max() <= a["bound"]
 
 
+@pytest.mark.extensive  # the test harness's own padding, programs of their own
 def test_padding_does_not_change_a_case():
     """The padded program computes each case's pixels as the unpadded one does (cases of
     one pixel, parameters and lights as the property test below builds them: its program)."""
