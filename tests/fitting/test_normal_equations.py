@@ -230,7 +230,12 @@ def _check(out, G_ref, f_ref, prog, r_old, cols, delta, loss="l2"):
     del h
 
 
-@pytest.mark.parametrize("tangents", ["each", "batched"])
+@pytest.mark.parametrize(
+    # one program a tangent (fits of fewer than 12 unknowns) against the explicit Jacobian
+    # with --extensive; in the default suite those fits recover their truth (test_fit.py)
+    "tangents",
+    [pytest.param("each", marks=pytest.mark.extensive), "batched"],
+)
 def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch, tangents):
     """One unknown of every kind of node (opacity and the ordered fields, specular lobe,
     exponent, tint and shift, directional and surface shadow, hair shadow, skin) on a sphere
