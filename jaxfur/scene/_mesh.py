@@ -3,6 +3,7 @@ built-in animal (``_builtin.builtin_mesh``) is a ``Mesh`` too."""
 
 from __future__ import annotations
 
+import hashlib
 import io
 import os
 from dataclasses import dataclass
@@ -74,10 +75,28 @@ def load_mesh(path, need_uvs: bool = False, what: str = "mesh file") -> Mesh:
 
     Raises ``MeshError`` (a ``jaxfur.io.InputError``) naming the file and the problem.
     """
-    import trimesh  # local: it pulls in scipy and networkx (~1 s), needed only for files
-
     path = os.fspath(path)
     data, kind = read_mesh_bytes(path, what)  # checked and logged; text formats UTF-8
+    key = (hashlib.sha256(data).digest(), kind, bool(need_uvs))
+    if key not in _PARSED:  # the same bytes parse to the same mesh (one fit's scenes)
+        if len(_PARSED) >= _PARSED_MAX:
+            _PARSED.pop(next(iter(_PARSED)))
+        mesh = _parse_mesh(path, data, kind, need_uvs)
+        for a in (mesh.positions, mesh.normals, mesh.uvs, mesh.faces):
+            a.flags.writeable = False  # shared by every load of these bytes
+        _PARSED[key] = mesh
+    return _PARSED[key]
+
+
+# Meshes parsed in this process, by the SHA-256 of their bytes: several scenes of one fit
+# (one per target) usually share a mesh file, and parsing a large OBJ takes ~1 s.
+_PARSED: dict = {}
+_PARSED_MAX = 4
+
+
+def _parse_mesh(path: str, data: bytes, kind: str, need_uvs: bool) -> Mesh:
+    import trimesh  # local: it pulls in scipy and networkx (~1 s), needed only for files
+
     try:
         m = trimesh.load(io.BytesIO(data), file_type=kind, process=False)
         if isinstance(m, trimesh.Scene):  # several geometries: joined (normals computed)

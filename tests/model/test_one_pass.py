@@ -84,7 +84,10 @@ def test_general_path_and_no_lights(sphere32):
     assert not np.asarray(shade(gb, p, (), fu=0.3)).any()
 
 
-@pytest.mark.parametrize("dt", [jnp.float32, jnp.float64])
+# float32: a program of its own; float32 with a skin colour is in the GLSL parity tests
+@pytest.mark.parametrize(
+    "dt", [pytest.param(jnp.float32, marks=pytest.mark.extensive), jnp.float64]
+)
 def test_separate_skin_colour(sphere32, dt):
     """With a skin plane the tail keeps three planes a light (a, b, c)."""
     gb, lights = sphere32

@@ -7,7 +7,7 @@ import jaxtyping
 import numpy as np
 import pytest
 from conftest import pixel_gbuffer, unit
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from reference import interpolate, local_fu, shade_pixel
 
@@ -74,6 +74,7 @@ def test_specular_conventions_peak_where_the_docs_say():
 
 
 @pytest.mark.parametrize("specular", ["mirror", "goldman"])
+@settings(max_examples=max(settings.default.max_examples // 2, 10))  # two conventions: half each
 @given(N=vec, T=vec, E=vec, L=vec, data=st.data())
 def test_matches_reference_float64(specular, N, T, E, L, data):
     N, T, E, L = map(unit, (N, T, E, L))

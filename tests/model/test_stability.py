@@ -231,7 +231,10 @@ def _finite_and_energy_bounded(N, T, E, L, Ks, p, ni, D):
     assert _all_finite(g)
 
 
-test_property_finite_and_energy_bounded = given(**_property_inputs)(_finite_and_energy_bounded)
+# half the profile's examples (the --extensive variant below takes 1000)
+test_property_finite_and_energy_bounded = settings(
+    max_examples=max(settings.default.max_examples // 2, 10)
+)(given(**_property_inputs)(_finite_and_energy_bounded))
 test_property_finite_and_energy_bounded_many = pytest.mark.extensive(
     settings(max_examples=1000)(given(**_property_inputs)(_finite_and_energy_bounded))
 )
