@@ -191,15 +191,9 @@ def pool_gbuffer(gb: GBuffer) -> GBuffer:
     -------
     The pooled ``GBuffer`` (vectors averaged: the shader renormalises them).
     """
-    h, w = gb.normal.shape[-2:]  # (a stacked G-buffer has a leading target axis)
-    h2, w2 = h // 2, w // 2
 
     def pool(x, reduce=jnp.mean):
-        if x is None:
-            return None
-        x = x[..., : 2 * h2, : 2 * w2]
-        x = x.reshape(*x.shape[:-2], h2, 2, w2, 2)
-        return reduce(x, axis=(-3, -1))
+        return None if x is None else reduce(_blocks_2x2(x), axis=(-3, -1))
 
     names = ("normal", "tangent", "view", "albedo", "mask", "wetness", "skin", "tangent_map")
     names += ("drying",)
@@ -211,10 +205,10 @@ def pool_gbuffer(gb: GBuffer) -> GBuffer:
     )
 
 
-def _blocks_2x2(x: np.ndarray) -> np.ndarray:
-    """``(..., h, w) -> (..., h // 2, 2, w // 2, 2)``, odd edges dropped."""
+def _blocks_2x2(x):
+    """``(..., h, w) -> (..., h // 2, 2, w // 2, 2)``, odd edges dropped (NumPy or JAX)."""
     h2, w2 = x.shape[-2] // 2, x.shape[-1] // 2
-    x = np.asarray(x)[..., : 2 * h2, : 2 * w2]
+    x = x[..., : 2 * h2, : 2 * w2]
     return x.reshape(*x.shape[:-2], h2, 2, w2, 2)
 
 
@@ -230,7 +224,7 @@ def pool_images(x: np.ndarray) -> np.ndarray:
     -------
     ``(..., h // 2, w // 2)``.
     """
-    return _blocks_2x2(x).mean(axis=(-3, -1))
+    return _blocks_2x2(np.asarray(x)).mean(axis=(-3, -1))
 
 
 def pool_masks(m: np.ndarray) -> np.ndarray:
@@ -245,7 +239,7 @@ def pool_masks(m: np.ndarray) -> np.ndarray:
     -------
     ``(..., h // 2, w // 2)``.
     """
-    return _blocks_2x2(m).min(axis=(-3, -1))
+    return _blocks_2x2(np.asarray(m)).min(axis=(-3, -1))
 
 
 def pyramid_levels(h: int, w: int, levels: int, min_side: int = 16) -> int:

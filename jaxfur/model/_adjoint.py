@@ -191,12 +191,12 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
         diff = P.Kd * sin_TL  # (3.1)
         # d/d g of g (Kd sin albedo + Ks lobe) . u, the terms of (3.8)
         G = gd * diff
-        if f.specular and f.shift:  # the lobe sees T_s (R30): d lobe / d shift by one JVP
-            lobe, log_b, dlobe = _shifted_lobe(f, P, N, T, E, L)
-        elif f.specular:
-            base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
-            lobe, log_b = pow_and_log(*base, P.p)  # (3.2)
         if f.specular:
+            if f.shift:  # the lobe sees T_s (R30): d lobe / d shift by one JVP
+                lobe, log_b, dlobe = _shifted_lobe(f, P, N, T, E, L)
+            else:
+                base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
+                lobe, log_b = pow_and_log(*base, P.p)  # (3.2)
             # the lobe's colour (1 - t) + t albedo (R29): its cotangent (1 - t) gbs + t gd
             gsp = gbs + P.tint * (gd - gbs) if f.tint else gbs
             if f.tint:

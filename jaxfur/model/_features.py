@@ -81,6 +81,7 @@ class Features:
                     return True
             return False
 
+        specular = not all_values("Ks", lambda v: (v == 0).all())
         return cls(
             n_lights=n_lights,
             tangent_map=gbuffer.tangent_map is not None,
@@ -91,11 +92,9 @@ class Features:
             wet_dry=wet_dry,
             skin=gbuffer.skin is not None,
             mask=gbuffer.mask is not None,
-            specular=not all_values("Ks", lambda v: (v == 0).all()),
-            tint=not all_values("Ks", lambda v: (v == 0).all())
-            and not all_values("tint", lambda v: (v == 0).all()),
-            shift=not all_values("Ks", lambda v: (v == 0).all())
-            and not all_values("shift", lambda v: (v == 0).all()),
+            specular=specular,
+            tint=specular and not all_values("tint", lambda v: (v == 0).all()),
+            shift=specular and not all_values("shift", lambda v: (v == 0).all()),
             directional=differ("rho_reflect", "rho_transmit"),
             surface_shadow=not all_values("rho_surface", lambda v: (v == 0).all()),
             hair_shadow=not all_values("s", lambda v: (v == 0).all()),

@@ -34,14 +34,13 @@ from ._wetness import local_params
 
 
 def view_terms(f: Features, P, N, T, E):
-    """What every light reads of the view: ``(sin_TE, T x E, T.E)``, then the specular
-    lobe's tangent ``T_s`` (R30; ``T`` without a shift) with its ``sin(T_s, E)``, ``T_s.E``."""
+    """What every light reads of the view: ``(sin_TE, T x E)``, then the specular lobe's
+    tangent ``T_s`` (R30; ``T`` without a shift) with its ``sin(T_s, E)`` and ``T_s.E``."""
     sin_TE, cTE = sin_between(T, E)
-    cos_TE = dot(T, E)
     if not (f.specular and f.shift):
-        return sin_TE, cTE, cos_TE, T, sin_TE, cos_TE
+        return sin_TE, cTE, T, sin_TE, dot(T, E)
     Ts = specular_tangent(T, N, P.shift)
-    return sin_TE, cTE, cos_TE, Ts, sin_between(Ts, E)[0], dot(Ts, E)
+    return sin_TE, cTE, Ts, sin_between(Ts, E)[0], dot(Ts, E)
 
 
 def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
@@ -49,7 +48,7 @@ def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
     length: normalised here): ``(sin_TL, alpha_f(L), f_dir, f_surface, psi_specular,
     w_hair)``. ``view_terms`` is ``view_terms(...)``'s; terms ``f`` leaves out are their
     neutral values. Shared by this module's planes and ``_shading``'s per-channel kernel."""
-    sin_TE, cTE, cos_TE, Ts, sin_TsE, cos_TsE = view_terms
+    sin_TE, cTE, Ts, sin_TsE, cos_TsE = view_terms
     L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
     sin_TL, cTL = sin_between(T, L)
     NL = dot(N, L)
@@ -61,13 +60,9 @@ def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
         else P.rho_reflect
     )
     fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax) if f.surface_shadow else 1.0
-    if f.specular and f.shift:  # the lobe sees the tilted tangent T_s (R30)
-        base = specular_base(
-            dot(Ts, L), cos_TsE, sin_between(Ts, L)[0], sin_TsE, convention=f.convention
-        )
-        spec = psi_specular(P.Ks, P.p, *base)
-    elif f.specular:
-        base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
+    if f.specular:  # the lobe sees T_s (R30; T itself without a shift: view_terms)
+        sin_TsL = sin_between(Ts, L)[0] if f.shift else sin_TL
+        base = specular_base(dot(Ts, L), cos_TsE, sin_TsL, sin_TsE, convention=f.convention)
         spec = psi_specular(P.Ks, P.p, *base)
     else:
         spec = 0.0
