@@ -347,7 +347,7 @@ class FitProblem:
     def zeros_r(self):
         """A zero residual in the padded layout of the normal equations' ``r_old``."""
         p = self.program
-        return jnp.zeros((p.n, 3, p.h_pad, p.w), p.dt)
+        return jnp.zeros((p.n, 3, p.h_pad, p.wl), p.dt)
 
     @cached_property
     def scale(self) -> float | None:
@@ -364,7 +364,7 @@ class FitProblem:
             jnp.asarray(self.fus, acc),
             jnp.ones((), acc),
         )
-        r0 = np.asarray(out["r"])[:, :, : self.program.h]
+        r0 = np.asarray(self.program.to_image(out["r"], self.state))
         mask = np.broadcast_to(self.masks[:, None] > 0, r0.shape)
         return _robust_scale(r0, mask, self.options.loss)
 

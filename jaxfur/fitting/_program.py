@@ -15,7 +15,9 @@ without compiling.
   ``Jᵀψ`` for the sandwich standard errors. ``J`` is never formed beyond one block.
 - ``linear_solve`` (variable projection): the albedo and skin factors enter the image
   linearly, ``a ⊙ H + b ⊙ Q + S``; one primal pass gives their per-channel normal
-  equations, solved in closed form (non-negative least squares of two unknowns).
+  equations, solved in closed form (``_projection.solve_linear``).
+- Without a blurred residual the pixels are independent: ``prepare`` puts the tiles some
+  mask covers first and the passes skip the blocks of rows that hold none (``_compact``).
 - ``residual`` is the whole transformed residual, for the optimistix solvers
   (``FitProblem.residual``).
 """
@@ -28,11 +30,11 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ..model._colour import linear_to_lab
 from ..model._features import Features
 from ..model._split import ShadingSplit, root_values
+from ._compact import permute_tiles, tile_order, unpermute_tiles
 from ._losses import blur_rows_cols, gaussian_kernel, halo, rho, weight
 from ._unknowns import CHANNELS, LINEAR, Unknown, natural
 
@@ -127,7 +129,11 @@ class Program:
         self.dt = gbuffer.dtype
         self.acc = jnp.result_type(float)  # the unknowns' and the sums' dtype
         self.h, self.w = gbuffer.shape[-2:] if not self.per_view else gbuffer.normal.shape[-2:]
-        self.R = block_rows(self.h, self.w)
+        # without a blur every pixel is independent: the covered tiles go first (_compact),
+        # in a layout whose width is whole tiles
+        self.compact = not opts.blur > 0
+        self.wl = TILE * math.ceil(self.w / TILE) if self.compact else self.w
+        self.R = block_rows(self.h, self.wl)
         self.halo = halo(opts.blur)
         self.kernel = gaussian_kernel(opts.blur) if opts.blur > 0 else None
         self.nb = math.ceil(self.h / self.R)
@@ -167,12 +173,13 @@ class Program:
     def _pad(self, x):
         if not (hasattr(x, "ndim") and x.ndim >= 2 and tuple(x.shape[-2:]) == (self.h, self.w)):
             return x
-        pad = [(0, 0)] * (x.ndim - 2) + [(self.halo, self.h_pad - self.h + self.halo), (0, 0)]
+        rows = (self.halo, self.h_pad - self.h + self.halo)
+        pad = [(0, 0)] * (x.ndim - 2) + [rows, (0, self.wl - self.w)]
         return jnp.pad(x, pad)
 
     def _is_plane(self, x):
         rows = self.h_pad + 2 * self.halo
-        return hasattr(x, "ndim") and x.ndim >= 2 and tuple(x.shape[-2:]) == (rows, self.w)
+        return hasattr(x, "ndim") and x.ndim >= 2 and tuple(x.shape[-2:]) == (rows, self.wl)
 
     def _rows(self, x, b, n):
         if not self._is_plane(x):
@@ -180,7 +187,7 @@ class Program:
         return jax.lax.dynamic_slice_in_dim(x, b * self.R, n, axis=x.ndim - 2)
 
     def _res_rows(self, r, b):
-        """Block ``b`` of a residual array ``(n, 3, h_pad, w)`` (no halo rows)."""
+        """Block ``b`` of a residual array ``(n, 3, h_pad, wl)`` (no halo rows)."""
         return jax.lax.dynamic_slice_in_dim(r, b * self.R, self.R, axis=2)
 
     # -- prepare ---------------------------------------------------------------------------
@@ -198,7 +205,32 @@ class Program:
             "targets": self._pad(tg),
             "masks": self._pad(masks.astype(self.dt)),
         }
+        if self.compact:  # the covered tiles first; the pass runs over their blocks only
+            perm, blocks = tile_order(state["masks"], TILE, self.R)
+
+            def move(x):
+                return permute_tiles(x, perm, TILE) if self._is_plane(x) else x
+
+            state = jax.tree_util.tree_map(move, state)
+            state["perm"], state["blocks"] = perm, blocks
         return state
+
+    def _blocks(self, state):
+        """The pass's trip count: the blocks holding covered tiles (data), or all."""
+        return state["blocks"] if self.compact else self.nb
+
+    def to_layout(self, x, state):
+        """An image-ordered array ``(..., h, w)`` in the padded layout of ``state`` (the
+        inverse of ``to_image``: e.g. a residual to pass as ``r_old``)."""
+        x = self._pad(jnp.asarray(x, self.dt))
+        return permute_tiles(x, state["perm"], TILE) if self.compact else x
+
+    def to_image(self, r, state):
+        """A residual of the padded layout ``(n, 3, h_pad, wl)`` in image order ``(n, 3,
+        h, w)`` (``state``: the ``prepare`` result it was computed from)."""
+        if self.compact:
+            r = unpermute_tiles(r, state["perm"], TILE)
+        return r[:, :, : self.h, : self.w]
 
     def prepare(self, fus, targets, masks, data=None):
         """The hoisted state (compiled once, data as arguments); ``data``: ``data_of``
@@ -300,7 +332,7 @@ class Program:
         keys = self._tangent_keys(True)
         K = len(keys) + 1
         acc, loss = self.acc, self.opts.loss
-        ntile_w = math.ceil(self.w / TILE)
+        ntile_w = math.ceil(self.wl / TILE)
 
         def body(b, carry):
             G, f, act, meat, r_new, noise = carry
@@ -345,7 +377,7 @@ class Program:
             def tiles(meat):
                 psi = r if w is None else w * r
                 s = jnp.sum((jnp.stack(cols) * psi).astype(acc), axis=(1, 2))  # (K-1, R, w)
-                s = jnp.pad(s, ((0, 0), (0, 0), (0, ntile_w * TILE - self.w)))
+                s = jnp.pad(s, ((0, 0), (0, 0), (0, ntile_w * TILE - self.wl)))
                 s = s.reshape(K - 1, self.R // TILE, TILE, ntile_w, TILE).sum(axis=(2, 4))
                 s = s.reshape(K - 1, -1)
                 return meat + s @ s.T
@@ -370,7 +402,7 @@ class Program:
             jnp.zeros_like(r_old),
             z,
         )
-        G, f, act, meat, r_new, noise = jax.lax.fori_loop(0, self.nb, body, init)
+        G, f, act, meat, r_new, noise = jax.lax.fori_loop(0, self._blocks(state), body, init)
         return {"G": G, "f": f, "actual": act, "meat": meat, "r": r_new, "noise": noise}
 
     def _linear(self, u, state, r_old, fus_given, delta):
@@ -398,7 +430,8 @@ class Program:
             per = [A[:, :, c].reshape(m1, -1).astype(self.acc) for c in range(3)]
             return G + jnp.stack([a @ a.T for a in per])  # a factor sees its channel only
 
-        return jax.lax.fori_loop(0, self.nb, body, jnp.zeros((3, m1, m1), self.acc))
+        G0 = jnp.zeros((3, m1, m1), self.acc)
+        return jax.lax.fori_loop(0, self._blocks(state), body, G0)
 
     def residual(self, u, lin, state, fus_given, delta):
         """The whole transformed residual ``(n, 3, h, w)`` (robust losses as
@@ -410,9 +443,10 @@ class Program:
                 r = jnp.sign(r) * jnp.sqrt(2 * rho(r, delta, self.opts.loss))
             return jax.lax.dynamic_update_slice_in_dim(out, r, b * self.R, axis=2)
 
-        shape = (self.n, 3, self.h_pad, self.w)
+        # every block (a static trip count: reverse mode, for the minimisers, needs one)
+        shape = (self.n, 3, self.h_pad, self.wl)
         out = jax.lax.fori_loop(0, self.nb, body, jnp.zeros(shape, self.dt))
-        return out[:, :, : self.h].astype(self.acc)
+        return self.to_image(out, state).astype(self.acc)
 
     # -- compiled entry points -------------------------------------------------------------
     def normal_equations(self, u, lin, state, r_old, fus_given, delta, with_meat=False):
@@ -430,7 +464,7 @@ class Program:
 
     def compile_all(self, u, lin, state, fus_given, delta, solver_kind="lm"):
         """Compile the programs a solve needs now, so compile and run time are reported apart."""
-        r0 = jnp.zeros((self.n, 3, self.h_pad, self.w), self.dt)
+        r0 = jnp.zeros((self.n, 3, self.h_pad, self.wl), self.dt)
         self._compile("pass", self._pass, u, lin, state, r0, fus_given, delta, jnp.asarray(False))
         if self.keys_lin:
             self._compile("linear", self._linear, u, state, r0, fus_given, delta)
@@ -448,59 +482,3 @@ BATCHED_TANGENTS_FROM = 12
 
 
 _GB_NAMES = ("normal", "tangent", "view", "albedo", "skin", "tangent_map", "wetness", "drying")
-
-
-def solve_linear(G1, keys_lin, start: dict, ridge: float = 1e-10) -> dict:
-    """The linear factors from the per-channel normal equations ``G1`` (``(3, m + 1, m + 1)``
-    for ``[columns, r(0)]``, host): ``min |A a + r0|²`` with ``a >= 0`` per channel,
-    exactly (every subset of the unknowns of a channel: at most two, albedo and skin), with
-    a ridge of ``ridge`` times the largest diagonal towards ``start`` (keeps a factor the
-    images do not see at its start).
-
-    Arguments
-    ---------
-    G1
-        ``(3, m + 1, m + 1)``: per channel, the normal equations of ``[columns, r(0)]``.
-    keys_lin
-        The linear ``Unknown``s (the columns' order).
-    start
-        ``{Unknown: value}``: what the ridge pulls towards (default 1).
-    ridge
-        Relative to the largest diagonal.
-
-    Returns
-    -------
-    ``{Unknown: value}`` (>= 0).
-    """
-    G1 = np.asarray(G1, np.float64)
-    groups = [g for g in LINEAR if Unknown.factor(g, "r") in keys_lin]
-    out = {}
-    for c, ch in enumerate(CHANNELS):
-        idx = [keys_lin.index(Unknown.factor(g, ch)) for g in groups]
-        m = len(idx)
-        M = G1[c][np.ix_(idx, idx)]
-        g = G1[c][idx, -1]
-        x0 = np.array([start.get(Unknown.factor(gr, ch), 1.0) for gr in groups])
-        lam = ridge * max(float(np.max(np.diag(M))), np.finfo(np.float64).tiny)
-        Mr, rhs = M + lam * np.eye(m), -g + lam * x0
-        best, best_f = np.zeros(m), np.inf
-        for subset in _subsets(m):  # free components; the others sit at 0
-            x = np.zeros(m)
-            if subset:
-                s = list(subset)
-                try:
-                    x[s] = np.linalg.solve(Mr[np.ix_(s, s)], rhs[s])
-                except np.linalg.LinAlgError:
-                    continue
-            fval = 0.5 * x @ Mr @ x - rhs @ x
-            if np.all(x >= 0) and fval < best_f:
-                best, best_f = x, fval
-        for j, gr in enumerate(groups):
-            out[Unknown.factor(gr, ch)] = float(best[j])
-    return out
-
-
-def _subsets(m):
-    import itertools
-
-    return [s for r in range(m + 1) for s in itertools.combinations(range(m), r)]

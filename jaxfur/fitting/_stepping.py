@@ -360,7 +360,7 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
     An ``LMRun``.
     """
     from . import _lm
-    from ._program import solve_linear
+    from ._projection import solve_linear
 
     program = problem.program
     state, fus, delta = problem.args

@@ -132,6 +132,7 @@ def _case(
     vp=False,
     truth=None,
     delta=1.0,
+    keep=None,
 ):
     opts = opts or Options()
     start = jaxfur.WetDry.default()
@@ -158,6 +159,8 @@ def _case(
     mask = np.asarray(tg_gb.mask, np.float64)
     masks = np.stack([mask] * n)
     masks[-1, :, : hw[1] // 3] = 0  # one target narrowed by a user mask
+    if keep is not None:  # a user mask on every target
+        masks = masks * keep
     keys = unknowns(free, len(lights)) + [Unknown.fu(i) for i, on in enumerate(fit_fu) if on]
     keys_lin = [k for k in keys if k.kind in ("albedo", "skin")] if vp else []
     keys_nl = [k for k in keys if k not in keys_lin]
@@ -172,9 +175,9 @@ def _case(
     lin = {k: nat[k] for k in keys_lin}
     prog = Program(gb, lights, n, start, keys_nl, keys_lin, plan, list(fit_fu), opts)
     state = prog.prepare(np.array(fus), targets, masks)
-    r_old = 0.01 * np.cos(np.arange(n * 3 * prog.h_pad * prog.w)).reshape(n, 3, prog.h_pad, -1)
-    r_old[:, :, prog.h :] = 0  # rows padded to whole blocks hold no residual
-    r_old = jnp.asarray(r_old)
+    # an accepted residual: zero outside its target's mask, in the pass's layout
+    r_img = 0.01 * np.cos(np.arange(n * 3 * prog.h * prog.w)).reshape(n, 3, prog.h, -1)
+    r_old = prog.to_layout(r_img * (masks[:, None] > 0), state)
     out = prog.normal_equations(
         {k: jnp.asarray(v) for k, v in u.items()},
         {k: jnp.asarray(v) for k, v in lin.items()},
@@ -189,18 +192,19 @@ def _case(
     )
     v0 = jnp.array([u[k] for k in keys_nl] + [lin[k] for k in keys_lin])
     G_ref, f_ref, cols = _explicit_gram(flat, v0, masks, opts, delta)
-    return prog, out, G_ref, f_ref, cols, r_old, delta
+    return prog, out, G_ref, f_ref, cols, (r_old, state), delta
 
 
-def _check(out, G_ref, f_ref, prog, r_old, cols, delta, loss="l2"):
+def _check(out, G_ref, f_ref, prog, old, cols, delta, loss="l2"):
+    r_old, state = old  # the last accepted residual, and the layout it is in
     G = np.asarray(out["G"])
     err = np.max(np.abs(G - G_ref)) / np.max(np.abs(G_ref))
     assert err <= PROMISED
     assert err <= REGRESSION, err
     assert abs(float(out["f"]) - f_ref) <= REGRESSION * f_ref
-    r = np.asarray(out["r"])[:, :, : prog.h]
+    r = np.asarray(prog.to_image(out["r"], state))
     assert np.max(np.abs(r - cols[-1])) <= 1e-12 * max(np.max(np.abs(cols[-1])), 1)
-    ro = np.asarray(r_old)[:, :, : prog.h]
+    ro = np.asarray(prog.to_image(r_old, state))
     if loss == "huber":
 
         def rho(x):
@@ -255,6 +259,24 @@ def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch,
                                                     delta=0.02)  # fmt: skip
     assert prog.nb == 2 and prog.halo == 5
     _check(out, G_ref, f_ref, prog, r_old, cols, d, loss="huber")
+
+
+def test_covered_tiles_first_and_empty_blocks_skipped(sphere16, monkeypatch):
+    """Without a blur the pass moves the covered 8 x 8 tiles to the front and runs over
+    their blocks only: with the top-right and bottom-left tiles masked out on both targets,
+    tile 3 moves into block 0 and block 1 is never shaded; the normal equations, loss,
+    residual, reduction and tile sums still equal the explicit float64 Jacobian's."""
+    monkeypatch.setattr(_program, "BLOCK_PIXELS", 8 * 16)  # blocks of one row of tiles
+    monkeypatch.setattr(_program, "BATCHED_TANGENTS_FROM", 1)
+    gb, lights = sphere16
+    keep = np.ones((16, 16))
+    keep[:8, 8:] = keep[8:, :8] = 0
+    free = ("dry.l", "wet.Ks", "shift", "wmin", "wet.Kdskin")
+    prog, out, G_ref, f_ref, cols, old, d = _case(gb, lights, free, fus=(0.3, 0.8), keep=keep)
+    state = old[1]
+    assert prog.compact and prog.nb == 2 and int(state["blocks"]) == 1
+    assert list(np.asarray(state["perm"])) == [0, 3, 1, 2]
+    _check(out, G_ref, f_ref, prog, old, cols, d)
 
 
 @pytest.mark.extensive  # the projection itself: test_losses.py, in the default suite
