@@ -9,7 +9,9 @@ float wetness_level(float m) {
     float ys[TABLE_3_1_SIZE] = TABLE_3_1_LEVELS;
     float m255 = 255.0 * m;
     float w = ys[0];
-    for (int i = 0; i + 1 < TABLE_3_1_SIZE; ++i)
+    // (the bound as `i < SIZE - 1`: Mesa unrolls this form; `i + 1 < SIZE` it kept a loop
+    // and its local arrays on llvmpipe, a large share of the fragment time)
+    for (int i = 0; i < TABLE_3_1_SIZE - 1; ++i)
         w += (ys[i + 1] - ys[i]) * clamp((m255 - xs[i]) / (xs[i + 1] - xs[i]), 0.0, 1.0);
     return w;
 }

@@ -5,6 +5,12 @@ the surface from the interpolated vertex attributes and the texture maps
 (``forward.frag``, the same expressions as ``gbuffer.frag``) instead of a float G-buffer, so
 no render target is written and read back between rasterisation and shading. ``preview``
 uses this; ``RealtimeRenderer`` (G-buffer, shading, resolve) stays for parity with JAX.
+
+Each sample is shaded about once without a depth pre-pass: the triangles are drawn nearest
+first (``NearestFirst``: sorted by their centroids' depth along the view, again whenever
+the camera moves), so the depth test rejects the fragments behind before they are shaded.
+At ``ssaa=1`` without sRGB the shaded samples are the offscreen image itself (the box filter
+of one sample is the identity): no resolve pass runs unless a ``target`` is given.
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ import numpy as np
 from ..scene._camera import Camera
 from ..scene._file import Scene
 from ._program import depth_sources, forward_sources, resolve_source, vertex_source
-from ._raster import mesh_vertex_array, surface_flags, upload_surface
+from ._raster import NearestFirst, mesh_vertex_array, surface_flags, upload_surface
 from ._realtime import _SceneRenderer
 from ._shade import set_lights
 
@@ -35,7 +41,10 @@ class ForwardRenderer(_SceneRenderer):
         Encode the resolved image as sRGB (for a window).
     prepass
         Lay down depth first (a program that shades nothing), then shade only the nearest
-        fragment of each sample (depth test "<="), instead of every fragment drawn.
+        fragment of each sample (depth test "<="). Off by default: the nearest-first order
+        does the same for less (one pass over the mesh, not two).
+    order
+        Draw the triangles nearest first (``NearestFirst``; ``False``: the mesh's order).
     ctx
         The moderngl context to use (default: ``gl_context()``).
 
@@ -50,11 +59,12 @@ class ForwardRenderer(_SceneRenderer):
         ssaa: int = 1,
         drying: bool = False,
         srgb: bool = False,
-        prepass: bool = True,
+        prepass: bool = False,
+        order: bool = True,
         ctx=None,
     ):
         self.camera = scene.camera
-        self.prepass = bool(prepass)
+        self.prepass, self.order = bool(prepass), bool(order)
         super().__init__(scene, ssaa=ssaa, drying=drying, srgb=srgb, ctx=ctx)
 
     def _fur_program(self):
@@ -82,6 +92,7 @@ class ForwardRenderer(_SceneRenderer):
             ("albedo_tex", "wetness_tex", "tangent_tex", "drying_tex", "skin_tex"),
         )
         self.vao = self._own(mesh_vertex_array(ctx, self.prog, vbo, ibo))
+        self.nearest_first = NearestFirst(mesh, ibo) if self.order else None
         vert, frag = depth_sources()
         self.depth_prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
         self.depth_vao = self._own(mesh_vertex_array(ctx, self.depth_prog, vbo, ibo))
@@ -98,8 +109,13 @@ class ForwardRenderer(_SceneRenderer):
                 fragment_shader=resolve_source(self.ssaa, self.srgb),
             )
         )
-        self.out = self._own(ctx.texture((self.camera.width, self.camera.height), 4, dtype="f4"))
-        self.out_fbo = self._own(ctx.framebuffer(color_attachments=[self.out]))
+        self.direct = self.ssaa == 1 and not self.srgb  # the samples are the image
+        if self.direct:
+            self.out, self.out_fbo = self.samples, self.fbo
+        else:
+            w, h = self.camera.width, self.camera.height
+            self.out = self._own(ctx.texture((w, h), 4, dtype="f4"))
+            self.out_fbo = self._own(ctx.framebuffer(color_attachments=[self.out]))
         self.empty_resolve = self._own(ctx.vertex_array(self.resolve_prog, []))
         self.set_fur(sc.fur, sc.fu)
         set_lights(self.prog, sc.lights)
@@ -112,6 +128,8 @@ class ForwardRenderer(_SceneRenderer):
                 raise ValueError("ForwardRenderer.draw: the camera's image size cannot change")
             self.camera = camera
         ctx = self.ctx
+        if self.nearest_first is not None:
+            self.nearest_first.update(self.camera)
         for unit, tex in self.maps:
             tex.use(unit)
         view_proj = self.camera.view_proj().T.astype("f4").tobytes()
@@ -129,6 +147,8 @@ class ForwardRenderer(_SceneRenderer):
         self.vao.render()
         ctx.depth_func = "<"
         ctx.disable(ctx.DEPTH_TEST)
+        if self.direct and target is None:
+            return
         self.samples.use(0)
         self.resolve_prog["samples"].value = 0
         (target or self.out_fbo).use()

@@ -24,6 +24,8 @@ GBUFFER_DTYPE = "f4"
 
 def _texture(ctx, img: np.ndarray, unit: int):
     img = np.asarray(img, np.float32)
+    if img.ndim == 3 and img.shape[2] == 3:  # RGBA texels: llvmpipe filters them faster
+        img = np.concatenate([img, np.ones_like(img[..., :1])], axis=2)  # (shaders read .rgb)
     comps = 1 if img.ndim == 2 else img.shape[2]
     h, w = img.shape[:2]
     # image row 0 is the top; GL's texture row 0 is v = 0 (bottom)
@@ -105,6 +107,40 @@ def mesh_vertex_array(ctx, prog, vbo, ibo):
     return ctx.vertex_array(prog, [layout], ibo, skip_errors=True)
 
 
+class NearestFirst:
+    """A mesh's index buffer kept in nearest-triangle-first order for the current camera.
+
+    Drawn in that order, the depth test rejects most hidden fragments before they are
+    shaded (or written). The key is each triangle's centroid depth along the view direction
+    (a stable sort); ``update`` re-sorts only when the camera has moved. The depth test
+    still decides every sample: only exact depth ties could resolve to another triangle.
+
+    Arguments
+    ---------
+    mesh
+        The mesh whose ``faces`` are in ``ibo``.
+    ibo
+        Its index buffer (``upload_surface``'s), rewritten in place.
+    """
+
+    def __init__(self, mesh: Mesh, ibo):
+        self.ibo = ibo
+        self.faces = np.ascontiguousarray(mesh.faces, np.uint32)
+        self.centroids = mesh.positions[self.faces].mean(axis=1)  # (n_faces, 3)
+        self.key = None  # the (eye, target) the buffer is sorted for
+
+    def update(self, camera: Camera) -> None:
+        """Sort for ``camera`` (nothing to do if it has not moved since the last sort)."""
+        key = (tuple(camera.eye), tuple(camera.target))
+        if key == self.key:
+            return
+        eye = np.asarray(camera.eye, np.float32)
+        forward = np.asarray(camera.target, np.float32) - eye
+        order = np.argsort((self.centroids - eye) @ forward, kind="stable")
+        self.ibo.write(self.faces[order].tobytes())
+        self.key = key
+
+
 class GBufferPass:
     """Program, mesh buffers, texture maps and render targets of the G-buffer pass.
 
@@ -127,6 +163,9 @@ class GBufferPass:
         shaded one-sided (the default, SPEC 4): there ``E.N <= 0`` gives ``alpha_f = 1``.
     scale
         Render targets at ``scale`` x the camera's resolution (SSAA).
+    order
+        Draw the triangles nearest first (``NearestFirst``; the realtime renderer's
+        choice); by default in the mesh's order.
     ctx
         The moderngl context to use (default: ``gl_context()``).
 
@@ -146,10 +185,11 @@ class GBufferPass:
         lift: float = DEFAULT_LIFT,
         two_sided: bool = False,
         scale: int = 1,
+        order: bool = False,
         ctx=None,
     ):
         self.ctx = ctx or gl_context()
-        self.two_sided = bool(two_sided)
+        self.two_sided, self.order = bool(two_sided), bool(order)
         self.camera, self.scale = camera, scale
         self.has = {
             "skin": skin is not None,
@@ -184,6 +224,7 @@ class GBufferPass:
             ("albedo_map", "wetness_map", "tangent_map", "drying_map", "skin_map"),
         )
         self.vao = self._own(mesh_vertex_array(ctx, self.prog, self.vbo, self.ibo))
+        self.nearest_first = NearestFirst(mesh, self.ibo) if self.order else None
         w, h = self.size
         # the tangent map + drying map target only when the scene has one of them, then the
         # skin target when it has a skin colour (gbuffer.frag's locations 4 and 5)
@@ -216,6 +257,8 @@ class GBufferPass:
                 raise ValueError("GBufferPass.draw: the camera's image size cannot change")
             self.camera = camera
         ctx = self.ctx
+        if self.nearest_first is not None:
+            self.nearest_first.update(self.camera)
         for unit, tex in self.maps:
             tex.use(unit)
         self.prog["view_proj"].write(self.camera.view_proj().T.astype("f4").tobytes())
@@ -300,4 +343,4 @@ def rasterize(
         return gp.read()
 
 
-__all__ = ["GBufferPass", "rasterize"]
+__all__ = ["GBufferPass", "NearestFirst", "rasterize"]

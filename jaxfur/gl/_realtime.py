@@ -2,8 +2,9 @@
 
 Nothing leaves GL between passes: the shading pass reads the G-buffer pass's packed render
 targets (``GBUFFER_PACKED``), the resolve pass box-filters the SSAA samples and, for a
-window, encodes sRGB. ``preview`` and the fps benchmarks use this; ``parity`` compares
-its image with JAX shading the read-back G-buffer.
+window, encodes sRGB (at ``ssaa=1`` without sRGB the samples are the offscreen image and the
+resolve runs only into a ``target``). ``preview`` and the fps benchmarks use this;
+``parity`` compares its image with JAX shading the read-back G-buffer.
 """
 
 from __future__ import annotations
@@ -153,6 +154,7 @@ class RealtimeRenderer(_SceneRenderer):
             lift=scene.lift,
             two_sided=scene.two_sided,
             scale=ssaa,
+            order=True,  # nearest first: fewer hidden fragments written to the targets
             ctx=ctx,
         )
         self.shade_prog = self._own(
@@ -184,8 +186,13 @@ class RealtimeRenderer(_SceneRenderer):
                 vertex_shader=vertex_source(), fragment_shader=resolve_source(ssaa, self.srgb)
             )
         )
-        self.out = self._own(ctx.texture((scene.camera.width, scene.camera.height), 4, dtype="f4"))
-        self.out_fbo = self._own(ctx.framebuffer(color_attachments=[self.out]))
+        self.direct = ssaa == 1 and not self.srgb  # the samples are the image (no resolve)
+        if self.direct:
+            self.out, self.out_fbo = self.samples, self.shade_fbo
+        else:
+            w, h = scene.camera.width, scene.camera.height
+            self.out = self._own(ctx.texture((w, h), 4, dtype="f4"))
+            self.out_fbo = self._own(ctx.framebuffer(color_attachments=[self.out]))
         self.empty = self._own(ctx.vertex_array(self.shade_prog, []))
         self.empty_resolve = self._own(ctx.vertex_array(self.resolve_prog, []))
         self.set_fur(scene.fur, scene.fu)
@@ -201,6 +208,8 @@ class RealtimeRenderer(_SceneRenderer):
                 self.shade_prog[name].value = unit
         self.shade_fbo.use()
         self.empty.render(mode=ctx.TRIANGLES, vertices=3)
+        if self.direct and target is None:
+            return  # at ssaa=1 without sRGB the resolve would copy the samples
         self.samples.use(0)
         self.resolve_prog["samples"].value = 0
         (target or self.out_fbo).use()

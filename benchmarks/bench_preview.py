@@ -1,0 +1,77 @@
+"""``jaxfur preview --offscreen`` of the default dog: fps of this tree against a baseline.
+
+    python benchmarks/bench_preview.py [--sizes 512 1024] [--frames 60] [--repeats 3]
+        [--paths forward gbuffer] [--baseline DIR]
+
+Each measurement is its own process running ``jaxfur preview --offscreen --frames N
+--path P`` on the built-in dog at n x n (what the CLI prints, first frame not counted).
+With ``--baseline DIR`` (a checkout of another commit, e.g. ``git archive HEAD jaxfur
+shaders | tar -x -C DIR``) each measurement of this tree is followed by the same one of
+DIR's, so both see the same machine load; the table gives medians and the ratio.
+"""
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+
+ap = argparse.ArgumentParser(
+    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+)
+ap.add_argument("--sizes", type=int, nargs="+", default=[512, 1024])
+ap.add_argument("--frames", type=int, default=60)
+ap.add_argument("--repeats", type=int, default=3)
+ap.add_argument("--paths", nargs="+", default=["forward", "gbuffer"])
+ap.add_argument("--baseline", help="another tree's root (holding jaxfur/), run interleaved")
+args = ap.parse_args()
+
+HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUN = (
+    "import sys, jaxfur; print(jaxfur.__file__); from jaxfur.cli import main; "
+    "sys.exit(main(sys.argv[1:]))"
+)
+
+
+def fps(root: str, toml: str, path: str) -> float:
+    """One ``preview --offscreen`` process with ``root`` first on the path: its fps."""
+    env = dict(os.environ, PYTHONPATH=root)
+    argv = ["preview", "--scene", toml, "--offscreen", "--frames", str(args.frames)]
+    out = subprocess.run(
+        [sys.executable, "-c", RUN, *argv, "--path", path],
+        env=env,
+        cwd=os.path.dirname(toml),  # not this tree: `python -c` puts the cwd first on the path
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert root in out.split("\n", 1)[0], out  # the tree it was meant to run
+    return float(out.strip().rsplit("fps=", 1)[1])
+
+
+trees = {"this": HERE} | ({"baseline": os.path.abspath(args.baseline)} if args.baseline else {})
+print(f"# preview --offscreen --frames {args.frames}, default dog; median of {args.repeats}")
+head = "| image | path | " + " | ".join(f"{k} fps" for k in trees)
+print(head + (" | this / baseline |" if args.baseline else " |"))
+print("|---|---|" + "---:|" * (len(trees) + bool(args.baseline)))
+with tempfile.TemporaryDirectory() as d:
+    for n in args.sizes:
+        toml = os.path.join(d, f"scene{n}.toml")
+        with open(toml, "w") as f:
+            f.write(f"[camera]\nwidth = {n}\nheight = {n}\n")
+        for path in args.paths:
+            runs = {k: [] for k in trees}
+            for _ in range(args.repeats):
+                for k, root in trees.items():
+                    runs[k].append(fps(root, toml, path))
+            med = {k: statistics.median(v) for k, v in runs.items()}
+            row = f"| {n}x{n} | {path} | " + " | ".join(f"{med[k]:.1f}" for k in trees)
+            if args.baseline:
+                row += f" | {med['this'] / med['baseline']:.2f}x"
+            print(
+                row + " |",
+                "  runs:",
+                {k: [round(x, 1) for x in v] for k, v in runs.items()},
+                flush=True,
+            )
