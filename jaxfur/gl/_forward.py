@@ -45,6 +45,9 @@ class ForwardRenderer(_SceneRenderer):
         does the same for less (one pass over the mesh, not two).
     order
         Draw the triangles nearest first (``NearestFirst``; ``False``: the mesh's order).
+    hoist
+        Interpolate a ``WetDry`` on the host when no map makes the wetness vary per pixel
+        (``_SceneRenderer``); ``False``: in every fragment.
     ctx
         The moderngl context to use (default: ``gl_context()``).
 
@@ -61,11 +64,12 @@ class ForwardRenderer(_SceneRenderer):
         srgb: bool = False,
         prepass: bool = False,
         order: bool = True,
+        hoist: bool = True,
         ctx=None,
     ):
         self.camera = scene.camera
         self.prepass, self.order = bool(prepass), bool(order)
-        super().__init__(scene, ssaa=ssaa, drying=drying, srgb=srgb, ctx=ctx)
+        super().__init__(scene, ssaa=ssaa, drying=drying, srgb=srgb, ctx=ctx, hoist=hoist)
 
     def _fur_program(self):
         return self.prog
@@ -79,7 +83,9 @@ class ForwardRenderer(_SceneRenderer):
         ctx, sc = self.ctx, self.scene
         mesh, wetness, drying = sc.mesh, sc.wetness_map, sc.drying_map
         flags = surface_flags(mesh, wetness, sc.tangent_map, drying, sc.two_sided, sc.skin)
-        vert, frag = forward_sources(self.features, tuple(k for k, on in flags.items() if on))
+        vert, frag = forward_sources(
+            self.program_features, tuple(k for k, on in flags.items() if on)
+        )
         self.prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
         self.maps, vbo, ibo = upload_surface(
             ctx,

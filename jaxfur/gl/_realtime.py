@@ -16,13 +16,13 @@ import numpy as np
 
 from ..model._features import Features
 from ..model._gbuffer import GBuffer
-from ..model._params import check_fu
+from ..model._params import WET_FIELDS, check_fu
 from ..scene._camera import Camera
 from ..scene._file import Scene
 from ._context import gl_context
 from ._program import fragment_source, resolve_source, vertex_source
 from ._raster import GBufferPass
-from ._shade import set_fur_uniforms, set_lights
+from ._shade import fur_uniforms, host_interpolate, set_fur_uniforms, set_lights
 
 
 def _features(scene: Scene, drying: bool) -> Features:
@@ -47,17 +47,28 @@ class _SceneRenderer:
     ``set_fur`` never writes into the caller's), the programs' ``Features``, the GL objects
     it owns, the fur and wetness uniforms, and reading images back.
 
-    Subclasses build their passes in ``_build`` and name the program that carries the fur
-    uniforms in ``_fur_program``.
+    Subclasses build their passes in ``_build`` (from ``program_features``) and name the
+    program that carries the fur uniforms in ``_fur_program``.
+
+    With ``hoist`` (the default) a ``WetDry`` whose wetness is the same at every pixel (no
+    wetness or drying map: ``fu`` is a uniform) is interpolated (3.20) once a frame on the
+    host (``host_interpolate``, float32) and the program is the one of a ``FurParams``
+    (``program_features``: no ``WET_DRY``), instead of every fragment interpolating the
+    same parameters. With maps, or ``hoist=False``, each fragment interpolates.
     """
 
-    def __init__(self, scene: Scene, *, ssaa: int, drying: bool, srgb: bool, ctx):
+    def __init__(
+        self, scene: Scene, *, ssaa: int, drying: bool, srgb: bool, ctx, hoist: bool = True
+    ):
         if ssaa not in (1, 2, 4, 8):
             raise ValueError(f"ssaa = {ssaa}; allowed: 1, 2, 4, 8")
         self.ctx = ctx or gl_context()
         self.scene = dataclasses.replace(scene)  # ours: set_fur must not write into the caller's
         self.ssaa, self.drying, self.srgb = ssaa, drying, srgb
-        self.features = _features(scene, drying)
+        self.features = f = _features(scene, drying)
+        self.hoist = bool(hoist) and f.wet_dry and not f.local_wetness
+        self.program_features = dataclasses.replace(f, wet_dry=False) if self.hoist else f
+        self._fu = float(scene.fu)  # the global wetness the hoisted parameters are at
         self._owned = []  # every GL object made here, released in reverse order
         try:
             self._build()
@@ -89,13 +100,31 @@ class _SceneRenderer:
                 "set_fur: the new parameters need another program (make a new renderer)"
             )
         self.scene.fur = fur
-        set_fur_uniforms(self._fur_program(), fur, None if fu is None else float(check_fu(fu)))
+        fu = None if fu is None else float(check_fu(fu))
+        if not self.hoist:
+            set_fur_uniforms(self._fur_program(), fur, fu)
+            return
+        self._dry_wet = fur_uniforms("dry", fur.dry), fur_uniforms("dry", fur.wet)
+        self._set_hoisted(self._fu if fu is None else fu, self._dry_wet[0])
+
+    def _set_hoisted(self, fu: float, keys) -> None:
+        """The ``dry.*`` uniforms named in ``keys`` at the hoisted ``params.at(fu)``."""
+        self._fu = fu
+        u = host_interpolate(*self._dry_wet, fu)
+        prog = self._fur_program()
+        for name in keys:
+            if name in prog:
+                prog[name].value = u[name]
 
     def set_fu(self, fu: float) -> None:
         """A new global wetness ``fu`` in [0, 1]."""
+        fu = float(check_fu(fu))
+        if self.hoist:  # only the interpolated fields change
+            self._set_hoisted(fu, [f"dry.{name}" for name in WET_FIELDS])
+            return
         prog = self._fur_program()
         if "fu" in prog:
-            prog["fu"].value = float(check_fu(fu))
+            prog["fu"].value = fu
 
     @staticmethod
     def _read(fbo, w: int, h: int) -> np.ndarray:
@@ -126,6 +155,9 @@ class RealtimeRenderer(_SceneRenderer):
         Drive the drying map (SPEC 5.2).
     srgb
         Encode the resolved image as sRGB (for a window).
+    hoist
+        Interpolate a ``WetDry`` on the host when no map makes the wetness vary per pixel
+        (``_SceneRenderer``); ``False``: in every fragment.
     ctx
         The moderngl context to use (default: ``gl_context()``).
 
@@ -133,16 +165,23 @@ class RealtimeRenderer(_SceneRenderer):
     """
 
     def __init__(
-        self, scene: Scene, *, ssaa: int = 1, drying: bool = False, srgb: bool = False, ctx=None
+        self,
+        scene: Scene,
+        *,
+        ssaa: int = 1,
+        drying: bool = False,
+        srgb: bool = False,
+        hoist: bool = True,
+        ctx=None,
     ):
         self.gpass = None  # the G-buffer pass owns its own objects
-        super().__init__(scene, ssaa=ssaa, drying=drying, srgb=srgb, ctx=ctx)
+        super().__init__(scene, ssaa=ssaa, drying=drying, srgb=srgb, ctx=ctx, hoist=hoist)
 
     def _fur_program(self):
         return self.shade_prog
 
     def _build(self) -> None:
-        ctx, scene, f, ssaa = self.ctx, self.scene, self.features, self.ssaa
+        ctx, scene, f, ssaa = self.ctx, self.scene, self.program_features, self.ssaa
         self.gpass = GBufferPass(
             scene.mesh,
             scene.camera,
@@ -160,7 +199,7 @@ class RealtimeRenderer(_SceneRenderer):
         self.shade_prog = self._own(
             ctx.program(
                 vertex_shader=vertex_source(),
-                fragment_shader=fragment_source(f, ("GBUFFER_PACKED",)),
+                fragment_shader=fragment_source(self.program_features, ("GBUFFER_PACKED",)),
             )
         )
         t = self.gpass.targets

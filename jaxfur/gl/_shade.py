@@ -8,7 +8,7 @@ import numpy as np
 
 from ..model._features import Features
 from ..model._gbuffer import GBuffer, Light
-from ..model._params import FIELDS, FurParams, WetDry, check_fu
+from ..model._params import FIELDS, WET_FIELDS, FurParams, WetDry, check_fu
 from ._context import gl_context
 from ._program import fragment_source, vertex_source
 
@@ -44,6 +44,30 @@ def set_fur_uniforms(prog, params, fu: float | None = None) -> None:
     for name, value in u.items():
         if name in prog:
             prog[name].value = value
+
+
+def host_interpolate(dry: dict[str, float], wet: dict[str, float], fu: float) -> dict[str, float]:
+    """``WetDry.interpolate`` (3.20) on the host, in float32 as the shader computes it.
+
+    Arguments
+    ---------
+    dry, wet
+        ``fur_uniforms("dry", params.dry)`` and ``fur_uniforms("dry", params.wet)``.
+    fu
+        The global wetness in [0, 1] (checked by the caller).
+
+    Returns
+    -------
+    The ``dry.*`` uniforms of ``params.at(fu)``: ``V_dry + fu (V_wet - V_dry)`` for
+    ``WET_FIELDS``, the other fields as ``dry``.
+    """
+    f = np.float32(fu)
+    out = dict(dry)
+    for name in WET_FIELDS:
+        key = f"dry.{name}"
+        d, w = np.float32(dry[key]), np.float32(wet[key])
+        out[key] = float(d + f * (w - d))  # (3.20)
+    return out
 
 
 def set_lights(prog, lights: Sequence[Light]) -> None:

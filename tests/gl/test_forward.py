@@ -92,12 +92,54 @@ def test_ball_with_per_vertex_maps_one_and_two_sided(ball, two_sided):
     _check(a, b, mask)
 
 
-def test_without_the_depth_prepass_the_image_is_the_same(dog):
-    """The pre-pass only skips shading hidden fragments: the nearest one wins either way."""
-    with ForwardRenderer(dog) as f, ForwardRenderer(dog, prepass=False) as g:
-        f.draw()
-        g.draw()
-        assert np.abs(f.read() - g.read()).max() <= REGRESSION
+def test_nearest_first_and_the_depth_prepass_give_the_same_image(dog):
+    """The default (nearest-first order, no pre-pass), the depth pre-pass in the mesh's
+    order (the path before) and neither: the depth test keeps the nearest fragment either
+    way; from an orbited camera too (re-sorted for it)."""
+    kinds = ({}, {"prepass": True, "order": False}, {"order": False})
+    orbit = dataclasses.replace(dog.camera, eye=(-1.5, 1.2, 3.9))
+    with ForwardRenderer(dog) as f, ForwardRenderer(dog, **kinds[1]) as g:
+        with ForwardRenderer(dog, **kinds[2]) as h:
+            for cam in (None, orbit):
+                images = []
+                for r in (f, g, h):
+                    r.draw(cam)
+                    images.append(r.read())
+                assert f.nearest_first.key == (tuple(f.camera.eye), tuple(f.camera.target))
+                for other in images[1:]:
+                    assert np.abs(images[0] - other).max() <= REGRESSION
+    assert f.nearest_first.key[0] == orbit.eye and g.nearest_first is None
+
+
+# Host interpolation against each fragment's: the same float32 equation, but the shader may
+# fuse its multiply-add, so a few float32 ulps are allowed; measured 0 (bit-identical).
+HOIST_BOUND = 1e-6
+
+
+def test_hoisted_parameters_match_the_per_fragment_path_and_jax(dog):
+    """A WetDry without maps (one wetness for every pixel): interpolated once on the host
+    (a FurParams program: no fu, no wet.* uniforms) against each fragment interpolating,
+    and against JAX shading the G-buffer; set_fu after building takes the same path."""
+    nomap = dataclasses.replace(dog, wetness_map=None, fu=0.9)
+    fu = 0.35
+    with ForwardRenderer(nomap) as f, ForwardRenderer(nomap, hoist=False) as g:
+        with RealtimeRenderer(nomap) as rt:
+            assert f.hoist and rt.hoist and not g.hoist
+            assert "fu" not in f.prog and "wet.Ks" not in f.prog and "fu" in g.prog
+            for r in (f, g, rt):
+                r.set_fu(fu)
+                r.draw()
+            a, b, c = f.read_samples(), g.read_samples(), rt.read_samples()
+            gb = rt.gpass.read()
+    mask = np.asarray(gb.mask)
+    assert mask.sum() > 0.1 * mask.size
+    assert np.abs(a - b).max() <= HOIST_BOUND
+    assert np.abs(a - c).max() <= REGRESSION  # both GL paths hoisted: the same values
+    ref = np.asarray(jaxfur.shade(gb, nomap.fur, nomap.lights, fu=fu), np.float64)
+    err = np.abs(a - ref)[:, mask].max()
+    assert err <= BOUND
+    assert err <= 2e-6  # the parity file's regression bound (test_glsl_parity.py)
+    assert np.abs(a - np.asarray(jaxfur.shade(gb, nomap.fur, nomap.lights, fu=0.9))).max() > 1e-3
 
 
 def test_takes_a_context_releases_and_refuses_another_size(dog):
