@@ -107,13 +107,21 @@ def mesh_vertex_array(ctx, prog, vbo, ibo):
     return ctx.vertex_array(prog, [layout], ibo, skip_errors=True)
 
 
+# Triangles per run that NearestFirst keeps in the mesh's order: whole runs are sorted, so
+# neighbouring triangles stay together (their shared vertices are shaded once) and a sort
+# is over n / RUN keys.
+NEAREST_FIRST_RUN = 32
+
+
 class NearestFirst:
-    """A mesh's index buffer kept in nearest-triangle-first order for the current camera.
+    """A mesh's index buffer kept nearest first for the current camera.
 
     Drawn in that order, the depth test rejects most hidden fragments before they are
-    shaded (or written). The key is each triangle's centroid depth along the view direction
-    (a stable sort); ``update`` re-sorts only when the camera has moved. The depth test
-    still decides every sample: only exact depth ties could resolve to another triangle.
+    shaded (or written). The triangles go in runs of ``NEAREST_FIRST_RUN`` consecutive ones
+    (the mesh's own order inside a run), the runs sorted by their nearest centroid's depth
+    along the view direction (a stable sort); ``update`` re-sorts only when the camera has
+    moved. The depth test still decides every sample: only exact depth ties could resolve
+    to another triangle.
 
     Arguments
     ---------
@@ -126,7 +134,13 @@ class NearestFirst:
     def __init__(self, mesh: Mesh, ibo):
         self.ibo = ibo
         self.faces = np.ascontiguousarray(mesh.faces, np.uint32)
-        self.centroids = mesh.positions[self.faces].mean(axis=1)  # (n_faces, 3)
+        n, k = len(self.faces), NEAREST_FIRST_RUN
+        runs = -(-n // k)
+        self.runs = np.full(runs * k, -1, np.int64)  # (runs, k) face numbers, -1 padding
+        self.runs[:n] = np.arange(n)
+        self.runs = self.runs.reshape(runs, k)
+        c = mesh.positions[self.faces].mean(axis=1)  # (n_faces, 3) centroids
+        self.centroids = np.concatenate([c, np.repeat(c[-1:], runs * k - n, axis=0)])
         self.key = None  # the (eye, target) the buffer is sorted for
 
     def update(self, camera: Camera) -> None:
@@ -136,8 +150,9 @@ class NearestFirst:
             return
         eye = np.asarray(camera.eye, np.float32)
         forward = np.asarray(camera.target, np.float32) - eye
-        order = np.argsort((self.centroids - eye) @ forward, kind="stable")
-        self.ibo.write(self.faces[order].tobytes())
+        depth = ((self.centroids - eye) @ forward).reshape(self.runs.shape).min(axis=1)
+        order = self.runs[np.argsort(depth, kind="stable")].ravel()
+        self.ibo.write(self.faces[order[order >= 0]].tobytes())
         self.key = key
 
 

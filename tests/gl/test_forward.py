@@ -153,3 +153,32 @@ def test_takes_a_context_releases_and_refuses_another_size(dog):
     f.release()  # twice is safe
     with pytest.raises(ValueError, match="ssaa"):
         ForwardRenderer(dog, ssaa=3)
+
+
+class _Buffer:  # stands in for the GL index buffer
+    def write(self, data):
+        self.faces = np.frombuffer(data, np.uint32).reshape(-1, 3)
+
+
+def test_nearest_first_sorts_runs_of_triangles_by_their_nearest_depth(monkeypatch):
+    """Five one-triangle-wide strips at known depths from a camera looking down -z: runs of
+    two (the last one short) go nearest first, each run in the mesh's order."""
+    from jaxfur.gl import _raster
+
+    monkeypatch.setattr(_raster, "NEAREST_FIRST_RUN", 2)
+    z = np.array([-3.0, -4.0, -1.0, -2.0, -5.0], np.float32)  # triangle i in the plane z[i]
+    tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    v = np.concatenate([tri + [0, 0, zi] for zi in z])
+    faces = np.arange(15, dtype=np.uint32).reshape(5, 3)
+    mesh = Mesh(v, np.tile([0.0, 0.0, 1.0], (15, 1)).astype(np.float32), None, faces)
+    cam = Camera((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 30.0, 8, 8)
+    nf = _raster.NearestFirst(mesh, _Buffer())
+    nf.update(cam)
+    # depths 1 - z = 4 5 2 3 6: runs (0, 1) at 4, (2, 3) at 2, (4,) at 6
+    assert nf.ibo.faces.tolist() == faces[[2, 3, 0, 1, 4]].tolist()
+    nf.update(dataclasses.replace(cam, eye=(0.0, 0.0, -9.0)))  # from behind, looking at +z
+    # depths z + 9 = 6 5 8 7 4: runs at 5, 7, 4; inside a run the mesh's order (0 before 1)
+    assert nf.ibo.faces.tolist() == faces[[4, 0, 1, 2, 3]].tolist()
+    nf.ibo.faces = None
+    nf.update(dataclasses.replace(cam, eye=(0.0, 0.0, -9.0)))  # the same camera: no rewrite
+    assert nf.ibo.faces is None
