@@ -23,7 +23,7 @@ from ..scene._factors import factor_gbuffer
 from ._problem import FitProblem
 from ._residuals import SPACES, image_residual, stack_views  # noqa: F401  (re-exported)
 from ._result import FitResult, outcome, result_factors
-from ._solvers import SOLVERS, LevenbergMarquardt  # noqa: F401  (SOLVERS: re-exported)
+from ._solvers import PHOTO_FTOL, SOLVERS, LevenbergMarquardt  # noqa: F401  (re-exported)
 from ._solvers import solver as make_solver
 from ._stepping import run_lm, run_steps
 from ._unknowns import DEFAULT_FREE
@@ -113,6 +113,8 @@ def fit(
     if int(pyramid) != pyramid or pyramid < 1:
         raise ValueError(f"pyramid = {pyramid!r}: expected a number of levels >= 1")
     opt = make_solver(solver)
+    if solver == "lm" and target_kind == "photo":  # the named default: stop at PHOTO_FTOL
+        opt = LevenbergMarquardt(ftol=PHOTO_FTOL)
     problem = FitProblem.make(
         gbuffer,
         lights,

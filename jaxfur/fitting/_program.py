@@ -39,7 +39,11 @@ from ._losses import blur_rows_cols, gaussian_kernel, halo, rho, weight
 from ._unknowns import CHANNELS, LINEAR, Unknown, natural
 
 TILE = 8  # sandwich tiles are TILE x TILE pixels (all targets and channels together)
-BLOCK_PIXELS = 16384  # pixels per block of rows: the block's tangents stay in cache
+BLOCK_PIXELS = 16384  # pixels per block of rows at most
+# values per block (pixels x targets x tangents): a block's tangents stay in cache. Measured
+# on the strand sphere (two 320x240 targets, 23 tangents, 2-core AMD EPYC): blocks of 2560
+# or 5120 pixels ran a pass in 0.24-0.44 s, of 16384 in 0.46-0.57 s (a loaded machine)
+BLOCK_VALUES = 5120 * 24
 _NOISE_ULPS = 4.0  # rounding of one residual, in ulps of the image (a guess, kept small)
 
 
@@ -62,19 +66,28 @@ class Options:
     blur: float = 0.0  # sigma in pixels of the blurred residual; 0: none
 
 
-def block_rows(h: int, w: int) -> int:
+def block_rows(h: int, w: int, per_pixel: int = 1, halo_rows: int = 0) -> int:
     """Rows per block of the pass.
 
     Arguments
     ---------
     h, w
         The image size.
+    per_pixel
+        Values a pixel carries through the pass (targets x (tangents + 1)).
+    halo_rows
+        Rows a block reads beyond itself on each side (a blurred residual): a block is at
+        least four times as tall, so the halo is not most of the work.
 
     Returns
     -------
-    A multiple of ``TILE`` near ``BLOCK_PIXELS`` pixels, at most the image (rounded up).
+    A multiple of ``TILE`` near ``BLOCK_VALUES / per_pixel`` pixels (or the halo's four),
+    at most ``BLOCK_PIXELS`` and the image (rounded up).
     """
-    want = max(1, round(BLOCK_PIXELS / (TILE * w)))
+    rows = max(
+        round(BLOCK_VALUES / max(per_pixel, 1) / (TILE * w)), math.ceil(4 * halo_rows / TILE)
+    )
+    want = max(1, min(rows, round(BLOCK_PIXELS / (TILE * w))))
     return TILE * max(1, min(math.ceil(h / TILE), want))
 
 
@@ -133,7 +146,8 @@ class Program:
         # in a layout whose width is whole tiles
         self.compact = not opts.blur > 0
         self.wl = TILE * math.ceil(self.w / TILE) if self.compact else self.w
-        self.R = block_rows(self.h, self.wl)
+        per_pixel = n_targets * (len(self.keys_nl) + len(self.keys_lin) + 1)
+        self.R = block_rows(self.h, self.wl, per_pixel, halo(opts.blur))
         self.halo = halo(opts.blur)
         self.kernel = gaussian_kernel(opts.blur) if opts.blur > 0 else None
         self.nb = math.ceil(self.h / self.R)

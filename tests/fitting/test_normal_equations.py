@@ -271,7 +271,7 @@ def test_covered_tiles_first_and_empty_blocks_skipped(sphere16, monkeypatch):
     gb, lights = sphere16
     keep = np.ones((16, 16))
     keep[:8, 8:] = keep[8:, :8] = 0
-    free = ("dry.l", "wet.Ks", "shift", "wmin", "wet.Kdskin")
+    free = ("dry.l", "wet.Ks", "shift", "wmin", "wet.Kdskin", "albedo")  # factor lanes too
     prog, out, G_ref, f_ref, cols, old, d = _case(gb, lights, free, fus=(0.3, 0.8), keep=keep)
     state = old[1]
     assert prog.compact and prog.nb == 2 and int(state["blocks"]) == 1
@@ -280,7 +280,9 @@ def test_covered_tiles_first_and_empty_blocks_skipped(sphere16, monkeypatch):
 
 
 @pytest.mark.extensive  # the projection itself: test_losses.py, in the default suite
-def test_wetness_lights_and_linear_factors_by_projection(dog64):
+@pytest.mark.parametrize("tangents", ["each", "batched"])
+def test_wetness_lights_and_linear_factors_by_projection(dog64, monkeypatch, tangents):
+    monkeypatch.setattr(_program, "BATCHED_TANGENTS_FROM", 1 if tangents == "batched" else 10**6)
     gb, lights = dog64
     prog, out, G_ref, f_ref, cols, r_old, d = _case(
         gb, lights, ("wet.Ks", "light[1]", "albedo", "skin"), fit_fu=(False, True),
