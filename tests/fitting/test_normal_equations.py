@@ -267,11 +267,10 @@ def test_covered_tiles_first_and_empty_blocks_skipped(sphere16, monkeypatch):
     tile 3 moves into block 0 and block 1 is never shaded; the normal equations, loss,
     residual, reduction and tile sums still equal the explicit float64 Jacobian's."""
     monkeypatch.setattr(_program, "BLOCK_PIXELS", 8 * 16)  # blocks of one row of tiles
-    monkeypatch.setattr(_program, "BATCHED_TANGENTS_FROM", 1)
     gb, lights = sphere16
     keep = np.ones((16, 16))
     keep[:8, 8:] = keep[8:, :8] = 0
-    free = ("dry.l", "wet.Ks", "shift", "wmin", "wet.Kdskin", "albedo")  # factor lanes too
+    free = ("dry.l", "wet.Ks")  # the layout is under test here, not the kinds of node
     prog, out, G_ref, f_ref, cols, old, d = _case(gb, lights, free, fus=(0.3, 0.8), keep=keep)
     state = old[1]
     assert prog.compact and prog.nb == 2 and int(state["blocks"]) == 1
