@@ -99,9 +99,10 @@ class ForwardRenderer(_SceneRenderer):
         )
         self.vao = self._own(mesh_vertex_array(ctx, self.prog, vbo, ibo))
         self.nearest_first = NearestFirst(mesh, ibo) if self.order else None
-        vert, frag = depth_sources()
-        self.depth_prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
-        self.depth_vao = self._own(mesh_vertex_array(ctx, self.depth_prog, vbo, ibo))
+        if self.prepass:
+            vert, frag = depth_sources()
+            self.depth_prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
+            self.depth_vao = self._own(mesh_vertex_array(ctx, self.depth_prog, vbo, ibo))
         w, h = self.size
         self.samples = self._own(ctx.texture((w, h), 4, dtype="f4"))
         self.samples.filter = (ctx.NEAREST, ctx.NEAREST)
