@@ -98,6 +98,10 @@ def floor_table() -> None:
         flat.release()
 
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import machine  # noqa: E402
+
+print(f"# bench_preview: {machine()}")
 if args.floor:
     sys.path.insert(0, HERE)
     floor_table()

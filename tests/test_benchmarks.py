@@ -22,6 +22,7 @@ SMALLEST = {
     "bench_shade.py": (["--size", "16", "--repeats", "1"], False),
     "bench_render.py": (["--repeats", "1", "--frames", "2"], False),  # fixed sizes (512² up)
     "bench_fit_speed.py": (["--parts", "command", "--runs", "1"], False),  # fixed sizes
+    "bench_preview.py": (["--sizes", "32", "--frames", "2", "--repeats", "1"], False),
     "bench_fit.py": (
         ["--parts", "solvers,step", "--sizes", "16", "--solvers", "lm,adam"]
         + ["--max-steps", "3", "--step-size", "16"],

@@ -261,6 +261,7 @@ def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch,
     _check(out, G_ref, f_ref, prog, r_old, cols, d, loss="huber")
 
 
+@pytest.mark.extensive  # the default suite: the layout (test_compact.py) and every fit
 def test_covered_tiles_first_and_empty_blocks_skipped(sphere16, monkeypatch):
     """Without a blur the pass moves the covered 8 x 8 tiles to the front and runs over
     their blocks only: with the top-right and bottom-left tiles masked out on both targets,
