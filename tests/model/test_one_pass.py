@@ -54,14 +54,23 @@ LIGHTS3 = (
 )
 
 
-@pytest.mark.parametrize("dt", [jnp.float32, jnp.float64])
+_KERNEL_CASES = [
+    (FurParams(), None, False, 2),
+    (jaxfur.preset("tiger"), 0.4, False, 1),
+    (jaxfur.preset("dalmatian"), 0.7, True, 3),
+    (jaxfur.preset("black_dachshund"), 1.0, False, 3),
+]
+
+
 @pytest.mark.parametrize(
-    ("params", "fu", "drying", "n"),
-    [
-        (FurParams(), None, False, 2),
-        (jaxfur.preset("tiger"), 0.4, False, 1),
-        (jaxfur.preset("dalmatian"), 0.7, True, 3),
-        (jaxfur.preset("black_dachshund"), 1.0, False, 3),
+    ("params", "fu", "drying", "n", "dt"),
+    # every case in float64 (the algebra); float32 (the rounding bound) for the default
+    # and the drying dalmatian, the others with --extensive (their own compiled programs)
+    [pytest.param(*c, jnp.float64) for c in _KERNEL_CASES]
+    + [pytest.param(*c, jnp.float32) for c in (_KERNEL_CASES[0], _KERNEL_CASES[2])]
+    + [
+        pytest.param(*c, jnp.float32, marks=pytest.mark.extensive)
+        for c in (_KERNEL_CASES[1], _KERNEL_CASES[3])
     ],
 )
 def test_matches_the_channel_first_kernel(sphere32, dt, params, fu, drying, n):

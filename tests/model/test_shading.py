@@ -241,7 +241,12 @@ def test_shade_inside_user_jit_and_vmap(sphere32):
     np.testing.assert_allclose(np.asarray(many[1]), np.asarray(direct), rtol=2e-6, atol=1e-7)
 
 
-@pytest.mark.parametrize("preset", ["brown_dachshund", "dalmatian", "tiger"])
+@pytest.mark.parametrize(
+    # the dalmatian: programs of its own (its features); the one-pass kernel's values on
+    # it are checked in the default suite (test_one_pass.py)
+    "preset",
+    ["brown_dachshund", pytest.param("dalmatian", marks=pytest.mark.extensive), "tiger"],
+)
 def test_value_and_derivative_layouts_agree(sphere32, sphere64, preset):
     """The value is computed channel-first, derivatives per pixel (shading.py): same numbers."""
     from jaxfur.model._shading import _radiance_impl
