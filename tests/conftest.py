@@ -66,16 +66,25 @@ def pytest_configure(config):
 # The files that take longest, scheduled first: pytest-xdist (--dist loadfile) hands out
 # whole files in collection order, and a long file started last leaves the other worker
 # idle at the end.
-_HEAVY_FIRST = (
-    "tests/model/test_stability.py",
-    "tests/gl/test_glsl_parity.py",
-    "tests/fitting/test_fit.py",
-    "tests/model/test_shading.py",
-    "tests/model/test_one_pass.py",
-    "tests/fitting/test_normal_equations.py",
-    "tests/fitting/test_hoisted.py",
-    "tests/cli/test_cli_fit.py",
-    "tests/render/test_render.py",
+_HEAVY_FIRST = (  # the files' default-suite seconds, measured at this stop, largest first
+    "tests/model/test_stability.py",  # ~39
+    "tests/gl/test_glsl_parity.py",  # ~33
+    "tests/cli/test_cli_fit.py",  # ~24
+    "tests/model/test_shading.py",  # ~23
+    "tests/fitting/test_hoisted.py",  # ~22
+    "tests/render/test_render.py",  # ~22
+    "tests/model/test_one_pass.py",  # ~21
+    "tests/fitting/test_fit.py",  # ~21
+    "tests/fitting/test_bounds.py",  # ~18
+    "tests/fitting/test_losses.py",  # ~16
+    "tests/model/test_adjoint.py",  # ~15
+    "tests/cli/test_cli_render.py",  # ~13
+    "tests/fitting/test_stepping.py",  # ~13
+    "tests/model/test_features.py",  # ~13
+    "tests/render/test_builtin_maps.py",  # ~12
+    "tests/cli/test_preview.py",  # ~11
+    "tests/cli/test_bad_input.py",  # ~11
+    "tests/gl/test_revision2.py",  # ~10
 )
 
 

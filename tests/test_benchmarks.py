@@ -1,6 +1,6 @@
 """Every benchmark script still runs: each at its smallest size and repeat count in a fresh
-process (a benchmark sets ``XLA_FLAGS`` and x64 itself). The quick ones run by default,
-the others behind ``--extensive``; every script's ``--help`` runs by default."""
+process (a benchmark sets ``XLA_FLAGS`` and x64 itself), behind ``--extensive`` (the
+quickest took 4 s); every script's ``--help`` runs by default."""
 
 import os
 import pathlib
@@ -16,7 +16,7 @@ PLOTS = {"plot_error_time.py"}  # draws benchmarks/results/*.json (committed), n
 
 # script -> (arguments of its smallest run, quick enough for the default suite)
 SMALLEST = {
-    "bench_gl.py": (["--size", "16", "--repeats", "1"], True),
+    "bench_gl.py": (["--size", "16", "--repeats", "1"], False),
     "bench_grad.py": (["--size", "16", "--repeats", "1"], False),
     "bench_adjoint.py": (["--sizes", "16", "--repeats", "1"], False),
     "bench_shade.py": (["--size", "16", "--repeats", "1"], False),
