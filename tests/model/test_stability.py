@@ -99,12 +99,12 @@ def _case(name, convention, dtype):
     ("convention", "dtype"),
     [
         pytest.param("goldman", jnp.float32, id="goldman-f32"),
+        pytest.param("goldman", jnp.float64, id="goldman-f64"),
         pytest.param("mirror", jnp.float32, id="mirror-f32"),
-        # float64: their own compiled programs, and not where values over- or underflow;
-        # in the default suite JAX's float64 gradients on every stiff case are compared
-        # with the hand adjoint's (test_adjoint.py), and checked against finite
-        # differences on interior pixels (test_check_grads_params_and_vectors)
-        pytest.param("goldman", jnp.float64, id="goldman-f64", marks=pytest.mark.extensive),
+        # its own compiled programs; in the default suite JAX's float64 gradients of the
+        # mirror form on every stiff case are compared with the hand adjoint's
+        # (test_adjoint.py), and checked against finite differences on interior pixels
+        # (test_check_grads_params_and_vectors)
         pytest.param("mirror", jnp.float64, id="mirror-f64", marks=pytest.mark.extensive),
     ],
 )
