@@ -165,6 +165,9 @@ def test_a_bound_settled_on_is_reported_and_stops_the_fit(tiger):
     assert res.report()["on_bounds"] == res.on_bounds
 
 
+# a whole BFGS fit (7 s); in the default suite every iterate of any solver is valid by
+# construction (test_every_iterate_is_a_valid_model, unknowns out to |u| = 60)
+@pytest.mark.extensive
 def test_bfgs_stays_valid_where_the_truth_has_rt_equal_rb(tiger):
     """The truth sits on the order's edge (rt = rb): BFGS, which moves freely in the
     unconstrained coordinates (it wandered to rb < rt before), approaches it from inside;
