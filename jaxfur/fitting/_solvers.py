@@ -40,8 +40,8 @@ FTOL, GTOL = 1e-6, 1e-10
 FTOL_START = 1e-8
 # The loss test of a fit to an image the model did not make (``target_kind="photo"``):
 # the model cannot reach the target, its loss ends at the mismatch, and the last steps
-# before ftol = 1e-6 remove ~1e-3 of it (mean ΔE*ab changes in the fourth digit) at the
-# cost of a third of the steps (the strand dog: 30 steps, 10 of them below 1e-4 each)
+# before ftol = 1e-6 remove ~1e-3 of it (mean ΔE*ab changes in the fourth digit): on the
+# strand dog 4 of 30 steps (it stops after 26)
 PHOTO_FTOL = 1e-4
 
 
