@@ -19,7 +19,7 @@ import numpy as np
 
 from ..scene._camera import Camera
 from ..scene._file import Scene
-from ._program import depth_sources, forward_sources, resolve_source, vertex_source
+from ._program import depth_sources, forward_sources
 from ._raster import NearestFirst, mesh_vertex_array, surface_flags, upload_surface
 from ._realtime import _SceneRenderer
 from ._shade import set_lights
@@ -110,20 +110,7 @@ class ForwardRenderer(_SceneRenderer):
         self.fbo = self._own(
             ctx.framebuffer(color_attachments=[self.samples], depth_attachment=self.depth)
         )
-        self.resolve_prog = self._own(
-            ctx.program(
-                vertex_shader=vertex_source(),
-                fragment_shader=resolve_source(self.ssaa, self.srgb),
-            )
-        )
-        self.direct = self.ssaa == 1 and not self.srgb  # the samples are the image
-        if self.direct:
-            self.out, self.out_fbo = self.samples, self.fbo
-        else:
-            w, h = self.camera.width, self.camera.height
-            self.out = self._own(ctx.texture((w, h), 4, dtype="f4"))
-            self.out_fbo = self._own(ctx.framebuffer(color_attachments=[self.out]))
-        self.empty_resolve = self._own(ctx.vertex_array(self.resolve_prog, []))
+        self._build_resolve(self.fbo)
         self.set_fur(sc.fur, sc.fu)
         set_lights(self.prog, sc.lights)
 
@@ -154,12 +141,7 @@ class ForwardRenderer(_SceneRenderer):
         self.vao.render()
         ctx.depth_func = "<"
         ctx.disable(ctx.DEPTH_TEST)
-        if self.direct and target is None:
-            return
-        self.samples.use(0)
-        self.resolve_prog["samples"].value = 0
-        (target or self.out_fbo).use()
-        self.empty_resolve.render(mode=ctx.TRIANGLES, vertices=3)
+        self._resolve(target)
 
     def read_samples(self) -> np.ndarray:
         """The shaded SSAA samples before the resolve, ``(3, s h, s w)``."""

@@ -126,6 +126,35 @@ class _SceneRenderer:
         if "fu" in prog:
             prog["fu"].value = fu
 
+    def _build_resolve(self, fbo) -> None:
+        """The resolve pass of ``self.samples`` (drawn through ``fbo``) and the offscreen
+        image it fills; at ``ssaa=1`` without sRGB the box filter of one sample is the
+        identity, so the samples are the image (``direct``) and the pass runs only into a
+        ``target``."""
+        ctx, cam = self.ctx, self.scene.camera
+        self.resolve_prog = self._own(
+            ctx.program(
+                vertex_shader=vertex_source(),
+                fragment_shader=resolve_source(self.ssaa, self.srgb),
+            )
+        )
+        self.direct = self.ssaa == 1 and not self.srgb
+        if self.direct:
+            self.out, self.out_fbo = self.samples, fbo
+        else:
+            self.out = self._own(ctx.texture((cam.width, cam.height), 4, dtype="f4"))
+            self.out_fbo = self._own(ctx.framebuffer(color_attachments=[self.out]))
+        self.empty_resolve = self._own(ctx.vertex_array(self.resolve_prog, []))
+
+    def _resolve(self, target) -> None:
+        """The resolve pass into ``target`` (``None``: the offscreen image)."""
+        if self.direct and target is None:
+            return  # the samples are the image
+        self.samples.use(0)
+        self.resolve_prog["samples"].value = 0
+        (target or self.out_fbo).use()
+        self.empty_resolve.render(mode=self.ctx.TRIANGLES, vertices=3)
+
     @staticmethod
     def _read(fbo, w: int, h: int) -> np.ndarray:
         raw = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32).reshape(h, w, 4)
@@ -199,7 +228,7 @@ class RealtimeRenderer(_SceneRenderer):
         self.shade_prog = self._own(
             ctx.program(
                 vertex_shader=vertex_source(),
-                fragment_shader=fragment_source(self.program_features, ("GBUFFER_PACKED",)),
+                fragment_shader=fragment_source(f, ("GBUFFER_PACKED",)),
             )
         )
         t = self.gpass.targets
@@ -220,20 +249,8 @@ class RealtimeRenderer(_SceneRenderer):
         self.samples = self._own(ctx.texture((w, h), 4, dtype="f4"))
         self.samples.filter = (ctx.NEAREST, ctx.NEAREST)
         self.shade_fbo = self._own(ctx.framebuffer(color_attachments=[self.samples]))
-        self.resolve_prog = self._own(
-            ctx.program(
-                vertex_shader=vertex_source(), fragment_shader=resolve_source(ssaa, self.srgb)
-            )
-        )
-        self.direct = ssaa == 1 and not self.srgb  # the samples are the image (no resolve)
-        if self.direct:
-            self.out, self.out_fbo = self.samples, self.shade_fbo
-        else:
-            w, h = scene.camera.width, scene.camera.height
-            self.out = self._own(ctx.texture((w, h), 4, dtype="f4"))
-            self.out_fbo = self._own(ctx.framebuffer(color_attachments=[self.out]))
+        self._build_resolve(self.shade_fbo)
         self.empty = self._own(ctx.vertex_array(self.shade_prog, []))
-        self.empty_resolve = self._own(ctx.vertex_array(self.resolve_prog, []))
         self.set_fur(scene.fur, scene.fu)
         set_lights(self.shade_prog, scene.lights)
 
@@ -247,12 +264,7 @@ class RealtimeRenderer(_SceneRenderer):
                 self.shade_prog[name].value = unit
         self.shade_fbo.use()
         self.empty.render(mode=ctx.TRIANGLES, vertices=3)
-        if self.direct and target is None:
-            return  # at ssaa=1 without sRGB the resolve would copy the samples
-        self.samples.use(0)
-        self.resolve_prog["samples"].value = 0
-        (target or self.out_fbo).use()
-        self.empty_resolve.render(mode=ctx.TRIANGLES, vertices=3)
+        self._resolve(target)
 
     def read_samples(self) -> np.ndarray:
         """The shaded SSAA samples before the resolve, ``(3, s h, s w)``."""
