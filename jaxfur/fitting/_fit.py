@@ -112,9 +112,10 @@ def fit(
     """
     if int(pyramid) != pyramid or pyramid < 1:
         raise ValueError(f"pyramid = {pyramid!r}: expected a number of levels >= 1")
-    opt = make_solver(solver)
     if solver == "lm" and target_kind == "photo":  # the named default: stop at PHOTO_FTOL
         opt = LevenbergMarquardt(ftol=PHOTO_FTOL)
+    else:
+        opt = make_solver(solver)
     problem = FitProblem.make(
         gbuffer,
         lights,

@@ -346,8 +346,7 @@ class FitProblem:
 
     def zeros_r(self):
         """A zero residual in the padded layout of the normal equations' ``r_old``."""
-        p = self.program
-        return jnp.zeros((p.n, 3, p.h_pad, p.wl), p.dt)
+        return self.program.zeros_r()
 
     @cached_property
     def scale(self) -> float | None:

@@ -146,9 +146,9 @@ class Program:
         # in a layout whose width is whole tiles
         self.compact = not opts.blur > 0
         self.wl = TILE * math.ceil(self.w / TILE) if self.compact else self.w
-        per_pixel = n_targets * (len(self.keys_nl) + len(self.keys_lin) + 1)
-        self.R = block_rows(self.h, self.wl, per_pixel, halo(opts.blur))
         self.halo = halo(opts.blur)
+        per_pixel = n_targets * (len(self.keys_nl) + len(self.keys_lin) + 1)
+        self.R = block_rows(self.h, self.wl, per_pixel, self.halo)
         self.kernel = gaussian_kernel(opts.blur) if opts.blur > 0 else None
         self.nb = math.ceil(self.h / self.R)
         self.h_pad = self.nb * self.R
@@ -228,6 +228,11 @@ class Program:
             state = jax.tree_util.tree_map(move, state)
             state["perm"], state["blocks"] = perm, blocks
         return state
+
+    def zeros_r(self):
+        """A zero residual in the padded layout, ``(n, 3, h_pad, wl)`` (``r_old`` before any
+        step)."""
+        return jnp.zeros((self.n, 3, self.h_pad, self.wl), self.dt)
 
     def _blocks(self, state):
         """The pass's trip count: the blocks holding covered tiles (data), or all."""
@@ -478,7 +483,7 @@ class Program:
 
     def compile_all(self, u, lin, state, fus_given, delta, solver_kind="lm"):
         """Compile the programs a solve needs now, so compile and run time are reported apart."""
-        r0 = jnp.zeros((self.n, 3, self.h_pad, self.wl), self.dt)
+        r0 = self.zeros_r()
         self._compile("pass", self._pass, u, lin, state, r0, fus_given, delta, jnp.asarray(False))
         if self.keys_lin:
             self._compile("linear", self._linear, u, state, r0, fus_given, delta)

@@ -97,7 +97,7 @@ def _programs(w, h):
     prep_args = (prog.view_data, prog.target_data, jnp.zeros(2), jnp.asarray(tg), jnp.asarray(m))
     prep = jax.jit(prog._prepare).lower(*prep_args).as_text()
     state = prog.prepare(np.zeros(2), tg, m)
-    r0 = jnp.zeros((2, 3, prog.h_pad, prog.wl), prog.dt)
+    r0 = prog.zeros_r()
     one = jnp.ones((), prog.acc)
     step = jax.jit(prog._pass).lower(u, {}, state, r0, jnp.zeros(2), one, False).as_text()
     return prep, step
