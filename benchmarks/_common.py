@@ -25,6 +25,38 @@ def machine() -> str:
     )
 
 
+_PREVIEW = (
+    "import sys, jaxfur; print(jaxfur.__file__); from jaxfur.cli import main; "
+    "sys.exit(main(sys.argv[1:]))"
+)
+
+
+def preview_fps(root: str, n: int, path: str, frames: int) -> float:
+    """``jaxfur preview --offscreen --frames frames --path path`` of the default animal at
+    n x n, in its own process with the tree ``root`` first on the path (checked: the
+    jaxfur it imported): the fps it prints (render only, the first frame not counted)."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        toml = os.path.join(d, "scene.toml")
+        with open(toml, "w") as f:
+            f.write(f"[camera]\nwidth = {n}\nheight = {n}\n")
+        argv = ["preview", "--scene", toml, "--offscreen", "--frames", str(frames)]
+        out = subprocess.run(
+            [sys.executable, "-c", _PREVIEW, *argv, "--path", path],
+            env=dict(os.environ, PYTHONPATH=root),
+            cwd=d,  # not a tree: `python -c` puts the cwd first on the path
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    assert os.path.abspath(root) in out.split("\n", 1)[0], out  # the tree it was meant to run
+    return float(out.strip().rsplit("fps=", 1)[1])
+
+
 def timed(fn, *args, repeats=7):
     """(first-call seconds incl. trace+compile, median seconds of ``repeats`` later calls,
     result)."""

@@ -17,9 +17,7 @@ what rasterisation, clears and the frame's fixed work cost without the shading.
 import argparse
 import os
 import statistics
-import subprocess
 import sys
-import tempfile
 
 ap = argparse.ArgumentParser(
     description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -33,26 +31,6 @@ ap.add_argument("--floor", action="store_true", help="the constant-colour floor 
 args = ap.parse_args()
 
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RUN = (
-    "import sys, jaxfur; print(jaxfur.__file__); from jaxfur.cli import main; "
-    "sys.exit(main(sys.argv[1:]))"
-)
-
-
-def fps(root: str, toml: str, path: str) -> float:
-    """One ``preview --offscreen`` process with ``root`` first on the path: its fps."""
-    env = dict(os.environ, PYTHONPATH=root)
-    argv = ["preview", "--scene", toml, "--offscreen", "--frames", str(args.frames)]
-    out = subprocess.run(
-        [sys.executable, "-c", RUN, *argv, "--path", path],
-        env=env,
-        cwd=os.path.dirname(toml),  # not this tree: `python -c` puts the cwd first on the path
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
-    assert root in out.split("\n", 1)[0], out  # the tree it was meant to run
-    return float(out.strip().rsplit("fps=", 1)[1])
 
 
 def floor_table() -> None:
@@ -99,7 +77,7 @@ def floor_table() -> None:
 
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _common import machine  # noqa: E402
+from _common import machine, preview_fps  # noqa: E402
 
 print(f"# bench_preview: {machine()}")
 if args.floor:
@@ -111,23 +89,19 @@ print(f"# preview --offscreen --frames {args.frames}, default dog; median of {ar
 head = "| image | path | " + " | ".join(f"{k} fps" for k in trees)
 print(head + (" | this / baseline |" if args.baseline else " |"))
 print("|---|---|" + "---:|" * (len(trees) + bool(args.baseline)))
-with tempfile.TemporaryDirectory() as d:
-    for n in args.sizes:
-        toml = os.path.join(d, f"scene{n}.toml")
-        with open(toml, "w") as f:
-            f.write(f"[camera]\nwidth = {n}\nheight = {n}\n")
-        for path in args.paths:
-            runs = {k: [] for k in trees}
-            for _ in range(args.repeats):
-                for k, root in trees.items():
-                    runs[k].append(fps(root, toml, path))
-            med = {k: statistics.median(v) for k, v in runs.items()}
-            row = f"| {n}x{n} | {path} | " + " | ".join(f"{med[k]:.1f}" for k in trees)
-            if args.baseline:
-                row += f" | {med['this'] / med['baseline']:.2f}x"
-            print(
-                row + " |",
-                "  runs:",
-                {k: [round(x, 1) for x in v] for k, v in runs.items()},
-                flush=True,
-            )
+for n in args.sizes:
+    for path in args.paths:
+        runs = {k: [] for k in trees}
+        for _ in range(args.repeats):
+            for k, root in trees.items():
+                runs[k].append(preview_fps(root, n, path, args.frames))
+        med = {k: statistics.median(v) for k, v in runs.items()}
+        row = f"| {n}x{n} | {path} | " + " | ".join(f"{med[k]:.1f}" for k in trees)
+        if args.baseline:
+            row += f" | {med['this'] / med['baseline']:.2f}x"
+        print(
+            row + " |",
+            "  runs:",
+            {k: [round(x, 1) for x in v] for k, v in runs.items()},
+            flush=True,
+        )

@@ -31,7 +31,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _common import machine  # noqa: E402
+from _common import machine, preview_fps  # noqa: E402
 
 import jaxfur  # noqa: E402
 from jaxfur.gl import (  # noqa: E402
@@ -49,6 +49,7 @@ print(
     f"{gl_context().info['GL_RENDERER']}; median of {args.repeats}"
 )
 base = load_scene(None)
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this tree
 
 
 def sized(w, h):
@@ -72,25 +73,6 @@ def gl_frame(r, i=[0]):  # noqa: B006
     r.ctx.finish()
 
 
-def preview_fps(n: int, path: str) -> float:
-    """``jaxfur preview --offscreen`` of the default animal at n x n: the fps it prints."""
-    import contextlib
-    import io
-    import tempfile
-
-    from jaxfur.cli import main
-
-    with tempfile.TemporaryDirectory() as d:
-        toml = os.path.join(d, "scene.toml")
-        with open(toml, "w") as f:
-            f.write(f"[camera]\nwidth = {n}\nheight = {n}\n")
-        buf = io.StringIO()
-        argv = ["preview", "--scene", toml, "--offscreen", "--frames", str(args.frames)]
-        with contextlib.redirect_stdout(buf):
-            main([*argv, "--path", path])
-    return float(buf.getvalue().strip().rsplit("fps=", 1)[1])
-
-
 results = dict(machine=machine(), preview=[], jax_path=[], ssaa=[])
 print(f"\n`preview --offscreen --frames {args.frames}`, median of 3 alternating runs\n")
 print("| image | G-buffer path fps | forward path fps | forward / G-buffer |")
@@ -99,7 +81,7 @@ for n in (512, 1024):
     fps = {"gbuffer": [], "forward": []}
     for _ in range(3):
         for path in fps:
-            fps[path].append(preview_fps(n, path))
+            fps[path].append(preview_fps(ROOT, n, path, args.frames))
     g, f = statistics.median(fps["gbuffer"]), statistics.median(fps["forward"])
     print(f"| {n}x{n} | {g:.1f} | {f:.1f} | {f / g:.2f}x |", flush=True)
     results["preview"].append(dict(size=n, gbuffer_fps=g, forward_fps=f))
