@@ -28,7 +28,7 @@ import time
 from dataclasses import dataclass
 
 from ._interrupt import check_interrupt, writing_outputs
-from ._util import UsageError, add_max_pixels, progress_bar
+from ._util import UsageError, add_max_pixels, add_mesh_cache, progress_bar
 
 _FIELDS_HELP = (
     "comma-separated unknowns: fields (Kd: dry and wet), one side (wet.Kd), albedo, skin "
@@ -158,6 +158,7 @@ def _common(p) -> None:
         help="do not use JAX's persistent compilation cache (~/.cache/jaxfur/xla)",
     )
     add_max_pixels(p)
+    add_mesh_cache(p)
 
 
 @dataclass
@@ -371,8 +372,9 @@ def compile_cache(args) -> None:
 
     if getattr(args, "no_compile_cache", False) or jax.config.jax_compilation_cache_dir:
         return  # off, or already chosen (JAX_COMPILATION_CACHE_DIR, a test session's)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    jax.config.update("jax_compilation_cache_dir", os.path.join(base, "jaxfur", "xla"))
+    from ..io._cache import user_cache
+
+    jax.config.update("jax_compilation_cache_dir", os.path.join(user_cache(), "xla"))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys
 
 from . import _fit as cli_fit
-from ._util import ArgumentParser, UsageError, add_max_pixels
+from ._util import ArgumentParser, UsageError, add_max_pixels, add_mesh_cache
 
 
 def _scene_args(p) -> None:
@@ -32,6 +32,7 @@ def _scene_args(p) -> None:
         "--params", metavar="JSON", help="override the scene's fur with a dry/wet parameter JSON"
     )
     add_max_pixels(p)
+    add_mesh_cache(p)
 
 
 def _parser() -> ArgumentParser:
@@ -183,13 +184,15 @@ def _run(argv: list[str] | None) -> int:
         return 2
     prog = f"jaxfur {args.command}"
     from ..gl._context import GLUnavailableError
+    from ..io._cache import caching, user_cache
     from ..io._errors import InputError
     from ..io._input import recording_inputs
     from ..io._output import on_create
     from ._interrupt import remove_on_interrupt
 
+    cache = None if getattr(args, "no_mesh_cache", False) else user_cache()
     try:
-        with recording_inputs(), on_create(remove_on_interrupt):
+        with recording_inputs(), on_create(remove_on_interrupt), caching(cache):
             return _commands()[args.command](args)
     except (InputError, GLUnavailableError) as e:
         _say(prog, f"error: {e}")

@@ -34,6 +34,15 @@ def add_max_pixels(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_mesh_cache(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--no-mesh-cache",
+        action="store_true",
+        help="parse mesh files again instead of reading the arrays kept from an earlier run "
+        "(~/.cache/jaxfur/mesh)",
+    )
+
+
 def progress_bar(i: int, n: int, what: str, t0: float, extra: str = "") -> None:
     """``what [#####.....] i/n  extra  1.2s`` on stderr, redrawn in place; a newline at the end."""
     if n > 1:

@@ -6,7 +6,9 @@ images opened lazily against a pixel limit; the files read are logged while
 (``_output``): paths checked before any work, never an input, atomic writes whose
 temporary has the final suffix. Budgets (``_budget``): pixel limits, GL texture size,
 memory. Errors (``_errors``): ``InputError`` (a ``ValueError``) and its subclasses
-``OutputError`` and ``BudgetError``; the command line exits with code 2 on them.
+``OutputError`` and ``BudgetError``; the command line exits with code 2 on them. Cache
+(``_cache``): arrays kept between runs in the folder ``caching`` chooses (the command line:
+``user_cache()``); a broken entry is a miss.
 """
 
 from ._budget import LLVMPIPE_MAX_TEXTURE as LLVMPIPE_MAX_TEXTURE
@@ -18,6 +20,8 @@ from ._budget import max_pixels_override as max_pixels_override
 from ._budget import photo_limit as photo_limit
 from ._budget import render_bytes as render_bytes
 from ._budget import texture_limit as texture_limit
+from ._cache import caching as caching
+from ._cache import user_cache as user_cache
 from ._errors import BudgetError as BudgetError
 from ._errors import InputError as InputError
 from ._errors import OutputError as OutputError

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..io._cache import cache_folder, read_cached, write_cached
 from ..io._input import read_mesh_bytes
 from ._errors import MeshError as MeshError
 
@@ -81,7 +82,10 @@ def load_mesh(path, need_uvs: bool = False, what: str = "mesh file") -> Mesh:
     if key not in _PARSED:  # the same bytes parse to the same mesh (one fit's scenes)
         if len(_PARSED) >= _PARSED_MAX:
             _PARSED.pop(next(iter(_PARSED)))
-        mesh = _parse_mesh(path, data, kind, need_uvs)
+        mesh = _cached_mesh(key)
+        if mesh is None:
+            mesh = _parse_mesh(path, data, kind, need_uvs)
+            _cache_mesh(key, mesh)
         for a in (mesh.positions, mesh.normals, mesh.uvs, mesh.faces):
             a.flags.writeable = False  # shared by every load of these bytes
         _PARSED[key] = mesh
@@ -92,6 +96,48 @@ def load_mesh(path, need_uvs: bool = False, what: str = "mesh file") -> Mesh:
 # (one per target) usually share a mesh file, and parsing a large OBJ takes ~1 s.
 _PARSED: dict = {}
 _PARSED_MAX = 4
+
+# Between processes, where a cache folder is chosen (``jaxfur.io.caching``: the command
+# line's ``$XDG_CACHE_HOME/jaxfur``, unless ``--no-mesh-cache``): the parsed arrays by the
+# same key, the parser's version and trimesh's. A hit skips importing trimesh (~1 s here).
+_PARSER_VERSION = 1
+_FIELDS = ("positions", "normals", "uvs", "faces")
+
+
+def _cache_key(key) -> str:
+    from importlib.metadata import version
+
+    digest, kind, need_uvs = key
+    uvs = "uv" if need_uvs else "any"
+    return f"{digest.hex()}-{kind}-{uvs}-p{_PARSER_VERSION}-trimesh{version('trimesh')}"
+
+
+def _cached_mesh(key) -> Mesh | None:
+    if cache_folder() is None:
+        return None
+    a = read_cached("mesh", _cache_key(key), _FIELDS)
+    if a is None:
+        return None
+    p, n, uv, f = (a[k] for k in _FIELDS)
+    ok = (
+        p.dtype == np.float32
+        and n.dtype == np.float32
+        and uv.dtype == np.float32
+        and f.dtype == np.uint32
+        and p.ndim == 2
+        and p.shape[1] == 3
+        and n.shape == p.shape
+        and uv.shape == (len(p), 2)
+        and f.ndim == 2
+        and f.shape[1] == 3
+        and (len(f) == 0 or int(f.max()) < len(p))
+    )
+    return Mesh(p, n, uv, f) if ok else None  # anything else: a miss, parsed again
+
+
+def _cache_mesh(key, mesh: Mesh) -> None:
+    if cache_folder() is not None:
+        write_cached("mesh", _cache_key(key), {k: getattr(mesh, k) for k in _FIELDS})
 
 
 def _parse_mesh(path: str, data: bytes, kind: str, need_uvs: bool) -> Mesh:

@@ -174,3 +174,23 @@ def test_animate_sheet_wraps_into_rows(tmp_path):
     assert sheet[16:20, 1500:].max() == 0  # the unused sixth cell stays black
     with Image.open(out) as gif:
         assert gif.n_frames == 5 and gif.size == (1500, 4)
+
+
+@pytest.mark.parametrize("flag", [[], ["--no-mesh-cache"]])
+def test_a_mesh_file_is_kept_in_the_user_cache_unless_asked_not_to(tmp_path, monkeypatch, flag):
+    from jaxfur.scene import _mesh
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    monkeypatch.setattr(_mesh, "_PARSED", {})  # as a fresh process
+    (tmp_path / "tet.obj").write_text(
+        "v 0 0 0.5\nv 0.5 0 -0.3\nv -0.5 0 -0.3\nv 0 0.6 0\nf 1 2 4\nf 2 3 4\nf 3 1 4\nf 1 3 2\n"
+    )
+    (tmp_path / "s.toml").write_text(
+        '[mesh]\npath = "tet.obj"\n[camera]\neye = [0, 0.3, 2]\nwidth = 16\nheight = 12\n'
+    )
+    out = tmp_path / "t.png"
+    args = ["render", "--scene", str(tmp_path / "s.toml"), "--backend", "gl", "--out", str(out)]
+    assert main(args + flag) == 0 and out.exists()
+    folder = tmp_path / "xdg" / "jaxfur" / "mesh"
+    kept = list(folder.glob("*.npz")) if folder.exists() else []
+    assert len(kept) == (0 if flag else 1)

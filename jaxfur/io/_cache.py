@@ -1,0 +1,86 @@
+"""The user's cache folder: arrays the tool may keep between runs to save work.
+
+A cache is never an input a result depends on: a cache file that is missing, unreadable,
+corrupt or of another shape reads as a miss, and a cache that cannot be written is skipped.
+Entries are written atomically through the output layer (``write_atomic``), so a reader
+never sees half a file. Which folder is used is the caller's choice (``cache_folder``);
+the library itself caches nothing unless asked (``caching``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import os
+import stat
+import zipfile
+from collections.abc import Iterator
+
+import numpy as np
+
+from ._errors import InputError
+from ._output import write_atomic
+
+MAX_CACHE_BYTES = 2**30  # one entry; a larger one is not read
+
+
+def user_cache() -> str:
+    """``$XDG_CACHE_HOME/jaxfur`` (default ``~/.cache/jaxfur``); not created."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "jaxfur")
+
+
+_FOLDER: contextvars.ContextVar[str | None] = contextvars.ContextVar("jaxfur_cache", default=None)
+
+
+@contextlib.contextmanager
+def caching(folder) -> Iterator[None]:
+    """Inside the ``with`` block, cache entries live under ``folder`` (``None``: no cache)."""
+    token = _FOLDER.set(None if folder is None else os.fspath(folder))
+    try:
+        yield
+    finally:
+        _FOLDER.reset(token)
+
+
+def cache_folder() -> str | None:
+    """The folder ``caching`` chose, or ``None`` (the default: nothing is cached)."""
+    return _FOLDER.get()
+
+
+def read_cached(kind: str, key: str, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
+    """The arrays ``names`` of entry ``key`` of ``kind`` (``<folder>/<kind>/<key>.npz``), or
+    ``None`` when there is no cache, no such entry, or the entry cannot be read whole."""
+    folder = cache_folder()
+    if folder is None:
+        return None
+    path = os.path.join(folder, kind, key + ".npz")
+    try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_CACHE_BYTES:
+            return None
+        with np.load(path, allow_pickle=False) as z:
+            if set(z.files) != set(names):
+                return None
+            return {n: z[n] for n in names}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None
+
+
+def write_cached(kind: str, key: str, arrays: dict[str, np.ndarray]) -> bool:
+    """Keep ``arrays`` as entry ``key`` of ``kind``; ``False`` (and nothing written) when
+    there is no cache or its folder cannot be written."""
+    folder = cache_folder()
+    if folder is None:
+        return False
+    directory = os.path.join(folder, kind)
+    try:
+        os.makedirs(directory, exist_ok=True)
+        write_atomic(
+            os.path.join(directory, key + ".npz"),
+            lambda tmp: np.savez(tmp, **arrays),
+            "cache",
+        )
+    except (OSError, InputError):  # OutputError is an InputError: read-only, full, ...
+        return False
+    return True
