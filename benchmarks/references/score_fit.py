@@ -6,16 +6,17 @@
 The fitted image is ``--fitted`` (linear (3, h, w)), or jaxfur's render of the scene with
 the fit's ``params.json`` (read by ``jaxfur.load_fit_params``, as ``jaxfur render
 --params`` reads it: the fur parameters and the colour factors, which multiply the scene's
-albedo, skin colour and light colours) at the scene's ``fu``. Regions, over jaxfur's
+albedo, skin colour and light colours) at the scene's ``fu``. Regions: those of
+``report.json`` (``jaxfur.fitting._regions``, one definition for both), over jaxfur's
 object mask:
 
 - ``silhouette``: the mask's outer band, 3 px wide;
-- ``lit``: the key light (the scene's first) at ``N.L > 0.2``, outside the band;
+- ``lit``: the key light (the brightest) at ``N.L > 0.2``, outside the band;
 - ``shadowed``: the key light at ``N.L <= 0`` (lit by the fill only), outside the band;
 - ``highlights``: the brightest 5 % of the blurred reference (luminance) in the mask.
 
-``blurred`` is ΔE between both images after a Gaussian blur (σ = 3 px) normalised within
-the mask (the black background never bleeds in). Floors: ``noise`` is ΔE between the
+``blurred`` is ΔE between both images after a Gaussian blur (σ = 3 px, taps to 3σ) normalised
+within the mask (the black background never bleeds in). Floors: ``noise`` is ΔE between the
 reference and the reference plus its Monte Carlo error estimate (``NAME.noise.npy``, half
 the difference of the even and odd render passes); ``texture`` is ΔE between the reference
 and its own blur: what a perfectly smooth image would score per pixel at best.
@@ -30,64 +31,24 @@ import sys
 
 import numpy as np
 
-SIGMA = 3.0
-BAND = 3
-HIGHLIGHT_FRACTION = 0.05
-KEY_LIT_COS = 0.2
 
-
-def delta_e(a, b) -> np.ndarray:
-    """CIE76 ΔE*ab of two planar linear sRGB images (3, h, w) -> (h, w)."""
-    import jax.numpy as jnp
-
-    import jaxfur
-
-    la = np.asarray(jaxfur.linear_to_lab(jnp.asarray(a)), np.float64)
-    lb = np.asarray(jaxfur.linear_to_lab(jnp.asarray(b)), np.float64)
-    return np.sqrt(((la - lb) ** 2).sum(axis=0))
-
-
-def masked_blur(img, mask, sigma: float = SIGMA) -> np.ndarray:
-    """Gaussian blur of (3, h, w) within ``mask``: blur(img m) / blur(m) there, 0 outside."""
-    from scipy.ndimage import gaussian_filter
-
-    m = mask.astype(np.float64)
-    w = gaussian_filter(m, sigma, mode="constant")
-    out = np.stack([gaussian_filter(c * m, sigma, mode="constant") for c in img])
-    return np.where(mask, out / np.maximum(w, 1e-12), 0.0)
-
-
-def regions(mask, normal, key_dir, reference) -> dict:
-    from scipy.ndimage import binary_erosion
-
-    band = mask & ~binary_erosion(mask, iterations=BAND)
-    L = np.asarray(key_dir, np.float64)
-    NL = np.einsum("chw,c->hw", np.asarray(normal, np.float64), L / np.linalg.norm(L))
-    lum = np.einsum("chw,c->hw", masked_blur(reference, mask), [0.2126, 0.7152, 0.0722])
-    high = mask & (lum >= np.quantile(lum[mask], 1 - HIGHLIGHT_FRACTION))
-    return {
-        "all": mask,
-        "lit": mask & ~band & (NL > KEY_LIT_COS),
-        "shadowed": mask & ~band & (NL <= 0),
-        "silhouette": band,
-        "highlights": high,
-    }
-
-
-def score(reference, fitted, mask, normal, key_dir, noise=None) -> dict:
+def score(reference, fitted, mask, normal, lights, noise=None) -> dict:
     """Mean ΔE per region, per pixel and blurred, plus the reference's floors."""
+    from jaxfur.fitting._regions import blur_within, delta_e, regions
+
     reference = np.asarray(reference, np.float64)
     fitted = np.asarray(fitted, np.float64)
-    reg = regions(mask, normal, key_dir, reference)
+    mask = np.asarray(mask, bool)
+    reg = regions(normal, mask, lights, reference)
     de = delta_e(reference, fitted)
-    blur_ref = masked_blur(reference, mask)
-    de_blur = delta_e(blur_ref, masked_blur(fitted, mask))
+    blur_ref = blur_within(reference, mask)
+    de_blur = np.where(mask, delta_e(blur_ref, blur_within(fitted, mask)), 0.0)
     texture = delta_e(reference, blur_ref)
     noise_de = None if noise is None else delta_e(reference, reference + np.asarray(noise))
     noise_blur = (
         None
         if noise is None
-        else delta_e(blur_ref, masked_blur(reference + np.asarray(noise), mask))
+        else delta_e(blur_ref, blur_within(reference + np.asarray(noise), mask))
     )
     out = {}
     for name, r in reg.items():
@@ -140,7 +101,7 @@ def main(argv=None) -> int:
         jaxfur.save_npy(a.save_fitted, fitted)
     noise_path = a.reference[: -len(".npy")] + ".noise.npy"
     noise = np.load(noise_path) if os.path.exists(noise_path) else None
-    res = score(ref, fitted, np.asarray(gb.mask), gb.normal, scene.lights[0].direction, noise)
+    res = score(ref, fitted, np.asarray(gb.mask), np.asarray(gb.normal), scene.lights, noise)
     res["reference"], res["scene"] = a.reference, a.scene
     res["fitted"] = a.fitted or a.params
     text = json.dumps(res, indent=2)

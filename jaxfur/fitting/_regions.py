@@ -2,11 +2,15 @@
 
 Regions of one view, from its G-buffer and lights (issue 11's diagnosis):
 
-- ``lit``: the object where the key light (the brightest) reaches the surface, ``N·L > 0``;
-- ``shadowed``: the object where it does not, ``N·L <= 0`` (the terminator's far side);
 - ``silhouette``: the band of ``SILHOUETTE_PX`` pixels inside the object's outline;
-- ``highlights``: the brightest 5 % of the target over the object (its luminance ``Y``);
+- ``lit``: the object inside the band where the key light (the brightest) faces the
+  surface, ``N·L > KEY_LIT_COS`` (off the terminator);
+- ``shadowed``: the object inside the band where it does not reach it, ``N·L <= 0``;
+- ``highlights``: the brightest 5 % of the target over the object, by the luminance ``Y``
+  of the target blurred as below (the highlight bands, not single glints);
 - ``all``: the whole object.
+
+``benchmarks/references/score_fit.py`` scores with these same regions.
 
 Per region: the pixel count, the mean and 95th percentile ΔE*ab per pixel, the mean ΔE of
 the two images blurred by a Gaussian of ``BLUR_PX`` pixels (normalised within the object,
@@ -23,6 +27,7 @@ from ..model._colour import _RGB_TO_XYZ, D65_WHITE
 SILHOUETTE_PX = 3
 BLUR_PX = 3.0
 HIGHLIGHT_FRACTION = 0.05
+KEY_LIT_COS = 0.2
 REGIONS = ("all", "lit", "shadowed", "silhouette", "highlights")
 
 _M = np.array(_RGB_TO_XYZ)  # linear sRGB -> XYZ: one source with model/_colour.py
@@ -120,7 +125,8 @@ def regions(normal, mask, lights, target) -> dict:
     lights
         A sequence of ``Light`` (the brightest is the key light).
     target
-        ``(3, h, w)`` linear (its brightest pixels are the highlights).
+        ``(3, h, w)`` linear (its brightest pixels, blurred within the object, are the
+        highlights).
 
     Returns
     -------
@@ -133,13 +139,14 @@ def regions(normal, mask, lights, target) -> dict:
     L = np.asarray(key.direction, np.float64)
     L = L / np.linalg.norm(L)
     nl = np.tensordot(L, n, axes=1)
-    Y = np.tensordot(_M[1], np.asarray(target, np.float64), axes=1)
+    Y = np.tensordot(_M[1], blur_within(target, mask), axes=1)
     cut = np.quantile(Y[mask], 1 - HIGHLIGHT_FRACTION) if mask.any() else np.inf
+    inner = _erode(mask, SILHOUETTE_PX)
     return {
         "all": mask,
-        "lit": mask & (nl > 0),
-        "shadowed": mask & (nl <= 0),
-        "silhouette": mask & ~_erode(mask, SILHOUETTE_PX),
+        "lit": inner & (nl > KEY_LIT_COS),
+        "shadowed": inner & (nl <= 0),
+        "silhouette": mask & ~inner,
         "highlights": mask & (Y >= cut),
     }
 

@@ -10,6 +10,7 @@ import pytest
 import jaxfur
 from jaxfur.cli import main
 from jaxfur.fitting._regions import (
+    KEY_LIT_COS,
     REGIONS,
     SILHOUETTE_PX,
     blur_within,
@@ -42,9 +43,16 @@ def test_the_regions_of_a_lit_sphere(sphere64):
     m = np.asarray(gb.mask)
     reg = regions(np.asarray(gb.normal), m, lights, target)
     assert set(reg) == set(REGIONS)
-    assert not (reg["lit"] & reg["shadowed"]).any() and np.array_equal(
-        reg["lit"] | reg["shadowed"], m
-    )
+    band = reg["silhouette"]
+    assert not (reg["lit"] & reg["shadowed"]).any()
+    assert not ((reg["lit"] | reg["shadowed"]) & band).any()  # the outline has its own
+    key = max(lights, key=lambda li: float(np.sum(np.asarray(li.color))))
+    L = np.asarray(key.direction, np.float64) / np.linalg.norm(key.direction)
+    n = np.asarray(gb.normal, np.float64)
+    nl = np.tensordot(L, n / np.linalg.norm(n, axis=0, keepdims=True), axes=1)
+    assert np.array_equal(reg["lit"], m & ~band & (nl > KEY_LIT_COS))
+    assert np.array_equal(reg["shadowed"], m & ~band & (nl <= 0))
+    assert reg["lit"].any()
     # the band: every pixel within SILHOUETTE_PX steps of the outside, no other
     outside = ~np.pad(m, SILHOUETTE_PX + 1)
     near = np.zeros_like(outside)
@@ -59,6 +67,13 @@ def test_the_regions_of_a_lit_sphere(sphere64):
     assert np.array_equal(reg["silhouette"], m & near[p:-p, p:-p])
     n = reg["highlights"].sum()
     assert 0.04 * m.sum() <= n <= 0.07 * m.sum()  # the brightest 5 % (ties aside)
+    # by the blurred target: one glint in the darkest place, the brightest pixel of all,
+    # is not a highlight band (its blur is 1/(18 pi) of it)
+    Y = np.where(m & ~band, target.sum(axis=0), np.inf)
+    y, x = np.unravel_index(np.argmin(Y), Y.shape)
+    spiked = target.copy()
+    spiked[:, y, x] = 1.5 * target.max()
+    assert not regions(np.asarray(gb.normal), m, lights, spiked)["highlights"][y, x]
 
 
 def test_region_statistics_and_the_heat_map():
