@@ -22,10 +22,15 @@ vec3 normalize_or(vec3 v, vec3 fallback, float min_length) {
 float safe_div(float num, float den, bool ok, float fallback) { return ok ? num / den : fallback; }
 
 // max(base, 0)^p for p > 0 from 1 - base (no cancellation); exactly 0 below sqrt(tiny).
-float log1m(float a);
+// log(base) is log1m(1 - base) from base >= 1/2 on; log1m's own branch (its series below
+// 1/8, else log(1 - a)) is taken here so that one log serves both sides: llvmpipe evaluates
+// both sides of every branch, and a second log was a measurable share of the fragment.
+float log1m_series(float a);
 float safe_pow(float base, float one_minus_base, float p) {
     if (!(base > SQRT_TINY)) return 0.0;
-    return exp(p * (base >= 0.5 ? log1m(one_minus_base) : log(base)));
+    bool near_one = base >= 0.5;
+    float lg = log(near_one ? 1.0 - one_minus_base : base);
+    return exp(p * (near_one && one_minus_base < 0.125 ? log1m_series(one_minus_base) : lg));
 }
 
 // (3.7) with the thesis' argument order (GLSL's smoothstep is reserved and differs).
@@ -37,15 +42,14 @@ float smoothstep37(float x, float a, float b) {
 
 // log1p(-a) for 0 <= a < 1 and -expm1(-c) for c >= 0, which GLSL lacks: short series where
 // 1 - a or 1 - exp(-c) would cancel (truncation < 1.2e-10 and < 3e-10 relative).
-float log1m(float a) {
-    if (a < 0.125) {
-        float q = 1.0 / 9.0;
-        q = 1.0 / 8.0 + a * q; q = 1.0 / 7.0 + a * q; q = 1.0 / 6.0 + a * q; q = 1.0 / 5.0 + a * q;
-        q = 1.0 / 4.0 + a * q; q = 1.0 / 3.0 + a * q; q = 1.0 / 2.0 + a * q; q = 1.0 + a * q;
-        return -a * q;
-    }
-    return log(1.0 - a);
+float log1m_series(float a) {  // log1p(-a) for 0 <= a < 1/8
+    float q = 1.0 / 9.0;
+    q = 1.0 / 8.0 + a * q; q = 1.0 / 7.0 + a * q; q = 1.0 / 6.0 + a * q; q = 1.0 / 5.0 + a * q;
+    q = 1.0 / 4.0 + a * q; q = 1.0 / 3.0 + a * q; q = 1.0 / 2.0 + a * q; q = 1.0 + a * q;
+    return -a * q;
 }
+
+float log1m(float a) { return a < 0.125 ? log1m_series(a) : log(1.0 - a); }
 
 float one_minus_exp_neg(float c) {
     if (c < 0.5) {

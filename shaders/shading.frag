@@ -11,7 +11,7 @@ uniform FurParams dry;  // the parameters (or the dry set of a WetDry)
 uniform FurParams wet;
 uniform float fu;
 #endif
-uniform vec3 light_dir[N_LIGHTS_ARRAY];
+uniform vec3 light_dir[N_LIGHTS_ARRAY];  // unit (set_lights)
 uniform vec3 light_color[N_LIGHTS_ARRAY];
 
 #ifndef FORWARD  // the forward pass (forward.frag) reads the surface, not a G-buffer
@@ -117,7 +117,7 @@ void main() {
 #endif
     vec3 radiance = vec3(0.0);
     for (int i = 0; i < N_LIGHTS; ++i) {
-        vec3 L = normalize_or(light_dir[i], vec3(0.0, 0.0, 1.0), EPS);
+        vec3 L = light_dir[i];  // unit: normalised once on the host (gl/_shade.py set_lights)
         vec3 cTL;
         float sin_TL = sin_between(T, L, cTL);
         float NL = dot(N, L);

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..model import _safe
 from ..model._features import Features
 from ..model._gbuffer import GBuffer, Light
 from ..model._params import FIELDS, WET_FIELDS, FurParams, WetDry, check_fu
@@ -70,12 +71,27 @@ def host_interpolate(dry: dict[str, float], wet: dict[str, float], fu: float) ->
     return out
 
 
+def unit_directions(lights: Sequence[Light]) -> np.ndarray:
+    """The lights' directions normalised as the shading normalises them (``_safe.normalize``
+    in float32: ``v / sqrt(v.v)``, ``(0, 0, 1)`` where ``v.v <= eps^2``), ``(n, 3)``: once
+    a frame on the host instead of in every fragment."""
+    f32 = np.float32
+    v = np.stack([np.asarray(light.direction, f32) for light in lights]).astype(f32)
+    n2 = (v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2]).astype(f32)
+    ok = n2 > f32(_safe.eps(f32)) ** 2
+    inv = (f32(1) / np.sqrt(np.where(ok, n2, f32(1)))).astype(f32)
+    return np.where(ok[:, None], v * inv[:, None], np.array([0, 0, 1], f32)).astype(f32)
+
+
 def set_lights(prog, lights: Sequence[Light]) -> None:
-    """The light uniforms ``light_dir[i]``, ``light_color[i]`` of the shading pass."""
-    for key, attr in (("light_dir", "direction"), ("light_color", "color")):
-        if lights and key in prog:
-            data = np.stack([np.asarray(getattr(l, attr), np.float32) for l in lights])
-            prog[key].write(np.ascontiguousarray(data).tobytes())
+    """The light uniforms ``light_dir[i]`` (unit: ``unit_directions``), ``light_color[i]``
+    of the shading pass."""
+    if not lights:
+        return
+    colors = np.stack([np.asarray(light.color, np.float32) for light in lights])
+    for key, data in (("light_dir", unit_directions(lights)), ("light_color", colors)):
+        if key in prog:
+            prog[key].write(np.ascontiguousarray(data, np.float32).tobytes())
 
 
 class GLShader:

@@ -30,6 +30,8 @@ RENAMED = {"normalize_or": "normalize"}  # GLSL reserves `normalize` (a built-in
 GLSL_ONLY = {
     "main": "the entry point of each shader stage",
     "log1m": "log1p(-a), which GLSL lacks (jnp.log1p on the JAX side)",
+    "log1m_series": "log1m's series alone: safe_pow's two sides share one log (llvmpipe "
+    "evaluates both sides of a branch)",
     "one_minus_exp_neg": "-expm1(-c), which GLSL lacks (jnp.expm1 on the JAX side)",
 }
 _KEYWORDS = {"if", "for", "while", "switch", "return", "else"}
@@ -105,7 +107,7 @@ def test_every_glsl_function_has_a_jax_twin_of_the_same_arity():
 def test_glsl_only_list_is_small_and_used():
     funcs = glsl_functions()
     assert set(GLSL_ONLY) <= set(funcs) and set(RENAMED) <= set(funcs)
-    assert len(GLSL_ONLY) + len(RENAMED) <= 4
+    assert len(GLSL_ONLY) + len(RENAMED) <= 5
 
 
 def _defines() -> dict[str, str]:
