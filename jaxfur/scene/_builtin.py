@@ -10,14 +10,23 @@
   UVs; the G-buffer pass interpolates per-vertex maps across each triangle.
 
 Cached arrays are returned read-only (one copy per process is shared by every scene).
+Where a cache folder is chosen (``jaxfur.io.caching``: the command line's) the atlas
+textures are also kept there between processes, keyed by the size and a digest of the
+shipped mesh data and of the sources that bake them, so a changed baker never reads an old
+texture.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
+import importlib.resources
+from pathlib import Path
 
 import numpy as np
 
+from ..io._cache import cache_folder, read_cached, write_cached
+from . import _dachshund, _flow, _maps
 from ._dachshund import Dachshund, atlas_raster, bake, bake_body, load_dachshund
 from ._flow import bake_tangent_map
 from ._maps import BREEDS, breed_albedo, rain_wetness, sun_drying
@@ -99,6 +108,35 @@ def _atlas(size: int):
 
 
 @functools.cache
+def _bake_digest() -> str:
+    """SHA-256 (16 hex digits) of the shipped mesh data, the bakers' sources and NumPy's
+    version: what an atlas texture depends on."""
+    h = hashlib.sha256(np.__version__.encode())
+    data = importlib.resources.files(_dachshund.DATA_PACKAGE).joinpath(_dachshund.DATA_FILE)
+    h.update(data.read_bytes())
+    for module in (_dachshund, _flow, _maps):
+        h.update(Path(module.__file__).read_bytes())
+    h.update(Path(__file__).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _kept(name: str, size: int, make) -> np.ndarray:
+    """``make()``, a ``(size, size, 3)`` float32 atlas texture, through the cache folder
+    when there is one (a hit of another shape or type is a miss)."""
+    if cache_folder() is None:
+        return _frozen(make())
+    key = f"{name}-{size}-{_bake_digest()}"
+    hit = read_cached("atlas", key, ("texture",))
+    if hit is not None:
+        a = hit["texture"]
+        if a.shape == (size, size, 3) and a.dtype == np.float32 and np.isfinite(a).all():
+            return _frozen(a)
+    a = make()
+    write_cached("atlas", key, {"texture": a})
+    return _frozen(a)
+
+
+@functools.cache
 def builtin_albedo(breed: str, size: int = ATLAS_SIZE) -> np.ndarray:
     """The built-in mesh's ``(size, size, 3)`` linear albedo atlas of a breed.
 
@@ -115,10 +153,14 @@ def builtin_albedo(breed: str, size: int = ATLAS_SIZE) -> np.ndarray:
     """
     if breed not in BREEDS:
         raise ValueError(f"unknown breed texture {breed!r}; known: {', '.join(BREEDS)}")
-    r, pts, nrm, body = _atlas(size)
-    out = np.zeros((size, size, 3), np.float32)
-    out[r.valid] = breed_albedo(breed, pts, nrm, body)
-    return _frozen(out)
+
+    def make():
+        r, pts, nrm, body = _atlas(size)
+        out = np.zeros((size, size, 3), np.float32)
+        out[r.valid] = breed_albedo(breed, pts, nrm, body)
+        return out
+
+    return _kept(f"albedo-{breed}", size, make)
 
 
 @functools.cache
@@ -130,9 +172,12 @@ def builtin_tangent_map(size: int = ATLAS_SIZE) -> np.ndarray:
     (size, size, 3) float32 read-only array in [0, 1]; mid-grey (decodes to zero: the
     comb is used) off the charts.
     """
-    d = dachshund()
-    r = _atlas(size)[0]
-    return _frozen(bake_tangent_map(d.flow, d.normals, d.faces, r))
+
+    def make():
+        d = dachshund()
+        return np.asarray(bake_tangent_map(d.flow, d.normals, d.faces, _atlas(size)[0]))
+
+    return _kept("tangent", size, make)
 
 
 def _welded(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -82,3 +82,34 @@ def test_named_maps_work_on_mesh_files(tmp_path):
     sc = load_scene(_scene(tmp_path, '[mesh]\npath = "tri.obj"\nwetness_map = "height"\n'))
     np.testing.assert_allclose(sc.wetness_map, [1.0, 1.0, 0.0])  # the top wets first
     assert sc.fu == 0.0 and sc.tangent_map is None
+
+
+@pytest.mark.parametrize("which", ["albedo", "tangent"])
+def test_atlas_textures_kept_in_a_cache_folder_are_the_baked_ones(tmp_path, monkeypatch, which):
+    from jaxfur.io import caching
+    from jaxfur.scene import _builtin
+
+    size = 32  # the bake is the same code at any size; small for speed
+    bake = {
+        "albedo": lambda: _builtin.builtin_albedo.__wrapped__("dalmatian", size),
+        "tangent": lambda: _builtin.builtin_tangent_map.__wrapped__(size),
+    }[which]
+    baked = bake()  # no cache folder: nothing kept
+    assert not (tmp_path / "c").exists()
+    with caching(tmp_path / "c"):
+        assert np.array_equal(bake(), baked)
+        (entry,) = (tmp_path / "c" / "atlas").iterdir()
+        assert entry.name.startswith(which) and f"-{size}-" in entry.name
+
+        def no_bake(*a, **k):
+            raise AssertionError("baked although the cache holds the texture")
+
+        monkeypatch.setattr(_builtin, "breed_albedo", no_bake)
+        monkeypatch.setattr(_builtin, "bake_tangent_map", no_bake)
+        hit = bake()
+        assert np.array_equal(hit, baked) and hit.dtype == np.float32
+        assert not hit.flags.writeable
+        # a changed baker (another digest) does not read the old entry
+        monkeypatch.setattr(_builtin, "_bake_digest", lambda: "0" * 16)
+        with pytest.raises(AssertionError, match="baked although"):
+            bake()
