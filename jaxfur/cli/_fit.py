@@ -28,7 +28,7 @@ import time
 from dataclasses import dataclass
 
 from ._interrupt import check_interrupt, writing_outputs
-from ._util import UsageError, add_max_pixels, add_mesh_cache, progress_bar
+from ._util import UsageError, add_max_pixels, add_asset_cache, progress_bar
 
 _FIELDS_HELP = (
     "comma-separated unknowns: fields (Kd: dry and wet), one side (wet.Kd), albedo, skin "
@@ -158,7 +158,7 @@ def _common(p) -> None:
         help="do not use JAX's persistent compilation cache (~/.cache/jaxfur/xla)",
     )
     add_max_pixels(p)
-    add_mesh_cache(p)
+    add_asset_cache(p)
 
 
 @dataclass

@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys
 
 from . import _fit as cli_fit
-from ._util import ArgumentParser, UsageError, add_max_pixels, add_mesh_cache
+from ._util import ArgumentParser, UsageError, add_max_pixels, add_asset_cache
 
 
 def _scene_args(p) -> None:
@@ -32,7 +32,7 @@ def _scene_args(p) -> None:
         "--params", metavar="JSON", help="override the scene's fur with a dry/wet parameter JSON"
     )
     add_max_pixels(p)
-    add_mesh_cache(p)
+    add_asset_cache(p)
 
 
 def _parser() -> ArgumentParser:
@@ -190,7 +190,7 @@ def _run(argv: list[str] | None) -> int:
     from ..io._output import on_create
     from ._interrupt import remove_on_interrupt
 
-    cache = None if getattr(args, "no_mesh_cache", False) else user_cache()
+    cache = None if getattr(args, "no_asset_cache", False) else user_cache()
     try:
         with recording_inputs(), on_create(remove_on_interrupt), caching(cache):
             return _commands()[args.command](args)

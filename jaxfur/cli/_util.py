@@ -34,12 +34,12 @@ def add_max_pixels(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_mesh_cache(p: argparse.ArgumentParser) -> None:
+def add_asset_cache(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--no-mesh-cache",
+        "--no-asset-cache",
         action="store_true",
-        help="parse mesh files again instead of reading the arrays kept from an earlier run "
-        "(~/.cache/jaxfur/mesh)",
+        help="parse mesh files and bake the built-in dog's textures again instead of reading "
+        "the arrays kept from an earlier run (~/.cache/jaxfur/mesh, atlas)",
     )
 
 

@@ -98,7 +98,7 @@ _PARSED: dict = {}
 _PARSED_MAX = 4
 
 # Between processes, where a cache folder is chosen (``jaxfur.io.caching``: the command
-# line's ``$XDG_CACHE_HOME/jaxfur``, unless ``--no-mesh-cache``): the parsed arrays by the
+# line's ``$XDG_CACHE_HOME/jaxfur``, unless ``--no-asset-cache``): the parsed arrays by the
 # same key, the parser's version and trimesh's. A hit skips importing trimesh (~1 s here).
 _PARSER_VERSION = 1
 _FIELDS = ("positions", "normals", "uvs", "faces")

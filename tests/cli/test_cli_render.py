@@ -176,7 +176,7 @@ def test_animate_sheet_wraps_into_rows(tmp_path):
         assert gif.n_frames == 5 and gif.size == (1500, 4)
 
 
-@pytest.mark.parametrize("flag", [[], ["--no-mesh-cache"]])
+@pytest.mark.parametrize("flag", [[], ["--no-asset-cache"]])
 def test_a_mesh_file_is_kept_in_the_user_cache_unless_asked_not_to(tmp_path, monkeypatch, flag):
     from jaxfur.scene import _mesh
 
