@@ -107,35 +107,6 @@ def mesh_vertex_array(ctx, prog, vbo, ibo):
     return ctx.vertex_array(prog, [layout], ibo, skip_errors=True)
 
 
-def closed_outward(mesh: Mesh) -> bool:
-    """Whether ``mesh`` is a closed surface wound outward: its vertices merged by position
-    (seams repeat them), every directed edge once and its reverse once (closed, consistent
-    winding, no edge shared by more than two triangles), a positive signed volume
-    (counter-clockwise seen from outside: OpenGL's front faces)."""
-    _, ids = np.unique(np.asarray(mesh.positions), axis=0, return_inverse=True)
-    f = ids.reshape(-1)[np.asarray(mesh.faces)].astype(np.int64)
-    if len(f) == 0 or np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])):
-        return False
-    n = int(f.max()) + 1
-    a, b = f.reshape(-1), f[:, [1, 2, 0]].reshape(-1)
-    edges = np.sort(a * n + b)
-    if np.any(edges[1:] == edges[:-1]):  # a directed edge twice: not consistently wound
-        return False
-    if not np.array_equal(edges, np.sort(b * n + a)):  # an edge without its reverse: open
-        return False
-    v = np.asarray(mesh.positions, np.float64)[np.asarray(mesh.faces)]
-    return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum()) > 0
-
-
-def beyond_near_plane(mesh: Mesh, camera: Camera) -> bool:
-    """Whether every vertex of ``mesh`` lies beyond ``camera``'s near plane: then no
-    triangle is clipped by it, and the eye is outside any closed surface the mesh forms
-    (a surface around the eye has points behind it)."""
-    p = np.column_stack([np.asarray(mesh.positions, np.float64), np.ones(len(mesh.positions))])
-    clip = p @ camera.view_proj().T
-    return bool(np.all(clip[:, 2] > -clip[:, 3]))
-
-
 # Triangles per run that NearestFirst keeps in the mesh's order: whole runs are sorted, so
 # neighbouring triangles stay together (their shared vertices are shaded once) and a sort
 # is over n / RUN keys.
@@ -387,4 +358,4 @@ def rasterize(
         return gp.read()
 
 
-__all__ = ["GBufferPass", "NearestFirst", "beyond_near_plane", "closed_outward", "rasterize"]
+__all__ = ["GBufferPass", "NearestFirst", "rasterize"]
