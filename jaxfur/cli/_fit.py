@@ -28,7 +28,7 @@ import time
 from dataclasses import dataclass
 
 from ._interrupt import check_interrupt, writing_outputs
-from ._util import UsageError, add_max_pixels, add_asset_cache, progress_bar
+from ._util import UsageError, add_asset_cache, add_max_pixels, progress_bar
 
 _FIELDS_HELP = (
     "comma-separated unknowns: fields (Kd: dry and wet), one side (wet.Kd), albedo, skin "

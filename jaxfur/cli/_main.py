@@ -15,7 +15,7 @@ from __future__ import annotations
 import sys
 
 from . import _fit as cli_fit
-from ._util import ArgumentParser, UsageError, add_max_pixels, add_asset_cache
+from ._util import ArgumentParser, UsageError, add_asset_cache, add_max_pixels
 
 
 def _scene_args(p) -> None:
