@@ -100,9 +100,21 @@ def blur_within(img, mask, sigma: float = BLUR_PX) -> np.ndarray:
     ``(c, h, w)`` float64, defined wherever the blurred mask is (0 where it is not).
     """
     img, m = np.asarray(img, np.float64), np.asarray(mask, np.float64)
+    out = np.zeros(img.shape)
+    rows, cols = np.nonzero(m.any(axis=1))[0], np.nonzero(m.any(axis=0))[0]
+    if rows.size == 0:
+        return out
+    # only the mask's bounding box and the kernel's reach: beyond it both sums are 0
+    half = max(1, int(np.ceil(3 * sigma)))
+    box = (
+        slice(max(rows[0] - half, 0), rows[-1] + half + 1),
+        slice(max(cols[0] - half, 0), cols[-1] + half + 1),
+    )
+    img, m = img[(..., *box)], m[box]
     num = _blur1(_blur1(img * m, sigma, -1), sigma, -2)
     den = _blur1(_blur1(m, sigma, -1), sigma, -2)
-    return np.where(den > 1e-12, num / np.maximum(den, 1e-12), 0.0)
+    out[(..., *box)] = np.where(den > 1e-12, num / np.maximum(den, 1e-12), 0.0)
+    return out
 
 
 def _erode(mask, px: int) -> np.ndarray:

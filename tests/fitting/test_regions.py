@@ -119,3 +119,34 @@ def test_the_fit_command_writes_what_it_could_not_explain(tmp_path, tiger_fit_pr
         assert Image.open(out / f"residual_{i}.png").size == (48, 36)
         assert Image.open(out / f"compare_{i}.png").size == (3 * 48, 36)
     assert rep["regions"][0]["all"]["pixels"] == int(np.asarray(gb.mask).sum())
+
+
+def test_blur_within_is_the_normalised_gaussian_convolution():
+    """Against the same convolution done another way: a zero-padded 2-D FFT of the 3-sigma
+    kernel, on a mask that touches two image edges and has an island far from the rest
+    (blur_within works on the mask's bounding box only)."""
+    rng = np.random.default_rng(4)
+    h, w, sigma = 23, 31, 1.5
+    img = rng.uniform(size=(2, h, w))
+    m = np.zeros((h, w), bool)
+    m[:6, :9] = True
+    m[14:19, 25:28] = rng.uniform(size=(5, 3)) > 0.3
+    half = int(np.ceil(3 * sigma))
+    t = np.arange(-half, half + 1)
+    k1 = np.exp(-0.5 * (t / sigma) ** 2)
+    k2 = np.outer(k1, k1) / k1.sum() ** 2
+    H, W = h + 2 * half, w + 2 * half
+
+    def conv(x):  # full linear convolution, cropped to the image ("same", zeros outside)
+        f = np.fft.irfft2(np.fft.rfft2(x, (H, W)) * np.fft.rfft2(k2, (H, W)), (H, W))
+        return f[half : half + h, half : half + w]
+
+    num = np.stack([conv(c * m) for c in img])
+    den = conv(m.astype(float))
+    expect = np.where(den > 1e-12, num / np.maximum(den, 1e-12), 0.0)
+    got = blur_within(img, m, sigma)
+    # a reached pixel's den is at least the kernel's corner (1e-6 here): the FFT's 1e-16
+    # rounding is divided by it
+    far = den < 1e-9
+    assert np.max(np.abs(got - expect)[:, ~far]) <= 1e-9
+    assert far.any() and (got[:, far] == 0).all()  # beyond the kernel's reach: 0
