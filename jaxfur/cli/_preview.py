@@ -7,6 +7,7 @@ S screenshot (linear image to preview-NNN.png), Esc/Q quit. The title shows fps.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import time
@@ -30,12 +31,14 @@ PATHS = ("forward", "gbuffer")  # ForwardRenderer (the default), RealtimeRendere
 
 
 def _renderer(path: str):
+    """The renderer class of ``path``; the forward one culls the back faces of a closed
+    mesh (``ForwardRenderer(cull=True)``: only where that cannot uncover anything)."""
     if path not in PATHS:
         raise ValueError(f"preview path {path!r}; allowed: {', '.join(PATHS)}")
     from ..gl._forward import ForwardRenderer
     from ..gl._realtime import RealtimeRenderer
 
-    return ForwardRenderer if path == "forward" else RealtimeRenderer
+    return functools.partial(ForwardRenderer, cull=True) if path == "forward" else RealtimeRenderer
 
 
 def offscreen_fps(

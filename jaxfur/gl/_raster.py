@@ -107,10 +107,45 @@ def mesh_vertex_array(ctx, prog, vbo, ibo):
     return ctx.vertex_array(prog, [layout], ibo, skip_errors=True)
 
 
+def closed_outward(mesh: Mesh) -> bool:
+    """Whether ``mesh`` is a closed surface wound outward: its vertices merged by position
+    (seams repeat them), every directed edge once and its reverse once (closed, consistent
+    winding, no edge shared by more than two triangles), a positive signed volume
+    (counter-clockwise seen from outside: OpenGL's front faces)."""
+    _, ids = np.unique(np.asarray(mesh.positions), axis=0, return_inverse=True)
+    f = ids.reshape(-1)[np.asarray(mesh.faces)].astype(np.int64)
+    if len(f) == 0 or np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])):
+        return False
+    n = int(f.max()) + 1
+    a, b = f.reshape(-1), f[:, [1, 2, 0]].reshape(-1)
+    edges = np.sort(a * n + b)
+    if np.any(edges[1:] == edges[:-1]):  # a directed edge twice: not consistently wound
+        return False
+    if not np.array_equal(edges, np.sort(b * n + a)):  # an edge without its reverse: open
+        return False
+    v = np.asarray(mesh.positions, np.float64)[np.asarray(mesh.faces)]
+    return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum()) > 0
+
+
+def beyond_near_plane(mesh: Mesh, camera: Camera) -> bool:
+    """Whether every vertex of ``mesh`` lies beyond ``camera``'s near plane: then no
+    triangle is clipped by it, and the eye is outside any closed surface the mesh forms
+    (a surface around the eye has points behind it)."""
+    p = np.column_stack([np.asarray(mesh.positions, np.float64), np.ones(len(mesh.positions))])
+    clip = p @ camera.view_proj().T
+    return bool(np.all(clip[:, 2] > -clip[:, 3]))
+
+
 # Triangles per run that NearestFirst keeps in the mesh's order: whole runs are sorted, so
 # neighbouring triangles stay together (their shared vertices are shaded once) and a sort
 # is over n / RUN keys.
 NEAREST_FIRST_RUN = 32
+
+
+# NearestFirst's culling leaves out a triangle only where the eye is at least this far
+# (the sine of the angle between the triangle's plane and the ray to its first vertex)
+# behind its plane; nearer edge-on ones stay for the rasteriser's own culling to decide.
+BACK_FACE_MARGIN = 1e-4
 
 
 class NearestFirst:
@@ -122,6 +157,11 @@ class NearestFirst:
     along the view direction (a stable sort); ``update`` re-sorts only when the camera has
     moved. The depth test still decides every sample: only exact depth ties could resolve
     to another triangle.
+
+    With ``update(camera, cull=True)`` the triangles seen from behind (by more than
+    ``BACK_FACE_MARGIN``) are left out of the buffer, so the rasteriser does not even
+    assemble them; the caller culls back faces in GL too (the same decision, so the same
+    image) and draws ``count`` triangles.
 
     Arguments
     ---------
@@ -139,20 +179,32 @@ class NearestFirst:
         self.runs = np.full(runs * k, -1, np.int64)  # (runs, k) face numbers, -1 padding
         self.runs[:n] = np.arange(n)
         self.runs = self.runs.reshape(runs, k)
+        v = np.asarray(mesh.positions, np.float64)[self.faces]  # (n_faces, 3, 3)
         c = mesh.positions[self.faces].mean(axis=1)  # (n_faces, 3) centroids
         self.centroids = np.concatenate([c, np.repeat(c[-1:], runs * k - n, axis=0)])
-        self.key = None  # the (eye, target) the buffer is sorted for
+        self.first = v[:, 0]  # each triangle's plane: a point and the winding's normal
+        self.normal = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+        self.count = n  # triangles in the buffer
+        self.key = None  # the (eye, target, cull) the buffer is sorted for
 
-    def update(self, camera: Camera) -> None:
-        """Sort for ``camera`` (nothing to do if it has not moved since the last sort)."""
-        key = (tuple(camera.eye), tuple(camera.target))
+    def update(self, camera: Camera, cull: bool = False) -> None:
+        """Sort for ``camera`` (nothing to do if it has not moved since the last sort); with
+        ``cull``, without the triangles it sees from behind."""
+        key = (tuple(camera.eye), tuple(camera.target), bool(cull))
         if key == self.key:
             return
         eye = np.asarray(camera.eye, np.float32)
         forward = np.asarray(camera.target, np.float32) - eye
         depth = ((self.centroids - eye) @ forward).reshape(self.runs.shape).min(axis=1)
         order = self.runs[np.argsort(depth, kind="stable")].ravel()
-        self.ibo.write(self.faces[order[order >= 0]].tobytes())
+        order = order[order >= 0]
+        if cull:
+            ray = np.asarray(camera.eye, np.float64) - self.first
+            facing = np.einsum("ij,ij->i", ray, self.normal)
+            scale = np.linalg.norm(ray, axis=1) * np.linalg.norm(self.normal, axis=1)
+            order = order[(facing >= -BACK_FACE_MARGIN * scale)[order]]
+        self.ibo.write(self.faces[order].tobytes())
+        self.count = len(order)
         self.key = key
 
 
@@ -358,4 +410,4 @@ def rasterize(
         return gp.read()
 
 
-__all__ = ["GBufferPass", "NearestFirst", "rasterize"]
+__all__ = ["GBufferPass", "NearestFirst", "beyond_near_plane", "closed_outward", "rasterize"]

@@ -105,7 +105,7 @@ def test_nearest_first_and_the_depth_prepass_give_the_same_image(dog):
                 for r in (f, g, h):
                     r.draw(cam)
                     images.append(r.read())
-                assert f.nearest_first.key == (tuple(f.camera.eye), tuple(f.camera.target))
+                assert f.nearest_first.key == (tuple(f.camera.eye), tuple(f.camera.target), False)
                 for other in images[1:]:
                     assert np.abs(images[0] - other).max() <= REGRESSION
     assert f.nearest_first.key[0] == orbit.eye and g.nearest_first is None
@@ -182,3 +182,66 @@ def test_nearest_first_sorts_runs_of_triangles_by_their_nearest_depth(monkeypatc
     nf.ibo.faces = None
     nf.update(dataclasses.replace(cam, eye=(0.0, 0.0, -9.0)))  # the same camera: no rewrite
     assert nf.ibo.faces is None
+    # culling: from z = -2.5 looking at +z the eye is in front of the planes z = -3, -4, -5
+    # (counter-clockwise from there: front faces) and behind z = -1, -2 (left out); the
+    # sort is as without culling (runs at -1.5, 0.5, -2.5 along +z: (4,), (0, 1), (2, 3))
+    inside = Camera((0.2, 0.2, -2.5), (0.2, 0.2, 9.0), (0.0, 1.0, 0.0), 30.0, 8, 8)
+    nf.update(inside, cull=True)
+    assert nf.count == 3 and nf.ibo.faces.tolist() == faces[[1, 0, 4]][[2, 1, 0]].tolist()
+    nf.update(inside)  # the key holds the choice: everything again
+    assert nf.count == 5
+    edge_on = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 1]], np.float32)  # in the plane y = 0
+    flat = Mesh(edge_on, np.tile([0.0, 1.0, 0.0], (3, 1)).astype(np.float32), None, faces[:1])
+    nf = _raster.NearestFirst(flat, _Buffer())
+    nf.update(dataclasses.replace(cam, eye=(0.3, 0.0, 4.0)), cull=True)  # the eye in its plane
+    assert nf.count == 1  # kept: GL's own culling decides edge-on triangles
+
+
+def _box(flip=False, drop=0):
+    b = trimesh.creation.box()
+    faces = np.asarray(b.faces, np.uint32)[drop:]
+    return Mesh(
+        np.asarray(b.vertices, np.float32),
+        np.asarray(b.vertex_normals, np.float32),
+        None,
+        np.ascontiguousarray(faces[:, ::-1] if flip else faces),
+    )
+
+
+def test_closed_outward_and_beyond_the_near_plane(dog):
+    from jaxfur.gl._raster import beyond_near_plane, closed_outward
+
+    assert closed_outward(_box()) and closed_outward(dog.mesh)  # the dog: seams merged
+    assert not closed_outward(_box(flip=True))  # wound inward
+    assert not closed_outward(_box(drop=1))  # a hole
+    cam = Camera((0.0, 0.0, 4.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 30.0, 8, 8)
+    assert beyond_near_plane(_box(), cam)
+    assert not beyond_near_plane(_box(), dataclasses.replace(cam, near=3.7))  # cuts the box
+    assert not beyond_near_plane(_box(), dataclasses.replace(cam, eye=(0.0, 0.0, 0.2)))
+
+
+# Culling can only change samples where a back face won a depth tie with a front face at a
+# silhouette: measured 0 and 1 (of 261 covered, by 6.2e-4) on the small dog from the two
+# views here, <= 3 samples of 512^2 by <= 7.5e-4 over eight orbits of the full-size dog.
+CULL_CHANGED = 0.01  # at most this share of the covered samples may differ
+
+
+def test_culling_back_faces_of_a_closed_mesh_keeps_the_image(dog):
+    orbit = dataclasses.replace(dog.camera, eye=(-1.5, 1.2, 3.9))
+    with ForwardRenderer(dog) as f, ForwardRenderer(dog, cull=True) as g:
+        assert g.cull and not f.cull
+        for cam in (None, orbit):
+            f.draw(cam)
+            g.draw(cam)
+            assert g.culls and g.nearest_first.count < 0.6 * len(dog.mesh.faces)
+            a, b = f.read(), g.read()
+            covered = (a != 0).any(axis=0)
+            changed = (a != b).any(axis=0)
+            assert covered.sum() > 0.1 * covered.size
+            assert changed.sum() <= CULL_CHANGED * covered.sum()
+            assert changed.sum() <= 1 and np.abs(a - b).max() <= 1e-3  # regression: as measured
+        near = dataclasses.replace(orbit, near=float(np.linalg.norm(orbit.eye)) - 0.2)
+        g.draw(near)  # the near plane cuts the mesh: the inside shows, so nothing is culled
+        assert not g.culls and g.nearest_first.count == len(dog.mesh.faces)
+    with ForwardRenderer(dataclasses.replace(dog, two_sided=True), cull=True) as h:
+        assert not h.cull  # an open mesh's back faces are seen
