@@ -31,14 +31,14 @@ PATHS = ("forward", "gbuffer")  # ForwardRenderer (the default), RealtimeRendere
 
 
 def _renderer(path: str):
-    """The renderer class of ``path``; the forward one culls the back faces of a closed
-    mesh (``ForwardRenderer(cull=True)``: only where that cannot uncover anything)."""
+    """The renderer class of ``path``, culling the back faces of a closed mesh
+    (``cull=True``: only where that cannot uncover anything, ``BackFaceCulling``)."""
     if path not in PATHS:
         raise ValueError(f"preview path {path!r}; allowed: {', '.join(PATHS)}")
     from ..gl._forward import ForwardRenderer
     from ..gl._realtime import RealtimeRenderer
 
-    return functools.partial(ForwardRenderer, cull=True) if path == "forward" else RealtimeRenderer
+    return functools.partial(ForwardRenderer if path == "forward" else RealtimeRenderer, cull=True)
 
 
 def offscreen_fps(

@@ -13,11 +13,9 @@ At ``ssaa=1`` without sRGB the shaded samples are the offscreen image itself (th
 of one sample is the identity): no resolve pass runs unless a ``target`` is given.
 
 With ``cull`` (``preview``'s choice) the back faces of a closed, outward-wound, one-sided
-mesh are not drawn while the whole mesh lies beyond the near plane: from outside, every
-back face is behind a front face, so only samples where a back face won a depth tie with
-the front face at a silhouette can change. llvmpipe shades whole 4 x 4 blocks of each
-triangle it rasterises, so a mesh of small triangles costs per triangle drawn, hidden or
-not; culling draws about half of them.
+mesh are not drawn while the whole mesh lies beyond the near plane (``BackFaceCulling``):
+only samples where a back face won a depth tie with the front face at a silhouette can
+change, and about half the triangles are drawn.
 """
 
 from __future__ import annotations
@@ -28,9 +26,9 @@ from ..scene._camera import Camera
 from ..scene._file import Scene
 from ._program import depth_sources, forward_sources
 from ._raster import (
+    BackFaceCulling,
     NearestFirst,
-    beyond_near_plane,
-    closed_outward,
+    draw_mesh,
     mesh_vertex_array,
     surface_flags,
     upload_surface,
@@ -63,10 +61,8 @@ class ForwardRenderer(_SceneRenderer):
         Interpolate a ``WetDry`` on the host when no map makes the wetness vary per pixel
         (``_SceneRenderer``); ``False``: in every fragment.
     cull
-        Leave out back faces where that cannot uncover anything (the module's docstring):
-        a one-sided scene whose mesh is ``closed_outward``, from a camera with the mesh
-        ``beyond_near_plane``; otherwise every triangle is drawn. ``culls`` says whether the
-        last frame culled.
+        Leave out back faces where that cannot uncover anything (``BackFaceCulling``);
+        otherwise every triangle is drawn. ``culls`` says whether the last frame culled.
     ctx
         The moderngl context to use (default: ``gl_context()``).
 
@@ -89,12 +85,21 @@ class ForwardRenderer(_SceneRenderer):
     ):
         self.camera = scene.camera
         self.prepass, self.order = bool(prepass), bool(order)
-        self.cull = bool(cull) and not scene.two_sided and closed_outward(scene.mesh)
-        self.culls, self._culls_for = False, None  # whether the frame culls, for which view
+        self.culling = BackFaceCulling(scene.mesh, scene.two_sided, cull)
         super().__init__(scene, ssaa=ssaa, drying=drying, srgb=srgb, ctx=ctx, hoist=hoist)
 
     def _fur_program(self):
         return self.prog
+
+    @property
+    def cull(self) -> bool:
+        """Whether this scene's back faces may be culled (``BackFaceCulling.possible``)."""
+        return self.culling.possible
+
+    @property
+    def culls(self) -> bool:
+        """Whether the last frame culled its back faces."""
+        return self.culling.on
 
     @property
     def size(self) -> tuple[int, int]:
@@ -144,13 +149,6 @@ class ForwardRenderer(_SceneRenderer):
                 raise ValueError("ForwardRenderer.draw: the camera's image size cannot change")
             self.camera = camera
         ctx = self.ctx
-        if self.cull and self._culls_for != self.camera:
-            self.culls = beyond_near_plane(self.scene.mesh, self.camera)
-            self._culls_for = self.camera
-        n = len(self.scene.mesh.faces)
-        if self.nearest_first is not None:
-            self.nearest_first.update(self.camera, cull=self.culls)
-            n = self.nearest_first.count
         for unit, tex in self.maps:
             tex.use(unit)
         view_proj = self.camera.view_proj().T.astype("f4").tobytes()
@@ -162,13 +160,10 @@ class ForwardRenderer(_SceneRenderer):
         if self.prepass:
             self.depth_prog["view_proj"].write(view_proj)
             self.fbo.color_mask = (False, False, False, False)
-            self.depth_vao.render(vertices=3 * n)
+            draw_mesh(ctx, self.depth_vao, self.nearest_first, self.culling, self.camera)
             self.fbo.color_mask = (True, True, True, True)
             ctx.depth_func = "<="  # the same vertex stage, so the same depths: equal passes
-        if self.culls:
-            ctx.enable(ctx.CULL_FACE)  # back faces (counter-clockwise is front: GL's default)
-        self.vao.render(vertices=3 * n)
-        ctx.disable(ctx.CULL_FACE)
+        draw_mesh(ctx, self.vao, self.nearest_first, self.culling, self.camera)
         ctx.depth_func = "<"
         ctx.disable(ctx.DEPTH_TEST)
         self._resolve(target)

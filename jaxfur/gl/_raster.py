@@ -142,6 +142,51 @@ def beyond_near_plane(mesh: Mesh, camera: Camera) -> bool:
 NEAREST_FIRST_RUN = 32
 
 
+class BackFaceCulling:
+    """Whether a pass may cull back faces, camera by camera: only a one-sided scene whose
+    mesh is ``closed_outward``, seen from a camera with the whole mesh
+    ``beyond_near_plane``. From outside a closed surface every back face is behind a front
+    face, so culling can only change samples where a back face won a depth tie with the
+    front face at a silhouette. (llvmpipe shades whole 4 x 4 blocks of every triangle it
+    rasterises, hidden or not: a mesh of small triangles costs per triangle drawn.)
+
+    Arguments
+    ---------
+    mesh
+        The mesh drawn.
+    two_sided
+        The scene's ``two_sided`` (an open surface: its back faces are seen).
+    wanted
+        ``False``: never cull.
+    """
+
+    def __init__(self, mesh: Mesh, two_sided: bool, wanted: bool):
+        self.mesh = mesh
+        self.possible = bool(wanted) and not two_sided and closed_outward(mesh)
+        self.on, self._camera = False, None  # the last camera's answer, and that camera
+
+    def update(self, camera: Camera) -> bool:
+        """Whether to cull for ``camera`` (also kept in ``on``)."""
+        if self.possible and camera != self._camera:
+            self.on, self._camera = beyond_near_plane(self.mesh, camera), camera
+        return self.on
+
+
+def draw_mesh(ctx, vao, nearest_first, culling: BackFaceCulling, camera: Camera) -> None:
+    """Draw a mesh's vertex array for ``camera``: nearest first (``nearest_first``, or the
+    mesh's order where ``None``), without the back faces where ``culling`` allows (left
+    out of the index buffer, and culled in GL: counter-clockwise is front)."""
+    culls = culling.update(camera)
+    n = None
+    if nearest_first is not None:
+        nearest_first.update(camera, cull=culls)
+        n = 3 * nearest_first.count
+    if culls:
+        ctx.enable(ctx.CULL_FACE)
+    vao.render(vertices=-1 if n is None else n)
+    ctx.disable(ctx.CULL_FACE)
+
+
 # NearestFirst's culling leaves out a triangle only where the eye is at least this far
 # (the sine of the angle between the triangle's plane and the ray to its first vertex)
 # behind its plane; nearer edge-on ones stay for the rasteriser's own culling to decide.
@@ -233,6 +278,9 @@ class GBufferPass:
     order
         Draw the triangles nearest first (``NearestFirst``; the realtime renderer's
         choice); by default in the mesh's order.
+    cull
+        Leave out back faces where that cannot uncover anything (``BackFaceCulling``;
+        ``preview``'s choice); by default every triangle is drawn.
     ctx
         The moderngl context to use (default: ``gl_context()``).
 
@@ -253,10 +301,12 @@ class GBufferPass:
         two_sided: bool = False,
         scale: int = 1,
         order: bool = False,
+        cull: bool = False,
         ctx=None,
     ):
         self.ctx = ctx or gl_context()
         self.two_sided, self.order = bool(two_sided), bool(order)
+        self.culling = BackFaceCulling(mesh, self.two_sided, cull)
         self.camera, self.scale = camera, scale
         self.has = {
             "skin": skin is not None,
@@ -324,8 +374,6 @@ class GBufferPass:
                 raise ValueError("GBufferPass.draw: the camera's image size cannot change")
             self.camera = camera
         ctx = self.ctx
-        if self.nearest_first is not None:
-            self.nearest_first.update(self.camera)
         for unit, tex in self.maps:
             tex.use(unit)
         self.prog["view_proj"].write(self.camera.view_proj().T.astype("f4").tobytes())
@@ -333,7 +381,7 @@ class GBufferPass:
         self.fbo.use()
         self.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         ctx.enable(ctx.DEPTH_TEST)
-        self.vao.render()
+        draw_mesh(ctx, self.vao, self.nearest_first, self.culling, self.camera)
         ctx.disable(ctx.DEPTH_TEST)
 
     def read(self) -> GBuffer:
@@ -410,4 +458,12 @@ def rasterize(
         return gp.read()
 
 
-__all__ = ["GBufferPass", "NearestFirst", "beyond_near_plane", "closed_outward", "rasterize"]
+__all__ = [
+    "BackFaceCulling",
+    "GBufferPass",
+    "NearestFirst",
+    "beyond_near_plane",
+    "closed_outward",
+    "draw_mesh",
+    "rasterize",
+]

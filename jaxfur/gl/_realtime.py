@@ -187,6 +187,9 @@ class RealtimeRenderer(_SceneRenderer):
     hoist
         Interpolate a ``WetDry`` on the host when no map makes the wetness vary per pixel
         (``_SceneRenderer``); ``False``: in every fragment.
+    cull
+        The G-buffer pass leaves out back faces where that cannot uncover anything
+        (``BackFaceCulling``; ``preview``'s choice); by default it draws every triangle.
     ctx
         The moderngl context to use (default: ``gl_context()``).
 
@@ -201,9 +204,11 @@ class RealtimeRenderer(_SceneRenderer):
         drying: bool = False,
         srgb: bool = False,
         hoist: bool = True,
+        cull: bool = False,
         ctx=None,
     ):
         self.gpass = None  # the G-buffer pass owns its own objects
+        self.cull = bool(cull)
         super().__init__(scene, ssaa=ssaa, drying=drying, srgb=srgb, ctx=ctx, hoist=hoist)
 
     def _fur_program(self):
@@ -223,6 +228,7 @@ class RealtimeRenderer(_SceneRenderer):
             two_sided=scene.two_sided,
             scale=ssaa,
             order=True,  # nearest first: fewer hidden fragments written to the targets
+            cull=self.cull,
             ctx=ctx,
         )
         self.shade_prog = self._own(

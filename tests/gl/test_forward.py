@@ -227,19 +227,25 @@ CULL_CHANGED = 0.01  # at most this share of the covered samples may differ
 
 
 def test_culling_back_faces_of_a_closed_mesh_keeps_the_image(dog):
+    """Forward and G-buffer paths culled against the forward path drawing every triangle,
+    from two views; the two culled paths against each other (the same triangles drawn)."""
     orbit = dataclasses.replace(dog.camera, eye=(-1.5, 1.2, 3.9))
     with ForwardRenderer(dog) as f, ForwardRenderer(dog, cull=True) as g:
-        assert g.cull and not f.cull
+        rt = RealtimeRenderer(dog, cull=True)
+        assert g.cull and not f.cull and rt.gpass.culling.possible
         for cam in (None, orbit):
-            f.draw(cam)
-            g.draw(cam)
+            for r in (f, g, rt):
+                r.draw(cam)
             assert g.culls and g.nearest_first.count < 0.6 * len(dog.mesh.faces)
+            assert rt.gpass.culling.on and rt.gpass.nearest_first.count == g.nearest_first.count
             a, b = f.read(), g.read()
             covered = (a != 0).any(axis=0)
             changed = (a != b).any(axis=0)
             assert covered.sum() > 0.1 * covered.size
             assert changed.sum() <= CULL_CHANGED * covered.sum()
             assert changed.sum() <= 1 and np.abs(a - b).max() <= 1e-3  # regression: as measured
+            assert np.abs(rt.read() - b).max() <= REGRESSION  # the paths' own bound
+        rt.release()
         near = dataclasses.replace(orbit, near=float(np.linalg.norm(orbit.eye)) - 0.2)
         g.draw(near)  # the near plane cuts the mesh: the inside shows, so nothing is culled
         assert not g.culls and g.nearest_first.count == len(dog.mesh.faces)
