@@ -125,7 +125,10 @@ def header(flags: tuple[str, ...] = (), values: dict[str, int] | None = None) ->
 
 
 def fragment_source(f: Features, extra: tuple[str, ...] = ()) -> str:
-    """The shading pass; ``extra`` flags select the G-buffer layout (``GBUFFER_PACKED``)."""
+    """The shading pass; ``extra`` flags select the G-buffer layout (``GBUFFER_PACKED``:
+    the G-buffer pass's targets, whose vectors are unit: ``UNIT_FRAME``)."""
+    if "GBUFFER_PACKED" in extra:  # the G-buffer pass's own targets: unit vectors
+        extra = (*extra, "UNIT_FRAME")
     parts = [header(), *defines(f), *(f"#define {d}" for d in extra)]
     parts += [shader_source(name) for name in _LIBRARY]
     parts.append(shader_source("shading.frag"))
@@ -143,7 +146,7 @@ def forward_sources(f: Features, flags: tuple[str, ...]) -> tuple[str, str]:
     """Vertex and fragment source of the forward pass: the G-buffer pass's vertex stage and
     map flags (``HAS_*``, ``VERTEX_*``, ``TWO_SIDED``), ``forward.frag``'s surface in place
     of the G-buffer planes, then the shading pass (``FORWARD``)."""
-    parts = [header(flags), *defines(f), "#define FORWARD"]
+    parts = [header(flags), *defines(f), "#define FORWARD", "#define UNIT_FRAME"]
     parts += [shader_source(name) for name in _LIBRARY]
     parts += [shader_source("forward.frag"), shader_source("shading.frag")]
     return header(flags) + shader_source("gbuffer.vert"), "\n".join(parts)
