@@ -27,7 +27,9 @@ from ..scene._file import Scene
 from ._program import depth_sources, forward_sources
 from ._raster import (
     BackFaceCulling,
+    ClearRegion,
     NearestFirst,
+    clear_targets,
     draw_mesh,
     mesh_vertex_array,
     surface_flags,
@@ -137,6 +139,7 @@ class ForwardRenderer(_SceneRenderer):
         self.fbo = self._own(
             ctx.framebuffer(color_attachments=[self.samples], depth_attachment=self.depth)
         )
+        self.clearing = ClearRegion(sc.mesh, (w, h))
         self._build_resolve(self.fbo)
         self.set_fur(sc.fur, sc.fu)
         set_lights(self.prog, sc.lights)
@@ -155,7 +158,7 @@ class ForwardRenderer(_SceneRenderer):
         self.prog["view_proj"].write(view_proj)
         self.prog["eye"].value = tuple(float(x) for x in self.camera.eye)
         self.fbo.use()
-        self.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        clear_targets(self.fbo, self.clearing.update(self.camera))
         ctx.enable(ctx.DEPTH_TEST)
         if self.prepass:
             self.depth_prog["view_proj"].write(view_proj)

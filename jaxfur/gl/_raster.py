@@ -172,6 +172,83 @@ class BackFaceCulling:
         return self.on
 
 
+# Rows of samples per band of ClearRegion (each band is cleared as its own rectangle).
+CLEAR_BAND = 32
+
+
+def screen_bands(mesh: Mesh, camera: Camera, size: tuple[int, int], band: int = CLEAR_BAND):
+    """The samples of the grid ``size`` that ``mesh`` can cover seen by ``camera``, band
+    by band of ``band`` rows (from the bottom), conservatively: in each band, from the
+    leftmost to the rightmost projected bounding box (a sample of margin around it) of the
+    triangles that reach the band. Returns ``(x0, x1)``, two ``(n_bands,)`` integer arrays
+    (``x0 >= x1`` where no triangle reaches the band), or ``None`` (any sample) where a
+    vertex is not beyond the near plane (a clipped triangle can reach anywhere)."""
+    p = np.column_stack([np.asarray(mesh.positions, np.float64), np.ones(len(mesh.positions))])
+    clip = p @ camera.view_proj().T
+    if not np.all(clip[:, 2] > -clip[:, 3]):
+        return None
+    w, h = size
+    xy = ((clip[:, :2] / clip[:, 3:]) * 0.5 + 0.5) * (w, h)
+    tri = xy[np.asarray(mesh.faces)]  # (n, 3, 2) samples, origin bottom left
+    lo, hi = np.floor(tri.min(axis=1)) - 1, np.ceil(tri.max(axis=1)) + 1
+    n_bands = -(-h // band)
+    first = np.clip(lo[:, 1] // band, 0, n_bands - 1).astype(np.int64)
+    last = np.clip(hi[:, 1] // band, 0, n_bands - 1).astype(np.int64)
+    x0, x1 = np.full(n_bands, float(w)), np.zeros(n_bands)
+    for k in range(int((last - first).max(initial=0)) + 1):  # triangles span a band or two
+        m = first + k <= last
+        np.minimum.at(x0, first[m] + k, lo[m, 0])
+        np.maximum.at(x1, first[m] + k, hi[m, 0])
+    return np.clip(x0, 0, w).astype(np.int64), np.clip(x1, 0, w).astype(np.int64)
+
+
+class ClearRegion:
+    """The parts of a pass's render targets to clear each frame: what the mesh can cover
+    from this frame's camera and what it covered from the last frame's (``screen_bands``,
+    band by band); the rest is still clear from an earlier frame (the first frame clears
+    everything). Nothing but the mesh may be drawn into the targets. (Clearing a 1024^2
+    float32 target is a visible share of a frame on llvmpipe; the dog covers a fifth.)
+
+    Arguments
+    ---------
+    mesh
+        The mesh the pass draws.
+    size
+        The targets' size ``(w, h)``.
+    """
+
+    def __init__(self, mesh: Mesh, size: tuple[int, int]):
+        self.mesh, self.size = mesh, size
+        self._camera, self._bands = None, None
+        self._last = None  # the last frame's bands; None: everything to clear
+
+    def update(self, camera: Camera) -> list[tuple[int, int, int, int]] | None:
+        """The viewports ``(x, y, w, h)`` to clear for a frame from ``camera`` (``None``:
+        all of the targets)."""
+        if camera != self._camera:
+            self._camera, self._bands = camera, screen_bands(self.mesh, camera, self.size)
+        now, last = self._bands, self._last
+        self._last = now
+        if now is None or last is None:
+            return None
+        x0, x1 = np.minimum(now[0], last[0]), np.maximum(now[1], last[1])
+        w, h = self.size
+        out = []
+        for b in np.nonzero(x1 > x0)[0].tolist():
+            y = b * CLEAR_BAND
+            out.append((int(x0[b]), y, int(x1[b] - x0[b]), min(CLEAR_BAND, h - y)))
+        return out
+
+
+def clear_targets(fbo, region: list | None) -> None:
+    """Clear ``fbo`` (colour 0, depth 1) where ``region`` says (``ClearRegion.update``)."""
+    if region is None:
+        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        return
+    for viewport in region:
+        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=viewport)
+
+
 def draw_mesh(ctx, vao, nearest_first, culling: BackFaceCulling, camera: Camera) -> None:
     """Draw a mesh's vertex array for ``camera``: nearest first (``nearest_first``, or the
     mesh's order where ``None``), without the back faces where ``culling`` allows (left
@@ -356,6 +433,7 @@ class GBufferPass:
         self.fbo = self._own(
             ctx.framebuffer(color_attachments=self.targets, depth_attachment=self.depth)
         )
+        self.clearing = ClearRegion(mesh, (w, h))
 
     def __enter__(self) -> GBufferPass:
         return self
@@ -379,7 +457,7 @@ class GBufferPass:
         self.prog["view_proj"].write(self.camera.view_proj().T.astype("f4").tobytes())
         self.prog["eye"].value = tuple(float(x) for x in self.camera.eye)
         self.fbo.use()
-        self.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        clear_targets(self.fbo, self.clearing.update(self.camera))
         ctx.enable(ctx.DEPTH_TEST)
         draw_mesh(ctx, self.vao, self.nearest_first, self.culling, self.camera)
         ctx.disable(ctx.DEPTH_TEST)
@@ -460,10 +538,13 @@ def rasterize(
 
 __all__ = [
     "BackFaceCulling",
+    "ClearRegion",
     "GBufferPass",
     "NearestFirst",
     "beyond_near_plane",
     "closed_outward",
     "draw_mesh",
+    "clear_targets",
     "rasterize",
+    "screen_bands",
 ]

@@ -226,28 +226,42 @@ def test_closed_outward_and_beyond_the_near_plane(dog):
 CULL_CHANGED = 0.01  # at most this share of the covered samples may differ
 
 
-def test_culling_back_faces_of_a_closed_mesh_keeps_the_image(dog):
-    """Forward and G-buffer paths culled against the forward path drawing every triangle,
-    from two views; the two culled paths against each other (the same triangles drawn)."""
-    orbit = dataclasses.replace(dog.camera, eye=(-1.5, 1.2, 3.9))
+def test_culling_and_clearing_only_the_mesh_bands_keep_every_frame_right(dog):
+    """Frames from a moving camera, culled on both paths (each frame clearing only the
+    bands the mesh covers now or covered the frame before), against the forward path
+    drawing every triangle and against a culled forward renderer clearing everything each
+    frame; every covered sample lies in its camera's bands; a near plane that cuts the
+    mesh turns both off."""
+    from jaxfur.gl._raster import CLEAR_BAND, BackFaceCulling, screen_bands
+
+    cams = [None] + [dataclasses.replace(dog.camera, eye=(x, 1.2, 3.9)) for x in (-1.5, 2.5)]
+    cams.append(dataclasses.replace(cams[-1], near=4.0))  # the near plane cuts the mesh
     with ForwardRenderer(dog) as f, ForwardRenderer(dog, cull=True) as g:
-        rt = RealtimeRenderer(dog, cull=True)
+        rt = RealtimeRenderer(dog, cull=True, ctx=f.ctx)
+        full = ForwardRenderer(dog, cull=True, ctx=f.ctx)
+        full.clearing.update = lambda camera: None  # every frame clears everything
         assert g.cull and not f.cull and rt.gpass.culling.possible
-        for cam in (None, orbit):
-            for r in (f, g, rt):
+        for cam in cams:
+            for r in (f, g, rt, full):
                 r.draw(cam)
-            assert g.culls and g.nearest_first.count < 0.6 * len(dog.mesh.faces)
-            assert rt.gpass.culling.on and rt.gpass.nearest_first.count == g.nearest_first.count
             a, b = f.read(), g.read()
+            assert np.array_equal(b, full.read())  # the clear regions
+            assert np.abs(rt.read() - b).max() <= REGRESSION  # the culled paths' own bound
             covered = (a != 0).any(axis=0)
             changed = (a != b).any(axis=0)
-            assert covered.sum() > 0.1 * covered.size
+            assert covered.sum() > 0.05 * covered.size
             assert changed.sum() <= CULL_CHANGED * covered.sum()
             assert changed.sum() <= 1 and np.abs(a - b).max() <= 1e-3  # regression: as measured
-            assert np.abs(rt.read() - b).max() <= REGRESSION  # the paths' own bound
+            bands = screen_bands(dog.mesh, g.camera, g.size)
+            if g.camera.near == 4.0:
+                assert bands is None and not g.culls and not rt.gpass.culling.on
+                assert g.nearest_first.count == len(dog.mesh.faces)
+                continue
+            assert g.culls and g.nearest_first.count < 0.6 * len(dog.mesh.faces)
+            assert rt.gpass.culling.on and rt.gpass.nearest_first.count == g.nearest_first.count
+            rows, cols = np.nonzero(covered[::-1])  # rows from the bottom, as GL counts
+            x0, x1 = bands[0][rows // CLEAR_BAND], bands[1][rows // CLEAR_BAND]
+            assert np.all((x0 <= cols) & (cols < x1))
         rt.release()
-        near = dataclasses.replace(orbit, near=float(np.linalg.norm(orbit.eye)) - 0.2)
-        g.draw(near)  # the near plane cuts the mesh: the inside shows, so nothing is culled
-        assert not g.culls and g.nearest_first.count == len(dog.mesh.faces)
-    with ForwardRenderer(dataclasses.replace(dog, two_sided=True), cull=True) as h:
-        assert not h.cull  # an open mesh's back faces are seen
+        full.release()
+    assert not BackFaceCulling(dog.mesh, True, True).possible  # two-sided: back faces seen

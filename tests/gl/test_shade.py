@@ -17,9 +17,8 @@ def test_unit_directions_are_the_models_normalisation_in_float32():
     lights = [Light(d) for d in dirs]
     got = unit_directions(lights)
     assert got.dtype == np.float32 and got.shape == (5, 3)
-    for g, light in zip(got, lights):
-        v = tuple(jnp.asarray(x, jnp.float32) for x in np.asarray(light.direction, np.float32))
-        ref = np.array(_safe.normalize(v, (0.0, 0.0, 1.0)), np.float64)
-        assert np.abs(g - ref).max() <= 2 * np.finfo(np.float32).eps  # a rounding or two
+    v = np.stack([np.asarray(light.direction, np.float32) for light in lights], axis=1)
+    ref = np.array(_safe.normalize(tuple(jnp.asarray(v)), (0.0, 0.0, 1.0)), np.float64).T
+    assert np.abs(got - ref).max() <= 2 * np.finfo(np.float32).eps  # a rounding or two
     assert np.array_equal(got[-1], [0, 0, 1])
     assert np.abs(np.linalg.norm(got[:-1].astype(np.float64), axis=1) - 1).max() < 3e-7
