@@ -24,17 +24,9 @@ import numpy as np
 
 from ..scene._camera import Camera
 from ..scene._file import Scene
+from ._drawing import BackFaceCulling, ClearRegion, NearestFirst, clear_targets, draw_mesh
 from ._program import depth_sources, forward_sources
-from ._raster import (
-    BackFaceCulling,
-    ClearRegion,
-    NearestFirst,
-    clear_targets,
-    draw_mesh,
-    mesh_vertex_array,
-    surface_flags,
-    upload_surface,
-)
+from ._raster import mesh_vertex_array, surface_flags, upload_surface
 from ._realtime import _SceneRenderer
 from ._shade import set_lights
 

@@ -163,16 +163,16 @@ class _Buffer:  # stands in for the GL index buffer
 def test_nearest_first_sorts_runs_of_triangles_by_their_nearest_depth(monkeypatch):
     """Five one-triangle-wide strips at known depths from a camera looking down -z: runs of
     two (the last one short) go nearest first, each run in the mesh's order."""
-    from jaxfur.gl import _raster
+    from jaxfur.gl import _drawing
 
-    monkeypatch.setattr(_raster, "NEAREST_FIRST_RUN", 2)
+    monkeypatch.setattr(_drawing, "NEAREST_FIRST_RUN", 2)
     z = np.array([-3.0, -4.0, -1.0, -2.0, -5.0], np.float32)  # triangle i in the plane z[i]
     tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
     v = np.concatenate([tri + [0, 0, zi] for zi in z])
     faces = np.arange(15, dtype=np.uint32).reshape(5, 3)
     mesh = Mesh(v, np.tile([0.0, 0.0, 1.0], (15, 1)).astype(np.float32), None, faces)
     cam = Camera((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 30.0, 8, 8)
-    nf = _raster.NearestFirst(mesh, _Buffer())
+    nf = _drawing.NearestFirst(mesh, _Buffer())
     nf.update(cam)
     # depths 1 - z = 4 5 2 3 6: runs (0, 1) at 4, (2, 3) at 2, (4,) at 6
     assert nf.ibo.faces.tolist() == faces[[2, 3, 0, 1, 4]].tolist()
@@ -192,7 +192,7 @@ def test_nearest_first_sorts_runs_of_triangles_by_their_nearest_depth(monkeypatc
     assert nf.count == 5
     edge_on = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 1]], np.float32)  # in the plane y = 0
     flat = Mesh(edge_on, np.tile([0.0, 1.0, 0.0], (3, 1)).astype(np.float32), None, faces[:1])
-    nf = _raster.NearestFirst(flat, _Buffer())
+    nf = _drawing.NearestFirst(flat, _Buffer())
     nf.update(dataclasses.replace(cam, eye=(0.3, 0.0, 4.0)), cull=True)  # the eye in its plane
     assert nf.count == 1  # kept: GL's own culling decides edge-on triangles
 
@@ -209,7 +209,7 @@ def _box(flip=False, drop=0):
 
 
 def test_closed_outward_and_beyond_the_near_plane(dog):
-    from jaxfur.gl._raster import beyond_near_plane, closed_outward
+    from jaxfur.gl._drawing import beyond_near_plane, closed_outward
 
     assert closed_outward(_box()) and closed_outward(dog.mesh)  # the dog: seams merged
     assert not closed_outward(_box(flip=True))  # wound inward
@@ -232,7 +232,7 @@ def test_culling_and_clearing_only_the_mesh_bands_keep_every_frame_right(dog):
     drawing every triangle and against a culled forward renderer clearing everything each
     frame; every covered sample lies in its camera's bands; a near plane that cuts the
     mesh turns both off."""
-    from jaxfur.gl._raster import CLEAR_BAND, BackFaceCulling, screen_bands
+    from jaxfur.gl._drawing import CLEAR_BAND, BackFaceCulling, screen_bands
 
     cams = [None] + [dataclasses.replace(dog.camera, eye=(x, 1.2, 3.9)) for x in (-1.5, 2.5)]
     cams.append(dataclasses.replace(cams[-1], near=4.0))  # the near plane cuts the mesh
