@@ -10,8 +10,9 @@ shaders | tar -x -C DIR``) each measurement of this tree is followed by the same
 DIR's, so both see the same machine load; the table gives medians and the ratio.
 
 ``--floor``: in this process, the forward renderer of this tree drawing the same mesh with
-``benchmarks/floor.frag`` (a constant colour) against the fur shader, frames interleaved:
-what rasterisation, clears and the frame's fixed work cost without the shading.
+``benchmarks/floor.frag`` (a constant colour) against the fur shader, frames interleaved,
+both as preview draws (``cull=True``): what rasterisation, clears and the frame's fixed
+work cost without the shading.
 """
 
 import argparse
@@ -56,9 +57,9 @@ def floor_table() -> None:
     for n in args.sizes:
         sc = load_scene(None)
         sc.camera = dataclasses.replace(sc.camera, width=n, height=n)
-        fur = _forward.ForwardRenderer(sc)
+        fur = _forward.ForwardRenderer(sc, cull=True)  # as preview draws it
         with mock.patch.object(_forward, "forward_sources", floor_sources):
-            flat = _forward.ForwardRenderer(sc)
+            flat = _forward.ForwardRenderer(sc, cull=True)
         times = {"fur": [], "floor": []}
         for r in (fur, flat):
             r.draw()
