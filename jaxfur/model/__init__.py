@@ -21,6 +21,7 @@ from ._hair import psi_diffuse as psi_diffuse
 from ._hair import psi_hair as psi_hair
 from ._hair import psi_specular as psi_specular
 from ._hair import specular_base as specular_base
+from ._native import native_available as native_available
 from ._opacity import A_h as A_h
 from ._opacity import alpha_f as alpha_f
 from ._opacity import opacity as opacity

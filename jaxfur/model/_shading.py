@@ -17,6 +17,7 @@ from ._hair import (
     psi_diffuse,
     psi_hair,
 )
+from ._native import concrete, out_of_scope, radiance_native, shade_now
 from ._one_pass import light_factors, radiance_one_pass, view_terms
 from ._opacity import A_h, alpha_f
 from ._params import FurParams, WetDry, check_fu
@@ -37,6 +38,7 @@ def shade(
     drying: bool = False,
     features: Features | None = None,
     adjoint: str = "jax",
+    kernel: str = "jax",
 ) -> Float[Array, "3 h w"]:
     """Linear RGB radiance ``lambda`` of (3.19), summed over ``lights``, shape ``(3, h, w)``.
 
@@ -48,6 +50,10 @@ def shade(
     ``adjoint="hand"`` gives reverse mode (``jax.grad``) in the parameters the
     hand-derived adjoint of ``_adjoint.py`` (one recompute-and-reduce pass; no forward
     mode); the default ``"jax"`` is JAX's own differentiation of the equations.
+    ``kernel="native"`` computes the value with the optional C kernel (``_native.py``;
+    ``native_available()``) where the inputs are in its scope (float32, 0-d parameter
+    fields, CPU arrays, ``adjoint="jax"``), else with the JAX kernel; its derivatives are
+    the JAX kernel's.
 
     Arguments
     ---------
@@ -65,6 +71,8 @@ def shade(
         Which terms to evaluate (default: ``Features.of`` the inputs).
     adjoint
         ``"jax"`` (default) or ``"hand"``.
+    kernel
+        ``"jax"`` (default) or ``"native"`` (falls back to ``"jax"`` outside its scope).
 
     Returns
     -------
@@ -74,6 +82,8 @@ def shade(
     """
     if adjoint not in ("jax", "hand"):
         raise ValueError(f"shade: adjoint = {adjoint!r}; allowed: 'jax' or 'hand'")
+    if kernel not in ("jax", "native"):
+        raise ValueError(f"shade: kernel = {kernel!r}; allowed: 'jax' or 'native'")
     if not isinstance(gbuffer, GBuffer):
         raise ValueError(f"shade: gbuffer must be a GBuffer, got {type(gbuffer).__name__}")
     if isinstance(params, WetDry):
@@ -103,17 +113,24 @@ def shade(
         raise ValueError(
             f"shade: features.n_lights = {features.n_lights} but {len(lights)} lights were given"
         )
+    if kernel == "native" and out_of_scope(gbuffer, params, adjoint) is not None:
+        kernel = "jax"  # outside the native kernel's scope (_native.py): the same result
+    if kernel == "native" and concrete(gbuffer, params, fu, lights):  # no trace: no callback
+        return shade_now(features, gbuffer, params, lights, fu)
     dt = gbuffer.dtype
     if lights:
         dirs = jnp.stack([jnp.asarray(light.direction, dt) for light in lights])
         colors = jnp.stack([jnp.asarray(light.color, dt) for light in lights])
     else:
         dirs = colors = jnp.zeros((0, 3), dt)
-    return _shade(gbuffer, params.astype(dt), dirs, colors, jnp.asarray(fu, dt), features, adjoint)
+    fu = jnp.asarray(fu, dt)
+    return _shade(gbuffer, params.astype(dt), dirs, colors, fu, features, adjoint, kernel)
 
 
 @eqx.filter_jit
-def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features, adjoint: str = "jax"):
+def _shade(gb: GBuffer, params, dirs, colors, fu, f: Features, adjoint="jax", kernel="jax"):
+    if kernel == "native":  # masked by the kernel itself
+        return radiance_native(f, gb, params, dirs, colors, fu)
     # the bool mask stays outside the custom_jvp (it has no tangent)
     unmasked = (
         gb

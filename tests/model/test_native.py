@@ -1,0 +1,437 @@
+"""The optional native forward kernel (``shade(..., kernel="native")``, model/_native.py).
+
+Promises checked here:
+- in its scope (float32 G-buffer, 0-d parameter fields) its image equals the JAX float32
+  kernel's to float32 rounding (PROMISE_JAX, with a tighter regression bound beside it)
+  and is as close to float64 as the JAX float32 kernel is (per case: the stiff cases'
+  own bounds of ``stability_cases.py``; the scenes: REF_BOUND against the independent
+  float64 reference ``tests/reference.py``, and against the JAX float64 kernel);
+- outside its scope, and where the extension is not built, ``kernel="native"`` gives the
+  JAX kernel's image exactly;
+- inside ``jit``/``vmap``/``grad``: the same values as the eager call, a batch per
+  element, and JAX's own gradient.
+
+Without the extension these tests skip, unless ``JAXFUR_REQUIRE_NATIVE=1`` (CI: .ci/run),
+where they fail. Expensive cases (a JAX program of their own each) run with --extensive.
+"""
+
+import math
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference as ref
+from conftest import pixel_gbuffer
+from stability_cases import CASES, PAD_PIXEL, PIXELS
+
+import jaxfur
+from jaxfur import FIELDS, WET_FIELDS, Features, FurParams, Light, WetDry, shade
+from jaxfur.model import _native, native_available
+
+REQUIRE = os.environ.get("JAXFUR_REQUIRE_NATIVE") == "1"
+
+# native against the JAX float32 kernel (both float32; glibc's transcendentals, not XLA's)
+PROMISE_JAX = 2e-6
+REGRESSION_JAX = 5e-7  # measured 1.2e-7 (24x24 sphere, presets at fu 0 / 0.5 / 1)
+# against float64 (JAX's float64 kernel or tests/reference.py), values O(1): what the JAX
+# float32 kernel is promised (test_shading / test_stability), and a regression bound
+REF_BOUND = 2e-5
+REF_REGRESSION = 2e-6  # measured 4.2e-7
+LIGHTS3 = (
+    Light((0.3, 0.8, 0.6)),
+    Light((-0.6, 0.2, 0.7), (0.9, 0.7, 0.5)),
+    Light((0.0, -0.3, 1.0), (0.2, 0.4, 1.0)),
+)
+
+
+@pytest.fixture(autouse=True)
+def _built(request):
+    if request.node.name.startswith("test_unbuilt"):  # runs with or without it
+        return
+    if not native_available():
+        if REQUIRE:
+            pytest.fail("JAXFUR_REQUIRE_NATIVE=1 but jaxfur.model._native_ext is not built")
+        pytest.skip("the native extension is not built (pip install . with a C compiler)")
+
+
+def _err(a, b, mask=None):
+    d = np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64))
+    return float((d if mask is None else d[:, mask]).max())
+
+
+def test_builds_with_the_models_constants():
+    """The constants compiled into the C source are the Python model's (setup.py)."""
+    from jaxfur.model import _opacity, _tangents, _wetness
+
+    c = _native._load().constants()
+    assert c["C_SATURATE"] == _opacity.C_SATURATE
+    assert c["WETNESS_FLOOR"] == np.float32(_wetness.WETNESS_FLOOR)
+    assert c["TANGENT_MAP_MIN_LENGTH"] == np.float32(_tangents.TANGENT_MAP_MIN_LENGTH)
+    assert c["TABLE_X"] == _wetness.TABLE_3_1_MAP_VALUES
+    assert c["TABLE_Y"] == _wetness.TABLE_3_1_LEVELS
+    assert _native.native_info()["isa"] in ("avx512f", "avx2", "default")
+
+
+# -- the scene: every preset at fu 0, 0.5, 1, against JAX float32 and float64 -------------
+
+PRESET_CASES = [(name, fu) for name in jaxfur.PRESETS for fu in (0.0, 0.5, 1.0)]
+
+
+@pytest.fixture(scope="module")
+def sphere_programs(sphere32):
+    """One general JAX program per dtype serves every preset and fu (traced values)."""
+    gb32, lights = sphere32
+    f = Features.of(gb32, jaxfur.preset("tiger"), len(lights)).general()
+    return f
+
+
+@pytest.mark.parametrize(("name", "fu"), PRESET_CASES)
+def test_presets_match_jax_float32(sphere32, sphere_programs, name, fu):
+    """The sphere with a wetness map, a tangent map and a mask, 2 lights."""
+    gb, lights = sphere32
+    p = jaxfur.preset(name)
+    assert _native.out_of_scope(gb, p) is None
+    nat = shade(gb, p, lights, fu=fu, kernel="native")  # its own specialised flags
+    j32 = shade(gb, p, lights, fu=fu, features=sphere_programs)
+    assert nat.dtype == jnp.float32 and nat.shape == j32.shape
+    e = _err(nat, j32)
+    assert e <= PROMISE_JAX and e <= REGRESSION_JAX, e
+    outside = ~np.asarray(gb.mask)
+    assert (np.asarray(nat)[:, outside] == 0).all()
+
+
+@pytest.mark.extensive  # a float64 program of its own (the default suite: the reference)
+@pytest.mark.parametrize(("name", "fu"), PRESET_CASES)
+def test_presets_match_jax_float64(sphere32, sphere64, sphere_programs, name, fu):
+    gb, lights = sphere32
+    gb64, _ = sphere64
+    p = jaxfur.preset(name)
+    nat = shade(gb, p, lights, fu=fu, kernel="native")
+    j32 = shade(gb, p, lights, fu=fu, features=sphere_programs)
+    j64 = shade(gb64, p, lights, fu=fu, features=sphere_programs)
+    e64, e64_jax = _err(nat, j64), _err(j32, j64)
+    assert e64 <= REF_BOUND and e64 <= REF_REGRESSION, (e64, e64_jax)
+
+
+# -- structures against the independent float64 reference (no JAX program needed) --------
+
+
+def _pixels(k, seed, skin=False, wetness=False, drying=False, tangent_map=False, mask=False):
+    """``k`` well-conditioned pixels (E and the lights above the surface, T away from E and
+    L: where tests/reference.py, which has no guards, is valid) as a 1 x k G-buffer."""
+    rng = np.random.default_rng(seed)
+    N = rng.normal(size=(k, 3)) * 0.2 + [0, 0, 1]
+    T = np.cross(N, rng.normal(size=(k, 3))) + 0.3 * N
+    E = N + rng.normal(size=(k, 3)) * 0.4
+    extra = {}
+    if skin:
+        extra["skin"] = rng.uniform(0.1, 0.9, size=(k, 3))
+    if wetness:
+        extra["wetness"] = rng.uniform(0, 1, size=k)
+    if drying:
+        extra["drying"] = rng.uniform(0, 1, size=k)
+    if tangent_map:
+        tm = rng.uniform(0, 1, size=(k, 3))
+        tm[::5] = 128 / 255  # ~zero texels: the mesh tangent (SPEC 4)
+        extra["tangent_map"] = tm
+    if mask:
+        extra["mask"] = rng.uniform(size=k) > 0.3
+    alb = rng.uniform(0.1, 0.9, size=(k, 3))
+    return dict(N=N, T=T, E=E, albedo=alb, **extra)
+
+
+def _reference(px, params, lights, fu, drying):
+    """tests/reference.py per pixel: the local wetness (SPEC 5.2), the decoded tangent
+    (SPEC 4), then shade_pixel."""
+    k = len(px["N"])
+    out = np.zeros((3, 1, k))
+    conv = params.dry.specular if isinstance(params, WetDry) else params.specular
+    for i in range(k):
+        T = px["T"][i]
+        if "tangent_map" in px:
+            v = 2 * np.asarray(px["tangent_map"][i], np.float64) - 1
+            if np.linalg.norm(v) > 0.02:
+                T = v
+        if isinstance(params, WetDry):
+            f = fu
+            m = None
+            if drying and "drying" in px:
+                m = px["drying"][i]
+            elif drying and "wetness" in px:
+                m = 1 - px["wetness"][i]
+            elif not drying and "wetness" in px:
+                m = px["wetness"][i]
+            if m is not None:
+                f = ref.local_fu(fu, float(m))
+            P = ref.interpolate(_dict(params.dry), _dict(params.wet), f)
+        else:
+            P = _dict(params)
+        sk = px["skin"][i] if "skin" in px else None
+        lt = [
+            (np.asarray(l.direction, np.float64), np.asarray(l.color, np.float64)) for l in lights
+        ]
+        v = ref.shade_pixel(px["N"][i], T, px["E"][i], px["albedo"][i], P, lt, sk, conv)
+        if "mask" in px and not px["mask"][i]:
+            v = [0.0, 0.0, 0.0]
+        out[:, 0, i] = v
+    return out
+
+
+def _dict(p):
+    return {n: float(getattr(p, n)) for n in FIELDS}
+
+
+STRUCTURES = {
+    # name: (pixel options, params, lights, fu, drying)
+    "dry_furparams_2_lights": ({}, FurParams(), "2", None, False),
+    "one_light_goldman": ({}, FurParams(specular="goldman"), "1", None, False),
+    "three_lights_tint_shift": ({}, FurParams(tint=0.6, shift=-0.3, Ks=0.4), "3", None, False),
+    "goldman_shift": ({}, FurParams(specular="goldman", shift=0.4), "3", None, False),
+    "skin_mask": ({"skin": True, "mask": True}, FurParams(Kdskin=0.7), "2", None, False),
+    "ni_inf_no_surface": ({}, FurParams(ni=math.inf, rho_surface=0.0), "2", None, False),
+    "equal_rho_no_specular_no_s": (
+        {},
+        FurParams(rho_reflect=0.4, rho_transmit=0.4, Ks=0.0, s=0.0),
+        "2",
+        None,
+        False,
+    ),
+    "wetdry_global_fu": ({}, jaxfur.preset("tiger"), "2", 0.5, False),
+    "wetness_map": ({"wetness": True}, jaxfur.preset("dalmatian"), "3", 0.4, False),
+    "wetness_map_drying_default": ({"wetness": True}, jaxfur.preset("dog"), "2", 0.6, True),
+    "drying_map": (
+        {"wetness": True, "drying": True},
+        jaxfur.preset("basset"),
+        "2",
+        0.3,
+        True,
+    ),
+    "tangent_map_skin_mask_wet": (
+        {"tangent_map": True, "skin": True, "mask": True, "wetness": True},
+        WetDry.from_dry(specular="goldman", tint=0.3, shift=0.2, Kdskin=0.8),
+        "3",
+        0.7,
+        False,
+    ),
+}
+_LIGHTS = {
+    "1": (Light((0.2, 0.3, 0.9), (1.0, 0.9, 0.7)),),
+    "2": (Light((0.3, 0.8, 0.6)), Light((-0.6, 0.2, 0.7), (0.9, 0.7, 0.5))),
+    "3": LIGHTS3,
+}
+
+
+@pytest.mark.parametrize("name", STRUCTURES)
+def test_structures_match_the_float64_reference(name):
+    opts, params, lk, fu, drying = STRUCTURES[name]
+    px = _pixels(40, seed=len(name), **{k: v for k, v in opts.items()})
+    extra = {k: px[k] for k in ("skin", "wetness", "drying", "tangent_map", "mask") if k in px}
+    gb = pixel_gbuffer(px["N"], px["T"], px["E"], albedo=px["albedo"], dtype=jnp.float32, **extra)
+    lights = _LIGHTS[lk]
+    assert _native.out_of_scope(gb, params) is None
+    nat = shade(gb, params, lights, fu=fu, drying=drying, kernel="native")
+    want = _reference(px, params, lights, fu if fu is not None else 0.0, drying)
+    e = _err(nat, want)
+    assert e <= REF_BOUND and e <= REF_REGRESSION, e
+
+
+def test_zero_lights_are_black(sphere32):
+    gb, _ = sphere32
+    out = shade(gb, FurParams(), [], kernel="native")
+    assert out.shape == (3, *gb.shape) and (np.asarray(out) == 0).all()
+
+
+# -- the stiff cases: finite, and the JAX float32 kernel's own bound against float64 -------
+
+
+@pytest.fixture(scope="module")
+def stiff_reference():
+    """The JAX float64 kernel's image of every case, one general program (traced params)."""
+    out = {}
+    for name in CASES:
+        gb, p, lights, n = _stiff_scene(name, jnp.float64)
+        f = Features.of(gb, p, 1).general()
+        out[name] = np.asarray(shade(gb, p, lights, features=f))[:, :, :n]
+    return out
+
+
+def _stiff_scene(name, dtype):
+    pix, L, ov, _ = CASES[name]
+    n = len(pix)
+    N, T, E = zip(*(list(pix) + [PAD_PIXEL] * (PIXELS - n)))
+    gb = pixel_gbuffer(N, T, E, albedo=(0.6, 0.4, 0.2), dtype=dtype)
+    return gb, FurParams(**ov, specular="goldman"), [Light(tuple(L), (1.0, 0.9, 0.7))], n
+
+
+@pytest.mark.extensive  # a float64 program of its own (the default suite: test_stability)
+@pytest.mark.parametrize("name", CASES)
+def test_stiff_cases_finite_and_within_the_float32_bound(stiff_reference, name):
+    gb, p, lights, n = _stiff_scene(name, jnp.float32)
+    nat = np.asarray(shade(gb, p, lights, kernel="native"))[:, :, :n]
+    assert np.isfinite(nat).all()
+    assert _err(nat, stiff_reference[name]) <= CASES[name][3]
+
+
+def test_stiff_cases_finite_and_bounded():
+    """Every stiff case (the native kernel compiles nothing): finite values in [0, the
+    energy bound of (3.8, 3.16-3.19)] in both conventions. Their float64 comparison, a
+    program of its own: the extensive test above."""
+    for name in CASES:
+        for conv in ("goldman", "mirror"):
+            gb, p, lights, n = _stiff_scene(name, jnp.float32)
+            p = p.replace(specular=conv)
+            nat = np.asarray(shade(gb, p, lights, kernel="native"))[:, :, :n]
+            rho = max(float(p.rho_reflect), float(p.rho_transmit))
+            alb = np.asarray((0.6, 0.4, 0.2))
+            per = np.maximum(rho * (float(p.Kd) * alb + float(p.Ks)), float(p.Kdskin) * alb)
+            bound = np.asarray(lights[0].color) * per
+            assert np.isfinite(nat).all(), name
+            assert (nat >= 0).all() and (nat <= bound[:, None, None] * (1 + 1e-6)).all(), name
+
+
+# -- scope and fallbacks -------------------------------------------------------------------
+
+
+def test_out_of_scope_inputs_run_the_jax_kernel(sphere32, sphere64, monkeypatch):
+    """float64, a per-pixel parameter map, the hand adjoint: shade hands kernel="jax" to
+    its compiled program (recorded here, not run: test_per_pixel_parameters_fall_back and
+    test_unbuilt_extension_falls_back compare images)."""
+    from jaxfur.model import _shading
+
+    gb32, lights = sphere32
+    gb64, _ = sphere64
+    p = jaxfur.preset("tiger")
+    pm = FurParams(Kd=jnp.full(gb32.shape, 0.8, jnp.float32))
+    assert "float64" in _native.out_of_scope(gb64, p)
+    assert "not 0-d" in _native.out_of_scope(gb32, pm)
+    assert "adjoint" in _native.out_of_scope(gb32, p, adjoint="hand")
+    seen = []
+    monkeypatch.setattr(_shading, "_shade", lambda *a: seen.append(a[-1]) or a[0].normal)
+    monkeypatch.setattr(_shading, "shade_now", lambda *a: pytest.fail("native ran"))
+    shade(gb64, p, lights, fu=0.5, kernel="native")
+    shade(gb32, pm, lights, kernel="native")
+    shade(gb32, p, lights, fu=0.5, kernel="native", adjoint="hand")
+    assert seen == ["jax", "jax", "jax"]
+
+
+@pytest.mark.extensive  # a JAX program of its own
+def test_per_pixel_parameters_fall_back(sphere32):
+    gb, lights = sphere32
+    pm = FurParams(Kd=jnp.full(gb.shape, 0.8, jnp.float32))
+    f = Features.of(gb, pm, len(lights))
+    a = shade(gb, pm, lights, features=f, kernel="native")
+    b = shade(gb, pm, lights, features=f)
+    assert (np.asarray(a) == np.asarray(b)).all()
+
+
+def test_unbuilt_extension_falls_back(monkeypatch, sphere32, sphere_programs):
+    gb, lights = sphere32
+    p = jaxfur.preset("dog")
+    monkeypatch.setattr(_native, "_ext", None)
+    monkeypatch.setattr(_native, "_loaded", True)
+    assert not native_available() and not jaxfur.model.native_available()
+    assert "not built" in _native.out_of_scope(gb, p)
+    a = shade(gb, p, lights, fu=0.5, features=sphere_programs, kernel="native")
+    b = shade(gb, p, lights, fu=0.5, features=sphere_programs)
+    assert (np.asarray(a) == np.asarray(b)).all()
+
+
+def test_bad_kernel_and_threads(sphere32, monkeypatch):
+    gb, lights = sphere32
+    with pytest.raises(ValueError, match="kernel = 'c'.*'jax' or 'native'"):
+        shade(gb, FurParams(), lights, kernel="c")
+    monkeypatch.setenv("JAXFUR_NATIVE_THREADS", "zero")
+    with pytest.raises(ValueError, match="JAXFUR_NATIVE_THREADS = 'zero'"):
+        shade(gb, FurParams(), lights, kernel="native")
+    monkeypatch.setenv("JAXFUR_NATIVE_THREADS", "3")
+    a = shade(gb, FurParams(), lights, kernel="native")
+    monkeypatch.setenv("JAXFUR_NATIVE_THREADS", "1")
+    b = shade(gb, FurParams(), lights, kernel="native")
+    assert (np.asarray(a) == np.asarray(b)).all()  # pixels are independent of the split
+
+
+def test_flag_bits_cover_every_feature():
+    """_native.py's flag list names every boolean Features field (a new one must reach C)."""
+    import dataclasses
+
+    bools = {f.name for f in dataclasses.fields(Features) if f.type in ("bool", bool)}
+    assert bools == set(_native._FLAG_BITS)
+    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 24
+
+
+# -- inside jit / vmap / grad ----------------------------------------------------------------
+
+
+def _tiny():
+    px = _pixels(12, seed=3, wetness=True, mask=True)
+    gb = pixel_gbuffer(
+        px["N"], px["T"], px["E"], dtype=jnp.float32, wetness=px["wetness"], mask=px["mask"]
+    )
+    return gb, _LIGHTS["2"]
+
+
+def test_jit_and_vmap_equal_the_eager_kernel():
+    gb, lights = _tiny()
+    p = jaxfur.preset("tiger").astype(jnp.float32)
+    # traced parameters take the general flags: the eager call is given the same ones
+    f = Features.of(gb, p, len(lights)).general()
+    eager = shade(gb, p, lights, fu=0.3, kernel="native", features=f)
+    jitted = jax.jit(lambda q, fu: shade(gb, q, lights, fu=fu, kernel="native"))(p, 0.3)
+    assert (np.asarray(jitted) == np.asarray(eager)).all()
+    # a batch over fu and over the G-buffer's view vectors (expand_dims: per element)
+    fus = jnp.asarray([0.0, 0.3, 1.0], jnp.float32)
+    batched = jax.vmap(lambda fu: shade(gb, p, lights, fu=fu, kernel="native"))(fus)
+    for i, fu in enumerate((0.0, 0.3, 1.0)):
+        one = shade(gb, p, lights, fu=fu, kernel="native")
+        assert (np.asarray(batched[i]) == np.asarray(one)).all()
+    views = jnp.stack(
+        [gb.view, gb.view[::-1] * jnp.asarray([1, 1, -1.0], jnp.float32)[:, None, None]]
+    )
+
+    def with_view(v, fu):
+        return shade(
+            jaxfur.GBuffer(gb.normal, gb.tangent, v, gb.albedo, gb.mask, gb.wetness),
+            p, lights, fu=fu, kernel="native",
+        )  # fmt: skip
+
+    # nested: views batched outside, fu inside (unbatched operands reach C as size-1 axes)
+    inner = jax.vmap(with_view, in_axes=(None, 0))
+    nested = jax.jit(jax.vmap(inner, in_axes=(0, None)))(views, fus)
+    assert nested.shape == (2, 3, 3, *gb.shape)
+    for i in range(2):
+        for k in range(3):
+            assert (np.asarray(nested[i, k]) == np.asarray(with_view(views[i], fus[k]))).all()
+
+
+def _grad_loss(q, fu, gb, lights, kernel):
+    return (shade(gb, q, lights, fu=fu, kernel=kernel) ** 2).sum()
+
+
+def test_derivatives_are_jaxs_by_construction():
+    """Under grad and jvp the callback is not in the program: the tangent rule is JAX's
+    derivative of the JAX kernel (traced only; the values: the extensive test below)."""
+    gb, lights = _tiny()
+    p = jaxfur.preset("tiger").astype(jnp.float32)
+    g = jax.make_jaxpr(jax.grad(_grad_loss, argnums=(0, 1)), static_argnums=(4,))
+    ours = "_host.<locals>.call"  # the native kernel's callback (not eqx.error_if's)
+    assert ours not in str(g(p, jnp.float32(0.4), gb, lights, "native"))
+    fwd = jax.make_jaxpr(lambda q: shade(gb, q, lights, fu=0.4, kernel="native"))
+    assert ours in str(fwd(p))
+
+
+@pytest.mark.extensive  # four derivative programs (~14 s here)
+def test_grad_is_jaxs_gradient():
+    gb, lights = _tiny()
+    p = jaxfur.preset("tiger").astype(jnp.float32)
+    grad = jax.grad(_grad_loss, argnums=(0, 1))
+    g_nat = grad(p, jnp.float32(0.4), gb, lights, "native")
+    g_jax = grad(p, jnp.float32(0.4), gb, lights, "jax")
+    for a, b in zip(jax.tree_util.tree_leaves(g_nat), jax.tree_util.tree_leaves(g_jax)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-7)
+    # forward mode too (a Levenberg-Marquardt Jacobian column)
+    t = jax.tree_util.tree_map(jnp.ones_like, p)
+    _, d_nat = jax.jvp(lambda q: shade(gb, q, lights, fu=0.4, kernel="native"), (p,), (t,))
+    _, d_jax = jax.jvp(lambda q: shade(gb, q, lights, fu=0.4), (p,), (t,))
+    np.testing.assert_allclose(np.asarray(d_nat), np.asarray(d_jax), rtol=1e-6, atol=1e-7)
