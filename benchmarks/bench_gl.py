@@ -3,8 +3,10 @@
     python benchmarks/bench_gl.py [--size 1024] [--repeats 9]
 
 GLSL: render only (G-buffer textures already uploaded; draw + glFinish), and render +
-read back. JAX: ``shade`` with ``block_until_ready``. Round-robin medians; parity is the
-max / mean absolute difference of the two linear float32 images on covered pixels.
+read back. JAX: ``shade`` with ``block_until_ready``; native: ``shade(...,
+kernel="native")`` (the optional C kernel, model/_native.py), where built. Round-robin
+medians; parity is the max / mean absolute difference of the linear float32 images
+(JAX, native) and GLSL's on covered pixels.
 """
 
 import argparse
@@ -31,6 +33,7 @@ from jaxfur.gl import (
     GLShader,  # noqa: E402
     gl_context,  # noqa: E402
 )
+from jaxfur.model import _native  # noqa: E402
 
 n = args.size
 ctx = gl_context()
@@ -38,11 +41,15 @@ print(
     f"# bench_gl: {n}x{n}, 2 lights, float32; {machine()}; GL: {ctx.info['GL_RENDERER']}; "
     f"median of {args.repeats}"
 )
+NATIVE = _native.native_available()
+if NATIVE:
+    print(f"# native kernel {_native.native_info()}")
 print(
-    "| parameters | JAX ms | GLSL render ms | GLSL render+read ms | JAX / GLSL render "
-    "| max abs diff | mean abs diff |"
+    "| parameters | JAX ms | native ms | GLSL render ms | GLSL render+read ms "
+    "| JAX / GLSL render | native / GLSL render | max abs diff | mean abs diff "
+    "| native max abs diff |"
 )
-print("|---|---:|---:|---:|---:|---:|---:|")
+print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
 gb, lights = jaxfur.analytic_scene("sphere", n)
 mask = np.asarray(gb.mask)
 for label, params in (
@@ -56,7 +63,10 @@ for label, params in (
         gl.render(read=False)
         gl.finish()
 
+    nat = lambda: jax.block_until_ready(jaxfur.shade(gb, params, lights, kernel="native"))  # noqa: E731
     fns = {"jax": jx, "gl": render_only, "gl_read": gl.render}
+    if NATIVE:
+        fns["native"] = nat
     for fn in fns.values():
         fn()
     ts = {k: [] for k in fns}
@@ -66,11 +76,15 @@ for label, params in (
             fn()
             ts[k].append(time.perf_counter() - t0)
     med = {k: statistics.median(v) for k, v in ts.items()}
-    d = np.abs(np.asarray(jx(), np.float64) - gl.render())[:, mask]
+    img = gl.render()
+    d = np.abs(np.asarray(jx(), np.float64) - img)[:, mask]
+    dn = np.abs(np.asarray(nat(), np.float64) - img)[:, mask] if NATIVE else None
+    t_nat = f"{med['native'] * 1e3:.1f}" if NATIVE else "-"
+    r_nat = f"{med['native'] / med['gl']:.2f}x" if NATIVE else "-"
     print(
-        f"| {label} | {med['jax'] * 1e3:.1f} | {med['gl'] * 1e3:.1f} | "
-        f"{med['gl_read'] * 1e3:.1f} | {med['jax'] / med['gl']:.2f}x | "
-        f"{d.max():.2e} | {d.mean():.2e} |",
+        f"| {label} | {med['jax'] * 1e3:.1f} | {t_nat} | {med['gl'] * 1e3:.1f} | "
+        f"{med['gl_read'] * 1e3:.1f} | {med['jax'] / med['gl']:.2f}x | {r_nat} | "
+        f"{d.max():.2e} | {d.mean():.2e} | {dn.max() if NATIVE else float('nan'):.2e} |",
         flush=True,
     )
     gl.release()

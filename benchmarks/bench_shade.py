@@ -10,6 +10,9 @@ the covered pixels against the float64 JAX run of the same parameters.
 JAX starts and shards the image rows over the N host devices (``jaxfur.shard_rows``).
 "JAX float32, channel-first kernel" is the kernel ``shade`` used before it evaluated the
 per-pixel tree once (model/_one_pass.py): the same equations once per colour channel.
+"native float32" is ``shade(..., kernel="native")`` (the optional C kernel, model/_native.py;
+its threads: ``JAXFUR_NATIVE_THREADS``, else every usable CPU), called eagerly and inside a
+user's ``jit`` (a ``pure_callback``, whose operands and result JAX copies).
 ``--json`` also writes the rows to ``benchmarks/results/bench_shade.json``.
 """
 
@@ -45,9 +48,16 @@ from _common import machine, timed_interleaved  # noqa: E402
 from numpy_fur import shade_numpy  # noqa: E402
 
 import jaxfur  # noqa: E402
+from jaxfur.model import _native  # noqa: E402
 
 n = args.size
-print(f"# bench_shade: {n}x{n}, 2 lights; {machine()}; median of {args.repeats}")
+NATIVE = _native.native_available()
+native = (
+    f"native kernel {_native.native_info()}, {_native.threads()} threads"
+    if NATIVE
+    else "native kernel not built"
+)
+print(f"# bench_shade: {n}x{n}, 2 lights; {machine()}; {native}; median of {args.repeats}")
 scene64 = jaxfur.analytic_scene("sphere", n, dtype=jnp.float64)
 lights = scene64.lights
 mask = np.asarray(scene64.gbuffer.mask)
@@ -84,12 +94,20 @@ def channel_first(params, dtype):
     return lambda: fn(unmasked, p, gb.mask)
 
 
-def variant(params, dtype, general=False):
+def variant(params, dtype, general=False, kernel="jax"):
     gb = scene64.gbuffer.astype(dtype)
-    gb = jaxfur.shard_rows(gb) if args.host_devices > 1 else gb
+    gb = jaxfur.shard_rows(gb) if args.host_devices > 1 and kernel == "jax" else gb
     p = params.astype(dtype)
     feats = jaxfur.Features.of(gb, p, len(lights)).general() if general else None
-    return lambda: jaxfur.shade(gb, p, lights, features=feats)
+    return lambda: jaxfur.shade(gb, p, lights, features=feats, kernel=kernel)
+
+
+def native_in_jit(params):
+    """The native kernel inside a user's jit (a pure_callback: its operands are copied)."""
+    gb = scene64.gbuffer.astype(jnp.float32)
+    fn = jax.jit(lambda g, q: jaxfur.shade(g, q, lights, kernel="native"))
+    p = params.astype(jnp.float32)
+    return lambda: fn(gb, p)
 
 
 SETS = {
@@ -110,6 +128,14 @@ for label, params in SETS.items():
         "JAX float32, general path": variant(params, jnp.float32, general=True),
         "JAX float32, specialised": variant(params, jnp.float32),
         "JAX float32, channel-first kernel": channel_first(params, jnp.float32),
+        **(
+            {
+                "native float32 (kernel='native')": variant(params, jnp.float32, kernel="native"),
+                "native float32 inside jit (callback)": native_in_jit(params),
+            }
+            if NATIVE
+            else {}
+        ),
         "JAX float64": variant(params, jnp.float64),
         "JAX bfloat16": variant(params, jnp.bfloat16),
         "JAX float16": variant(params, jnp.float16),
@@ -134,9 +160,18 @@ for label, params in SETS.items():
         )  # fmt: skip
     print(
         f"\n{label}: specialised / channel-first kernel = "
-        f"{res['JAX float32, specialised'][1] / t_cf:.2f}x (same run)\n",
+        f"{res['JAX float32, specialised'][1] / t_cf:.2f}x (same run)",
         flush=True,
     )
+    if NATIVE:
+        t_nat = res["native float32 (kernel='native')"][1]
+        print(
+            f"{label}: native / JAX float32 specialised = "
+            f"{t_nat / res['JAX float32, specialised'][1]:.2f}x, native vs NumPy "
+            f"{t_np / t_nat:.1f}x (same run)",
+            flush=True,
+        )
+    print()
 if args.json:
     from _common import write_results
 
