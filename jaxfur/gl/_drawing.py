@@ -98,16 +98,27 @@ def screen_bands(mesh: Mesh, camera: Camera, size: tuple[int, int], band: int = 
         return None
     w, h = size
     xy = ((clip[:, :2] / clip[:, 3:]) * 0.5 + 0.5) * (w, h)
-    tri = xy[np.asarray(mesh.faces)]  # (n, 3, 2) samples, origin bottom left
-    lo, hi = np.floor(tri.min(axis=1)) - 1, np.ceil(tri.max(axis=1)) + 1
+    f = np.asarray(mesh.faces, np.int64)
+    # the corners in samples, origin bottom left (np.take: a tenth of xy[f[:, 0]]'s time)
+    a, b, c = (np.take(xy, f[:, k], axis=0) for k in range(3))
+    lo = np.floor(np.minimum(np.minimum(a, b), c)) - 1  # (n, 2), (an axis-1 min of (n, 3, 2)
+    hi = np.ceil(np.maximum(np.maximum(a, b), c)) + 1  # was 15 ms of 22 for the dog)
     n_bands = -(-h // band)
     first = np.clip(lo[:, 1] // band, 0, n_bands - 1).astype(np.int64)
     last = np.clip(hi[:, 1] // band, 0, n_bands - 1).astype(np.int64)
-    x0, x1 = np.full(n_bands, float(w)), np.zeros(n_bands)
+    keys, los, his = [], [], []
     for k in range(int((last - first).max(initial=0)) + 1):  # triangles span a band or two
         m = first + k <= last
-        np.minimum.at(x0, first[m] + k, lo[m, 0])
-        np.maximum.at(x1, first[m] + k, hi[m, 0])
+        keys.append(first[m] + k)
+        los.append(lo[m, 0])
+        his.append(hi[m, 0])
+    key = np.concatenate(keys)
+    order = np.argsort(key, kind="stable")  # (a sort and reduceat: ufunc.at is slow)
+    key = key[order]
+    starts = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+    x0, x1 = np.full(n_bands, float(w)), np.zeros(n_bands)
+    x0[key[starts]] = np.minimum.reduceat(np.concatenate(los)[order], starts)
+    x1[key[starts]] = np.maximum.reduceat(np.concatenate(his)[order], starts)
     return np.clip(x0, 0, w).astype(np.int64), np.clip(x1, 0, w).astype(np.int64)
 
 
