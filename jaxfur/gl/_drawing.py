@@ -1,11 +1,12 @@
 """How a pass draws a mesh on llvmpipe: triangle order, back-face culling, what to clear.
 
-llvmpipe shades whole 4 x 4 blocks of every triangle it rasterises, hidden or not, and a
-failed depth test does not save the shading; binning a triangle costs the same at any size.
-So a mesh of small triangles (the dog: ~8 samples a triangle at 1024^2) costs per triangle
-drawn: drawing nearest first (``NearestFirst``) lets the depth test reject what is behind,
-culling (``BackFaceCulling``) leaves out the half that faces away, and ``ClearRegion``
-clears only the part of the targets the mesh can reach.
+On llvmpipe a triangle costs its setup and binning at any size (the dog's 48k triangles
+take ~4.5 ms a frame at 64^2), its fragments are shaded in whole 4 x 4 blocks, and a
+triangle hidden by the depth test still costs much of its shading. So a mesh of small
+triangles (the dog: ~8 samples a triangle at 1024^2) costs per triangle drawn: drawing
+nearest first (``NearestFirst``) lets the depth test reject what is behind, culling
+(``BackFaceCulling``) leaves out the half that faces away, and ``ClearRegion`` clears only
+the part of the targets the mesh can reach.
 """
 
 from __future__ import annotations
@@ -45,19 +46,12 @@ def beyond_near_plane(mesh: Mesh, camera: Camera) -> bool:
     return bool(np.all(clip[:, 2] > -clip[:, 3]))
 
 
-# Triangles per run that NearestFirst keeps in the mesh's order: whole runs are sorted, so
-# neighbouring triangles stay together (their shared vertices are shaded once) and a sort
-# is over n / RUN keys.
-NEAREST_FIRST_RUN = 32
-
-
 class BackFaceCulling:
     """Whether a pass may cull back faces, camera by camera: only a one-sided scene whose
     mesh is ``closed_outward``, seen from a camera with the whole mesh
     ``beyond_near_plane``. From outside a closed surface every back face is behind a front
     face, so culling can only change samples where a back face won a depth tie with the
-    front face at a silhouette. (llvmpipe shades whole 4 x 4 blocks of every triangle it
-    rasterises, hidden or not: a mesh of small triangles costs per triangle drawn.)
+    front face at a silhouette (the module's docstring says why it pays).
 
     Arguments
     ---------
@@ -182,6 +176,12 @@ def draw_mesh(ctx, vao, nearest_first, culling: BackFaceCulling, camera: Camera)
         ctx.enable(ctx.CULL_FACE)
     vao.render(vertices=-1 if n is None else n)
     ctx.disable(ctx.CULL_FACE)
+
+
+# Triangles per run that NearestFirst keeps in the mesh's order: whole runs are sorted, so
+# neighbouring triangles stay together (their shared vertices are shaded once) and a sort
+# is over n / RUN keys.
+NEAREST_FIRST_RUN = 32
 
 
 # NearestFirst's culling leaves out a triangle only where the eye is at least this far
