@@ -1,12 +1,12 @@
 """How a pass draws a mesh on llvmpipe: triangle order, back-face culling, what to clear.
 
 On llvmpipe a triangle costs its setup and binning at any size (the dog's 22.5k front
-faces take ~4.5 ms a frame at 64^2, 0.5 ms with nothing drawn), its fragments are shaded in whole 4 x 4 blocks, and a
-triangle hidden by the depth test still costs much of its shading. So a mesh of small
-triangles (the dog: ~8 samples a triangle at 1024^2) costs per triangle drawn: drawing
-nearest first (``NearestFirst``) lets the depth test reject what is behind, culling
-(``BackFaceCulling``) leaves out the half that faces away, and ``ClearRegion`` clears only
-the part of the targets the mesh can reach.
+faces take ~4.5 ms a frame at 64^2, 0.5 ms with nothing drawn), its fragments are shaded
+in whole 4 x 4 blocks, and a triangle hidden by the depth test still costs much of its
+shading. So a mesh of small triangles (the dog: ~8 samples a triangle at 1024^2) costs per
+triangle drawn: drawing nearest first (``NearestFirst``) lets the depth test reject what
+is behind, culling (``BackFaceCulling``) leaves out the half that faces away, and
+``ClearRegion`` clears only the part of the targets the mesh can reach.
 """
 
 from __future__ import annotations
