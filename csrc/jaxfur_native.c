@@ -186,7 +186,8 @@ INLINE void alpha_block_(Scratch *S, const float *sin_VT, const float *VN, float
     const float limit = finite_ni ? min_(ni, JAXFUR_C_SATURATE) : JAXFUR_C_SATURATE;
     const float *DA = S->DA;
     float *c_ = S->t1, *okv = S->ok;
-#pragma omp simd
+    int any_ok = 0;
+#pragma omp simd reduction(| : any_ok)
     for (int j = 0; j < n; j++) {
         float num = DA[j] * sin_VT[j], vn = VN[j];
         /* _opacity.py's vn_ok & (num < limit where(vn_ok, VN, 0)): the same set, written
@@ -195,6 +196,11 @@ INLINE void alpha_block_(Scratch *S, const float *sin_VT, const float *VN, float
         float c = ok ? num / (ok ? vn : 1.0f) : 0.0f; /* D A_h g (3.13, 3.14) */
         if (fin) c = -min_(c * inv_ni, ONE_MINUS_EPS); /* -alpha_h */
         c_[j] = c, okv[j] = ok ? 1.0f : 0.0f;
+        any_ok |= ok;
+    }
+    if (!any_ok) { /* the whole block saturated (e.g. lit from behind): alpha_f = 1 */
+        for (int j = 0; j < n; j++) out[j] = 1.0f;
+        return;
     }
     if (fin) {
 #pragma omp simd
@@ -213,17 +219,32 @@ INLINE void alpha_block_(Scratch *S, const float *sin_VT, const float *VN, float
 INLINE void pow_block_(Scratch *S, const float *base, const float *omb, const float *p,
                        float *out, int n) {
     float *ls = S->t1, *ln = S->t2;
-#pragma omp simd
+    int any_small = 0, any_near = 0; /* which logarithm some pixel of the block reads */
+#pragma omp simd reduction(| : any_small, any_near)
     for (int j = 0; j < n; j++) {
         float b = base[j];
         float small = b < 0.5f ? b : 1.0f;
-        ls[j] = b > SQRT_TINY ? small : 1.0f;
+        small = b > SQRT_TINY ? small : 1.0f;
+        ls[j] = small;
         ln[j] = -(b >= 0.5f ? omb[j] : 0.0f);
+        any_small |= small != 1.0f;
+        any_near |= b >= 0.5f;
     }
+    /* A logarithm no pixel of the block selects is not evaluated (the same values: those
+     * lanes are discarded by the selects below). Blocks are compact groups of pixels:
+     * most lie wholly off the highlight (base < 1/2) or outside the lobe (base <= 0). */
+    if (!any_small && !any_near) { /* no lobe anywhere in the block: 0 */
+        memset(out, 0, sizeof(float) * (size_t)n);
+        return;
+    }
+    if (any_small) {
 #pragma omp simd
-    for (int j = 0; j < n; j++) ls[j] = logf(ls[j]);
+        for (int j = 0; j < n; j++) ls[j] = logf(ls[j]);
+    }
+    if (any_near) {
 #pragma omp simd
-    for (int j = 0; j < n; j++) ln[j] = log1pf(ln[j]);
+        for (int j = 0; j < n; j++) ln[j] = log1pf(ln[j]);
+    }
 #pragma omp simd
     for (int j = 0; j < n; j++) {
         float b = base[j];

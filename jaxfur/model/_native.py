@@ -135,6 +135,8 @@ def out_of_scope(gbuffer, params, adjoint: str = "jax") -> str | None:
                 return f"parameter {name} has shape {jnp.shape(getattr(p, name))} (not 0-d)"
     for name in _PLANES + ("mask",):
         x = getattr(gbuffer, name)
+        if x is not None and name != "mask" and x.dtype != jnp.float32:
+            return f"GBuffer.{name} is {x.dtype} (the native kernel is float32)"
         if x is not None and not _on_cpu(x):
             return f"GBuffer.{name} is not on one CPU device"
     return None
