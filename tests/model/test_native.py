@@ -34,11 +34,13 @@ REQUIRE = os.environ.get("JAXFUR_REQUIRE_NATIVE") == "1"
 
 # native against the JAX float32 kernel (both float32; glibc's transcendentals, not XLA's)
 PROMISE_JAX = 2e-6
-REGRESSION_JAX = 5e-7  # measured 1.2e-7 (24x24 sphere, presets at fu 0 / 0.5 / 1)
+REGRESSION_JAX = 3e-7  # measured 6.0e-8 (24x24 sphere, every preset at fu 0 / 0.5 / 1)
 # against float64 (JAX's float64 kernel or tests/reference.py), values O(1): what the JAX
 # float32 kernel is promised (test_shading / test_stability), and a regression bound
 REF_BOUND = 2e-5
-REF_REGRESSION = 2e-6  # measured 4.2e-7
+# measured: 1.8e-7 against tests/reference.py (the structures), 9.3e-8 against the JAX
+# float64 kernel (the presets; the JAX float32 kernel: 9.3e-8 too)
+REF_REGRESSION = 1e-6
 LIGHTS3 = (
     Light((0.3, 0.8, 0.6)),
     Light((-0.6, 0.2, 0.7), (0.9, 0.7, 0.5)),
