@@ -26,6 +26,7 @@ _API = {
         "f_surface", "psi_diffuse", "psi_hair", "psi_specular", "specular_base", "A_h",
         "alpha_f", "opacity", "local_wetness", "wetness_level", "Features", "shade",
         "linear_to_lab", "srgb_decode", "srgb_encode", "srgb_to_lab", "to_uint8", "shard_rows",
+        "native_available",
     ),
     "scene": (
         "Camera", "Mesh", "MeshError", "builtin_mesh", "load_mesh", "AnalyticScene",

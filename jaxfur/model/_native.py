@@ -79,6 +79,10 @@ def native_available() -> bool:
     """Whether the native forward kernel is built (``shade(..., kernel="native")`` uses it
     where the inputs are in its scope; otherwise, and without it, the JAX kernel runs).
 
+    Arguments
+    ---------
+    None.
+
     Returns
     -------
     ``True`` if ``jaxfur.model._native_ext`` imports.
