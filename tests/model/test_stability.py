@@ -99,7 +99,9 @@ def _case(name, convention, dtype):
     ("convention", "dtype"),
     [
         pytest.param("goldman", jnp.float32, id="goldman-f32"),
-        pytest.param("goldman", jnp.float64, id="goldman-f64"),
+        # its own compiled programs; the printed convention is checked in float32 here, and
+        # in float64 with --extensive (the suite's time: tests/conftest.py)
+        pytest.param("goldman", jnp.float64, id="goldman-f64", marks=pytest.mark.extensive),
         pytest.param("mirror", jnp.float32, id="mirror-f32"),
         # its own compiled programs; in the default suite JAX's float64 gradients of the
         # mirror form on every stiff case are compared with the hand adjoint's
