@@ -235,10 +235,15 @@ def _check(out, G_ref, f_ref, prog, old, cols, delta, loss="l2"):
 
 
 @pytest.mark.parametrize(
-    # one program a tangent (fits of fewer than 12 unknowns) against the explicit Jacobian
-    # with --extensive; in the default suite those fits recover their truth (test_fit.py)
+    # against the explicit Jacobian with --extensive, one program a tangent (fits of fewer
+    # than 12 unknowns) and batched (14 s: the suite's limit); in the default suite the
+    # fits through the same pass recover their truth (test_fit.py, test_losses.py) and the
+    # other cases of this file check the sums
     "tangents",
-    [pytest.param("each", marks=pytest.mark.extensive), "batched"],
+    [
+        pytest.param("each", marks=pytest.mark.extensive),
+        pytest.param("batched", marks=pytest.mark.extensive),
+    ],
 )
 def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch, tangents):
     """One unknown of every kind of node (opacity and the ordered fields, specular lobe,

@@ -98,9 +98,10 @@ def _case(name, convention, dtype):
 @pytest.mark.parametrize(
     ("convention", "dtype"),
     [
-        pytest.param("goldman", jnp.float32, id="goldman-f32"),
-        # its own compiled programs; the printed convention is checked in float32 here, and
-        # in float64 with --extensive (the suite's time: tests/conftest.py)
+        # the printed convention (not the default): its own compiled programs, so at the
+        # stiff cases with --extensive only (the suite's 4-minute limit); the default suite
+        # checks it against the float64 reference (test_shading.py) and GLSL (parity)
+        pytest.param("goldman", jnp.float32, id="goldman-f32", marks=pytest.mark.extensive),
         pytest.param("goldman", jnp.float64, id="goldman-f64", marks=pytest.mark.extensive),
         pytest.param("mirror", jnp.float32, id="mirror-f32"),
         # its own compiled programs; in the default suite JAX's float64 gradients of the
