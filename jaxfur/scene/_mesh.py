@@ -82,10 +82,12 @@ def load_mesh(path, need_uvs: bool = False, what: str = "mesh file") -> Mesh:
     if key not in _PARSED:  # the same bytes parse to the same mesh (one fit's scenes)
         if len(_PARSED) >= _PARSED_MAX:
             _PARSED.pop(next(iter(_PARSED)))
-        mesh = _cached_mesh(key)
+        kept = _cache_key(key) if cache_folder() is not None else None
+        mesh = None if kept is None else _cached_mesh(kept)
         if mesh is None:
             mesh = _parse_mesh(path, data, kind, need_uvs)
-            _cache_mesh(key, mesh)
+            if kept is not None:
+                write_cached("mesh", kept, {k: getattr(mesh, k) for k in _FIELDS})
         for a in (mesh.positions, mesh.normals, mesh.uvs, mesh.faces):
             a.flags.writeable = False  # shared by every load of these bytes
         _PARSED[key] = mesh
@@ -112,10 +114,9 @@ def _cache_key(key) -> str:
     return f"{digest.hex()}-{kind}-{uvs}-p{_PARSER_VERSION}-trimesh{version('trimesh')}"
 
 
-def _cached_mesh(key) -> Mesh | None:
-    if cache_folder() is None:
-        return None
-    a = read_cached("mesh", _cache_key(key), _FIELDS)
+def _cached_mesh(kept: str) -> Mesh | None:
+    """The mesh kept under the cache key ``kept``, or None (no entry, or not a mesh)."""
+    a = read_cached("mesh", kept, _FIELDS)
     if a is None:
         return None
     p, n, uv, f = (a[k] for k in _FIELDS)
@@ -133,11 +134,6 @@ def _cached_mesh(key) -> Mesh | None:
         and (len(f) == 0 or int(f.max()) < len(p))
     )
     return Mesh(p, n, uv, f) if ok else None  # anything else: a miss, parsed again
-
-
-def _cache_mesh(key, mesh: Mesh) -> None:
-    if cache_folder() is not None:
-        write_cached("mesh", _cache_key(key), {k: getattr(mesh, k) for k in _FIELDS})
 
 
 def _parse_mesh(path: str, data: bytes, kind: str, need_uvs: bool) -> Mesh:
