@@ -152,12 +152,17 @@ def flags_of(f: Features) -> int:
     return bits | (_GOLDMAN_BIT if f.convention == "goldman" else 0)
 
 
-def _param_vector(params, fu):
-    """The kernel's 24 float32 values: FIELDS, the wet values of WET_FIELDS, fu."""
+def _param_values(params, fu) -> list:
+    """The kernel's 24 parameter values, in its order: FIELDS, the wet values of
+    WET_FIELDS, fu."""
     dry = params.dry if isinstance(params, WetDry) else params
     wet = params.wet if isinstance(params, WetDry) else params
-    vals = [getattr(dry, n) for n in FIELDS] + [getattr(wet, n) for n in WET_FIELDS] + [fu]
-    return jnp.stack([jnp.asarray(v, jnp.float32) for v in vals])
+    return [getattr(dry, n) for n in FIELDS] + [getattr(wet, n) for n in WET_FIELDS] + [fu]
+
+
+def _param_vector(params, fu):
+    """``_param_values`` as one float32 array (traced values are fine)."""
+    return jnp.stack([jnp.asarray(v, jnp.float32) for v in _param_values(params, fu)])
 
 
 def _host(f: Features, hw: tuple[int, int], present: tuple[bool, ...], n_lights: int):
@@ -234,9 +239,7 @@ def shade_now(f: Features, gb, params, lights, fu):
     for i, light in enumerate(lights):
         dirs[i] = np.asarray(light.direction).astype(np.float32)
         colors[i] = np.asarray(light.color).astype(np.float32)
-    dry = params.dry if isinstance(params, WetDry) else params
-    wet = params.wet if isinstance(params, WetDry) else params
-    vals = [getattr(dry, n) for n in FIELDS] + [getattr(wet, n) for n in WET_FIELDS] + [fu]
+    vals = _param_values(params, fu)
     pvec = np.array([np.asarray(v).astype(np.float32) for v in vals], np.float32)
     out = _aligned_empty((3, h, w))
     ext.shade(h * w, out, *planes, mask, dirs, colors, pvec, len(lights), flags_of(f), threads())
