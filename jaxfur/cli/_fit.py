@@ -395,9 +395,11 @@ def diagnostics(folder, res, gbs, lights, images, masks) -> list:
     for i, (g, li, target, m) in enumerate(zip(gbs, lights, images, masks)):
         g2, l2 = fitted_inputs(g, li, res)
         params = res.params
-        fitted = np.asarray(shade(g2, params, l2, fu=res.fus[i]), np.float64)
+        # the C kernel where it is built and in scope (no program to compile; the same
+        # image as the JAX kernel's to float32 rounding: tests/model/test_native.py)
+        fitted = np.asarray(shade(g2, params, l2, fu=res.fus[i], kernel="native"), np.float64)
         obj = np.asarray(g.mask, bool) & np.asarray(m, bool)
-        de = delta_e(fitted, target)
+        de = delta_e(fitted, target, obj)
         hm = heat(np.where(obj, de, 0), obj)
         write_image(folder.file(f"residual_{i}.png"), hm)
         row = np.concatenate([to_uint8(target), to_uint8(fitted.astype(np.float32)), hm], axis=1)

@@ -353,11 +353,15 @@ class Program:
         acc, loss = self.acc, self.opts.loss
         ntile_w = math.ceil(self.wl / TILE)
 
+        # traced once, as its own jaxpr: each jvp below transforms that jaxpr instead of
+        # tracing the model again (XLA inlines the call: the same program, traced faster)
+        block = jax.jit(self._block_residual)
+
         def body(b, carry):
             G, f, act, meat, r_new, noise = carry
 
             def res(uu, ll):
-                return self._block_residual(state, uu, ll, b, fus_given, delta)
+                return block(state, uu, ll, b, fus_given, delta)
 
             # one tangent per unknown, of that unknown alone (what it does not touch costs
             # nothing: symbolic zeros), or, for many, one vmapped jvp (BATCHED_TANGENTS_FROM)
@@ -432,9 +436,11 @@ class Program:
         loss = self.opts.loss
         m1 = len(keys) + 1
 
+        block = jax.jit(self._block_residual)  # traced once (see _pass)
+
         def body(b, G):
             def res(ll):
-                return self._block_residual(state, u, ll, b, fus_given, delta)
+                return block(state, u, ll, b, fus_given, delta)
 
             r0 = res(zero)
             cols = [

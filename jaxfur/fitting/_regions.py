@@ -55,19 +55,38 @@ def lab(rgb) -> np.ndarray:
     return np.stack([116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])])
 
 
-def delta_e(a, b) -> np.ndarray:
+def delta_e(a, b, mask=None) -> np.ndarray:
     """ΔE*ab (CIE 1976) per pixel.
 
     Arguments
     ---------
     a, b
         Planar linear images ``(3, h, w)``.
+    mask
+        Optional ``(h, w)``: compute only inside its bounding box (0 elsewhere).
 
     Returns
     -------
     ``(h, w)`` float64.
     """
-    return np.sqrt(np.sum((lab(a) - lab(b)) ** 2, axis=0))
+    a, b = np.asarray(a), np.asarray(b)
+    box = (slice(None), slice(None)) if mask is None else _bbox(np.asarray(mask, bool))
+    out = np.zeros(a.shape[1:])
+    if box is not None:
+        out[box] = np.sqrt(np.sum((lab(a[(..., *box)]) - lab(b[(..., *box)])) ** 2, axis=0))
+    return out
+
+
+def _bbox(mask, pad: int = 0):
+    """The slices of ``mask``'s bounding box grown by ``pad`` pixels (clipped to the
+    image); None for an empty mask."""
+    rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
+    if rows.size == 0:
+        return None
+    return (
+        slice(max(rows[0] - pad, 0), rows[-1] + pad + 1),
+        slice(max(cols[0] - pad, 0), cols[-1] + pad + 1),
+    )
 
 
 def _blur1(x, sigma: float, axis: int) -> np.ndarray:
@@ -101,15 +120,10 @@ def blur_within(img, mask, sigma: float = BLUR_PX) -> np.ndarray:
     """
     img, m = np.asarray(img, np.float64), np.asarray(mask, np.float64)
     out = np.zeros(img.shape)
-    rows, cols = np.nonzero(m.any(axis=1))[0], np.nonzero(m.any(axis=0))[0]
-    if rows.size == 0:
-        return out
     # only the mask's bounding box and the kernel's reach: beyond it both sums are 0
-    half = max(1, int(np.ceil(3 * sigma)))
-    box = (
-        slice(max(rows[0] - half, 0), rows[-1] + half + 1),
-        slice(max(cols[0] - half, 0), cols[-1] + half + 1),
-    )
+    box = _bbox(m > 0, pad=max(1, int(np.ceil(3 * sigma))))
+    if box is None:
+        return out
     img, m = img[(..., *box)], m[box]
     num = _blur1(_blur1(img * m, sigma, -1), sigma, -2)
     den = _blur1(_blur1(m, sigma, -1), sigma, -2)
@@ -183,12 +197,18 @@ def region_stats(fitted, target, masks: dict, object_mask) -> dict:
     """
     fitted, target = np.asarray(fitted, np.float64), np.asarray(target, np.float64)
     om = np.asarray(object_mask, bool)
-    lab_f, lab_t = lab(fitted), lab(target)
+    masks = {name: np.asarray(m, bool) for name, m in masks.items()}
+    # every statistic lies inside the box of the object and the regions: work there only
+    box = _bbox(np.logical_or.reduce([om, *masks.values()]))
+    if box is None:
+        return {name: {"pixels": 0} for name in masks}
+    lab_f, lab_t = lab(fitted[(..., *box)]), lab(target[(..., *box)])
     de = np.sqrt(np.sum((lab_f - lab_t) ** 2, axis=0))
-    de_b = delta_e(blur_within(fitted, om), blur_within(target, om))
+    de_b = delta_e(blur_within(fitted, om)[(..., *box)], blur_within(target, om)[(..., *box)])
     lf, lt = lab_f[0], lab_t[0]
     out = {}
     for name, m in masks.items():
+        m = m[box]
         if not m.any():
             out[name] = {"pixels": 0}
             continue

@@ -95,6 +95,41 @@ def test_region_statistics_and_the_heat_map():
     assert hm[0, 2].tolist() == [128, 128, 128]
 
 
+def test_statistics_on_the_box_are_the_whole_images():
+    """region_stats and delta_e(mask=) work on a bounding box only: the same numbers as
+    the whole-image formulas written out here, for regions inside the object and for one
+    that reaches beyond it (its pixels outside the object still count)."""
+    rng = np.random.default_rng(5)
+    h, w = 26, 33
+    target, fitted = rng.uniform(0.02, 0.8, size=(2, 3, h, w))
+    om = np.zeros((h, w), bool)
+    om[6:17, 9:24] = rng.uniform(size=(11, 15)) > 0.2
+    outside = np.zeros((h, w), bool)
+    outside[20:24, 1:5] = True  # beyond the object's box
+    masks = {"all": om, "part": om & (np.arange(w) < 15), "beyond": outside | om,
+             "empty": np.zeros((h, w), bool)}  # fmt: skip
+    lab_f, lab_t = lab(fitted), lab(target)
+    de = np.sqrt(np.sum((lab_f - lab_t) ** 2, axis=0))  # every pixel, no box
+    bf, bt = lab(blur_within(fitted, om)), lab(blur_within(target, om))
+    de_b = np.sqrt(np.sum((bf - bt) ** 2, axis=0))
+    st = region_stats(fitted, target, masks, om)
+    assert st["empty"] == {"pixels": 0}
+    for name in ("all", "part", "beyond"):
+        m = masks[name]
+        want = {"pixels": int(m.sum()), "mean_dE": de[m].mean(),
+                "p95_dE": np.quantile(de[m], 0.95), "blurred_mean_dE": de_b[m].mean(),
+                "target_L": lab_t[0][m].mean(), "fit_L": lab_f[0][m].mean()}  # fmt: skip
+        assert st[name].keys() == want.keys()
+        for k, v in want.items():
+            assert st[name][k] == pytest.approx(v, rel=1e-12, abs=1e-12), (name, k)
+    boxed = delta_e(fitted, target, om)
+    r, c = np.nonzero(om)
+    inside = np.zeros((h, w), bool)
+    inside[r.min() : r.max() + 1, c.min() : c.max() + 1] = True
+    assert np.array_equal(boxed[inside], de[inside]) and not boxed[~inside].any()
+    assert not delta_e(fitted, target, np.zeros((h, w), bool)).any()
+
+
 @pytest.mark.extensive  # the statistics and heat map above; the files: test_bad_input.py
 def test_the_fit_command_writes_what_it_could_not_explain(tmp_path, tiger_fit_problem):
     """A fit that runs out of steps still writes params.json (issue 11: it did not), and
