@@ -1,6 +1,7 @@
 """Forward shading at 1024^2 with 2 lights: run time and error against a float64 run.
 
     python benchmarks/bench_shade.py [--size 1024] [--repeats 7] [--host-devices 2] [--json]
+                                     [--native-ext PATH]
 
 For each variant: the first call with JAX's caches cleared (trace + compile + run), the
 median of later calls (``block_until_ready``, variants timed round-robin), the speed-up
@@ -13,6 +14,9 @@ per-pixel tree once (model/_one_pass.py): the same equations once per colour cha
 "native float32" is ``shade(..., kernel="native")`` (the optional C kernel, model/_native.py;
 its threads: ``JAXFUR_NATIVE_THREADS``, else every usable CPU), called eagerly and inside a
 user's ``jit`` (a ``pure_callback``, whose operands and result JAX copies).
+``--native-ext PATH`` adds a row for another build of the extension (a copy of an earlier
+``_native_ext*.so``), called eagerly in the same round-robin as the installed one: old and
+new builds timed in one run on this shared machine.
 ``--json`` also writes the rows to ``benchmarks/results/bench_shade.json``.
 """
 
@@ -28,6 +32,7 @@ ap.add_argument("--size", type=int, default=1024)
 ap.add_argument("--repeats", type=int, default=7)
 ap.add_argument("--host-devices", type=int, default=1)
 ap.add_argument("--json", action="store_true", help="write benchmarks/results/bench_shade.json")
+ap.add_argument("--native-ext", help="another build of _native_ext (.so) to time beside it")
 args = ap.parse_args()
 if args.host_devices > 1:
     os.environ["XLA_FLAGS"] = (
@@ -102,6 +107,34 @@ def variant(params, dtype, general=False, kernel="jax"):
     return lambda: jaxfur.shade(gb, p, lights, features=feats, kernel=kernel)
 
 
+def other_build(path):
+    """The extension module built at ``path`` (a .so of ``jaxfur.model._native_ext``)."""
+    import importlib.machinery
+    import importlib.util
+
+    loader = importlib.machinery.ExtensionFileLoader("_native_ext", path)
+    spec = importlib.util.spec_from_file_location("_native_ext", path, loader=loader)
+    mod = importlib.util.module_from_spec(spec)
+    loader.exec_module(mod)
+    return mod
+
+
+OTHER = other_build(args.native_ext) if NATIVE and args.native_ext else None
+
+
+def with_build(mod, fn):
+    """``fn`` run with ``kernel="native"`` calling the module ``mod``."""
+
+    def call():
+        saved, _native._ext = _native._ext, mod
+        try:
+            return fn()
+        finally:
+            _native._ext = saved
+
+    return call
+
+
 def native_in_jit(params):
     """The native kernel inside a user's jit (a pure_callback: its operands are copied)."""
     gb = scene64.gbuffer.astype(jnp.float32)
@@ -134,6 +167,15 @@ for label, params in SETS.items():
                 "native float32 inside jit (callback)": native_in_jit(params),
             }
             if NATIVE
+            else {}
+        ),
+        **(
+            {
+                f"native float32, build {args.native_ext}": with_build(
+                    OTHER, variant(params, jnp.float32, kernel="native")
+                )
+            }
+            if OTHER is not None
             else {}
         ),
         "JAX float64": variant(params, jnp.float64),
@@ -169,6 +211,13 @@ for label, params in SETS.items():
             f"{label}: native / JAX float32 specialised = "
             f"{t_nat / res['JAX float32, specialised'][1]:.2f}x, native vs NumPy "
             f"{t_np / t_nat:.1f}x (same run)",
+            flush=True,
+        )
+    if OTHER is not None:
+        t_other = res[f"native float32, build {args.native_ext}"][1]
+        print(
+            f"{label}: native / build {args.native_ext} = {t_nat / t_other:.3f}x; that build "
+            f"vs NumPy {t_np / t_other:.1f}x (same run)",
             flush=True,
         )
     print()

@@ -13,9 +13,10 @@
  * stage 2 adds one light at a time into the three colour channels (the per-pixel tree once,
  * the per-channel tail after it: _one_pass.py), each stage a loop the compiler vectorises
  * across pixels (#pragma omp simd; glibc's libmvec for exp/log/log1p/expm1 when
- * JAXFUR_MVEC is defined). Rows of blocks are spread over POSIX threads; the GIL is
- * released while they run. Kernel clones for AVX-512 and AVX2 with a portable default are
- * chosen at load time (gcc target_clones) when JAXFUR_CLONES is defined.
+ * JAXFUR_MVEC is defined; the tail of stage 2 specialised per combination of its terms),
+ * the image written with streaming stores. Rows of blocks are spread over POSIX threads;
+ * the GIL is released while they run. Kernel clones for AVX-512 and AVX2 with a portable
+ * default are chosen at load time (gcc target_clones) when JAXFUR_CLONES is defined.
  *
  * Constants shared with the Python model (Table 3.1, WETNESS_FLOOR, C_SATURATE,
  * TANGENT_MAP_MIN_LENGTH) come from jaxfur/model as generated -D defines (setup.py); the
@@ -29,6 +30,9 @@
 #include <pthread.h>
 #include <stdint.h>
 #include <string.h>
+#ifdef __SSE2__
+#include <immintrin.h>
+#endif
 
 #ifdef JAXFUR_MVEC
 /* glibc declares its vector variants only under __FAST_MATH__; declare them here so that
@@ -216,7 +220,7 @@ INLINE void alpha_block_(Scratch *S, const float *sin_VT, const float *VN, float
 /* _safe.safe_pow over a block: max(base, 0)^p with log1p(-(1 - base)) near 1; ok = base >
  * sqrt(tiny), near_one = base >= 1/2, written as float selects of one condition each (gcc
  * 12 does not vectorise selects of combined booleans) */
-INLINE void pow_block_(Scratch *S, const float *base, const float *omb, const float *p,
+INLINE void pow_block_(Scratch *S, const float *base, const float *sine2, const float *p,
                        float *out, int n) {
     float *ls = S->t1, *ln = S->t2;
     int any_small = 0, any_near = 0; /* which logarithm some pixel of the block reads */
@@ -226,7 +230,6 @@ INLINE void pow_block_(Scratch *S, const float *base, const float *omb, const fl
         float small = b < 0.5f ? b : 1.0f;
         small = b > SQRT_TINY ? small : 1.0f;
         ls[j] = small;
-        ln[j] = -(b >= 0.5f ? omb[j] : 0.0f);
         any_small |= small != 1.0f;
         any_near |= b >= 0.5f;
     }
@@ -243,7 +246,11 @@ INLINE void pow_block_(Scratch *S, const float *base, const float *omb, const fl
     }
     if (any_near) {
 #pragma omp simd
-        for (int j = 0; j < n; j++) ln[j] = log1pf(ln[j]);
+        for (int j = 0; j < n; j++) {
+            /* 1 - base = sin^2 / (1 + base) (specular_base), here where some pixel reads it */
+            float b = base[j], om = min_(sine2[j] / (1.0f + max_(b, 0.0f)), 1.0f);
+            ln[j] = log1pf(-(b >= 0.5f ? om : 0.0f));
+        }
     }
 #pragma omp simd
     for (int j = 0; j < n; j++) {
@@ -277,6 +284,7 @@ INLINE void stage_view(const Job *J, Scratch *S, Py_ssize_t i0, int n, const int
     const float tm2 = JAXFUR_TANGENT_MAP_MIN_LENGTH * JAXFUR_TANGENT_MAP_MIN_LENGTH;
     const uint32_t wd_m = MASK(wet_dry), w1_m = MASK(which == 1), w2_m = MASK(which == 2);
     const uint32_t local_m = MASK(which);
+    const float sg = (fl & F_GOLDMAN) ? 1.0f : -1.0f; /* cos_TsE's sign: stage_light */
 #pragma omp simd
     for (int j = 0; j < n; j++) {
         /* hair_frame: N (fallback +Z), E (fallback N), T (tangent map, mesh tangent, N) */
@@ -339,17 +347,96 @@ INLINE void stage_view(const Job *J, Scratch *S, Py_ssize_t i0, int n, const int
         S->Ts[0][j] = S0, S->Ts[1][j] = S1, S->Ts[2][j] = S2;
         S->cTE[0][j] = c0, S->cTE[1][j] = c1, S->cTE[2][j] = c2;
         S->sin_TE[j] = sin_TE, S->sin_TsE[j] = sin_TsE;
-        S->cos_TsE[j] = S0 * E0 + S1 * E1 + S2 * E2;
+        S->cos_TsE[j] = sg * (S0 * E0 + S1 * E1 + S2 * E2); /* exact: a sign */
         S->DA[j] = DA, S->Kd[j] = Kd, S->Ks[j] = Ks, S->p[j] = p, S->Kdskin[j] = Kdskin;
         S->acc[0][j] = 0.0f, S->acc[1][j] = 0.0f, S->acc[2][j] = 0.0f;
     }
     alpha_block_(S, S->sin_TE, S->EN, S->aE, n, ni, inv_ni, finite_ni, fin); /* alpha_f(E) */
 }
 
+/* The tail of stage_light: K_dihedral, f_dir, f_surface, psi_specular, the weights of
+ * pixel_weights (3.16-3.19) and channel_tail's sum, as two loops (the per-pixel weights a,
+ * b, c, then the channels: fewer values live at once). specular, tint, skin, surface,
+ * directional, hair_shadow: constants where inlined, one specialisation per combination
+ * (light_tail), so that a term a scene leaves out costs nothing; 7-9 % of the run time
+ * at 1024^2 against selecting between both arms per pixel. */
+INLINE void light_tail_(const Job *J, Scratch *S, Py_ssize_t i0, int n, const float *I,
+                        const int specular, const int tint, const int skin, const int surface,
+                        const int directional, const int hair_shadow) {
+    const float *P = J->P;
+    const Py_ssize_t hw = J->hw;
+    const float *ax = J->albedo + i0, *ay = ax + hw, *az = ay + hw;
+    const float *kx = J->skin ? J->skin + i0 : ax, *ky = kx + hw, *kz = ky + hw;
+    const float I0 = I[0], I1 = I[1], I2 = I[2];
+    const float rr = P[P_RR], rtr = P[P_RTR], rs = P[P_RS], wmin = P[P_WMIN];
+    const float wmax = P[P_WMAX], s = P[P_S], tn = P[P_TINT];
+    const int width_ok = wmax - wmin > EPS2;
+    const float width_1 = width_ok ? wmax - wmin : 1.0f;
+    const uint32_t width_m = MASK(width_ok);
+    float *pa = S->t1, *pb = S->t2, *pc = S->ok; /* free here: the weights a, b, c */
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float sin_TL = S->sin_TL[j], NL = S->NL[j], aE = S->aE[j], aL = S->aL[j];
+        float fd = rr, fs = 1.0f, spec = 0.0f, w_hair = aE;
+        if (directional) { /* K_dihedral (3.4), f_dir (3.5) */
+            float den = sin_TL * S->sin_TE[j];
+            float dk = S->cTL[0][j] * S->cTE[0][j] + S->cTL[1][j] * S->cTE[1][j] +
+                       S->cTL[2][j] * S->cTE[2][j];
+            int ok = den > FLT_EPSILON;
+            float K = clampf_(ok ? dk / (ok ? den : 1.0f) : 0.0f, -1.0f, 1.0f);
+            fd = (1.0f + K) / 2.0f * rr + (1.0f - K) / 2.0f * rtr;
+        }
+        if (surface) /* f_surface (3.6) */
+            fs = 1.0f + rs * (smoothstep37_(NL, wmin, width_1, width_m) - 1.0f);
+        if (specular) spec = S->Ks[j] * S->pw[j]; /* psi_specular (3.2) */
+        if (hair_shadow) w_hair = aE * (1.0f - s * aL); /* (3.18) */
+        float g = w_hair * (fd * fs);
+        float a = g * (S->Kd[j] * sin_TL), b = g * spec, c = (1.0f - aE) * (1.0f - aL);
+        if (tint) { /* R29 */
+            float at = a + tn * b, bt = (1.0f - tn) * b;
+            a = at, b = bt;
+        }
+        pa[j] = a, pb[j] = b, pc[j] = c;
+    }
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        /* (3.16), (3.19): with a skin colour, else psi_skin = Kdskin albedo in one plane */
+        float a = pa[j], b = pb[j], c = pc[j], k = S->Kdskin[j];
+        float r0 = ax[j], r1 = ay[j], r2 = az[j], t0, t1, t2;
+        if (skin) {
+            t0 = a * r0 + b + c * (kx[j] * k);
+            t1 = a * r1 + b + c * (ky[j] * k);
+            t2 = a * r2 + b + c * (kz[j] * k);
+        } else {
+            float d = a + k * c;
+            t0 = d * r0 + b, t1 = d * r1 + b, t2 = d * r2 + b;
+        }
+        S->acc[0][j] = S->acc[0][j] + I0 * t0;
+        S->acc[1][j] = S->acc[1][j] + I1 * t1;
+        S->acc[2][j] = S->acc[2][j] + I2 * t2;
+    }
+}
+
+/* light_tail_ for key = specular | tint << 1 | skin << 2 | surface << 3 | directional << 4
+ * | hair_shadow << 5 (tint only with specular: 48 keys) */
+CLONES static void light_tail(const Job *J, Scratch *S, Py_ssize_t i0, int n, const float *I,
+                              int key) {
+    switch (key) {
+#define LT(k) \
+    case k: \
+        light_tail_(J, S, i0, n, I, (k) & 1, ((k) >> 1) & 1, ((k) >> 2) & 1, ((k) >> 3) & 1, \
+                    ((k) >> 4) & 1, ((k) >> 5) & 1); \
+        break;
+#define LT4(k) LT(k) LT(k + 1) LT(k + 3) /* k + 2: tint without specular */
+#define LT16(k) LT4(k) LT4(k + 4) LT4(k + 8) LT4(k + 12)
+        LT16(0) LT16(16) LT16(32) LT16(48)
+    }
+}
+
 /* Stage 2 of one block for one light (unit L, colour I): light_factors, the planes of
  * pixel_weights and channel_tail's sum (3.16-3.19), in loops split around the
- * transcendentals (alpha_block_, pow_block_). specular, fin, shift: constants where
- * inlined. */
+ * transcendentals (alpha_block_, pow_block_; one loop before them was 6 % slower: more
+ * values live at once). specular, fin, shift: constants where inlined. */
 INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const float *L,
                         const float *I, const int specular, const int fin, const int shift) {
     const int fl = J->flags;
@@ -359,19 +446,12 @@ INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
     const float *kx = J->skin ? J->skin + i0 : ax, *ky = kx + hw, *kz = ky + hw;
     const int tint = specular && (fl & F_TINT);
     const int hair_shadow = (fl & F_HAIR_SHADOW) != 0;
-    const int finite_ni = (fl & F_FINITE_NI) != 0, goldman = (fl & F_GOLDMAN) != 0;
+    const int finite_ni = (fl & F_FINITE_NI) != 0;
     const int skin = (fl & F_SKIN) != 0, directional = (fl & F_DIRECTIONAL) != 0;
     const int surface = (fl & F_SURFACE) != 0;
     const float ni = P[P_NI];
     const float inv_ni = 1.0f / (isfinite(ni) ? ni : 1.0f);
-    const float L0 = L[0], L1 = L[1], L2 = L[2], I0 = I[0], I1 = I[1], I2 = I[2];
-    const float rr = P[P_RR], rtr = P[P_RTR], rs = P[P_RS], wmin = P[P_WMIN];
-    const float wmax = P[P_WMAX], s = P[P_S], tn = P[P_TINT];
-    const int width_ok = wmax - wmin > EPS2;
-    const float width_1 = width_ok ? wmax - wmin : 1.0f;
-    const uint32_t width_m = MASK(width_ok), gold_m = MASK(goldman), hs_m = MASK(hair_shadow);
-    const uint32_t tint_m = MASK(tint), skin_m = MASK(skin), dir_m = MASK(directional);
-    const uint32_t surf_m = MASK(surface);
+    const float L0 = L[0], L1 = L[1], L2 = L[2];
     /* sin(T,L) = |T x L|, N.L */
 #pragma omp simd
     for (int j = 0; j < n; j++) {
@@ -394,46 +474,36 @@ INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
             }
             float cos_TL = S0 * L0 + S1 * L1 + S2 * L2, cos_TE = S->cos_TsE[j];
             float sin_TsE = S->sin_TsE[j];
+            /* specular_base: cos_TE carries the convention's sign (stage_view), so tt + ss
+             * is mirror's ss - tt or Goldman's tt + ss and sine is +-_hair.py's (only
+             * sine^2 is read): the same bits as the two formulas, without a select of
+             * both per pixel */
             float tt = cos_TL * cos_TE, ss = sin_TsL * sin_TsE;
-            float base = usel_(gold_m, tt + ss, ss - tt);
-            float sine = usel_(gold_m, sin_TsL * cos_TE - cos_TL * sin_TsE,
-                               sin_TsL * cos_TE + cos_TL * sin_TsE);
+            float base = tt + ss;
+            float sine = sin_TsL * cos_TE - cos_TL * sin_TsE;
             base = min_(base, 1.0f);
             S->base[j] = base;
-            S->om[j] = min_(sine * sine / (1.0f + max_(base, 0.0f)), 1.0f);
+            S->om[j] = sine * sine; /* 1 - base from it in pow_block_, where it is read */
         }
         pow_block_(S, S->base, S->om, S->p, S->pw, n); /* safe_pow */
     }
-#pragma omp simd
-    for (int j = 0; j < n; j++) {
-        float sin_TL = S->sin_TL[j], NL = S->NL[j], aE = S->aE[j], aL = S->aL[j];
-        /* K_dihedral (3.4), f_dir (3.5) where directional */
-        float den = sin_TL * S->sin_TE[j];
-        float dk = S->cTL[0][j] * S->cTE[0][j] + S->cTL[1][j] * S->cTE[1][j] +
-                   S->cTL[2][j] * S->cTE[2][j];
-        int ok = den > FLT_EPSILON;
-        float K = clampf_(ok ? dk / (ok ? den : 1.0f) : 0.0f, -1.0f, 1.0f);
-        float fd = usel_(dir_m, (1.0f + K) / 2.0f * rr + (1.0f - K) / 2.0f * rtr, rr);
-        /* f_surface (3.6) where surface */
-        float fs = 1.0f + rs * (smoothstep37_(NL, wmin, width_1, width_m) - 1.0f);
-        fs = usel_(surf_m, fs, 1.0f);
-        float spec = 0.0f;
-        if (specular) spec = S->Ks[j] * S->pw[j]; /* psi_specular (3.2) */
-        float w_hair = usel_(hs_m, aE * (1.0f - s * aL), aE); /* (3.18) */
-        float g = w_hair * (fd * fs);
-        float a = g * (S->Kd[j] * sin_TL), b = g * spec, c = (1.0f - aE) * (1.0f - aL);
-        float at = a + tn * b, bt = (1.0f - tn) * b; /* R29 */
-        a = usel_(tint_m, at, a), b = usel_(tint_m, bt, b);
-        /* (3.16), (3.19): with a skin colour, else psi_skin = Kdskin albedo in one plane */
-        float k = S->Kdskin[j], d = a + k * c;
-        float r0 = ax[j], r1 = ay[j], r2 = az[j], k0 = kx[j], k1 = ky[j], k2 = kz[j];
-        float t0 = usel_(skin_m, a * r0 + b + c * (k0 * k), d * r0 + b);
-        float t1 = usel_(skin_m, a * r1 + b + c * (k1 * k), d * r1 + b);
-        float t2 = usel_(skin_m, a * r2 + b + c * (k2 * k), d * r2 + b);
-        S->acc[0][j] = S->acc[0][j] + I0 * t0;
-        S->acc[1][j] = S->acc[1][j] + I1 * t1;
-        S->acc[2][j] = S->acc[2][j] + I2 * t2;
+    light_tail(J, S, i0, n, I,
+               specular | tint << 1 | skin << 2 | surface << 3 | directional << 4 |
+                   hair_shadow << 5);
+}
+
+/* One block of one output plane. Streaming stores where the plane is 16-byte aligned: the
+ * image is written once and not read here, so its cache lines need not be read in first. */
+INLINE void store_out_(float *dst, const float *src, int n) {
+#ifdef __SSE2__
+    if (((uintptr_t)dst & 15) == 0) {
+        int j = 0;
+        for (; j + 4 <= n; j += 4) _mm_stream_ps(dst + j, _mm_loadu_ps(src + j));
+        for (; j < n; j++) dst[j] = src[j];
+        return;
     }
+#endif
+    memcpy(dst, src, sizeof(float) * (size_t)n);
 }
 
 CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, Py_ssize_t stop) {
@@ -478,15 +548,16 @@ CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, 
             const uint8_t *m = J->mask + i0;
 #pragma omp simd
             for (int j = 0; j < n; j++) {
-                o0[j] = m[j] ? S.acc[0][j] : 0.0f;
-                o1[j] = m[j] ? S.acc[1][j] : 0.0f;
-                o2[j] = m[j] ? S.acc[2][j] : 0.0f;
+                S.acc[0][j] = m[j] ? S.acc[0][j] : 0.0f;
+                S.acc[1][j] = m[j] ? S.acc[1][j] : 0.0f;
+                S.acc[2][j] = m[j] ? S.acc[2][j] : 0.0f;
             }
-        } else {
-            memcpy(o0, S.acc[0], n * sizeof(float)), memcpy(o1, S.acc[1], n * sizeof(float));
-            memcpy(o2, S.acc[2], n * sizeof(float));
         }
+        store_out_(o0, S.acc[0], n), store_out_(o1, S.acc[1], n), store_out_(o2, S.acc[2], n);
     }
+#ifdef __SSE2__
+    _mm_sfence(); /* the streaming stores are weakly ordered: done before the thread ends */
+#endif
 }
 
 typedef struct {
