@@ -239,6 +239,42 @@ def test_structures_match_the_float64_reference(name):
     assert e <= REF_BOUND and e <= REF_REGRESSION, e
 
 
+def test_every_light_tail_specialisation_matches_the_float64_reference():
+    """The kernel's tail (K_dihedral, f_surface, psi_specular, tint, hair shadow, skin) is
+    compiled once per combination of those terms: each of the 48 against tests/reference.py
+    (specular off: Ks = 0; tint only with specular)."""
+    px = _pixels(12, seed=7, skin=True)
+    lights = _LIGHTS["2"]
+    checked = 0
+    for spec, tint, skin, surface, directional, hair in np.ndindex(2, 2, 2, 2, 2, 2):
+        if tint and not spec:
+            continue
+        params = FurParams(
+            Ks=0.35 if spec else 0.0,
+            tint=0.6 if tint else 0.0,
+            rho_surface=0.7 if surface else 0.0,
+            rho_reflect=0.9,
+            rho_transmit=0.3 if directional else 0.9,
+            s=0.6 if hair else 0.0,
+            Kdskin=0.7,
+        )
+        sub = {k: px[k] for k in ("N", "T", "E", "albedo")} | ({"skin": px["skin"]} if skin else {})
+        gb = pixel_gbuffer(
+            sub["N"], sub["T"], sub["E"], albedo=sub["albedo"], dtype=jnp.float32,
+            **({"skin": sub["skin"]} if skin else {}),
+        )  # fmt: skip
+        f = Features.of(gb, params, len(lights))
+        assert (f.specular, f.tint, f.skin) == (bool(spec), bool(tint), bool(skin))
+        assert (f.surface_shadow, f.directional, f.hair_shadow) == (
+            bool(surface), bool(directional), bool(hair),
+        )  # fmt: skip
+        nat = shade(gb, params, lights, kernel="native")
+        e = _err(nat, _reference(sub, params, lights, 0.0, False))
+        assert e <= REF_BOUND and e <= REF_REGRESSION, (spec, tint, skin, surface, directional, e)
+        checked += 1
+    assert checked == 48
+
+
 def test_zero_lights_are_black(sphere32):
     gb, _ = sphere32
     out = shade(gb, FurParams(), [], kernel="native")
