@@ -4,4 +4,5 @@ Nothing heavy is imported before the arguments are parsed: ``jaxfur --help`` sta
 JAX backend, and ``XLA_FLAGS`` can still be chosen by a command.
 """
 
+from ._main import console as console
 from ._main import main as main

@@ -32,7 +32,7 @@ callback either (jax's ``_xla_gc_callback`` swallowed one: the fit ran to the en
 
 Use::
 
-    sys.exit(run_cli(main, argv))  # the console entry point
+    exit_process(run_cli(main, argv))  # the console entry point (sys.exit would do)
 
     for step in ...:               # at every safe point, in library or command code
         check_interrupt()
@@ -60,6 +60,7 @@ __all__ = [
     "Interrupted",
     "check_interrupt",
     "deferred_interrupt",
+    "exit_process",
     "interrupt_pending",
     "line_open",
     "remove_on_interrupt",
@@ -380,6 +381,51 @@ def _guard_the_exit() -> None:
     ``clean_up`` was registered then)."""
     atexit.unregister(_arm_late_handler)
     atexit.register(_arm_late_handler)
+
+
+def _may_exit_early() -> bool:
+    """Whether ``exit_process`` may skip the interpreter's teardown: no profiler or tracer
+    (cProfile, a debugger, coverage write their results at the normal exit), no other
+    non-daemon thread (the normal exit would wait for it), the main thread."""
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        return False
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    return not any(
+        t is not threading.main_thread() and not t.daemon and t.is_alive()
+        for t in threading.enumerate()
+    )
+
+
+def exit_process(code: int) -> None:
+    """End the process with ``code`` once the command is over (the console entry point's
+    last call): the ``atexit`` callbacks run (jax's clean-up among them, with the late
+    handler armed first: ``_guard_the_exit``), the standard streams are flushed, then
+    ``os._exit(code)``. That skips the interpreter's teardown of its modules: ~0.2 s after
+    a fit here, and a window in which a signal finds the default handler again (Python
+    resets its handlers as it finalises), so a Ctrl-C there killed the finished command
+    with SIGINT instead of ending it with 130. Where that is not safe (``_may_exit_early``),
+    or a stream cannot be flushed, it is ``sys.exit(code)``, the normal exit.
+
+    Arguments
+    ---------
+    code : int
+        The exit code (``run_cli``'s).
+    """
+    if not _may_exit_early():
+        sys.exit(code)
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+    except (OSError, ValueError):  # a closed pipe: Python's own exit reports it
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # the command's result stands; nothing more to say
+            pass
+    os._exit(code)
 
 
 def run_cli(

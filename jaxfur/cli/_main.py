@@ -176,6 +176,15 @@ def main(argv: list[str] | None = None) -> int:
     return run_cli(_run, argv)
 
 
+def console() -> None:
+    """The ``jaxfur`` executable (and ``python -m jaxfur.cli``): ``main`` on the process's
+    arguments, then the process ends with its code without the interpreter's teardown
+    (``_interrupt.exit_process``)."""
+    from ._interrupt import exit_process
+
+    exit_process(main())
+
+
 def _run(argv: list[str] | None) -> int:
     try:
         args = _parser().parse_args(argv)

@@ -256,6 +256,68 @@ def test_signal_during_interpreter_exit_no_traceback():
     assert _lines(err) == ["child run: interrupted while exiting"]
 
 
+# exit_process: atexit callbacks run, buffered output is flushed (a pipe, 1 MB), the code
+# is the command's; with a tracer or a non-daemon thread it is the normal exit.
+_EXIT = textwrap.dedent(
+    """
+    import atexit, os, sys, threading, time
+    from jaxfur.cli._interrupt import exit_process
+
+    class Teardown:  # the interpreter's teardown of __main__ would print this
+        def __del__(self):
+            print("teardown")
+
+    keep = Teardown()
+    atexit.register(lambda: print("atexit ran"))
+    if os.environ.get("MODE") == "tracer":
+        sys.settrace(lambda *a: None)
+    if os.environ.get("MODE") == "thread":
+        threading.Thread(target=lambda: (time.sleep(0.3), print("thread done"))).start()
+    sys.stdout.write("x" * 1_000_000)
+    print("|err", file=sys.stderr)
+    exit_process(3)
+    print("never")
+    """
+)
+
+
+@pytest.mark.parametrize("mode", ["fast", "tracer", "thread"])
+def test_exit_process_runs_atexit_flushes_and_keeps_the_code(mode):
+    r = subprocess.run(
+        [sys.executable, "-c", _EXIT],
+        capture_output=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT), MODE=mode),
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 3, r.stderr
+    lines = r.stdout.split("\n")
+    assert lines[0] == "x" * 1_000_000 + ("thread done" if mode == "thread" else "atexit ran")
+    assert "never" not in r.stdout and r.stderr == "|err\n"
+    if mode == "thread":  # the normal exit waited for it, then ran atexit
+        assert lines[1] == "atexit ran"
+    # the fast path ends before the teardown; the normal exit tears __main__ down (not
+    # seen under a tracer: _may_exit_early below)
+    if mode != "tracer":
+        assert ("teardown" in lines) == (mode == "thread"), r.stdout[-200:]
+
+
+def test_no_early_exit_under_a_profiler_or_a_tracer():
+    from jaxfur.cli._interrupt import _may_exit_early
+
+    trace, profile = sys.gettrace(), sys.getprofile()
+    assert _may_exit_early() == (trace is None and profile is None)
+    try:
+        sys.setprofile(lambda *a: None)
+        assert not _may_exit_early()
+        sys.setprofile(profile)
+        sys.settrace(lambda *a: None)
+        assert not _may_exit_early()
+    finally:
+        sys.settrace(trace)
+        sys.setprofile(profile)
+
+
 # A small command: the handler is installed before JAX is imported (as the console entry
 # point does), a moderately large function is compiled, then "solver steps" run.
 _CHILD = textwrap.dedent(
