@@ -55,6 +55,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from typing import NoReturn
 
 __all__ = [
     "Interrupted",
@@ -397,7 +398,7 @@ def _may_exit_early() -> bool:
     )
 
 
-def exit_process(code: int) -> None:
+def exit_process(code: int) -> NoReturn:
     """End the process with ``code`` once the command is over (the console entry point's
     last call): the ``atexit`` callbacks run (jax's clean-up among them, with the late
     handler armed first: ``_guard_the_exit``), the standard streams are flushed, then

@@ -13,6 +13,7 @@ output can overwrite an input.
 from __future__ import annotations
 
 import sys
+from typing import NoReturn
 
 from . import _fit as cli_fit
 from ._util import ArgumentParser, UsageError, add_asset_cache, add_max_pixels
@@ -176,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     return run_cli(_run, argv)
 
 
-def console() -> None:
+def console() -> NoReturn:
     """The ``jaxfur`` executable (and ``python -m jaxfur.cli``): ``main`` on the process's
     arguments, then the process ends with its code without the interpreter's teardown
     (``_interrupt.exit_process``)."""
