@@ -364,19 +364,22 @@ def write_fit(folder, name: str | None, res, report, factors=None) -> None:
     write_json(sub.file("report.json"), report)
 
 
-def compile_cache(args) -> None:
+def compile_cache(args) -> str | None:
     """JAX's persistent compilation cache in the user's cache folder, before anything is
     compiled (``--no-compile-cache``: off; a cache folder JAX already has is kept); every
-    program is cached, however quick."""
+    program is cached, however quick. Returns the folder the fit's own programs are kept
+    in (``fitting._kept``: a warm fit does not trace them), or ``None`` when off."""
     import jax
 
-    if getattr(args, "no_compile_cache", False) or jax.config.jax_compilation_cache_dir:
-        return  # off, or already chosen (JAX_COMPILATION_CACHE_DIR, a test session's)
     from ..io._cache import user_cache
 
-    jax.config.update("jax_compilation_cache_dir", os.path.join(user_cache(), "xla"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if getattr(args, "no_compile_cache", False):
+        return None
+    if not jax.config.jax_compilation_cache_dir:  # else already chosen (JAX_COMPILATION_...)
+        jax.config.update("jax_compilation_cache_dir", os.path.join(user_cache(), "xla"))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return user_cache()
 
 
 def diagnostics(folder, res, gbs, lights, images, masks) -> list:
@@ -412,6 +415,7 @@ def fit_command(args) -> int:
     import numpy as np
 
     from ..fitting._fit import fit, stack_views
+    from ..fitting._kept import keeping_programs
     from ..fitting._unknowns import FreeSetError
     from ..io._budget import check_memory, fit_bytes, max_pixels_override
     from ..io._errors import InputError
@@ -433,7 +437,7 @@ def fit_command(args) -> int:
     ):
         if not ok:
             raise UsageError(f"{flag} {v}: expected a value > 0 (--blur >= 0, --pyramid 1 to 8)")
-    compile_cache(args)
+    kept = compile_cache(args)
     mp, max_texture = max_pixels_override(args.max_pixels), gl_max_texture()
     keys = [t.scene or args.scene for t in targets]
     # the start (not the scenes' own [fur]) is the fit's fur; the scenes wear its factors
@@ -478,25 +482,26 @@ def fit_command(args) -> int:
             raise UsageError(f"--target ... :scene=: {e}") from None
     progress = progress_bar_of(f"fit [{args.solver}]", time.perf_counter())
     try:
-        res = fit(
-            gb,
-            lights,
-            images,
-            [t.fu for t in targets],
-            start,
-            free,
-            solver=args.solver,
-            max_steps=args.max_steps,
-            progress=progress,
-            fit_fu=[t.fit_fu for t in targets],
-            space=args.space,
-            mask=np.stack(masks) if use_mask else None,
-            loss=args.loss,
-            robust_scale=args.robust_scale,
-            blur=args.blur,
-            pyramid=args.pyramid,
-            target_kind=args.target_kind,
-        )
+        with keeping_programs(kept):
+            res = fit(
+                gb,
+                lights,
+                images,
+                [t.fu for t in targets],
+                start,
+                free,
+                solver=args.solver,
+                max_steps=args.max_steps,
+                progress=progress,
+                fit_fu=[t.fit_fu for t in targets],
+                space=args.space,
+                mask=np.stack(masks) if use_mask else None,
+                loss=args.loss,
+                robust_scale=args.robust_scale,
+                blur=args.blur,
+                pyramid=args.pyramid,
+                target_kind=args.target_kind,
+            )
     except FreeSetError as e:  # e.g. light[3] of a scene with 2 lights
         raise params_error(e) from None
     except ValueError as e:  # fit's own checks of its inputs, made before it solves

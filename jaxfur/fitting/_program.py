@@ -35,6 +35,7 @@ from ..model._colour import linear_to_lab
 from ..model._features import Features
 from ..model._split import ShadingSplit, root_values
 from ._compact import permute_tiles, tile_order, unpermute_tiles
+from ._kept import compile_program
 from ._losses import blur_rows_cols, gaussian_kernel, halo, rho, weight
 from ._unknowns import CHANNELS, LINEAR, Unknown, natural
 
@@ -173,6 +174,7 @@ class Program:
         self.n_lights = n_l
         self._compiled = {}
         self.compile_times = {}  # program -> seconds (tracing, lowering, compiling)
+        self.kept = {}  # program -> True when loaded from the kept programs (_kept)
 
     def data_of(self, gbuffer):
         """``(view_data, target_data)``: the roots of ``gbuffer`` (under this program's
@@ -277,10 +279,13 @@ class Program:
         out["stored_nodes"] = list(self.split.frontier)
         return out
 
+    # what the programs never read (their data are arguments): left out of their key
+    NOT_TRACED = ("_compiled", "compile_times", "kept", "view_data", "target_data")
+
     def _compile(self, name, fn, *args):
         if name not in self._compiled:
             t0 = time.perf_counter()
-            self._compiled[name] = jax.jit(fn).lower(*args).compile()
+            self._compiled[name], self.kept[name] = compile_program(name, fn, self, args)
             self.compile_times[name] = time.perf_counter() - t0  # trace, lower, compile
         return self._compiled[name]
 

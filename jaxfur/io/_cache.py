@@ -67,20 +67,53 @@ def read_cached(kind: str, key: str, names: tuple[str, ...]) -> dict[str, np.nda
         return None
 
 
+def read_cached_bytes(kind: str, key: str, folder: str | None = None) -> bytes | None:
+    """The bytes of entry ``key`` of ``kind`` (``<folder>/<kind>/<key>.bin``; ``folder``
+    defaults to ``cache_folder()``), or ``None`` when there is no such entry or it cannot be
+    read whole."""
+    folder = cache_folder() if folder is None else os.fspath(folder)
+    if folder is None:
+        return None
+    path = os.path.join(folder, kind, key + ".bin")
+    try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_CACHE_BYTES:
+            return None
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError:
+        return None
+    return data if len(data) == st.st_size else None
+
+
+def write_cached_bytes(kind: str, key: str, data: bytes, folder: str | None = None) -> bool:
+    """Keep ``data`` as entry ``key`` of ``kind`` (see ``read_cached_bytes``); ``False``
+    (and nothing written) when there is no cache or its folder cannot be written."""
+    folder = cache_folder() if folder is None else os.fspath(folder)
+    if folder is None:
+        return False
+
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            f.write(data)
+
+    return _write_entry(folder, kind, key + ".bin", write)
+
+
 def write_cached(kind: str, key: str, arrays: dict[str, np.ndarray]) -> bool:
     """Keep ``arrays`` as entry ``key`` of ``kind``; ``False`` (and nothing written) when
     there is no cache or its folder cannot be written."""
     folder = cache_folder()
     if folder is None:
         return False
+    return _write_entry(folder, kind, key + ".npz", lambda tmp: np.savez(tmp, **arrays))
+
+
+def _write_entry(folder: str, kind: str, name: str, write) -> bool:
     directory = os.path.join(folder, kind)
     try:
         os.makedirs(directory, exist_ok=True)
-        write_atomic(
-            os.path.join(directory, key + ".npz"),
-            lambda tmp: np.savez(tmp, **arrays),
-            "cache",
-        )
+        write_atomic(os.path.join(directory, name), write, "cache")
     except (OSError, InputError):  # OutputError is an InputError: read-only, full, ...
         return False
     return True

@@ -44,8 +44,10 @@ def test_parse_target():
             parse_target(bad)
 
 
-def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys):
+def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys, monkeypatch):
     sc, gb, truth, targets, start = setup
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))  # where programs are kept
+    programs = tmp_path / "cache" / "jaxfur" / "programs"
     scene = tmp_path / "s.toml"
     scene.write_text("[camera]\nwidth = 48\nheight = 36\n")
     for i in range(2):
@@ -70,8 +72,11 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys):
     report = json.loads((tmp_path / "ok" / "report.json").read_text())
     assert report["converged"] and report["parameter_error"]["wet.Ks"]["rel_error"] < 1e-3
     assert (tmp_path / "ok" / "params.json").exists() and (tmp_path / "ok" / "loss.png").exists()
+    kept = sorted(p.name for p in programs.iterdir())
+    assert len(kept) >= 2  # prepare and the pass, kept for the next fit of this kind
     # a fit that runs out of steps still writes its report, with the reason
     assert main(common + ["--out", str(tmp_path / "bad"), "--max-steps", "1"]) == 1
+    assert sorted(p.name for p in programs.iterdir()) == kept  # the same problem: loaded
     report = json.loads((tmp_path / "bad" / "report.json").read_text())
     assert not report["converged"] and report["message"]
     assert (tmp_path / "bad" / "params.json").exists()  # written anyway (issue 11.3)
@@ -105,6 +110,18 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys):
         )
         == 2
     )
+
+
+def test_compile_cache_folders(tmp_path, monkeypatch):
+    """The fit's programs are kept in the user's cache folder, beside JAX's cache;
+    ``--no-compile-cache`` keeps neither."""
+    from argparse import Namespace
+
+    from jaxfur.cli._fit import compile_cache
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert compile_cache(Namespace(no_compile_cache=False)) == str(tmp_path / "jaxfur")
+    assert compile_cache(Namespace(no_compile_cache=True)) is None
 
 
 @pytest.mark.extensive  # the library fits a target's wetness (test_fit.py), quick

@@ -1,0 +1,262 @@
+"""Compiled fit programs kept across runs, so that a warm ``jaxfur fit`` neither traces nor
+compiles its two programs.
+
+JAX's persistent compilation cache is keyed by the lowered program: a hit saves the XLA
+compile but still traces and lowers (1.1 s of the issue-10 command, more than the solve).
+Here an entry is keyed by what the traced program is a function of, so it can be found
+before tracing:
+
+- the program's name and the ``Program`` that traces it: every attribute, walked down to
+  numbers, strings and array bytes (``fingerprint``); dataclasses and ``eqx.Module``\\ s by
+  their fields; sets in a fixed order; an object of any other kind makes the program
+  unkeyable, and it is compiled as usual;
+- the arguments' tree structure, shapes, dtypes and weak types;
+- the source of the whole ``jaxfur`` package, the versions of JAX, jaxlib, equinox and
+  NumPy, JAX's configuration values, ``XLA_FLAGS``, the backend, its devices, the CPU's
+  model and feature flags and the threads this process may run on.
+
+An entry is the executable serialised by ``jax.experimental.serialize_executable``, written
+through the output layer (atomically; ``io.write_cached_bytes``). Loading it is loading
+native code, as loading JAX's own cache entries is: both trust the user's cache folder.
+What fails to load or to serialise is a miss. Only an executable XLA compiled in this
+process is kept: one JAX loaded from its own cache does not serialise whole (XLA:CPU keeps
+the object code only of what it compiled itself; run, a kept copy fails with "Function ...
+not found"). So a program to keep is compiled under a name of its own, which JAX's cache
+keys apart from a plain compile's; where JAX's cache served it all the same (its
+``/jax/compilation_cache/cache_hits`` event: this folder lost an entry JAX's cache still
+has, or another process kept it first), it is compiled once more under a name no one used.
+
+Nothing is kept unless asked (``keeping_programs``); ``jaxfur fit`` keeps them in
+``$XDG_CACHE_HOME/jaxfur/programs`` beside JAX's cache, and ``--no-compile-cache`` turns
+both off.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import dataclasses
+import enum
+import functools
+import hashlib
+import os
+import pickle
+import platform
+import secrets
+import sys
+import types
+from collections.abc import Iterator
+
+import jax
+import numpy as np
+
+from ..io._cache import read_cached_bytes, write_cached_bytes
+
+_KIND = "programs"
+_FOLDER: contextvars.ContextVar[str | None] = contextvars.ContextVar(
+    "jaxfur_programs", default=None
+)
+
+
+@contextlib.contextmanager
+def keeping_programs(folder) -> Iterator[None]:
+    """Inside the ``with`` block, the fit's compiled programs are kept under
+    ``folder/programs`` and read back from there (``None``: nothing is kept)."""
+    token = _FOLDER.set(None if folder is None else os.fspath(folder))
+    try:
+        yield
+    finally:
+        _FOLDER.reset(token)
+
+
+class Unkeyable(TypeError):
+    """A value ``fingerprint`` does not know how to reduce to bytes."""
+
+
+def fingerprint(obj, h=None):
+    """Feed ``obj`` to the hash ``h`` (a new SHA-256 when ``None``) and return ``h``.
+
+    Numbers, strings, bytes, dtypes, NumPy and JAX arrays (dtype, shape and bytes), tuples,
+    lists, dicts (in their order), sets (in the order of their elements' digests),
+    dataclasses (fields), enums, functions and classes (by qualified name: the source is in
+    the key apart). Anything else raises ``Unkeyable``."""
+    h = hashlib.sha256() if h is None else h
+
+    def put(tag, data=b""):
+        h.update(tag.encode() + b"\0" + (data if isinstance(data, bytes) else data.encode()))
+
+    if obj is None or isinstance(obj, (bool, int, float, complex, str)):
+        put(type(obj).__name__, repr(obj))
+    elif isinstance(obj, bytes):
+        put("bytes", obj)
+    elif isinstance(obj, np.dtype):
+        put("dtype", obj.str)
+    elif isinstance(obj, jax.core.Tracer):
+        raise Unkeyable("a tracer")
+    elif isinstance(obj, (np.ndarray, np.generic, jax.Array)):
+        a = np.asarray(obj)
+        put("array", f"{a.dtype.str}{a.shape}")
+        h.update(np.ascontiguousarray(a).tobytes())
+    elif isinstance(obj, (tuple, list)):
+        put(type(obj).__name__, str(len(obj)))
+        for x in obj:
+            fingerprint(x, h)
+    elif isinstance(obj, dict):
+        put("dict", str(len(obj)))
+        for k, v in obj.items():
+            fingerprint(k, h)
+            fingerprint(v, h)
+    elif isinstance(obj, (set, frozenset)):
+        put("set", str(len(obj)))
+        for d in sorted(fingerprint(x).digest() for x in obj):
+            h.update(d)
+    elif isinstance(obj, enum.Enum):
+        put("enum", f"{type(obj).__qualname__}.{obj.name}")
+    elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        put("dataclass", f"{type(obj).__module__}.{type(obj).__qualname__}")
+        for f in dataclasses.fields(obj):
+            put("field", f.name)
+            fingerprint(getattr(obj, f.name), h)
+    elif isinstance(obj, (types.FunctionType, types.BuiltinFunctionType, type)):
+        put("named", f"{obj.__module__}.{obj.__qualname__}")
+    elif isinstance(obj, type(np.float32)) or obj in (float, int, bool):  # scalar types
+        put("named", repr(obj))
+    else:
+        raise Unkeyable(f"{type(obj).__module__}.{type(obj).__qualname__}")
+    return h
+
+
+@functools.cache
+def _source_digest() -> str:
+    """SHA-256 of every ``.py`` file of the ``jaxfur`` package, by relative path."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    h = hashlib.sha256()
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if d != "__pycache__")
+        for name in sorted(filenames):
+            if name.endswith(".py"):
+                path = os.path.join(dirpath, name)
+                h.update(os.path.relpath(path, root).encode() + b"\0")
+                with open(path, "rb") as f:
+                    h.update(f.read())
+    return h.hexdigest()
+
+
+def _cpu() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            lines = [x for x in f.read().splitlines() if x.startswith(("model name", "flags"))]
+        return "\n".join(dict.fromkeys(lines))  # the first processor's, once
+    except OSError:
+        return f"{platform.machine()} {platform.processor()}"
+
+
+@functools.cache
+def _machine_digest() -> str:
+    import equinox
+    import jaxlib
+
+    devices = jax.devices()
+    d = devices[0]
+    threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    parts = (
+        jax.__version__,
+        jaxlib.__version__,
+        equinox.__version__,
+        np.__version__,
+        sys.version,
+        d.platform,
+        d.device_kind,
+        d.client.platform_version,
+        len(devices),
+        os.environ.get("XLA_FLAGS", ""),
+        _cpu(),
+        threads,
+    )
+    return fingerprint(parts).hexdigest()
+
+
+def program_key(name: str, owner, args) -> str | None:
+    """The key of program ``name`` traced by ``owner`` on ``args``, or ``None`` when some
+    attribute of ``owner`` cannot be keyed (``Unkeyable``)."""
+    h = hashlib.sha256()
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    avals = [str(jax.typeof(x)) for x in leaves]
+    config = sorted((k, repr(v)) for k, v in jax.config.values.items())
+    x64 = str(jax.numpy.result_type(float))
+    try:
+        fingerprint((name, str(tree), avals, config, x64, _source_digest(), _machine_digest()), h)
+        state = {k: v for k, v in vars(owner).items() if k not in owner.NOT_TRACED}
+        fingerprint((type(owner).__module__, type(owner).__qualname__, state), h)
+    except Unkeyable:
+        return None
+    return h.hexdigest()
+
+
+_HITS: contextvars.ContextVar[list | None] = contextvars.ContextVar("jaxfur_hits", default=None)
+
+
+def _on_event(event: str, **kwargs) -> None:
+    hits = _HITS.get()
+    if hits is not None and event == "/jax/compilation_cache/cache_hits":
+        hits.append(event)
+
+
+@functools.cache
+def _listen() -> None:
+    jax.monitoring.register_event_listener(_on_event)
+
+
+def _named(fn, name: str):
+    """``fn`` under another name: JAX's cache keys a program by its name and its text."""
+
+    def program(*args):
+        return fn(*args)
+
+    program.__name__ = program.__qualname__ = name
+    return program
+
+
+def _fresh_compile(fn, name: str, args):
+    """``fn`` traced on ``args`` and compiled by XLA in this process, not served by JAX's
+    persistent cache (see the module doc): under a name of its own (``jaxfur_kept_<name>``),
+    and, where JAX's cache served that anyway, once more under a name no one used."""
+    _listen()
+    for tag in ("", "_" + secrets.token_hex(4)):
+        hits = []
+        token = _HITS.set(hits)
+        try:
+            compiled = jax.jit(_named(fn, f"jaxfur_kept_{name}{tag}")).lower(*args).compile()
+        finally:
+            _HITS.reset(token)
+        if not hits:
+            return compiled
+    return None
+
+
+def compile_program(name: str, fn, owner, args):
+    """``(compiled, kept)``: program ``name`` (``fn`` traced on ``args``; ``owner`` the
+    object whose attributes it reads) compiled, or loaded from the kept programs
+    (``kept=True``). ``owner.NOT_TRACED`` names the attributes the program never reads."""
+    from jax.experimental import serialize_executable
+
+    folder = _FOLDER.get()
+    key = None if folder is None else program_key(name, owner, args)
+    if key is None:
+        return jax.jit(fn).lower(*args).compile(), False
+    blob = read_cached_bytes(_KIND, key, folder)
+    if blob is not None:
+        try:
+            payload, in_tree, out_tree = pickle.loads(blob)
+            return serialize_executable.deserialize_and_load(payload, in_tree, out_tree), True
+        except Exception:  # noqa: BLE001 - an entry that does not load is a miss
+            pass
+    compiled = _fresh_compile(fn, name, args)
+    if compiled is None:  # JAX's cache served it twice (it should not): compiled, not kept
+        return jax.jit(fn).lower(*args).compile(), False
+    try:
+        blob = pickle.dumps(serialize_executable.serialize(compiled))
+    except Exception:  # noqa: BLE001 - e.g. host callbacks: compiled, not kept
+        return compiled, False
+    write_cached_bytes(_KIND, key, blob, folder)
+    return compiled, False

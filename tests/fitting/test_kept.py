@@ -1,0 +1,191 @@
+"""Compiled fit programs kept across runs (``fitting._kept``): the key changes with whatever
+the traced program reads, a kept program computes what a fresh compile computes on other
+data, and an entry that does not load is a miss."""
+
+import dataclasses
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxfur
+from jaxfur.fitting import _kept
+from jaxfur.fitting._fit import fit
+from jaxfur.fitting._kept import Unkeyable, fingerprint, keeping_programs, program_key
+from jaxfur.fitting._problem import FitProblem
+
+FREE = ("dry.Kd", "wet.Kd", "dry.p")
+
+
+def digest(x):
+    return fingerprint(x).hexdigest()
+
+
+@dataclasses.dataclass(frozen=True)
+class Point:
+    x: float
+    tag: str = "a"
+
+
+@pytest.mark.parametrize(
+    "a, b",
+    [
+        (1, 1.0),  # the type counts
+        (1.0, 1.0000000000000002),
+        ("ab", ("a", "b")),
+        ({"a": 1, "b": 2}, {"b": 2, "a": 1}),  # a dict's order is the order it is traced in
+        ([1, 2], (1, 2)),
+        (np.zeros(3, np.float32), np.zeros(3, np.float64)),
+        (np.zeros(3), np.zeros((3, 1))),
+        (np.array([0.0, 1.0]), np.array([0.0, 1.0 + 2**-52])),
+        (jnp.ones(2), jnp.ones(2) * 2),
+        (Point(1.0), Point(1.0, "b")),
+        (Point(1.0), (1.0, "a")),
+        (np.dtype("float32"), np.dtype("float64")),
+        (frozenset({"a"}), frozenset({"a", "b"})),
+    ],
+)
+def test_fingerprint_tells_apart(a, b):
+    assert digest(a) != digest(b)
+
+
+def test_fingerprint_is_a_function_of_the_value():
+    """Equal values give equal digests: a set whatever its insertion order (its iteration
+    order changes with the string hash seed between processes), a NumPy and a JAX array
+    of the same bytes, a dataclass rebuilt."""
+    names = [f"n{i}" for i in range(40)]
+    assert digest(set(names)) == digest(set(reversed(names)))
+    assert digest(np.arange(4.0)) == digest(jnp.arange(4.0, dtype=jnp.float64))
+    assert digest(Point(2.0)) == digest(Point(2.0))
+    assert digest(jaxfur.WetDry.default()) == digest(jaxfur.WetDry.default())
+
+
+def test_fingerprint_refuses_what_it_does_not_know():
+    with pytest.raises(Unkeyable):
+        fingerprint({"x": object()})
+    with pytest.raises(Unkeyable):
+        jax.jit(lambda x: fingerprint(x) and x)(1.0)  # a tracer
+
+
+def _problem(tiger, targets=None, start=None, **kw):
+    sc, gb, truth, tg = tiger
+    start = jaxfur.preset("dalmatian") if start is None else start
+    tg = tg if targets is None else targets
+    return FitProblem.make(gb, sc.lights, tg, [0.0, 1.0], start, free=FREE, **kw)
+
+
+def _prepare_key(p):
+    prog = p.program
+    args = (prog.view_data, prog.target_data, jnp.asarray(p.fus, prog.dt),
+            jnp.asarray(p.targets, prog.dt), jnp.asarray(p.masks, prog.dt))  # fmt: skip
+    return program_key("prepare", prog, args)
+
+
+def test_the_key_follows_what_the_program_reads(tiger_fit_problem):
+    """Two problems alike have one key; a different fixed start value (baked into the
+    program), loss option, free set or image size gives another."""
+    base = _prepare_key(_problem(tiger_fit_problem))
+    assert base is not None and base == _prepare_key(_problem(tiger_fit_problem))
+    d = jaxfur.preset("dalmatian")
+    other_start = jaxfur.WetDry(d.dry.replace(l=d.dry.l * 1.01), d.wet)  # l is not free
+    sc, gb, truth, tg = tiger_fit_problem
+    small = jax.tree_util.tree_map(lambda x: x[..., :-2] if x.ndim >= 2 else x, gb)
+    others = [
+        _problem(tiger_fit_problem, start=other_start),
+        _problem(tiger_fit_problem, blur=1.0),
+        _problem(tiger_fit_problem, space="lab"),
+        FitProblem.make(gb, sc.lights, tg, [0.0, 1.0], d, free=FREE[:2]),
+        FitProblem.make(small, sc.lights, tg[..., :-2], [0.0, 1.0], d, free=FREE),
+    ]
+    keys = [_prepare_key(p) for p in others]
+    assert None not in keys and len({base, *keys}) == len(keys) + 1
+
+
+def _fit(tiger, targets, free=FREE):
+    """A short fit (each test has its own free set, so that each compiles its own)."""
+    sc, gb, truth, _ = tiger
+    return fit(gb, sc.lights, targets, [0.0, 1.0], jaxfur.preset("dalmatian"), free,
+               max_steps=6)  # fmt: skip
+
+
+def _same(a, b):
+    fa, fb = a.params.to_dict(), b.params.to_dict()
+    assert fa == fb
+    assert a.loss == b.loss and a.steps == b.steps
+
+
+@pytest.fixture
+def jax_caches_everything():
+    """JAX's persistent cache (the session's) keeps every program, however quick."""
+    old = jax.config.jax_persistent_cache_min_compile_time_secs
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+    yield
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", old)
+
+
+def _no_compile(*args):
+    raise AssertionError("compiled a program that was kept")
+
+
+def test_a_kept_program_is_the_compiled_one_on_other_data(
+    tiger_fit_problem, tmp_path, monkeypatch, jax_caches_everything
+):
+    """A fit keeps its programs, although JAX's cache holds them from a plain compile (an
+    executable JAX loaded from its cache does not serialise whole: a kept copy fails when
+    run, "Function ... not found"). A second fit, on other targets, loads them without
+    compiling (compiling is made to fail) and ends where a fit without kept programs ends,
+    to the bit: the targets are arguments, not constants of the kept program."""
+    sc, gb, truth, tg = tiger_fit_problem
+    other = tg * jnp.asarray([1.0, 0.97, 1.02], tg.dtype)[:, None, None]  # another coat colour
+    fresh = _fit(tiger_fit_problem, other)  # JAX's cache holds its programs now
+    with keeping_programs(tmp_path):
+        _fit(tiger_fit_problem, tg)
+    kept = os.listdir(tmp_path / "programs")
+    assert len(kept) >= 2  # prepare and the pass (and the linear solve)
+    monkeypatch.setattr(_kept, "_fresh_compile", _no_compile)
+    with keeping_programs(tmp_path):
+        loaded = _fit(tiger_fit_problem, other)
+    _same(loaded, fresh)
+    assert sorted(os.listdir(tmp_path / "programs")) == sorted(kept)
+
+
+@pytest.mark.extensive
+def test_an_entry_that_does_not_load_is_a_miss(tiger_fit_problem, tmp_path):
+    """A corrupt entry is compiled again and kept anew (JAX's cache holds the program from
+    the first fit: it is compiled under a fresh name)."""
+    sc, gb, truth, tg = tiger_fit_problem
+    free = ("dry.Kd", "wet.Kd", "wet.p")
+    with keeping_programs(tmp_path):
+        first = _fit(tiger_fit_problem, tg, free)
+    names = os.listdir(tmp_path / "programs")
+    assert names
+    for name in names:
+        (tmp_path / "programs" / name).write_bytes(b"not a program")
+    with keeping_programs(tmp_path):
+        again = _fit(tiger_fit_problem, tg, free)
+    _same(first, again)
+    assert sorted(os.listdir(tmp_path / "programs")) == sorted(names)
+    assert min(os.path.getsize(tmp_path / "programs" / n) for n in names) > 1000  # anew
+    with keeping_programs(tmp_path):
+        loaded = _fit(tiger_fit_problem, tg, free)  # the programs kept anew run
+    _same(first, loaded)
+
+
+@pytest.mark.extensive
+def test_a_program_kept_elsewhere_is_kept_again(tiger_fit_problem, tmp_path,
+                                                jax_caches_everything):  # fmt: skip
+    """JAX's cache holds a program kept in folder a: keeping it in folder b compiles it once
+    more (under a name no one used), and the copy kept in b runs."""
+    free = ("dry.Kd", "wet.Kd", "dry.Ks")
+    sc, gb, truth, tg = tiger_fit_problem
+    loaded = []
+    for folder in ("a", "b"):
+        with keeping_programs(tmp_path / folder):
+            _fit(tiger_fit_problem, tg, free)
+        with keeping_programs(tmp_path / folder):
+            loaded.append(_fit(tiger_fit_problem, tg, free))
+    a, b = (sorted(os.listdir(tmp_path / f / "programs")) for f in "ab")
+    assert len(a) >= 2 and a == b
+    _same(*loaded)
