@@ -26,6 +26,9 @@ keys apart from a plain compile's; where JAX's cache served it all the same (its
 ``/jax/compilation_cache/cache_hits`` event: this folder lost an entry JAX's cache still
 has, or another process kept it first), it is compiled once more under a name no one used.
 
+``kept_value`` keeps plain data the same way (the fit's ``ShadingSplit``, whose planning
+evaluates the shading graph abstractly, 0.2 s).
+
 Nothing is kept unless asked (``keeping_programs``); ``jaxfur fit`` keeps them in
 ``$XDG_CACHE_HOME/jaxfur/programs`` beside JAX's cache, and ``--no-compile-cache`` turns
 both off.
@@ -260,3 +263,26 @@ def compile_program(name: str, fn, owner, args):
         return compiled, False
     write_cached_bytes(_KIND, key, blob, folder)
     return compiled, False
+
+
+def kept_value(name: str, parts, make):
+    """``make()``, or the value a call with the same ``name`` and ``parts`` (``fingerprint``)
+    kept, under the same package source and machine: for plain data that is slow to
+    compute before tracing (a fit's ``ShadingSplit``, planned by one abstract evaluation
+    of the shading graph). Pickled, so only for values of this package's own types."""
+    folder = _FOLDER.get()
+    if folder is None:
+        return make()
+    try:
+        key = fingerprint((name, parts, _source_digest(), _machine_digest())).hexdigest()
+    except Unkeyable:
+        return make()
+    blob = read_cached_bytes(_KIND, key, folder)
+    if blob is not None:
+        try:
+            return pickle.loads(blob)
+        except Exception:  # noqa: BLE001 - an entry that does not load is a miss
+            pass
+    value = make()
+    write_cached_bytes(_KIND, key, pickle.dumps(value), folder)
+    return value

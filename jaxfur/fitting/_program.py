@@ -35,7 +35,7 @@ from ..model._colour import linear_to_lab
 from ..model._features import Features
 from ..model._split import ShadingSplit, root_values
 from ._compact import permute_tiles, tile_order, unpermute_tiles
-from ._kept import compile_program
+from ._kept import compile_program, kept_value
 from ._losses import blur_rows_cols, gaussian_kernel, halo, rho, weight
 from ._unknowns import CHANNELS, LINEAR, Unknown, natural
 
@@ -166,7 +166,12 @@ class Program:
         )
         view_roots = {"dirs", "colors", *[n for n in roots if n in _GB_NAMES]}
         per_target = {"fu"} | (view_roots if self.per_view else set())
-        self.split = ShadingSplit.make(self.features, free_roots, per_target, roots)
+        shapes = jax.tree_util.tree_map(lambda x: (jnp.shape(x), str(jnp.result_type(x))), roots)
+        self.split = kept_value(  # ShadingSplit reads the roots' shapes only
+            "split",
+            (self.features, free_roots, per_target, shapes),
+            lambda: ShadingSplit.make(self.features, free_roots, per_target, roots),
+        )
         self.free_roots = free_roots
         self._dirs, self._cols, self._per_target = dirs, cols, per_target
         # the data: everything that is not free, as arguments

@@ -15,6 +15,7 @@ from jaxfur.fitting import _kept
 from jaxfur.fitting._fit import fit
 from jaxfur.fitting._kept import Unkeyable, fingerprint, keeping_programs, program_key
 from jaxfur.fitting._problem import FitProblem
+from jaxfur.model._split import ShadingSplit
 
 FREE = ("dry.Kd", "wet.Kd", "dry.p")
 
@@ -67,6 +68,24 @@ def test_fingerprint_refuses_what_it_does_not_know():
         fingerprint({"x": object()})
     with pytest.raises(Unkeyable):
         jax.jit(lambda x: fingerprint(x) and x)(1.0)  # a tracer
+
+
+def test_kept_value(tmp_path):
+    """A value is made once per key while kept, every time when not."""
+    calls = []
+
+    def make(x):
+        calls.append(x)
+        return {"x": x}
+
+    with keeping_programs(tmp_path):
+        assert _kept.kept_value("t", (1, "a"), lambda: make(1)) == {"x": 1}
+        assert _kept.kept_value("t", (1, "a"), lambda: make(1)) == {"x": 1}
+        assert _kept.kept_value("t", (2, "a"), lambda: make(2)) == {"x": 2}
+        assert _kept.kept_value("u", (1, "a"), lambda: make(3)) == {"x": 3}
+        assert _kept.kept_value("t", object(), lambda: make(4)) == {"x": 4}  # unkeyable
+    assert _kept.kept_value("t", (1, "a"), lambda: make(5)) == {"x": 5}  # not keeping
+    assert calls == [1, 2, 3, 4, 5]
 
 
 def _problem(tiger, targets=None, start=None, **kw):
@@ -145,6 +164,7 @@ def test_a_kept_program_is_the_compiled_one_on_other_data(
     kept = os.listdir(tmp_path / "programs")
     assert len(kept) >= 2  # prepare and the pass (and the linear solve)
     monkeypatch.setattr(_kept, "_fresh_compile", _no_compile)
+    monkeypatch.setattr(ShadingSplit, "make", _no_compile)  # the plan is kept too
     with keeping_programs(tmp_path):
         loaded = _fit(tiger_fit_problem, other)
     _same(loaded, fresh)
