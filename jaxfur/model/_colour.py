@@ -25,10 +25,15 @@ def srgb_encode(x: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
     Returns:
         The sRGB-encoded values in [0, 1], same shape.
     """
-    x = jnp.clip(x, 0, 1)
+    return _srgb_encode(x, jnp)
+
+
+def _srgb_encode(x, xp):
+    """``srgb_encode`` in the array module ``xp`` (NumPy for 8-bit output: no program)."""
+    x = xp.clip(x, 0, 1)
     lo = SRGB_SLOPE * x
-    hi = SRGB_SCALE * jnp.power(jnp.maximum(x, SRGB_LINEAR_KNEE), 1 / SRGB_GAMMA) - SRGB_OFFSET
-    return jnp.where(x <= SRGB_LINEAR_KNEE, lo, hi)
+    hi = SRGB_SCALE * xp.power(xp.maximum(x, SRGB_LINEAR_KNEE), 1 / SRGB_GAMMA) - SRGB_OFFSET
+    return xp.where(x <= SRGB_LINEAR_KNEE, lo, hi)
 
 
 def srgb_decode(v: Float[Array | np.ndarray, "..."]) -> Float[Array, "..."]:
@@ -63,7 +68,7 @@ def to_uint8(linear: Float[Array | np.ndarray, "3 h w"]) -> np.ndarray:
         raise ValueError(f"expected a planar (3, h, w) image, got shape {arr.shape}")
     if not np.isfinite(arr).all():
         raise ValueError(f"image holds {int((~np.isfinite(arr)).sum())} non-finite values")
-    enc = np.asarray(srgb_encode(jnp.asarray(arr)))
+    enc = _srgb_encode(arr.astype(np.float64), np)  # in NumPy: no program to compile
     return np.round(enc.transpose(1, 2, 0) * 255).astype(np.uint8)
 
 
