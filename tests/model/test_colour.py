@@ -1,0 +1,44 @@
+"""sRGB (IEC 61966-2-1) at 8 bits, against values worked by hand."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxfur.model import srgb_encode, to_uint8
+
+# linear value -> 8-bit code: 12.92 x below the knee 0.0031308, else 1.055 x^(1/2.4) - 0.055
+HAND = [
+    (0.0, 0),
+    (0.001, 3),  # 12.92e-3 * 255 = 3.29
+    (0.0031308, 10),  # the knee: 0.04045 * 255 = 10.31
+    (0.2, 124),  # 1.055 * 0.511402 - 0.055 = 0.484529 -> 123.55
+    (0.5, 188),  # 1.055 * 0.749154 - 0.055 = 0.735357 -> 187.52
+    (0.9, 243),  # 1.055 * 0.957049 - 0.055 = 0.954687 -> 243.45
+    (1.0, 255),
+    (7.0, 255),  # above 1 clips to white
+    (-0.5, 0),
+]
+
+
+@pytest.mark.parametrize("linear, code", HAND)
+def test_to_uint8_by_hand(linear, code):
+    img = np.full((3, 2, 2), linear, np.float32)
+    out = to_uint8(img)
+    assert out.shape == (2, 2, 3) and out.dtype == np.uint8
+    assert (out == code).all()
+
+
+def test_to_uint8_is_srgb_encode_rounded():
+    """The 8-bit path (NumPy, float64) and the JAX ``srgb_encode`` agree to one code, and
+    to the code wherever the JAX value is not within 1e-4 of a rounding boundary."""
+    x = np.random.default_rng(1).random((3, 64, 64)).astype(np.float32)
+    enc = np.asarray(srgb_encode(jnp.asarray(x)), np.float64).transpose(1, 2, 0) * 255
+    out = to_uint8(x).astype(np.int64)
+    assert np.abs(out - np.round(enc)).max() <= 1
+    clear = np.abs(enc - np.floor(enc) - 0.5) > 1e-4
+    assert (out[clear] == np.round(enc[clear])).all()
+
+
+def test_to_uint8_refuses_non_finite():
+    with pytest.raises(ValueError, match="non-finite"):
+        to_uint8(np.full((3, 1, 1), np.nan, np.float32))
