@@ -96,7 +96,13 @@ def _programs(w, h):
 
     prep_args = (prog.view_data, prog.target_data, jnp.zeros(2), jnp.asarray(tg), jnp.asarray(m))
     prep = jax.jit(prog._prepare).lower(*prep_args).as_text()
-    state = prog.prepare(np.zeros(2), tg, m)
+    # the state's shapes and dtypes are all the step's lowering needs: prepare is not run
+    # (nor compiled) here; its arguments as Program.prepare passes them
+    dt = prog.dt
+    state = jax.eval_shape(
+        prog._prepare, prog.view_data, prog.target_data, jnp.zeros(2, dt), jnp.asarray(tg, dt),
+        jnp.asarray(m, dt),
+    )  # fmt: skip
     r0 = prog.zeros_r()
     one = jnp.ones((), prog.acc)
     step = jax.jit(prog._pass).lower(u, {}, state, r0, jnp.zeros(2), one, False).as_text()

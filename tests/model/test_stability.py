@@ -77,22 +77,24 @@ def _derivatives(p, gb, lights, weight):
 
 
 @functools.cache
-def _case(name, convention, dtype):
-    """Values (the program specialised to the case's concrete parameters, as a user gets it)
-    and derivatives of one case, restricted to the case's own pixels; computed once."""
+def _values(name, convention, dtype):
+    """Values of one case (the program specialised to the case's concrete parameters, as a
+    user gets it), restricted to the case's own pixels; computed once."""
     gb, p, lights, n, bound = _padded_scene(name, dtype, convention)
     out = np.asarray(shade(gb, p, lights))[:, :, :n]
+    return {"gb": gb, "p": p, "lights": lights, "n": n, "bound": bound, "out": out}
+
+
+@functools.cache
+def _case(name, convention, dtype):
+    """``_values`` and the derivatives of one case, restricted to the case's own pixels;
+    computed once (test_float32_agrees_with_float64 needs only the values: the derivative
+    programs of the printed convention are compiled only with --extensive)."""
+    v = _values(name, convention, dtype)
+    gb, p, lights, n = v["gb"], v["p"], v["lights"], v["n"]
     g_p, g_vec, dout = _derivatives(p, gb, lights, _weights(dtype, n, PIXELS))
-    g_vec = tuple(np.asarray(v)[:, :, :n] for v in g_vec)
-    return {
-        "p": p,
-        "lights": lights,
-        "bound": bound,
-        "out": out,
-        "g_p": g_p,
-        "g_vec": g_vec,
-        "dout": np.asarray(dout)[:, :, :n],
-    }
+    g_vec = tuple(np.asarray(x)[:, :, :n] for x in g_vec)
+    return {**v, "g_p": g_p, "g_vec": g_vec, "dout": np.asarray(dout)[:, :, :n]}
 
 
 @pytest.mark.parametrize(
@@ -125,8 +127,8 @@ def test_values_and_gradients_finite_and_bounded(name, convention, dtype):
 
 @pytest.mark.parametrize("name", CASES)
 def test_float32_agrees_with_float64(name):
-    a = _case(name, "goldman", jnp.float32)
-    b = _case(name, "goldman", jnp.float64)
+    a = _values(name, "goldman", jnp.float32)
+    b = _values(name, "goldman", jnp.float64)
     assert np.abs(a["out"].astype(np.float64) - b["out"]).max() <= a["bound"]
 
 

@@ -25,8 +25,10 @@ def check(res: dict) -> None:
 
 @pytest.fixture(scope="module")
 def dog():
-    """The default scene (wetness map "height"); tests use copies (dataclasses.replace)."""
-    return small_default_scene()
+    """The default scene (wetness map "height"); tests use copies (dataclasses.replace).
+    At the fitting tests' 48x36 (conftest's tiger_fit_problem): the programs of the same
+    kind (size, terms) are compiled once in a run."""
+    return small_default_scene(48, 36)
 
 
 @pytest.mark.parametrize("fu", [0.0, 0.5, 1.0])
@@ -48,7 +50,7 @@ def test_parity_maps(tmp_path, drying):
     (tmp_path / "s.toml").write_text(
         '[mesh]\nalbedo = "basset"\ntangent_map = "tm.png"\nwetness_map = "height"\n'
         'drying_map = "dry.png"\n'
-        "[camera]\nwidth = 80\nheight = 60\n[fur]\npreset = 'basset'\n"
+        "[camera]\nwidth = 48\nheight = 36\n[fur]\npreset = 'basset'\n"
     )
     sc = load_scene(tmp_path / "s.toml")
     check(parity(sc, fu=0.4, drying=drying))
@@ -77,10 +79,10 @@ def test_parity_extremes(dog, params):
 def test_ssaa_is_the_box_filter_of_the_big_image(dog):
     dog = dataclasses.replace(dog, fur=jaxfur.preset("tiger"))
     a = render_scene(dog, "jax", fu=0.3, ssaa=2)
-    big = dataclasses.replace(dog, camera=dataclasses.replace(dog.camera, width=160, height=120))
+    big = dataclasses.replace(dog, camera=dataclasses.replace(dog.camera, width=96, height=72))
     b = downsample(render_scene(big, "jax", fu=0.3), 2)
     np.testing.assert_allclose(a, b, atol=1e-6)
-    assert a.shape == (3, 60, 80)
+    assert a.shape == (3, 36, 48)
     with pytest.raises(ValueError, match="ssaa"):
         render_scene(dog, "jax", ssaa=3)
 
