@@ -171,6 +171,8 @@ def fit(
                 "steps": int(steps),
                 "loss": hist[-1][1],
                 "converged": bool(ok),
+                # each program: compiled in this run, or loaded from the kept ones (_kept)
+                "programs": {k: "kept" if v else "compiled" for k, v in p.program.kept.items()},
             }
         )
     if G is None:  # an optimistix solver: one pass at the solution for the standard errors

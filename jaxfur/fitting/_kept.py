@@ -29,6 +29,9 @@ has, or another process kept it first), it is compiled once more under a name no
 ``kept_value`` keeps plain data the same way (the fit's ``ShadingSplit``, whose planning
 evaluates the shading graph abstractly, 0.2 s).
 
+The folder holds at most ``MAX_KEPT_BYTES`` (256 MiB, some 200 kinds of fit): past that,
+the programs used least recently are removed.
+
 Nothing is kept unless asked (``keeping_programs``); ``jaxfur fit`` keeps them in
 ``$XDG_CACHE_HOME/jaxfur/programs`` beside JAX's cache, and ``--no-compile-cache`` turns
 both off.
@@ -53,9 +56,10 @@ from collections.abc import Iterator
 import jax
 import numpy as np
 
-from ..io._cache import read_cached_bytes, write_cached_bytes
+from ..io._cache import read_cached_bytes, trim_cache, write_cached_bytes
 
 _KIND = "programs"
+MAX_KEPT_BYTES = 256 * 2**20  # the least recently used programs beyond this are removed
 _FOLDER: contextvars.ContextVar[str | None] = contextvars.ContextVar(
     "jaxfur_programs", default=None
 )
@@ -261,7 +265,8 @@ def compile_program(name: str, fn, owner, args):
         blob = pickle.dumps(serialize_executable.serialize(compiled))
     except Exception:  # noqa: BLE001 - e.g. host callbacks: compiled, not kept
         return compiled, False
-    write_cached_bytes(_KIND, key, blob, folder)
+    if write_cached_bytes(_KIND, key, blob, folder):
+        trim_cache(_KIND, MAX_KEPT_BYTES, folder)
     return compiled, False
 
 

@@ -81,7 +81,8 @@ class FitResult:
     memory
         Bytes kept between steps (the hoisted state).
     levels
-        Per pyramid level: size, steps, loss, converged.
+        Per pyramid level: size, steps, loss, converged, and whether each program was
+        compiled or loaded from the kept programs (``fitting._kept``).
     options
         The loss options and solver, as used.
     unknowns

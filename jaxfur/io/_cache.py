@@ -67,7 +67,7 @@ def read_cached(kind: str, key: str, names: tuple[str, ...]) -> dict[str, np.nda
         return None
 
 
-def read_cached_bytes(kind: str, key: str, folder: str | None = None) -> bytes | None:
+def read_cached_bytes(kind: str, key: str, folder: str | os.PathLike | None = None) -> bytes | None:
     """The bytes of entry ``key`` of ``kind`` (``<folder>/<kind>/<key>.bin``; ``folder``
     defaults to ``cache_folder()``), or ``None`` when there is no such entry or it cannot be
     read whole."""
@@ -83,10 +83,16 @@ def read_cached_bytes(kind: str, key: str, folder: str | None = None) -> bytes |
             data = f.read()
     except OSError:
         return None
-    return data if len(data) == st.st_size else None
+    if len(data) != st.st_size:
+        return None
+    with contextlib.suppress(OSError):  # its last use, for trim_cache
+        os.utime(path)
+    return data
 
 
-def write_cached_bytes(kind: str, key: str, data: bytes, folder: str | None = None) -> bool:
+def write_cached_bytes(
+    kind: str, key: str, data: bytes, folder: str | os.PathLike | None = None
+) -> bool:
     """Keep ``data`` as entry ``key`` of ``kind`` (see ``read_cached_bytes``); ``False``
     (and nothing written) when there is no cache or its folder cannot be written."""
     folder = cache_folder() if folder is None else os.fspath(folder)
@@ -98,6 +104,35 @@ def write_cached_bytes(kind: str, key: str, data: bytes, folder: str | None = No
             f.write(data)
 
     return _write_entry(folder, kind, key + ".bin", write)
+
+
+def trim_cache(kind: str, max_bytes: int, folder: str | os.PathLike | None = None) -> int:
+    """Remove the least recently used ``.bin`` entries of ``kind`` (by modification time:
+    ``read_cached_bytes`` renews it) until the rest hold at most ``max_bytes``; the number
+    removed. Entries another process removes meanwhile are skipped."""
+    folder = cache_folder() if folder is None else os.fspath(folder)
+    if folder is None:
+        return 0
+    directory = os.path.join(folder, kind)
+    entries = []
+    try:
+        with os.scandir(directory) as it:
+            for e in it:
+                if e.name.endswith(".bin") and e.is_file(follow_symlinks=False):
+                    st = e.stat(follow_symlinks=False)
+                    entries.append((st.st_mtime, st.st_size, e.path))
+    except OSError:
+        return 0
+    total = sum(size for _, size, _ in entries)
+    removed = 0
+    for _, size, path in sorted(entries):
+        if total <= max_bytes:
+            break
+        with contextlib.suppress(OSError):
+            os.remove(path)
+            removed += 1
+        total -= size
+    return removed
 
 
 def write_cached(kind: str, key: str, arrays: dict[str, np.ndarray]) -> bool:

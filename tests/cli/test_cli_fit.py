@@ -77,6 +77,13 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys, 
     # a fit that runs out of steps still writes its report, with the reason
     assert main(common + ["--out", str(tmp_path / "bad"), "--max-steps", "1"]) == 1
     assert sorted(p.name for p in programs.iterdir()) == kept  # the same problem: loaded
+    first = json.loads((tmp_path / "ok" / "report.json").read_text())["levels"][-1]
+    again = json.loads((tmp_path / "bad" / "report.json").read_text())["levels"][-1]
+    assert set(first["programs"].values()) == {"compiled"}
+    assert set(again["programs"].values()) == {"kept"} and again["programs"].keys() >= {
+        "prepare",
+        "pass",
+    }
     report = json.loads((tmp_path / "bad" / "report.json").read_text())
     assert not report["converged"] and report["message"]
     assert (tmp_path / "bad" / "params.json").exists()  # written anyway (issue 11.3)

@@ -38,3 +38,29 @@ def test_user_cache_follows_xdg(monkeypatch, tmp_path):
     assert user_cache() == os.path.join(str(tmp_path), "jaxfur")
     monkeypatch.delenv("XDG_CACHE_HOME")
     assert user_cache() == os.path.join(os.path.expanduser("~"), ".cache", "jaxfur")
+
+
+def test_bytes_entries_round_trip_and_misses(tmp_path):
+    from jaxfur.io._cache import read_cached_bytes, write_cached_bytes
+
+    assert read_cached_bytes("b", "e", tmp_path) is None
+    assert write_cached_bytes("b", "e", b"\x00payload", tmp_path)
+    assert read_cached_bytes("b", "e", tmp_path) == b"\x00payload"
+    assert [p.name for p in (tmp_path / "b").iterdir()] == ["e.bin"]  # no temporary left
+    (tmp_path / "b" / "d.bin").mkdir()  # not a file: a miss, and not written over
+    assert read_cached_bytes("b", "d", tmp_path) is None
+    assert not write_cached_bytes("b", "d", b"x", tmp_path)
+    assert read_cached_bytes("b", "e") is None  # no folder given, none chosen
+
+
+def test_trim_removes_the_least_recently_used(tmp_path):
+    from jaxfur.io._cache import read_cached_bytes, trim_cache, write_cached_bytes
+
+    for i, name in enumerate("abcd"):
+        write_cached_bytes("p", name, bytes(100), tmp_path)
+        os.utime(tmp_path / "p" / f"{name}.bin", (1000 + i, 1000 + i))  # a oldest, d newest
+    assert read_cached_bytes("p", "a", tmp_path) is not None  # a used now: the newest
+    (tmp_path / "p" / "keep.npz").write_bytes(bytes(1000))  # not a .bin entry: left alone
+    assert trim_cache("p", 250, tmp_path) == 2
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["a.bin", "d.bin", "keep.npz"]
+    assert trim_cache("p", 250, tmp_path) == 0
