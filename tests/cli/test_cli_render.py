@@ -9,9 +9,10 @@ from jaxfur.cli import main
 
 def test_render_default_is_the_dog(tmp_path, capsys):
     out = tmp_path / "fur.png"
-    assert main(["render", "--out", str(out), "--width", "64", "--height", "48"]) == 0
+    # 48x36: the size of the fitting tests' dog, whose shading program this one is
+    assert main(["render", "--out", str(out), "--width", "48", "--height", "36"]) == 0
     img = np.asarray(Image.open(out))
-    assert img.shape == (48, 64, 3) and img.dtype == np.uint8
+    assert img.shape == (36, 48, 3) and img.dtype == np.uint8
     assert img.sum() > 0 and img[0, 0].sum() == 0  # an animal on black
     assert "wrote" in capsys.readouterr().out
 
@@ -96,8 +97,12 @@ def test_render_params_json(tmp_path):
     )
 
 
-def test_parity_json(capsys):
-    assert main(["parity", "--json", "--fu", "0.5"]) == 0
+def test_parity_json(tmp_path, capsys):
+    """The built-in dog (the scene file sets only the camera's size: 48x36, the size of the
+    other tests' dog, not the default 512x384)."""
+    scene = tmp_path / "s.toml"
+    scene.write_text("[camera]\nwidth = 48\nheight = 36\n")
+    assert main(["parity", "--scene", str(scene), "--json", "--fu", "0.5"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert set(res) == {"max_abs_error", "mean_abs_error", "frac_over_1e-4"}
     assert res["max_abs_error"] <= 1e-4

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import pixel_gbuffer
-from stability_cases import CASES
+from stability_cases import CASES, PAD_PIXEL, PIXELS
 
 import jaxfur
 from jaxfur import FurParams, Light, WetDry
@@ -63,7 +63,8 @@ def test_presets_at_wetness_levels(sphere32, sphere32_drying, name, fu):
 
 @pytest.mark.parametrize("drying", [False, True])
 def test_wetness_and_drying_maps(drying):
-    gb, lights = jaxfur.analytic_scene("patch", 40, wetness="height", tangent_map=True)
+    # 24 px: the size of sphere32, whose presets' programs these are (the same terms)
+    gb, lights = jaxfur.analytic_scene("patch", 24, wetness="height", tangent_map=True)
     check(_parity(gb, WetDry.default(), lights, fu=0.6, drying=drying))
 
 
@@ -122,8 +123,10 @@ _DISCONTINUOUS = {"p_1e-3_base_rounds_to_zero"}
 
 @pytest.mark.parametrize("name", [n for n in CASES if n not in _DISCONTINUOUS])
 def test_stiff_cases(name):
+    """Each case padded to PIXELS pixels with the benign PAD_PIXEL (as in test_stability.py):
+    the cases of the same terms share one compiled program; the pad is compared too."""
     pix, L, ov, _ = CASES[name]
-    N, T, E = zip(*pix)
+    N, T, E = zip(*(list(pix) + [PAD_PIXEL] * (PIXELS - len(pix))))
     gb = pixel_gbuffer(N, T, E, dtype=jnp.float32)
     check(_parity(gb, FurParams(**ov), [Light(tuple(L), (1.0, 0.9, 0.7))]))
 
