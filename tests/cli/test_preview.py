@@ -16,7 +16,8 @@ from jaxfur.render import render_scene
 
 @pytest.fixture(scope="module")
 def small():
-    return small_default_scene(64, 48)
+    """The dog at the other tests' 48x36 (tests/render, the fits): the same programs."""
+    return small_default_scene(48, 36)
 
 
 def _realtime(scene, fu, **kw):
