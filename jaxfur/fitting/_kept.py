@@ -85,8 +85,9 @@ def fingerprint(obj, h=None):
 
     Numbers, strings, bytes, dtypes, NumPy and JAX arrays (dtype, shape and bytes), tuples,
     lists, dicts (in their order), sets (in the order of their elements' digests),
-    dataclasses (fields), enums, functions and classes (by qualified name: the source is in
-    the key apart). Anything else raises ``Unkeyable``."""
+    dataclasses (fields), enums, functions (by qualified name, with their defaults and what
+    they close over: the source is in the key apart) and classes. Anything else raises
+    ``Unkeyable``."""
     h = hashlib.sha256() if h is None else h
 
     def put(tag, data=b""):
@@ -102,7 +103,8 @@ def fingerprint(obj, h=None):
         raise Unkeyable("a tracer")
     elif isinstance(obj, (np.ndarray, np.generic, jax.Array)):
         a = np.asarray(obj)
-        put("array", f"{a.dtype.str}{a.shape}")
+        weak = bool(getattr(obj, "weak_type", False))  # a weak constant promotes otherwise
+        put("array", f"{a.dtype.str}{a.shape}{'weak' if weak else ''}")
         h.update(np.ascontiguousarray(a).tobytes())
     elif isinstance(obj, (tuple, list)):
         put(type(obj).__name__, str(len(obj)))
@@ -124,10 +126,12 @@ def fingerprint(obj, h=None):
         for f in dataclasses.fields(obj):
             put("field", f.name)
             fingerprint(getattr(obj, f.name), h)
-    elif isinstance(obj, (types.FunctionType, types.BuiltinFunctionType, type)):
+    elif isinstance(obj, types.FunctionType):  # its code is in the source; what it closes over
+        put("function", f"{obj.__module__}.{obj.__qualname__}")
+        cells = [c.cell_contents for c in obj.__closure__ or ()]
+        fingerprint((obj.__defaults__, obj.__kwdefaults__, cells), h)
+    elif isinstance(obj, (types.BuiltinFunctionType, type)):
         put("named", f"{obj.__module__}.{obj.__qualname__}")
-    elif isinstance(obj, type(np.float32)) or obj in (float, int, bool):  # scalar types
-        put("named", repr(obj))
     else:
         raise Unkeyable(f"{type(obj).__module__}.{type(obj).__qualname__}")
     return h

@@ -46,6 +46,8 @@ class Point:
         (Point(1.0), (1.0, "a")),
         (np.dtype("float32"), np.dtype("float64")),
         (frozenset({"a"}), frozenset({"a", "b"})),
+        (jnp.asarray(1.0), jnp.asarray(np.float64(1.0))),  # weak type or not (x64)
+        ((lambda k: lambda x: x * k)(2), (lambda k: lambda x: x * k)(3)),  # closures
     ],
 )
 def test_fingerprint_tells_apart(a, b):
