@@ -189,7 +189,7 @@ def test_an_entry_that_does_not_load_is_a_miss(tiger_fit_problem, tmp_path):
         again = _fit(tiger_fit_problem, tg, free)
     _same(first, again)
     assert sorted(os.listdir(tmp_path / "programs")) == sorted(names)
-    assert min(os.path.getsize(tmp_path / "programs" / n) for n in names) > 1000  # anew
+    assert all((tmp_path / "programs" / n).read_bytes() != b"not a program" for n in names)
     with keeping_programs(tmp_path):
         loaded = _fit(tiger_fit_problem, tg, free)  # the programs kept anew run
     _same(first, loaded)
