@@ -11,6 +11,8 @@
   within the run; every run still starts cold. The processes the tests start (without
   x64: other programs) share another one (``XDG_CACHE_HOME`` there, which ``jaxfur fit``
   uses), so nothing is written to the user's cache folder and no rerun starts warm.
+  ``jaxfur fit`` keeps no programs of its own (``JAXFUR_KEEP_PROGRAMS=0``) unless a test
+  sets it.
   pytest-xdist's workers (``-n 2``) share the session's folders: a program one worker
   compiled is not compiled again by the other.
 - ``--extensive`` runs the tests marked ``@pytest.mark.extensive`` (slow fits, fresh
@@ -33,6 +35,10 @@ if "JAXFUR_TESTS_CACHES" not in os.environ:  # the first process; xdist's worker
 _CACHES = os.environ["JAXFUR_TESTS_CACHES"]
 os.environ["XDG_CACHE_HOME"] = os.path.join(_CACHES, "subprocesses")
 os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
+# jaxfur fit keeps its programs only where a test asks (tests/fitting/test_kept.py, the CLI
+# fit test): kept programs are compiled under names of their own, which JAX's cache of the
+# session would not share with the library tests' compiles of the same programs
+os.environ["JAXFUR_KEEP_PROGRAMS"] = "0"
 jax.config.update("jax_compilation_cache_dir", os.path.join(_CACHES, "xla"))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jaxtyping.install_import_hook("jaxfur", "beartype.beartype")

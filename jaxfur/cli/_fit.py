@@ -364,22 +364,29 @@ def write_fit(folder, name: str | None, res, report, factors=None) -> None:
     write_json(sub.file("report.json"), report)
 
 
+ENV_KEEP_PROGRAMS = "JAXFUR_KEEP_PROGRAMS"  # 0: JAX's cache only (the test suite's choice)
+
+
 def compile_cache(args) -> str | None:
     """JAX's persistent compilation cache in the user's cache folder, before anything is
     compiled (``--no-compile-cache``: off; a cache folder JAX already has is kept); every
     program is cached, however quick. Returns the folder the fit's own programs are kept
-    in (``fitting._kept``: a warm fit does not trace them), or ``None`` when off."""
+    in (``fitting._kept``: a warm fit does not trace them), or ``None`` when off
+    (``--no-compile-cache``, or ``JAXFUR_KEEP_PROGRAMS=0``: JAX's cache only)."""
     import jax
 
     from ..io._cache import user_cache
 
     if getattr(args, "no_compile_cache", False):
         return None
+    keep = os.environ.get(ENV_KEEP_PROGRAMS, "1")
+    if keep not in ("0", "1"):
+        raise UsageError(f"{ENV_KEEP_PROGRAMS}={keep!r}: expected 0 (off) or 1 (on, the default)")
     if not jax.config.jax_compilation_cache_dir:  # else already chosen (JAX_COMPILATION_...)
         jax.config.update("jax_compilation_cache_dir", os.path.join(user_cache(), "xla"))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return user_cache()
+    return user_cache() if keep == "1" else None
 
 
 def diagnostics(folder, res, gbs, lights, images, masks) -> list:

@@ -47,6 +47,7 @@ def test_parse_target():
 def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys, monkeypatch):
     sc, gb, truth, targets, start = setup
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))  # where programs are kept
+    monkeypatch.setenv("JAXFUR_KEEP_PROGRAMS", "1")  # the default (the suite turns it off)
     programs = tmp_path / "cache" / "jaxfur" / "programs"
     scene = tmp_path / "s.toml"
     scene.write_text("[camera]\nwidth = 48\nheight = 36\n")
@@ -121,14 +122,21 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys, 
 
 def test_compile_cache_folders(tmp_path, monkeypatch):
     """The fit's programs are kept in the user's cache folder, beside JAX's cache;
-    ``--no-compile-cache`` keeps neither."""
+    ``--no-compile-cache`` keeps neither, ``JAXFUR_KEEP_PROGRAMS=0`` JAX's only."""
     from argparse import Namespace
 
     from jaxfur.cli._fit import compile_cache
+    from jaxfur.cli._util import UsageError
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv("JAXFUR_KEEP_PROGRAMS")  # the default: on
     assert compile_cache(Namespace(no_compile_cache=False)) == str(tmp_path / "jaxfur")
     assert compile_cache(Namespace(no_compile_cache=True)) is None
+    monkeypatch.setenv("JAXFUR_KEEP_PROGRAMS", "0")  # JAX's cache only
+    assert compile_cache(Namespace(no_compile_cache=False)) is None
+    monkeypatch.setenv("JAXFUR_KEEP_PROGRAMS", "yes")
+    with pytest.raises(UsageError, match="JAXFUR_KEEP_PROGRAMS='yes': expected 0"):
+        compile_cache(Namespace(no_compile_cache=False))
 
 
 @pytest.mark.extensive  # the library fits a target's wetness (test_fit.py), quick
