@@ -77,6 +77,7 @@ _HEAVY_FIRST = (  # the files' default-suite seconds, measured at this stop, lar
     "tests/gl/test_glsl_parity.py",  # ~33
     "tests/cli/test_cli_fit.py",  # ~24
     "tests/model/test_shading.py",  # ~23
+    "tests/fitting/test_kept.py",  # ~20 (added later)
     "tests/fitting/test_hoisted.py",  # ~22
     "tests/render/test_render.py",  # ~22
     "tests/model/test_one_pass.py",  # ~21
