@@ -48,17 +48,26 @@ def cache_folder() -> str | None:
     return _FOLDER.get()
 
 
+def _entry(folder: str | None, kind: str, name: str) -> str | None:
+    """The path of entry ``name`` of ``kind`` if it is a regular file no larger than
+    ``MAX_CACHE_BYTES`` (a larger one is not read), else ``None``."""
+    if folder is None:
+        return None
+    path = os.path.join(folder, kind, name)
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return path if stat.S_ISREG(st.st_mode) and st.st_size <= MAX_CACHE_BYTES else None
+
+
 def read_cached(kind: str, key: str, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
     """The arrays ``names`` of entry ``key`` of ``kind`` (``<folder>/<kind>/<key>.npz``), or
     ``None`` when there is no cache, no such entry, or the entry cannot be read whole."""
-    folder = cache_folder()
-    if folder is None:
+    path = _entry(cache_folder(), kind, key + ".npz")
+    if path is None:
         return None
-    path = os.path.join(folder, kind, key + ".npz")
     try:
-        st = os.stat(path)
-        if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_CACHE_BYTES:
-            return None
         with np.load(path, allow_pickle=False) as z:
             if set(z.files) != set(names):
                 return None
@@ -71,19 +80,15 @@ def read_cached_bytes(kind: str, key: str, folder: str | os.PathLike | None = No
     """The bytes of entry ``key`` of ``kind`` (``<folder>/<kind>/<key>.bin``; ``folder``
     defaults to ``cache_folder()``), or ``None`` when there is no such entry or it cannot be
     read whole."""
-    folder = cache_folder() if folder is None else os.fspath(folder)
-    if folder is None:
+    path = _entry(cache_folder() if folder is None else os.fspath(folder), kind, key + ".bin")
+    if path is None:
         return None
-    path = os.path.join(folder, kind, key + ".bin")
     try:
-        st = os.stat(path)
-        if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_CACHE_BYTES:
-            return None
         with open(path, "rb") as f:
             data = f.read()
+            if len(data) != os.fstat(f.fileno()).st_size:  # changed while read
+                return None
     except OSError:
-        return None
-    if len(data) != st.st_size:
         return None
     with contextlib.suppress(OSError):  # its last use, for trim_cache
         os.utime(path)
