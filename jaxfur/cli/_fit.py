@@ -16,7 +16,10 @@ statistics per region (lit, shadowed, silhouette band, highlights).
 JAX's persistent compilation cache is on for ``fit`` and ``fit-batch`` (in
 ``$XDG_CACHE_HOME/jaxfur/xla``, default ``~/.cache/jaxfur/xla``; ``--no-compile-cache``
 turns it off): the fit programs take the images as arguments, so the second fit of the
-same kind (image size, free set, options) compiles nothing.
+same kind (image size, free set, options) compiles nothing. ``fit`` also keeps its own
+compiled programs (``fitting._kept``, in ``$XDG_CACHE_HOME/jaxfur/programs``; off with the
+same flag, or alone with ``JAXFUR_KEEP_PROGRAMS=0``), so that the second fit does not
+trace them either.
 """
 
 from __future__ import annotations
@@ -155,7 +158,8 @@ def _common(p) -> None:
     p.add_argument(
         "--no-compile-cache",
         action="store_true",
-        help="do not use JAX's persistent compilation cache (~/.cache/jaxfur/xla)",
+        help="do not use JAX's persistent compilation cache (~/.cache/jaxfur/xla) or keep "
+        "the fit's compiled programs (~/.cache/jaxfur/programs)",
     )
     add_max_pixels(p)
     add_asset_cache(p)
