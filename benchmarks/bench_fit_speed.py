@@ -2,7 +2,7 @@
 size, one LM step against the forward, peak memory.
 
     python benchmarks/bench_fit_speed.py [--parts command,compile,step,memory] [--runs 3]
-                                         [--json]
+                                         [--json] [--baseline OTHER_CHECKOUT]
 
 All targets are the built-in dog rendered with the tiger preset, dry and soaked; free
 ``Kd, Ks, p`` (dry and wet: 6 unknowns), float32, 2 lights.
@@ -10,7 +10,9 @@ All targets are the built-in dog rendered with the tiger preset, dry and soaked;
 - command: ``jaxfur fit`` of two 512x384 targets, the whole process (``/usr/bin/time``-style
   wall time from the parent), cold (an empty compilation cache) and warm (the same cache
   again), ``--runs`` each, medians; beside it the floor a process pays before any fit:
-  ``python -c "import jax, jax.numpy, jaxfur.fitting, jaxfur.cli._fit"``.
+  ``python -c "import jax, jax.numpy, jaxfur.fitting, jaxfur.cli._fit"``. ``--baseline``
+  times another checkout in the same rounds (each command a fresh process, a fresh cache
+  folder per tree and round).
 - compile: in a fresh process per size (no persistent cache), the fit's compile time
   (prepare, the normal-equations pass, the LM update; tracing and lowering included) at
   256², 512² and 1024².
@@ -38,6 +40,12 @@ ap = argparse.ArgumentParser(
 ap.add_argument("--parts", default="command,compile,step,memory")
 ap.add_argument("--runs", type=int, default=3)
 ap.add_argument("--json", action="store_true", help="write benchmarks/results/bench_fit_speed.json")
+ap.add_argument(
+    "--baseline",
+    metavar="TREE",
+    help="command part: also time this other checkout (its native kernel built or copied in), "
+    "interleaved round by round with this tree",
+)
 args = ap.parse_args()
 PARTS = args.parts.split(",")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -115,10 +123,10 @@ if "command" in PARTS:
         "Kd,Ks,p",
     ]
 
-    def run(cache, out):
-        env = dict(ENV, XDG_CACHE_HOME=cache)
+    def run(cache, out, tree=ROOT):
+        env = dict(ENV, XDG_CACHE_HOME=cache, PYTHONPATH=tree)  # the tree's jaxfur first
         t0 = time.perf_counter()
-        r = subprocess.run(cmd + ["--out", out], cwd=ROOT, env=env, capture_output=True, text=True)
+        r = subprocess.run(cmd + ["--out", out], cwd=tmp, env=env, capture_output=True, text=True)
         wall = time.perf_counter() - t0
         if r.returncode != 0:
             raise SystemExit(r.stderr[-3000:])
@@ -129,25 +137,35 @@ if "command" in PARTS:
         python("import jax, jax.numpy, jaxfur.fitting, jaxfur.cli._fit")[0]
         for _ in range(args.runs)
     ]
-    cold, warm = [], []
+    trees = {"this tree": ROOT}
+    if args.baseline:  # another checkout, run interleaved with this one (round by round)
+        trees["baseline"] = os.path.abspath(args.baseline)
+    rows_of = {t: {"cold": [], "warm": []} for t in trees}
     for i in range(args.runs):
-        cache = os.path.join(tmp, f"cache{i}")
-        cold.append(run(cache, os.path.join(tmp, f"cold{i}")))
-        warm.append(run(cache, os.path.join(tmp, f"warm{i}")))
+        for t, tree in trees.items():
+            cache = os.path.join(tmp, f"cache{i}-{len(rows_of[t]['cold'])}-{t[0]}")
+            for kind in ("cold", "warm"):
+                rows_of[t][kind].append(run(cache, os.path.join(tmp, f"{kind}{i}{t[0]}"), tree))
+    cold, warm = rows_of["this tree"]["cold"], rows_of["this tree"]["warm"]
     med = lambda rows, j: statistics.median(r[j] for r in rows)  # noqa: E731
     print(f"\n## jaxfur fit, 2 targets 512x384, Kd,Ks,p (6 unknowns), {args.runs} runs\n")
     print("| | wall s (median) | runs | compile s | prepare + solve s |")
     print("|---|---:|---|---:|---:|")
-    for name, rows in (("cold cache", cold), ("warm cache", warm)):
-        print(
-            f"| {name} | {med(rows, 0):.2f} | {', '.join(f'{r[0]:.2f}' for r in rows)} | "
-            f"{med(rows, 1):.2f} | {med(rows, 2):.2f} |"
-        )
+    for t in trees:
+        for kind in ("cold", "warm"):
+            rows = rows_of[t][kind]
+            name = f"{kind} cache" + ("" if t == "this tree" else f" ({t})")
+            print(
+                f"| {name} | {med(rows, 0):.2f} | {', '.join(f'{r[0]:.2f}' for r in rows)} | "
+                f"{med(rows, 1):.2f} | {med(rows, 2):.2f} |"
+            )
     print(
         f"| import jax + jaxfur (the floor) | {statistics.median(imports):.2f} | "
         f"{', '.join(f'{t:.2f}' for t in imports)} | | |"
     )
     results["command"] = dict(cold=cold, warm=warm, imports=imports)
+    if args.baseline:
+        results["command"]["baseline"] = rows_of["baseline"]
 
 if "compile" in PARTS:
     code = PROBLEM + textwrap.dedent("""
