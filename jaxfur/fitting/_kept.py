@@ -229,9 +229,10 @@ def _named(fn, name: str):
 
 
 def _fresh_compile(fn, name: str, args):
-    """``fn`` traced on ``args`` and compiled by XLA in this process, not served by JAX's
-    persistent cache (see the module doc): under a name of its own (``jaxfur_kept_<name>``),
-    and, where JAX's cache served that anyway, once more under a name no one used."""
+    """``(compiled, fresh)``: ``fn`` traced on ``args`` and compiled, under a name of its own
+    (``jaxfur_kept_<name>``) and, where JAX's persistent cache served that anyway, once more
+    under a name no one used; ``fresh``: XLA compiled it in this process (see the module
+    doc), so it may be kept."""
     _listen()
     for tag in ("", "_" + secrets.token_hex(4)):
         hits = []
@@ -241,8 +242,19 @@ def _fresh_compile(fn, name: str, args):
         finally:
             _HITS.reset(token)
         if not hits:
-            return compiled
-    return None
+            return compiled, True
+    return compiled, False
+
+
+def _unpickled(key: str, folder: str):
+    """The object kept as entry ``key``, or ``None`` (no entry, or one that does not load)."""
+    blob = read_cached_bytes(_KIND, key, folder)
+    if blob is None:
+        return None
+    try:
+        return pickle.loads(blob)
+    except Exception:  # noqa: BLE001 - an entry that does not load is a miss
+        return None
 
 
 def compile_program(name: str, fn, owner, args):
@@ -255,16 +267,16 @@ def compile_program(name: str, fn, owner, args):
     key = None if folder is None else program_key(name, owner, args)
     if key is None:
         return jax.jit(fn).lower(*args).compile(), False
-    blob = read_cached_bytes(_KIND, key, folder)
-    if blob is not None:
+    entry = _unpickled(key, folder)
+    if entry is not None:
         try:
-            payload, in_tree, out_tree = pickle.loads(blob)
+            payload, in_tree, out_tree = entry
             return serialize_executable.deserialize_and_load(payload, in_tree, out_tree), True
         except Exception:  # noqa: BLE001 - an entry that does not load is a miss
             pass
-    compiled = _fresh_compile(fn, name, args)
-    if compiled is None:  # JAX's cache served it twice (it should not): compiled, not kept
-        return jax.jit(fn).lower(*args).compile(), False
+    compiled, fresh = _fresh_compile(fn, name, args)
+    if not fresh:  # JAX's cache served it twice (it should not): it runs, it is not kept
+        return compiled, False
     try:
         blob = pickle.dumps(serialize_executable.serialize(compiled))
     except Exception:  # noqa: BLE001 - e.g. host callbacks: compiled, not kept
@@ -286,12 +298,9 @@ def kept_value(name: str, parts, make):
         key = fingerprint((name, parts, _source_digest(), _machine_digest())).hexdigest()
     except Unkeyable:
         return make()
-    blob = read_cached_bytes(_KIND, key, folder)
-    if blob is not None:
-        try:
-            return pickle.loads(blob)
-        except Exception:  # noqa: BLE001 - an entry that does not load is a miss
-            pass
+    value = _unpickled(key, folder)
+    if value is not None:
+        return value
     value = make()
     write_cached_bytes(_KIND, key, pickle.dumps(value), folder)
     return value
