@@ -48,6 +48,11 @@ def cache_folder() -> str | None:
     return _FOLDER.get()
 
 
+def _chosen(folder) -> str | None:
+    """``folder`` as a string, or ``cache_folder()``'s when ``None``."""
+    return cache_folder() if folder is None else os.fspath(folder)
+
+
 def _entry(folder: str | None, kind: str, name: str) -> str | None:
     """The path of entry ``name`` of ``kind`` if it is a regular file no larger than
     ``MAX_CACHE_BYTES`` (a larger one is not read), else ``None``."""
@@ -80,7 +85,7 @@ def read_cached_bytes(kind: str, key: str, folder: str | os.PathLike | None = No
     """The bytes of entry ``key`` of ``kind`` (``<folder>/<kind>/<key>.bin``; ``folder``
     defaults to ``cache_folder()``), or ``None`` when there is no such entry or it cannot be
     read whole."""
-    path = _entry(cache_folder() if folder is None else os.fspath(folder), kind, key + ".bin")
+    path = _entry(_chosen(folder), kind, key + ".bin")
     if path is None:
         return None
     try:
@@ -100,7 +105,7 @@ def write_cached_bytes(
 ) -> bool:
     """Keep ``data`` as entry ``key`` of ``kind`` (see ``read_cached_bytes``); ``False``
     (and nothing written) when there is no cache or its folder cannot be written."""
-    folder = cache_folder() if folder is None else os.fspath(folder)
+    folder = _chosen(folder)
     if folder is None:
         return False
 
@@ -115,7 +120,7 @@ def trim_cache(kind: str, max_bytes: int, folder: str | os.PathLike | None = Non
     """Remove the least recently used ``.bin`` entries of ``kind`` (by modification time:
     ``read_cached_bytes`` renews it) until the rest hold at most ``max_bytes``; the number
     removed. Entries another process removes meanwhile are skipped."""
-    folder = cache_folder() if folder is None else os.fspath(folder)
+    folder = _chosen(folder)
     if folder is None:
         return 0
     directory = os.path.join(folder, kind)
