@@ -143,7 +143,7 @@ if "command" in PARTS:
     rows_of = {t: {"cold": [], "warm": []} for t in trees}
     for i in range(args.runs):
         for t, tree in trees.items():
-            cache = os.path.join(tmp, f"cache{i}-{len(rows_of[t]['cold'])}-{t[0]}")
+            cache = os.path.join(tmp, f"cache{i}-{t[0]}")  # cold, then warm: this round's
             for kind in ("cold", "warm"):
                 rows_of[t][kind].append(run(cache, os.path.join(tmp, f"{kind}{i}{t[0]}"), tree))
     cold, warm = rows_of["this tree"]["cold"], rows_of["this tree"]["warm"]
