@@ -56,6 +56,7 @@ _FRESH = textwrap.dedent(
         try:
             importlib.import_module("jaxfur." + sub)
             out[sub] = "backend started" if backends_started() else "ok"
+            out["optimistix_after_" + sub] = "optimistix" in sys.modules
         except Exception as e:
             out[sub] = f"{{type(e).__name__}}: {{e}}"
     import jaxfur
@@ -99,6 +100,18 @@ def test_each_subpackage_imports_alone_and_starts_no_backend(fresh, sub):
     assert fresh[sub] == "ok", f"import jaxfur.{sub}: {fresh[sub]}"
 
 
+def test_the_default_fit_path_imports_no_optimistix(fresh):
+    """``jaxfur.fitting`` (and so ``jaxfur fit``) loads optimistix only for its solvers:
+    0.2 s of every command; the lazy names still resolve."""
+    assert not any(v for k, v in fresh.items() if k.startswith("optimistix_after_")), fresh
+    import jaxfur.fitting as f
+
+    assert f.LevenbergMarquardt.__module__ == "jaxfur.fitting._solvers"
+    assert f.run_steps.__module__ == "jaxfur.fitting._stepping"
+    with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
+        f.not_a_name  # noqa: B018
+
+
 def test_import_jaxfur_imports_no_jax_and_help_starts_no_backend(fresh):
     assert fresh["jax_after_import_jaxfur"] is False
     assert fresh["help"] == "exit 0"
@@ -109,8 +122,9 @@ def test_import_jaxfur_imports_no_jax_and_help_starts_no_backend(fresh):
 # -- namespaces --------------------------------------------------------------------------
 
 
-def _reexports(sub):
-    """Names ``jaxfur/<sub>/__init__.py`` re-exports: ``from ._x import y as y``."""
+def _reexports(sub, lazy=True):
+    """Names ``jaxfur/<sub>/__init__.py`` re-exports: ``from ._x import y as y``, and with
+    ``lazy`` the keys of its ``_LAZY`` table (imported on first use)."""
     tree = ast.parse((PACKAGE / sub / "__init__.py").read_text())
     names = []
     for node in tree.body:
@@ -118,6 +132,8 @@ def _reexports(sub):
             for a in node.names:
                 assert a.asname == a.name, f"jaxfur.{sub}: 'import {a.name} as {a.asname}'"
                 names.append(a.name)
+        elif lazy and isinstance(node, ast.Assign) and ast.unparse(node.targets[0]) == "_LAZY":
+            names += ast.literal_eval(node.value)
     return names
 
 
@@ -136,7 +152,10 @@ def test_no_public_name_is_also_a_module(sub):
             assert name not in modules, f"jaxfur.{sub}.{name} is both a name and a module"
     # every module of the subpackage is private (behind the explicit re-exports)
     assert all(m.startswith("_") for m in modules), sorted(modules)
-    assert set(_reexports(sub)) <= set(public)
+    assert set(_reexports(sub, lazy=False)) <= set(public)
+    lazy = getattr(pkg, "_LAZY", {})
+    assert all(n not in modules and m in modules for n, m in lazy.items()), lazy
+    assert set(lazy) <= set(dir(pkg))
 
 
 def test_no_top_level_name_is_also_a_module():

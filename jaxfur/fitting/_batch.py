@@ -12,8 +12,7 @@ from ..model._params import WetDry
 from ._checks import batch_sharding
 from ._problem import FitProblem
 from ._result import outcome
-from ._solvers import solver as make_solver
-from ._stepping import Progress, run_steps_batched
+from ._run_lm import Progress
 from ._unknowns import DEFAULT_FREE, FreeSetError, unknowns
 
 
@@ -121,6 +120,10 @@ def fit_batch(
             "and light factors)"
         )
     batch_sharding(b, shard)  # the batch splits over the devices (checked before any work)
+    # optimistix (through the solvers) only here, not on import: ``jaxfur fit`` never needs it
+    from ._solvers import solver as make_solver
+    from ._stepping import run_steps_batched
+
     opt = make_solver(solver)
     problems = []
     for i in range(b):

@@ -15,17 +15,15 @@ import time
 
 import jax
 import numpy as np
-import optimistix as optx
 
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
 from ..scene._factors import factor_gbuffer
+from ._lm import FTOL, PHOTO_FTOL, SOLVERS, Settings  # noqa: F401  (SOLVERS: re-exported)
 from ._problem import FitProblem
 from ._residuals import SPACES, image_residual, stack_views  # noqa: F401  (re-exported)
 from ._result import FitResult, outcome, result_factors
-from ._solvers import PHOTO_FTOL, SOLVERS, LevenbergMarquardt  # noqa: F401  (re-exported)
-from ._solvers import solver as make_solver
-from ._stepping import run_lm, run_steps
+from ._run_lm import run_lm
 from ._unknowns import DEFAULT_FREE
 
 __all__ = ["DEFAULT_FREE", "FitResult", "fit", "fitted_inputs", "result_factors", "stack_views"]
@@ -112,10 +110,16 @@ def fit(
     """
     if int(pyramid) != pyramid or pyramid < 1:
         raise ValueError(f"pyramid = {pyramid!r}: expected a number of levels >= 1")
-    if solver == "lm" and target_kind == "photo":  # the named default: stop at PHOTO_FTOL
-        opt = LevenbergMarquardt(ftol=PHOTO_FTOL)
+    if isinstance(solver, str) and solver == "lm":
+        # the named default, our LM from the host: no optimistix to import; a photo fit
+        # stops at PHOTO_FTOL
+        opt = lm = Settings(ftol=PHOTO_FTOL if target_kind == "photo" else FTOL)
     else:
+        from ._solvers import LevenbergMarquardt
+        from ._solvers import solver as make_solver
+
         opt = make_solver(solver)
+        lm = opt if isinstance(opt, LevenbergMarquardt) else None
     problem = FitProblem.make(
         gbuffer,
         lights,
@@ -130,7 +134,7 @@ def fit(
         robust_scale=robust_scale,
         blur=blur,
         target_kind=target_kind,
-        project_linear=isinstance(opt, LevenbergMarquardt),
+        project_linear=lm is not None,
     )
     levels = problem.pyramid(pyramid)
     compile_s = prepare_s = run_s = 0.0
@@ -143,13 +147,17 @@ def fit(
         args = p.args  # the hoisted state and the robust scale (a first pass)
         before = sum(p.program.compile_times.values())
         prog_bar = progress if finest else None
-        if isinstance(opt, LevenbergMarquardt):
-            run = run_lm(opt, p, max_steps=max_steps, progress=prog_bar)
+        if lm is not None:
+            run = run_lm(lm, p, max_steps=max_steps, progress=prog_bar)
             y, lin_y, ok, steps = run.y, run.lin, run.converged, run.steps
             G, meat = run.gram, run.meat
             hist, c_s, r_s = run.history, run.compile_s, run.run_s
             message = outcome(ok, run.finite, "the start is not finite")
         else:
+            import optimistix as optx
+
+            from ._stepping import run_steps
+
             srun = run_steps(opt, p.residual, p.y0, args, max_steps=max_steps, progress=prog_bar)
             y = {k: np.float64(v) for k, v in jax.device_get(srun.y).items()}
             lin_y, steps, hist = {}, srun.steps, srun.history

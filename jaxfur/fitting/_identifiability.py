@@ -8,8 +8,6 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from ._solvers import LevenbergMarquardt
-
 
 def jacobian_fn(residual, y0, args):
     """The residual and its forward-mode Jacobian as one program, compiled ahead of time.
@@ -28,6 +26,8 @@ def jacobian_fn(residual, y0, args):
     ``(y, a=args) -> (J, r)``: ``J`` of shape ``r.shape + (k,)``, unknowns in
     ``ravel_pytree`` order.
     """
+    from ._solvers import LevenbergMarquardt  # (optimistix: not on the default fit's path)
+
     flat0, _ = ravel_pytree(y0)
     compiled = (
         jax.jit(

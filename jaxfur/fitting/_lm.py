@@ -11,9 +11,54 @@ equations ``G`` are of), ``f`` (loss at ``y``), ``jtj``, ``jtr`` (scaled normal 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
+# the solvers ``fit`` chooses by name (``_solvers.solver``); here, where naming one loads no
+# optimistix: ``jaxfur fit`` with the default ``lm`` never imports it
+SOLVERS = ("lm", "lm-qr", "gn", "bfgs", "gd", "adam")
+# step-size tolerances in the unconstrained coordinates: float32 residuals stop improving
+# well before 1e-8
+RTOL, ATOL = 1e-6, 1e-8
+# relative tolerances as MINPACK's (lmder's ftol and gtol), independent of the scale of the
+# residuals, so a target in other units converges the same way: a step that lowers the loss
+# by less than a millionth of it, or of 1e-8 of the start's (a crawl towards a bound), is
+# no progress
+FTOL, GTOL = 1e-6, 1e-10
+FTOL_START = 1e-8
+# The loss test of a fit to an image the model did not make (``target_kind="photo"``):
+# the model cannot reach the target, its loss ends at the mismatch, and the last steps
+# before ftol = 1e-6 remove ~1e-3 of it (mean ΔE*ab changes in the fourth digit): on the
+# strand dog 4 of 30 steps (it stops after 26)
+PHOTO_FTOL = 1e-4
+TAU = 1e-3  # the initial damping, relative to the unit diagonal
+MAX_STEP = 2.0  # the largest step of any unknown (unconstrained units: e^2 = 7.4x for a log)
 MIN_DAMPING = 10.0  # times k eps: the least damping, relative to the unit diagonal
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """The tolerances of our Levenberg–Marquardt (``LevenbergMarquardt``'s fields, which
+    documents them): what ``stepping.run_lm`` reads, without the optimistix solver."""
+
+    rtol: float = RTOL
+    atol: float = ATOL
+    tau: float = TAU
+    max_step: float = MAX_STEP
+    ftol: float = FTOL
+    ftol_start: float = FTOL_START
+    gtol: float = GTOL
+
+    def config(self) -> dict:
+        """The tolerances ``update`` reads."""
+        return config_of(self)
+
+
+def config_of(s) -> dict:
+    """The tolerances ``update`` reads, from ``Settings`` or a ``LevenbergMarquardt``."""
+    names = ("rtol", "atol", "ftol", "ftol_start", "gtol", "max_step")
+    return {n: getattr(s, n) for n in names}
 
 
 def _np_solve(A, b):

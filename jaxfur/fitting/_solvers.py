@@ -27,22 +27,7 @@ from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Bool, Float, Int
 
 from . import _lm
-
-SOLVERS = ("lm", "lm-qr", "gn", "bfgs", "gd", "adam")
-# step-size tolerances in the unconstrained coordinates: float32 residuals stop improving
-# well before 1e-8
-RTOL, ATOL = 1e-6, 1e-8
-# relative tolerances as MINPACK's (lmder's ftol and gtol), independent of the scale of the
-# residuals, so a target in other units converges the same way: a step that lowers the loss
-# by less than a millionth of it, or of 1e-8 of the start's (a crawl towards a bound), is
-# no progress
-FTOL, GTOL = 1e-6, 1e-10
-FTOL_START = 1e-8
-# The loss test of a fit to an image the model did not make (``target_kind="photo"``):
-# the model cannot reach the target, its loss ends at the mismatch, and the last steps
-# before ftol = 1e-6 remove ~1e-3 of it (mean ΔE*ab changes in the fourth digit): on the
-# strand dog 4 of 30 steps (it stops after 26)
-PHOTO_FTOL = 1e-4
+from ._lm import ATOL, FTOL, FTOL_START, GTOL, MAX_STEP, PHOTO_FTOL, RTOL, SOLVERS, TAU  # noqa: F401
 
 
 class _LMState(eqx.Module):
@@ -114,10 +99,8 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
     rtol: float = RTOL
     atol: float = ATOL
     norm: Callable = optx.max_norm
-    tau: float = 1e-3  # initial damping relative to the unit diagonal
-    max_step: float = (
-        2.0  # the largest step of any unknown (unconstrained units: e^2 = 7.4x for a log)
-    )
+    tau: float = TAU  # initial damping relative to the unit diagonal
+    max_step: float = MAX_STEP  # the largest step of any unknown (unconstrained units)
     ftol: float = FTOL  # relative reduction of the loss below which a step counts as none
     ftol_start: float = FTOL_START  # the same, relative to the loss at the start
     gtol: float = GTOL  # cosine between the residual and every Jacobian column
@@ -214,10 +197,7 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
 
     def config(self) -> dict:
         """The tolerances ``_lm.update`` reads."""
-        return dict(
-            rtol=self.rtol, atol=self.atol, ftol=self.ftol, ftol_start=self.ftol_start,
-            gtol=self.gtol, max_step=self.max_step,
-        )  # fmt: skip
+        return _lm.config_of(self)
 
     def terminate(self, fn, y, args, options, state, tags):
         return state.terminate, optx.RESULTS.successful
