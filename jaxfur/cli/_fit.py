@@ -245,7 +245,7 @@ def load_mask(path: str, shape, where: str):
 def settings(args):
     """``(free, n_unknowns_of_free, start, truth, start_factors)`` from the common options,
     all checked (``start_factors``: the colour factors of ``--start``, or ``None``)."""
-    from ..fitting._solvers import SOLVERS
+    from ..fitting._lm import SOLVERS
     from ..fitting._unknowns import FreeSetError, default_free, unknowns
     from ..model._params import WetDry
     from ..scene._params_file import load_fit_params, load_params
@@ -396,30 +396,36 @@ def compile_cache(args) -> str | None:
 def diagnostics(folder, res, gbs, lights, images, masks) -> list:
     """Per target: ``residual_<i>.png`` (ΔE heat map), ``compare_<i>.png`` (reference |
     fit | ΔE) and the ΔE statistics per region (returned, for the report). ``gbs`` and
-    ``lights`` are each target's view."""
+    ``lights`` are each target's view. The targets' maps are computed on a thread each
+    (NumPy and the C kernel release the GIL); the files are written here, in order."""
+    from concurrent.futures import ThreadPoolExecutor
+
     import numpy as np
 
     from ..fitting._fit import fitted_inputs
-    from ..fitting._regions import delta_e, heat, region_stats, regions
+    from ..fitting._regions import diagnose, heat
     from ..io._output import write_image
     from ..model._colour import to_uint8
     from ..model._shading import shade
 
-    stats = []
-    for i, (g, li, target, m) in enumerate(zip(gbs, lights, images, masks)):
+    def one(i):
+        g, li, target, m = gbs[i], lights[i], images[i], masks[i]
         g2, l2 = fitted_inputs(g, li, res)
-        params = res.params
         # the C kernel where it is built and in scope (no program to compile; the same
         # image as the JAX kernel's to float32 rounding: tests/model/test_native.py)
-        fitted = np.asarray(shade(g2, params, l2, fu=res.fus[i], kernel="native"), np.float64)
+        fitted = np.asarray(shade(g2, res.params, l2, fu=res.fus[i], kernel="native"))
         obj = np.asarray(g.mask, bool) & np.asarray(m, bool)
-        de = delta_e(fitted, target, obj)
+        de, stats = diagnose(fitted, target, g.normal, obj, li)
         hm = heat(np.where(obj, de, 0), obj)
+        row = np.concatenate([to_uint8(target), to_uint8(fitted), hm], axis=1)
+        return hm, row, stats
+
+    with ThreadPoolExecutor(max(1, min(len(images), os.cpu_count() or 1))) as pool:
+        done = list(pool.map(one, range(len(images))))
+    for i, (hm, row, _) in enumerate(done):
         write_image(folder.file(f"residual_{i}.png"), hm)
-        row = np.concatenate([to_uint8(target), to_uint8(fitted.astype(np.float32)), hm], axis=1)
         write_image(folder.file(f"compare_{i}.png"), row)
-        stats.append(region_stats(fitted, target, regions(g.normal, obj, li, target), obj))
-    return stats
+    return [stats for _, _, stats in done]
 
 
 def fit_command(args) -> int:

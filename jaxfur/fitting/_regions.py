@@ -139,7 +139,7 @@ def _erode(mask, px: int) -> np.ndarray:
     return out
 
 
-def regions(normal, mask, lights, target) -> dict:
+def regions(normal, mask, lights, target, blurred_target=None) -> dict:
     """The regions of one view (see the module doc).
 
     Arguments
@@ -153,6 +153,8 @@ def regions(normal, mask, lights, target) -> dict:
     target
         ``(3, h, w)`` linear (its brightest pixels, blurred within the object, are the
         highlights).
+    blurred_target
+        ``blur_within(target, mask)``, where the caller has it already.
 
     Returns
     -------
@@ -165,7 +167,8 @@ def regions(normal, mask, lights, target) -> dict:
     L = np.asarray(key.direction, np.float64)
     L = L / np.linalg.norm(L)
     nl = np.tensordot(L, n, axes=1)
-    Y = np.tensordot(_M[1], blur_within(target, mask), axes=1)
+    bt = blur_within(target, mask) if blurred_target is None else blurred_target
+    Y = np.tensordot(_M[1], bt, axes=1)
     cut = np.quantile(Y[mask], 1 - HIGHLIGHT_FRACTION) if mask.any() else np.inf
     inner = _erode(mask, SILHOUETTE_PX)
     return {
@@ -202,9 +205,47 @@ def region_stats(fitted, target, masks: dict, object_mask) -> dict:
     box = _bbox(np.logical_or.reduce([om, *masks.values()]))
     if box is None:
         return {name: {"pixels": 0} for name in masks}
+    return _stats(fitted, target, blur_within(target, om), om, masks, box)[1]
+
+
+def diagnose(fitted, target, normal, object_mask, lights) -> tuple[np.ndarray, dict]:
+    """``delta_e`` within the object's box and ``region_stats`` of the ``regions``, with
+    every map (CIELAB of both images, the blurred target) computed once.
+
+    Arguments
+    ---------
+    fitted, target
+        ``(3, h, w)`` linear images.
+    normal
+        ``(3, h, w)`` surface normals.
+    object_mask
+        ``(h, w)``: the object.
+    lights
+        A sequence of ``Light`` (the brightest is the key light).
+
+    Returns
+    -------
+    ``(dE, stats)``: ``(h, w)`` float64 ΔE*ab per pixel (0 outside the object's box) and
+    ``region_stats``' dict.
+    """
+    fitted, target = np.asarray(fitted, np.float64), np.asarray(target, np.float64)
+    om = np.asarray(object_mask, bool)
+    bt = blur_within(target, om)
+    masks = regions(normal, om, lights, target, blurred_target=bt)
+    box = _bbox(om)  # the regions lie within the object
+    if box is None:
+        return np.zeros(om.shape), {name: {"pixels": 0} for name in masks}
+    de_box, stats = _stats(fitted, target, bt, om, masks, box)
+    de = np.zeros(om.shape)
+    de[box] = de_box
+    return de, stats
+
+
+def _stats(fitted, target, blurred_target, om, masks: dict, box) -> tuple[np.ndarray, dict]:
+    """ΔE per pixel over ``box`` and the statistics per region (``region_stats``)."""
     lab_f, lab_t = lab(fitted[(..., *box)]), lab(target[(..., *box)])
     de = np.sqrt(np.sum((lab_f - lab_t) ** 2, axis=0))
-    de_b = delta_e(blur_within(fitted, om)[(..., *box)], blur_within(target, om)[(..., *box)])
+    de_b = delta_e(blur_within(fitted, om)[(..., *box)], blurred_target[(..., *box)])
     lf, lt = lab_f[0], lab_t[0]
     out = {}
     for name, m in masks.items():
@@ -220,7 +261,7 @@ def region_stats(fitted, target, masks: dict, object_mask) -> dict:
             "target_L": float(lt[m].mean()),
             "fit_L": float(lf[m].mean()),
         }
-    return out
+    return de, out
 
 
 def heat(values, mask, vmax: float = 20.0) -> np.ndarray:

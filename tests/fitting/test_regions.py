@@ -15,6 +15,7 @@ from jaxfur.fitting._regions import (
     SILHOUETTE_PX,
     blur_within,
     delta_e,
+    diagnose,
     heat,
     lab,
     region_stats,
@@ -185,3 +186,20 @@ def test_blur_within_is_the_normalised_gaussian_convolution():
     far = den < 1e-9
     assert np.max(np.abs(got - expect)[:, ~far]) <= 1e-9
     assert far.any() and (got[:, far] == 0).all()  # beyond the kernel's reach: 0
+
+
+def test_diagnose_is_delta_e_and_the_region_stats(sphere64):
+    """``diagnose`` (what ``jaxfur fit`` writes) computes each map once: the same numbers as
+    ``delta_e`` within the object and ``region_stats`` of ``regions``, each on its own."""
+    gb, lights = sphere64.gbuffer, sphere64.lights
+    target = np.asarray(jaxfur.shade(gb, jaxfur.WetDry.default(), lights, fu=0.0), np.float64)
+    rng = np.random.default_rng(3)
+    fitted = target * rng.uniform(0.8, 1.2, size=target.shape)
+    om = np.asarray(gb.mask) & (rng.uniform(size=target.shape[1:]) > 0.1)
+    de, st = diagnose(fitted, target, np.asarray(gb.normal), om, lights)
+    assert np.array_equal(de, delta_e(fitted, target, om))
+    want = region_stats(fitted, target, regions(np.asarray(gb.normal), om, lights, target), om)
+    assert st == want
+    empty = np.zeros_like(om)
+    de0, st0 = diagnose(fitted, target, np.asarray(gb.normal), empty, lights)
+    assert not de0.any() and all(v == {"pixels": 0} for v in st0.values())
