@@ -50,7 +50,11 @@ args = ap.parse_args()
 PARTS = args.parts.split(",")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(__file__))
-ENV = {k: v for k, v in os.environ.items() if k not in ("JAX_ENABLE_X64", "XLA_FLAGS")}
+# the commands run as an installed package does: bytecode cached (``pip install`` writes
+# it), so PYTHONDONTWRITEBYTECODE (set in some sandboxes) is dropped, or every run compiles
+# jaxfur's modules from source (0.15 s here)
+DROP = ("JAX_ENABLE_X64", "XLA_FLAGS", "PYTHONDONTWRITEBYTECODE")
+ENV = {k: v for k, v in os.environ.items() if k not in DROP}
 results = {}
 
 PROBLEM = """
@@ -133,13 +137,15 @@ if "command" in PARTS:
         rep = json.load(open(os.path.join(out, "report.json")))
         return wall, rep["compile_seconds"], rep["run_seconds"] + rep["prepare_seconds"]
 
+    trees = {"this tree": ROOT}
+    if args.baseline:  # another checkout, run interleaved with this one (round by round)
+        trees["baseline"] = os.path.abspath(args.baseline)
+    for tree in trees.values():  # each tree's bytecode, as ``pip install`` compiles it
+        subprocess.run([sys.executable, "-m", "compileall", "-q", f"{tree}/jaxfur"], check=True)
     imports = [
         python("import jax, jax.numpy, jaxfur.fitting, jaxfur.cli._fit")[0]
         for _ in range(args.runs)
     ]
-    trees = {"this tree": ROOT}
-    if args.baseline:  # another checkout, run interleaved with this one (round by round)
-        trees["baseline"] = os.path.abspath(args.baseline)
     rows_of = {t: {"cold": [], "warm": []} for t in trees}
     for i in range(args.runs):
         for t, tree in trees.items():

@@ -262,15 +262,35 @@ def vertex_map(name: str, mesh: Mesh, *, sun=DEFAULT_SUN) -> np.ndarray:
 
     Returns
     -------
-    (n,) float32 array in [0, 1], one value per vertex of ``mesh``.
+    (n,) float32 array in [0, 1], one value per vertex of ``mesh``. Where a cache folder
+    is chosen, ``"rain"`` and ``"sun"`` are kept there, keyed by the map, ``sun``, the
+    mesh's positions, normals and faces and the bakers' digest.
     """
+    if name not in ("height", "rain", "sun"):
+        raise ValueError(f"unknown named map {name!r}; known: height, rain, sun")
+    if name == "height" or cache_folder() is None:
+        return _vertex_map(name, mesh, sun)
+    h = hashlib.sha256(f"{name} {np.asarray(sun, np.float64).tobytes().hex()}".encode())
+    for a, dt in ((mesh.positions, np.float32), (mesh.normals, np.float32), (mesh.faces, np.int64)):
+        h.update(np.ascontiguousarray(np.asarray(a), dt).tobytes())
+    key = f"{name}-{h.hexdigest()[:32]}-{_bake_digest()}"
+    n_vertices = len(mesh.positions)
+    hit = read_cached("vertex_maps", key, ("map",))
+    if hit is not None:
+        m = hit["map"]
+        if m.shape == (n_vertices,) and m.dtype == np.float32 and ((m >= 0) & (m <= 1)).all():
+            return m
+    m = _vertex_map(name, mesh, sun)
+    write_cached("vertex_maps", key, {"map": m})
+    return m
+
+
+def _vertex_map(name: str, mesh: Mesh, sun) -> np.ndarray:
     p, n, inverse = _welded(mesh)
     if name == "height":
         y = p[:, 1]
         m = (y.max() - y) / max(float(np.ptp(y)), 1e-30)
         return np.clip(m, 0, 1).astype(np.float32)[inverse]
-    if name not in ("rain", "sun"):
-        raise ValueError(f"unknown named map {name!r}; known: height, rain, sun")
     q = _canonical(p)
     occ = surface_samples(q, _welded_faces(mesh, inverse), OCCLUDER_SPACING)
     if name == "rain":

@@ -113,3 +113,41 @@ def test_atlas_textures_kept_in_a_cache_folder_are_the_baked_ones(tmp_path, monk
         monkeypatch.setattr(_builtin, "_bake_digest", lambda: "0" * 16)
         with pytest.raises(AssertionError, match="baked although"):
             bake()
+
+
+@pytest.mark.parametrize("name", ["rain", "sun"])
+def test_vertex_maps_kept_in_a_cache_folder_are_the_computed_ones(tmp_path, monkeypatch, name):
+    import dataclasses
+
+    from jaxfur.io import caching
+    from jaxfur.scene import _builtin
+
+    _obj(tmp_path)
+    mesh = load_scene(_scene(tmp_path, '[mesh]\npath = "tri.obj"\n')).mesh
+    made = vertex_map(name, mesh)  # no cache folder: nothing kept
+    with caching(tmp_path / "c"):
+        assert np.array_equal(vertex_map(name, mesh), made)
+        (entry,) = (tmp_path / "c" / "vertex_maps").iterdir()
+        assert entry.name.startswith(name + "-")
+
+        def no_map(*a, **k):
+            raise AssertionError("computed although the cache holds the map")
+
+        monkeypatch.setattr(_builtin, "_vertex_map", no_map)
+        hit = vertex_map(name, mesh)
+        assert np.array_equal(hit, made) and hit.dtype == np.float32
+        # another mesh, another sun or a changed baker does not read the entry
+        moved = dataclasses.replace(mesh, positions=mesh.positions * np.float32(2))
+        for call in (
+            lambda: vertex_map(name, moved),
+            lambda: vertex_map(name, mesh, sun=(0.0, 1.0, 1.0)),
+        ):
+            with pytest.raises(AssertionError, match="computed although"):
+                call()
+        monkeypatch.setattr(_builtin, "_bake_digest", lambda: "0" * 16)
+        with pytest.raises(AssertionError, match="computed although"):
+            vertex_map(name, mesh)
+        # a damaged entry (values outside [0, 1]) is a miss
+        monkeypatch.undo()
+        np.savez(entry, map=np.full(made.shape, 2.0, np.float32))
+        assert np.array_equal(vertex_map(name, mesh), made)
