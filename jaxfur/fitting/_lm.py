@@ -1,7 +1,7 @@
 """One Levenberg–Marquardt update from the normal equations, for NumPy or JAX arrays.
 
 The same function serves ``LevenbergMarquardt.update_gram`` (JAX, inside optimistix's
-loops) and ``stepping.run_lm`` (NumPy on the host: a k x k update costs microseconds and
+loops) and ``_run_lm.run_lm`` (NumPy on the host: a k x k update costs microseconds and
 no compile, where its XLA program took 1.8 s to compile in a fresh process). The state is a
 dict of flat arrays: ``y`` (accepted point), ``y_eval`` (the trial point the normal
 equations ``G`` are of), ``f`` (loss at ``y``), ``jtj``, ``jtr`` (scaled normal equations at
@@ -40,7 +40,7 @@ MIN_DAMPING = 10.0  # times k eps: the least damping, relative to the unit diago
 @dataclasses.dataclass(frozen=True)
 class Settings:
     """The tolerances of our Levenberg–Marquardt (``LevenbergMarquardt``'s fields, which
-    documents them): what ``stepping.run_lm`` reads, without the optimistix solver."""
+    documents them): what ``_run_lm.run_lm`` reads, without the optimistix solver."""
 
     rtol: float = RTOL
     atol: float = ATOL

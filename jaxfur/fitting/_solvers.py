@@ -168,7 +168,7 @@ class LevenbergMarquardt(optx.AbstractLeastSquaresSolver):
         residual, and ``noise`` the loss's own rounding (what float32 residuals resolve:
         a reduction below it is no reduction). Returns ``(y, state, accepted)``;
         ``state.r`` is left as it was. The arithmetic is ``_lm.update`` (shared with
-        ``stepping.run_lm``, which runs it on the host)."""
+        ``_run_lm.run_lm``, which runs it on the host)."""
         flat_eval, unravel = ravel_pytree(state.y_eval)
         dt = flat_eval.dtype
         st = dict(
