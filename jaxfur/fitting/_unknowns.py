@@ -491,7 +491,8 @@ def on_bounds(y: dict, plan, start: dict) -> dict:
     """Unknowns that settled on a bound. On a bound: within ``1e-3`` of the interval
     (relative), where the slope of the sigmoid or the exponential has all but vanished;
     ``runaway``: an unbounded unknown above 1000x its start's distance from its lower bound
-    (``p`` -> 2e5, ``Ks`` -> 1e3).
+    (``p`` -> 2e5, ``Ks`` -> 1e3) or held at the parameter files' limit (``natural``'s cap,
+    which for a start of 1 or more lies below that distance).
 
     Arguments
     ---------
@@ -513,9 +514,10 @@ def on_bounds(y: dict, plan, start: dict) -> dict:
         v = float(nat[key])
         if math.isinf(hi_v):
             d0 = max(abs(start[key] - lo_v), 1e-12)
+            cap = _FILE_CAP.get(key.field, math.inf) if key.is_param else math.inf
             if v - lo_v <= 1e-3 * d0:
                 out[key] = "lower"
-            elif v - lo_v >= 1e3 * d0:
+            elif v - lo_v >= 1e3 * d0 or v >= cap * (1 - 1e-3):
                 out[key] = "runaway"
         else:
             t = (v - lo_v) / (hi_v - lo_v)

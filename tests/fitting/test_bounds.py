@@ -124,6 +124,12 @@ def test_no_iterate_goes_beyond_the_parameter_files_limits():
         assert float(wd.dry.Ks) > 0.99 * FILE_LIMITS["Ks"]
     flagged = on_bounds({k: 200.0 for k in keys}, plan, start)
     assert flagged[Unknown.param("Ks", "dry")] == "runaway"
+    # every value held at its file limit is named, whatever its start (wet Kdskin starts
+    # at 1: 1000x its distance lies above the cap, and it went unnamed)
+    nat = natural({k: 200.0 for k in keys}, plan, np)
+    at_cap = [k for k in keys if float(nat[k]) >= 0.999 * FILE_LIMITS[k.field]]
+    assert Unknown.param("Kdskin", "wet") in at_cap and start[Unknown.param("Kdskin", "wet")] >= 1
+    assert all(flagged.get(k) in ("runaway", "upper") for k in at_cap), flagged
 
 
 def test_the_lobe_terms_are_free_in_photo_fits_and_seen_from_zero():
