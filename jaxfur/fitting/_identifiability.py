@@ -80,7 +80,9 @@ def identify(JTJ, rr: float, n: int, keys, D, meat=None, rel: float = 1e-8):
     cov_u = sigma2 * inv
     D = np.asarray(D, np.float64)
     cov = D @ cov_u @ D.T
-    se = np.sqrt(np.maximum(np.diag(cov), 0))
+    # a variance the pseudo-inverse left at or below 0 (JᵀJ indefinite by rounding along a
+    # direction the unknown is only partly in) is no determination: infinite, not 0
+    se = _root(np.diag(cov))
     null = _in_null(JTJ, rel)
     for i in range(k):  # natural unknown i moves along a null direction of the coordinates
         row = np.abs(D[i])
@@ -89,7 +91,7 @@ def identify(JTJ, rr: float, n: int, keys, D, meat=None, rel: float = 1e-8):
     se_sw = None
     if meat is not None:
         cov_sw = D @ (inv @ np.asarray(meat, np.float64) @ inv) @ D.T
-        sw = np.sqrt(np.maximum(np.diag(cov_sw), 0))
+        sw = _root(np.diag(cov_sw))
         se_sw = {kk: float(np.inf if np.isinf(g) else s) for kk, s, g in zip(keys, sw, se)}
     with np.errstate(invalid="ignore", divide="ignore"):
         c = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
@@ -127,6 +129,12 @@ def identify(JTJ, rr: float, n: int, keys, D, meat=None, rel: float = 1e-8):
         undetermined,
         se_sw,
     )
+
+
+def _root(var) -> np.ndarray:
+    """Standard errors from variances: infinite where a variance is not positive."""
+    var = np.asarray(var, np.float64)
+    return np.where(var > 0, np.sqrt(np.where(var > 0, var, 1.0)), np.inf)
 
 
 def _in_null(JTJ, rel: float) -> list[int]:

@@ -43,3 +43,24 @@ def test_names_a_combination_of_several_unknowns_the_images_do_not_determine():
     assert combos, res.undetermined
     for name in ("dry.Kd", "wet.Kd", "rho_reflect", "rho_transmit"):
         assert name in combos[0], combos[0]
+
+
+def test_a_variance_left_below_zero_by_rounding_is_no_standard_error_of_zero():
+    """JᵀJ indefinite by rounding along a direction an unknown is only partly in (weight
+    0.05 < the 0.1 that names it undetermined): the pseudo-inverse's variance for it is
+    negative (0.9975 - 2.5e6, by hand), and its standard error is infinite, not 0."""
+    import numpy as np
+
+    from jaxfur.fitting._identifiability import identify
+
+    s = 0.05
+    c = np.sqrt(1 - s * s)
+    V = np.array([[c, -s], [s, c]])  # columns: eigenvectors, the second the null one
+    JTJ = V @ np.diag([1.0, -1e-9]) @ V.T
+    assert np.linalg.pinv(JTJ, rcond=1e-10)[0, 0] < 0  # the case itself
+    se, _, _, se_sw = identify(JTJ, 2.0, 4, ["a", "b"], np.eye(2), meat=np.eye(2))
+    assert se["a"] == np.inf and se["b"] == np.inf
+    assert se_sw["a"] == np.inf and se_sw["b"] == np.inf
+    # a well-posed JᵀJ keeps its finite errors: sigma² (JᵀJ)⁻¹, sigma² = 2 / (4 - 2)
+    se, _, _, _ = identify(np.diag([4.0, 1.0]), 2.0, 4, ["a", "b"], np.eye(2))
+    assert se == {"a": pytest.approx(0.5, rel=1e-12), "b": pytest.approx(1.0, rel=1e-12)}
