@@ -235,13 +235,18 @@ def scene_toml(
     comment: str = "",
 ) -> str:
     """The jaxfur scene file of one reference (README "Scenes"). The wetness map is black:
-    every texel follows ``fu`` from the start (Table 3.1: m = 0 is wetness level 1)."""
+    every texel follows ``fu`` from the start (Table 3.1: m = 0 is wetness level 1). The
+    built-in dog is shaded with its combed tangents (``tangent_map = "combs"``: the
+    per-vertex hair flow lifted by ``lift``), the tangents its strands are grown along;
+    the default flow map lies flat on the skin, where the strands lean out by the lift."""
     out = [f"# {line}" for line in comment.splitlines()]
     out.append("[mesh]")
     for k, v in mesh_table.items():
         out.append(f"{k} = {_toml_value(v)}")
     out.append(f"albedo = {_toml_value(albedo_png)}")
     out.append('wetness_map = "uniform_wetness.png"')
+    if "builtin" in mesh_table:  # shade along what the strands grow along: the per-vertex
+        out.append('tangent_map = "combs"')  # combs and the lift, not the flat flow map
     out.append("\n[camera]")
     for k in ("eye", "target", "up", "fov_y"):
         out.append(f"{k} = {_toml_value(camera[k])}")

@@ -1,7 +1,7 @@
 """Scene files (TOML): mesh, textures, camera, lights and fur, with defaults for everything.
 
     [mesh]      path = "dog.obj" | builtin = "dachshund"; albedo = "dalmatian" | "fur.png";
-                tangent_map = "t.png" | "flow"; wetness_map = "w.png" | "rain" | "height";
+                tangent_map = "t.png" | "flow" | "combs"; wetness_map = "w.png" | "rain" | "height";
                 drying_map = "d.png" | "sun"; sun = [x, y, z];
                 skin = "skin.png" | [r, g, b] (linear; default: the albedo);
                 two_sided = true (an open mesh; closed meshes are shaded one-sided)
@@ -61,13 +61,16 @@ LIGHT_MAX = 1e4  # a light colour component (linear RGB intensity)
 # The built-in mesh's defaults when the scene names none (README "Scenes").
 BUILTIN_WETNESS_MAP = "rain"
 BUILTIN_TANGENT_MAP = "flow"  # its hair flow baked into a dynamic tangent map (SPEC 4)
+# no tangent map: the mesh's per-vertex combing directions (the built-in's hair flow, a
+# file's [fur] comb), lifted off the skin by [fur] lift (SPEC 4's combed tangent)
+COMBED_TANGENTS = "combs"
 
 SCENE_KEYS = {
     "mesh": {
         "path": Path("a mesh file name (.obj, .ply, .stl, .off)"),
         "builtin": Str(("dachshund",)),
         "albedo": Path("an sRGB image file name", names=BREEDS),
-        "tangent_map": Path("an image file name", names=(BUILTIN_TANGENT_MAP,)),
+        "tangent_map": Path("an image file name", names=(BUILTIN_TANGENT_MAP, COMBED_TANGENTS)),
         "wetness_map": Path("a grey image file name", names=WETNESS_MAPS),
         "drying_map": Path("a grey image file name", names=DRYING_MAPS),
         "sun": Vec(3, nonzero=True),  # toward the sun, for drying_map = "sun"
@@ -295,7 +298,7 @@ def scene_from_dict(
     builtin = "path" not in m
     named = {k: v for k, v in maps.items() if v in getattr(SCENE_KEYS["mesh"][k], "names", ())}
     for k in ("albedo", "tangent_map"):  # atlas textures of the built-in mesh
-        if k in named and not builtin:
+        if k in named and not builtin and named[k] != COMBED_TANGENTS:
             raise SceneError(
                 f"{where}: [mesh] {k} = {show(named[k])} is built in for the built-in mesh "
                 "only; give an image"
@@ -340,7 +343,9 @@ def scene_from_dict(
         maps["tangent_map"] = named["tangent_map"] = BUILTIN_TANGENT_MAP
     if builtin and "wetness_map" not in maps:
         maps["wetness_map"] = named["wetness_map"] = BUILTIN_WETNESS_MAP
-    if "tangent_map" in named:
+    if named.get("tangent_map") == COMBED_TANGENTS:
+        tangent_map = None  # the G-buffer pass combs: per-vertex combs and [fur] lift
+    elif "tangent_map" in named:
         tangent_map = builtin_tangent_map()
     elif "tangent_map" in maps:
         tangent_map = image("tangent_map", colour=False)

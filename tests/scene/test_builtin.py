@@ -151,3 +151,35 @@ def test_vertex_maps_kept_in_a_cache_folder_are_the_computed_ones(tmp_path, monk
         monkeypatch.undo()
         np.savez(entry, map=np.full(made.shape, 2.0, np.float32))
         assert np.array_equal(vertex_map(name, mesh), made)
+
+
+def test_combed_tangents_replace_the_flow_map_and_follow_the_lift(tmp_path):
+    """``[mesh] tangent_map = "combs"``: no map; the G-buffer combs each pixel with the
+    built-in mesh's per-vertex hair flow, lifted by ``[fur] lift`` (SPEC 4), so the lift
+    stands the hairs off the skin, where the flow map (which the shading decodes in place
+    of the combed tangent) keeps them flat whatever the lift."""
+    from jaxfur.render import scene_gbuffer
+
+    def tilt(text):
+        sc = load_scene(_scene(tmp_path, "[camera]\nwidth = 48\nheight = 36\n" + text))
+        gb = scene_gbuffer(sc)
+        m = np.asarray(gb.mask, bool)
+        t = gb.tangent
+        if gb.tangent_map is not None:  # what the shading uses (thesis 3.1.4)
+            t = jaxfur.decode_tangent_map(gb.tangent_map, gb.tangent)
+        tn = np.sum(np.asarray(t) * np.asarray(gb.normal), axis=0)[m]
+        return sc, float(np.median(tn))
+
+    flow, tn_flow = tilt('[mesh]\ntangent_map = "flow"\n[fur]\nlift = 0.5\n')
+    combs, tn_combs = tilt('[mesh]\ntangent_map = "combs"\n[fur]\nlift = 0.5\n')
+    assert flow.tangent_map is not None and combs.tangent_map is None
+    assert abs(tn_flow) < 0.05  # the baked map lies in the skin's plane
+    # lift 0.5 on an in-plane comb: T.N = 0.5 / sqrt(1 + 0.25) = 0.447 (the flow's combs lie
+    # in the plane up to their interpolation across a triangle)
+    assert tn_combs == pytest.approx(0.5 / np.sqrt(1.25), abs=0.03)
+    _, tn0 = tilt('[mesh]\ntangent_map = "combs"\n[fur]\nlift = 0.0\n')
+    assert abs(tn0) < 0.05
+    # on a mesh file "combs" is what it gets without a map: its [fur] comb
+    _obj(tmp_path)
+    sc = load_scene(_scene(tmp_path, '[mesh]\npath = "tri.obj"\ntangent_map = "combs"\n'))
+    assert sc.tangent_map is None
