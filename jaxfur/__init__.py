@@ -15,7 +15,7 @@ The names below are the public API, re-exported from the subpackages on first us
 command's ``--help`` is instant and ``XLA_FLAGS`` set after the import still count.
 """
 
-from importlib import import_module as _import_module
+from ._lazy import reexport as _reexport
 
 # subpackage -> the public names it re-exports (tests/test_api.py checks this table
 # against each subpackage's own imports).
@@ -57,12 +57,7 @@ def __getattr__(name: str):
     if name == "__version__":  # read from the package metadata on first use
         globals()[name] = value = _version()
         return value
-    sub = _WHERE.get(name)
-    if sub is None:
-        raise AttributeError(f"module 'jaxfur' has no attribute {name!r}")
-    value = getattr(_import_module(f"{__name__}.{sub}"), name)
-    globals()[name] = value  # later lookups skip __getattr__
-    return value
+    return _reexport(globals(), _WHERE, name)
 
 
 def __dir__():

@@ -246,12 +246,21 @@ def _imported_subpackages(source: str, module: str):
                 yield node.lineno, jaxfur._WHERE[name]
 
 
+# top-level private modules that import nothing of jaxfur: any subpackage may use them
+LEAVES = ("_lazy",)
+
+
 def test_no_subpackage_imports_one_after_it():
     bad = []
+    for leaf in LEAVES:
+        src = (PACKAGE / f"{leaf}.py").read_text()
+        assert not list(_imported_subpackages(src, f"jaxfur.{leaf}")), leaf
     for sub in ORDER:
         for path in sorted((PACKAGE / sub).rglob("*.py")):
             module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
             for line, target in _imported_subpackages(path.read_text(), module):
+                if target in LEAVES:
+                    continue
                 if target not in ORDER or ORDER.index(target) > ORDER.index(sub):
                     bad.append(f"{path.relative_to(ROOT)}:{line} imports jaxfur.{target}")
     assert not bad, "\n".join(bad)

@@ -7,8 +7,7 @@ on first use: ``fit`` with the default solver (``lm``, driven from the host) loa
 optimistix, which is 0.2 s of every ``jaxfur fit``.
 """
 
-from importlib import import_module as _import_module
-
+from .._lazy import reexport as _reexport
 from ._batch import BatchFitResult as BatchFitResult
 from ._batch import fit_batch as fit_batch
 from ._calibrate import Calibration as Calibration
@@ -36,12 +35,7 @@ _LAZY = {
 
 
 def __getattr__(name: str):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(_import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value  # later lookups skip __getattr__
-    return value
+    return _reexport(globals(), _LAZY, name)
 
 
 def __dir__():
