@@ -14,8 +14,9 @@ destroyed device: SIGSEGV, a few seconds after the traceback. Catching the
 The policy here, for the first signal (SIGINT or SIGTERM):
 
 - the main thread is inside JAX (a frame of the ``jax`` package on its stack: tracing,
-  lowering, waiting for a compile, dispatching): no output of ours is half-written, so
-  the process ends at once;
+  lowering, waiting for a compile, dispatching), or a thread compiling for it is (named
+  ``jaxfur-compile...``: a fit's programs compiled ahead, ``fitting._kept``): no output of
+  ours is half-written, so the process ends at once;
 - elsewhere the handler only records it and prints one line; the command raises
   ``Interrupted`` at its next ``check_interrupt()`` (between solver steps, between frames,
   before writing outputs), unless the main thread enters JAX first (a watcher thread
@@ -178,8 +179,36 @@ def _in_jax(frame) -> bool:
     return inside
 
 
+_COMPILING = "jaxfur-compile"  # threads compiling for the main one (fitting._kept.COMPILING)
+
+
+def _compiling_stacks() -> list:
+    """The stacks of the threads compiling for the main one (``_COMPILING``)."""
+    frames = sys._current_frames()
+    names = [t for t in threading.enumerate() if t.name.startswith(_COMPILING)]
+    return [frames[t.ident] for t in names if t.ident in frames]
+
+
+def _writing_jax_cache(frame) -> bool:
+    """A frame of JAX's persistent-cache writer (``_CACHE_WRITERS`` of the ``jax``
+    package) on the stack."""
+    while frame is not None:
+        name = frame.f_code.co_filename
+        if name.endswith(_CACHE_WRITERS) and f"{os.sep}jax{os.sep}" in name:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _in_jax_anywhere(frame) -> bool:
+    """``_in_jax`` of the main thread's ``frame`` or of a thread compiling for it, while no
+    such thread writes JAX's persistent cache (a cut entry would be a corrupt one)."""
+    stacks = [frame, *_compiling_stacks()]
+    return any(_in_jax(f) for f in stacks) and not any(_writing_jax_cache(f) for f in stacks)
+
+
 def _quit_if_in_jax(signum: int, frame) -> None:
-    if _state.quick and not _state.writing and _in_jax(frame):
+    if _state.quick and not _state.writing and _in_jax_anywhere(frame):
         if _state.kept:
             _quit_now(signum, "interrupted after the output was written (kept)")
         _quit_now(signum, "interrupted; no output written")

@@ -145,7 +145,7 @@ def fit(
         finest = level == len(levels) - 1
         p = p.at(nat)
         args = p.args  # the hoisted state and the robust scale (a first pass)
-        before = sum(p.program.compile_times.values())
+        before = sum(p.program.waited.values())  # the waits, not compiles alongside
         prog_bar = progress if finest else None
         if lm is not None:
             run = run_lm(lm, p, max_steps=max_steps, progress=prog_bar)

@@ -26,6 +26,18 @@ keys apart from a plain compile's; where JAX's cache served it all the same (its
 ``/jax/compilation_cache/cache_hits`` event: this folder lost an entry JAX's cache still
 has, or another process kept it first), it is compiled once more under a name no one used.
 
+Under ``keeping_programs`` (the command line) a fit compiles ahead (``compile_ahead``): as
+soon as its first program's output types are known (``compile_program``'s ``on_avals``:
+loaded, or lowered and not yet compiled), the programs that read that output are loaded,
+or traced, lowered and compiled, on a thread of their own (``jaxfur-compile``, which the
+command line's Ctrl-C handling counts as inside JAX like the main thread) while the main
+thread compiles and runs the first. The thread runs in a copy of the caller's context (the
+folder, ``_HITS``), and gives up, leaving the program to its caller, where JAX's
+configuration there differs from the caller's (a thread-local setting does not follow a
+thread); its caller uses what it made only for arguments of exactly the types it was made
+for (``arg_types``), or compiles the program itself. Library calls outside
+``keeping_programs`` compile in the caller's thread, in order.
+
 ``kept_value`` keeps plain data the same way (the fit's ``ShadingSplit``, whose planning
 evaluates the shading graph abstractly, 0.2 s).
 
@@ -50,8 +62,11 @@ import pickle
 import platform
 import secrets
 import sys
+import threading
+import time
 import types
 from collections.abc import Iterator
+from concurrent.futures import Future
 
 import jax
 import numpy as np
@@ -74,6 +89,11 @@ def keeping_programs(folder) -> Iterator[None]:
         yield
     finally:
         _FOLDER.reset(token)
+
+
+def keeping() -> bool:
+    """Whether the fit's programs are kept here (inside ``keeping_programs``, not ``None``)."""
+    return _FOLDER.get() is not None
 
 
 class Unkeyable(TypeError):
@@ -187,16 +207,29 @@ def _machine_digest() -> str:
     return fingerprint(parts).hexdigest()
 
 
-def program_key(name: str, owner, args) -> str | None:
-    """The key of program ``name`` traced by ``owner`` on ``args``, or ``None`` when some
-    attribute of ``owner`` cannot be keyed (``Unkeyable``)."""
-    h = hashlib.sha256()
+def arg_types(args) -> tuple:
+    """What a traced program sees of its arguments ``args`` (arrays, or
+    ``jax.ShapeDtypeStruct``\\ s standing for them): the tree structure, and per leaf its
+    dtype, shape and weak type (``"~float64[]"``)."""
     leaves, tree = jax.tree_util.tree_flatten(args)
-    avals = [str(jax.typeof(x)) for x in leaves]
-    config = sorted((k, repr(v)) for k, v in jax.config.values.items())
+    return str(tree), [str(jax.typeof(x)) for x in leaves]
+
+
+def config_values() -> list:
+    """JAX's configuration as this thread sees it (thread-local settings included)."""
+    return sorted((k, repr(v)) for k, v in jax.config.values.items())
+
+
+def program_key(name: str, owner, args) -> str | None:
+    """The key of program ``name`` traced by ``owner`` on ``args`` (arrays, or
+    ``jax.ShapeDtypeStruct``\\ s of the same ``arg_types``: the same key), or ``None``
+    when some attribute of ``owner`` cannot be keyed (``Unkeyable``)."""
+    h = hashlib.sha256()
+    tree, avals = arg_types(args)
+    config = config_values()
     x64 = str(jax.numpy.result_type(float))
     try:
-        fingerprint((name, str(tree), avals, config, x64, _source_digest(), _machine_digest()), h)
+        fingerprint((name, tree, avals, config, x64, _source_digest(), _machine_digest()), h)
         state = {k: v for k, v in vars(owner).items() if k not in owner.NOT_TRACED}
         fingerprint((type(owner).__module__, type(owner).__qualname__, state), h)
     except Unkeyable:
@@ -228,17 +261,42 @@ def _named(fn, name: str):
     return program
 
 
-def _fresh_compile(fn, name: str, args):
+def out_avals(stage):
+    """The output types of a ``Lowered`` or ``Compiled`` program as a tree of
+    ``jax.ShapeDtypeStruct``\\ s, weak types kept (``out_info`` drops them), or ``None``
+    where this JAX does not say (then nothing is compiled ahead)."""
+    try:
+        if isinstance(stage, jax.stages.Lowered):
+            tree, avals = stage._out_types
+        else:
+            tree, avals = stage.out_tree, stage._executable.out_avals
+        leaves = [jax.ShapeDtypeStruct(a.shape, a.dtype, weak_type=a.weak_type) for a in avals]
+        return jax.tree_util.tree_unflatten(tree, leaves)
+    except Exception:  # noqa: BLE001 - private attributes of another JAX: no overlap
+        return None
+
+
+def _tell(on_avals, stage) -> None:
+    if on_avals is not None:
+        avals = out_avals(stage)
+        if avals is not None:
+            on_avals(avals)
+
+
+def _fresh_compile(fn, name: str, args, on_avals=None):
     """``(compiled, fresh)``: ``fn`` traced on ``args`` and compiled, under a name of its own
     (``jaxfur_kept_<name>``) and, where JAX's persistent cache served that anyway, once more
     under a name no one used; ``fresh``: XLA compiled it in this process (see the module
-    doc), so it may be kept."""
+    doc), so it may be kept. ``on_avals(out)``, once lowered (``compile_program``)."""
     _listen()
     for tag in ("", "_" + secrets.token_hex(4)):
         hits = []
         token = _HITS.set(hits)
         try:
-            compiled = jax.jit(_named(fn, f"jaxfur_kept_{name}{tag}")).lower(*args).compile()
+            lowered = jax.jit(_named(fn, f"jaxfur_kept_{name}{tag}")).lower(*args)
+            if not tag:
+                _tell(on_avals, lowered)
+            compiled = lowered.compile()
         finally:
             _HITS.reset(token)
         if not hits:
@@ -257,24 +315,31 @@ def _unpickled(key: str, folder: str):
         return None
 
 
-def compile_program(name: str, fn, owner, args):
+def compile_program(name: str, fn, owner, args, on_avals=None):
     """``(compiled, kept)``: program ``name`` (``fn`` traced on ``args``; ``owner`` the
     object whose attributes it reads) compiled, or loaded from the kept programs
-    (``kept=True``). ``owner.NOT_TRACED`` names the attributes the program never reads."""
+    (``kept=True``). ``owner.NOT_TRACED`` names the attributes the program never reads.
+    ``on_avals(out)``, if given, is called with the program's output types (``out_avals``)
+    as soon as they are known: once loaded, or once lowered, before XLA compiles it."""
     from jax.experimental import serialize_executable
 
     folder = _FOLDER.get()
     key = None if folder is None else program_key(name, owner, args)
     if key is None:
-        return jax.jit(fn).lower(*args).compile(), False
+        lowered = jax.jit(fn).lower(*args)
+        _tell(on_avals, lowered)
+        return lowered.compile(), False
     entry = _unpickled(key, folder)
     if entry is not None:
         try:
             payload, in_tree, out_tree = entry
-            return serialize_executable.deserialize_and_load(payload, in_tree, out_tree), True
+            compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
         except Exception:  # noqa: BLE001 - an entry that does not load is a miss
             pass
-    compiled, fresh = _fresh_compile(fn, name, args)
+        else:
+            _tell(on_avals, compiled)
+            return compiled, True
+    compiled, fresh = _fresh_compile(fn, name, args, on_avals)
     if not fresh:  # JAX's cache served it twice (it should not): it runs, it is not kept
         return compiled, False
     try:
@@ -284,6 +349,67 @@ def compile_program(name: str, fn, owner, args):
     if write_cached_bytes(_KIND, key, blob, folder):
         trim_cache(_KIND, MAX_KEPT_BYTES, folder)
     return compiled, False
+
+
+COMPILING = "jaxfur-compile"  # the name of the threads compiling ahead (cli._interrupt)
+
+
+@dataclasses.dataclass(frozen=True)
+class Ahead:
+    """A program ``compile_ahead`` made: ``compile_program``'s ``(compiled, kept)``, its
+    own wall time (``seconds``, on its thread) and the ``arg_types`` it was made for."""
+
+    compiled: object
+    kept: bool
+    seconds: float
+    types: tuple
+
+
+def compile_ahead(jobs, owner) -> dict:
+    """Compile (or load) programs on a thread of their own, in order, while the caller goes
+    on (see the module doc).
+
+    Arguments
+    ---------
+    jobs
+        ``(name, fn, args)`` each: ``compile_program(name, fn, owner, args)``; ``args`` may
+        be ``jax.ShapeDtypeStruct``\\ s.
+    owner
+        As ``compile_program``'s (its attributes are read on the thread, not written).
+
+    Returns
+    -------
+    ``{name: Future}``; its ``result()`` is an ``Ahead``, or ``None`` where the thread left
+    the program to its caller (JAX's configuration differs there, or an earlier job
+    failed); it raises what ``compile_program`` raised. The thread is not a daemon: an
+    interpreter that exits waits for it rather than tear JAX down under a running compile.
+    """
+    futures = {name: Future() for name, _, _ in jobs}
+    config = config_values()
+
+    def work():
+        try:
+            give_up = config_values() != config
+            for name, fn, args in jobs:
+                if give_up:
+                    break
+                t0 = time.perf_counter()
+                try:
+                    compiled, kept = compile_program(name, fn, owner, args)
+                except BaseException as e:  # noqa: BLE001 - raised where it is needed
+                    futures[name].set_exception(e)
+                    break
+                seconds = time.perf_counter() - t0
+                futures[name].set_result(Ahead(compiled, kept, seconds, arg_types(args)))
+        finally:  # what was not made is left to the caller
+            for future in futures.values():
+                if not future.done():
+                    future.set_result(None)
+
+    context = contextvars.copy_context()
+    name = f"{COMPILING}-{'+'.join(futures)}"
+    threading.Thread(target=context.run, args=(work,), name=name).start()
+    return futures
 
 
 def kept_value(name: str, parts, make):

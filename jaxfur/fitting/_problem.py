@@ -336,12 +336,14 @@ class FitProblem:
     @cached_property
     def state(self) -> dict:
         """The hoisted data (``prepare``: computed once per problem)."""
-        compiled = "prepare" in self.program.compile_times
+        compiled = "prepare" in self.program.waited
         t0 = time.perf_counter()
         st = self.program.prepare(self.fus, self.targets, self.masks, self.data)
         jax.block_until_ready(st)
         dt = time.perf_counter() - t0
-        self.timings["prepare"] = dt - (0.0 if compiled else self.program.compile_times["prepare"])
+        # its run alone: less the wait for its compile (under keeping_programs the pass then
+        # compiles ahead on a thread, alongside: Program._compile_ahead)
+        self.timings["prepare"] = dt - (0.0 if compiled else self.program.waited["prepare"])
         return st
 
     def zeros_r(self):

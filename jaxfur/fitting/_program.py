@@ -20,6 +20,15 @@ without compiling.
   mask covers first and the passes skip the blocks of rows that hold none (``_compact``).
 - ``residual`` is the whole transformed residual, for the optimistix solvers
   (``FitProblem.residual``).
+
+Under ``keeping_programs`` (the command line), the pass and the linear solve are compiled
+ahead (``_kept.compile_ahead``): their arguments are the unknowns, ``prepare``'s output and
+a few scalars, whose types are known once ``prepare`` is loaded or lowered, so a thread
+loads them, or traces, lowers and compiles them, while ``prepare`` compiles and runs; the
+caller joins it where the program is first needed. Outside, they compile when first
+needed, in order. Either way a program is the one keyed by the types of the arguments it
+is called with, and ``compile_times`` holds each program's own wall time, ``waited`` the
+time its caller spent waiting for it.
 """
 
 from __future__ import annotations
@@ -35,7 +44,7 @@ from ..model._colour import linear_to_lab
 from ..model._features import Features
 from ..model._split import ShadingSplit, root_values
 from ._compact import permute_tiles, tile_order, unpermute_tiles
-from ._kept import compile_program, kept_value
+from ._kept import arg_types, compile_ahead, compile_program, keeping, kept_value
 from ._losses import blur_rows_cols, gaussian_kernel, halo, rho, weight
 from ._unknowns import CHANNELS, LINEAR, Unknown, natural
 
@@ -178,7 +187,11 @@ class Program:
         self.view_data, self.target_data = self.data_of(gbuffer)
         self.n_lights = n_l
         self._compiled = {}
-        self.compile_times = {}  # program -> seconds (tracing, lowering, compiling)
+        self._ahead = {}  # program -> Future of its compile on a thread (_kept.compile_ahead)
+        # program -> its own wall time loading, or tracing, lowering and compiling (on the
+        # caller's thread or, compiled ahead, on its own, alongside the caller's work)
+        self.compile_times = {}
+        self.waited = {}  # program -> seconds the caller waited for it (compile_seconds)
         self.kept = {}  # program -> True when loaded from the kept programs (_kept)
 
     def data_of(self, gbuffer):
@@ -269,8 +282,29 @@ class Program:
             jnp.asarray(targets, self.dt),
             jnp.asarray(masks, self.dt),
         )
-        c = self._compile("prepare", self._prepare, *args)
+        ahead = self._compile_ahead if keeping() else None
+        c = self._compile("prepare", self._prepare, *args, on_avals=ahead)
         return c(*args)
+
+    def _compile_ahead(self, state) -> None:
+        """Start the pass and the linear solve on a thread (``_kept.compile_ahead``); ``state``:
+        ``prepare``'s output types."""
+        if "pass" not in self._compiled and "pass" not in self._ahead:
+            self._ahead.update(compile_ahead(self.ahead_jobs(state), self))
+
+    def ahead_jobs(self, state) -> list:
+        """``(name, fn, args)`` of the pass and (with linear unknowns) the linear solve, the
+        arguments as ``jax.ShapeDtypeStruct``\\ s of the types ``compile_all`` calls them
+        with (``state``: ``prepare``'s output, or its types)."""
+        acc, sds = self.acc, jax.ShapeDtypeStruct
+        u = {k: sds((), acc) for k in self.keys_nl}
+        lin = {k: sds((), acc) for k in self.keys_lin}
+        r0 = sds((self.n, 3, self.h_pad, self.wl), self.dt)  # zeros_r
+        fus, delta = sds((self.n,), acc), sds((), acc)
+        jobs = [("pass", self._pass, (u, lin, state, r0, fus, delta, sds((), bool)))]
+        if self.keys_lin:
+            jobs.append(("linear", self._linear, (u, state, r0, fus, delta)))
+        return jobs
 
     def memory(self, state) -> dict:
         """Bytes of the hoisted state (what is stored between steps)."""
@@ -285,14 +319,34 @@ class Program:
         return out
 
     # what the programs never read (their data are arguments): left out of their key
-    NOT_TRACED = ("_compiled", "compile_times", "kept", "view_data", "target_data")
+    NOT_TRACED = (
+        "_compiled",
+        "_ahead",
+        "compile_times",
+        "waited",
+        "kept",
+        "view_data",
+        "target_data",
+    )
 
-    def _compile(self, name, fn, *args):
-        if name not in self._compiled:
-            t0 = time.perf_counter()
-            self._compiled[name], self.kept[name] = compile_program(name, fn, self, args)
-            self.compile_times[name] = time.perf_counter() - t0  # trace, lower, compile
-        return self._compiled[name]
+    def _compile(self, name, fn, *args, on_avals=None):
+        """Program ``name`` for ``args``: compiled ahead (joined here: what failed there
+        raises here), else compiled (or loaded) now (``_kept.compile_program``)."""
+        if name in self._compiled:
+            return self._compiled[name]
+        t0 = time.perf_counter()
+        future = self._ahead.pop(name, None)
+        made = None if future is None else future.result()
+        if made is None or made.types != arg_types(args):  # none, or for other types
+            t1 = time.perf_counter()
+            compiled, kept = compile_program(name, fn, self, args, on_avals)
+            seconds = time.perf_counter() - t1
+        else:
+            compiled, kept, seconds = made.compiled, made.kept, made.seconds
+        self._compiled[name], self.kept[name] = compiled, kept
+        self.compile_times[name] = seconds
+        self.waited[name] = time.perf_counter() - t0
+        return compiled
 
     # -- the residual of one block ---------------------------------------------------------
     def _free(self, u: dict, lin: dict):
@@ -498,7 +552,8 @@ class Program:
         return self._compile("linear", self._linear, *args)(*args)
 
     def compile_all(self, u, lin, state, fus_given, delta, solver_kind="lm"):
-        """Compile the programs a solve needs now, so compile and run time are reported apart."""
+        """Compile the programs a solve needs now (or join their compiles ahead), so compile
+        and run time are reported apart."""
         r0 = self.zeros_r()
         self._compile("pass", self._pass, u, lin, state, r0, fus_given, delta, jnp.asarray(False))
         if self.keys_lin:

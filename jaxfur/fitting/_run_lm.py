@@ -31,7 +31,7 @@ class LMRun:
     lin: dict  # the linear unknowns (natural) at the accepted point
     converged: bool
     steps: int
-    compile_s: float
+    compile_s: float  # waiting for the programs' compiles (or their compiles ahead)
     run_s: float
     history: list
     gram: np.ndarray  # [J r]ᵀ W [J r] at the accepted point, all unknowns, float64
@@ -96,6 +96,7 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
 
     t0 = time.perf_counter()
     lin = {kk: jnp.asarray(lin0[kk], acc) for kk in program.keys_lin}
+    # joins the pass and the linear solve compiled ahead (Program._compile_ahead), if so
     r0 = program.compile_all(as_dict(st["y"]), lin, state, fus, delta)
     compile_s = time.perf_counter() - t0
 
