@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import wait
 from dataclasses import dataclass
 
 import jax
@@ -283,8 +284,12 @@ class Program:
             jnp.asarray(masks, self.dt),
         )
         ahead = self._compile_ahead if keeping() else None
-        c = self._compile("prepare", self._prepare, *args, on_avals=ahead)
-        return c(*args)
+        try:
+            c = self._compile("prepare", self._prepare, *args, on_avals=ahead)
+            return c(*args)
+        except Exception:  # e.g. bad data: no compile ahead outlives the error (the process
+            wait(list(self._ahead.values()))  # may end next: not under a running compile)
+            raise
 
     def _compile_ahead(self, state) -> None:
         """Start the pass and the linear solve on a thread (``_kept.compile_ahead``); ``state``:

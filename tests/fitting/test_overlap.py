@@ -52,19 +52,18 @@ def test_out_avals_keep_weak_types():
     assert arg_types(lowered.out_info) != arg_types(out)
 
 
-@pytest.mark.parametrize("loss", ["l2", "huber"])
-def test_the_programs_made_from_types_are_those_of_the_arrays(tiger_fit_problem, loss):
+def test_the_programs_made_from_types_are_those_of_the_arrays(tiger_fit_problem):
     """The pass and the linear solve on ``ahead_jobs``' types, with ``prepare``'s types
     from its lowered program: the same ``arg_types``, the same key and the same lowered
-    text as on the arrays the solver calls them with (``run_lm``, and the robust scale's
-    first pass)."""
-    p = _problem(tiger_fit_problem, loss=loss, project_linear=True)
+    text as on the arrays the solver calls them with (``run_lm``, and a robust loss's
+    first pass for its scale, ``FitProblem.scale``)."""
+    p = _problem(tiger_fit_problem, loss="huber", project_linear=True)
     prog = p.program
     assert prog.keys_lin  # the linear solve is one of the jobs
     data = (prog.view_data, prog.target_data)
     args = (*data, *(jnp.asarray(a, prog.dt) for a in (p.fus, p.targets, p.masks)))
     types = out_avals(jax.jit(prog._prepare).lower(*args))
-    state, fus, delta = p.args  # the real state (and, huber, the scale's pass)
+    state, fus, delta = p.args  # the real state (and the scale's pass)
     assert arg_types(types) == arg_types(state)
     acc = prog.acc
     y = {k: jnp.asarray(np.float64(v), acc) for k, v in p.u0.items()}  # run_lm's as_dict
@@ -74,9 +73,8 @@ def test_the_programs_made_from_types_are_those_of_the_arrays(tiger_fit_problem,
         "pass": [(y, lin, state, r0, fus, delta, jnp.asarray(False))],
         "linear": [(y, state, r0, fus, delta)],
     }
-    if loss != "l2":  # FitProblem.scale: the pass at y0 before the solve
-        one, no = jnp.ones((), acc), jnp.asarray(False)
-        real["pass"].append((p.y0, p.lin0, state, r0, jnp.asarray(p.fus, acc), one, no))
+    one, no = jnp.ones((), acc), jnp.asarray(False)  # FitProblem.scale's, at y0
+    real["pass"].append((p.y0, p.lin0, state, r0, jnp.asarray(p.fus, acc), one, no))
     jobs = prog.ahead_jobs(types)
     assert [name for name, _, _ in jobs] == ["pass", "linear"]
     for name, fn, ahead in jobs:
@@ -307,3 +305,29 @@ def test_ctrl_c_while_the_pass_compiles_ahead(tmp_path):
     assert "Traceback" not in text and "Fatal Python error" not in text, text
     assert text.strip().splitlines()[-1] == "jaxfur fit: interrupted; no output written", text
     assert not out.exists()
+
+
+def test_no_compile_ahead_outlives_a_failing_prepare(tiger_fit_problem, tmp_path, monkeypatch):
+    """``prepare`` fails when run (bad data, say) after the pass started ahead: the error is
+    raised (the same object) once the compile ahead is done, so that no compile runs on
+    behind it while the process ends."""
+    err = ValueError("bad data")
+    real = _program.compile_program
+
+    def compile_program(name, fn, owner, args, on_avals=None):
+        compiled, kept = real(name, fn, owner, args, on_avals)
+        if name != "prepare":
+            return compiled, kept
+
+        def fails(*a):
+            raise err
+
+        return fails, kept
+
+    monkeypatch.setattr(_program, "compile_program", compile_program)
+    p = _problem(tiger_fit_problem)
+    with keeping_programs(tmp_path), pytest.raises(ValueError) as e:
+        _ = p.state
+    assert e.value is err
+    ahead = p.program._ahead
+    assert set(ahead) == {"pass"} and ahead["pass"].done()
