@@ -64,7 +64,9 @@ class FitResult:
     steps, converged, message
         Solver steps, whether the stopping test was met, and ``outcome``'s words.
     compile_s, run_s, prepare_s
-        Seconds compiling, solving, and computing the hoisted part.
+        Seconds waiting for the programs' compiles (or loads; those made on a thread
+        alongside ``prepare``, ``_kept.compile_ahead``, count only as long as they were
+        waited for), solving, and computing the hoisted part.
     std_errors, correlations, std_errors_sandwich
         By printed name (``dry.Kd``, ``fu[1]``, ``light[0]``, ...; ``"a~b"`` pairs); the
         sandwich's are honest under model mismatch.
