@@ -52,6 +52,8 @@ def test_out_avals_keep_weak_types():
     assert arg_types(lowered.out_info) != arg_types(out)
 
 
+# default tier: the fit below fails if the pass made ahead is not the one used (l2)
+@pytest.mark.extensive
 def test_the_programs_made_from_types_are_those_of_the_arrays(tiger_fit_problem):
     """The pass and the linear solve on ``ahead_jobs``' types, with ``prepare``'s types
     from its lowered program: the same ``arg_types``, the same key and the same lowered
@@ -154,6 +156,8 @@ def test_a_fit_compiled_ahead_ends_where_one_compiled_in_order_ends(
     assert not [t for t in threading.enumerate() if t.name.startswith(_kept.COMPILING)]
 
 
+# slow (a compile of its own); the default tier's fit covers the path that works
+@pytest.mark.extensive
 def test_a_failure_ahead_raises_where_the_pass_is_needed(tiger_fit_problem, tmp_path, monkeypatch):
     """The exception the pass's compile raised on the thread is raised by the fit (the same
     object), after prepare ran; the linear solve behind it is left to the caller."""
@@ -307,6 +311,8 @@ def test_ctrl_c_while_the_pass_compiles_ahead(tmp_path):
     assert not out.exists()
 
 
+# slow (a compile of its own); the default tier's fit covers the path that works
+@pytest.mark.extensive
 def test_no_compile_ahead_outlives_a_failing_prepare(tiger_fit_problem, tmp_path, monkeypatch):
     """``prepare`` fails when run (bad data, say) after the pass started ahead: the error is
     raised (the same object) once the compile ahead is done, so that no compile runs on
