@@ -318,9 +318,11 @@ def scene_from_dict(
     limit = texture_limit(camera.width * camera.height * ssaa * ssaa, max_pixels, max_side)
 
     def image(key, colour):
-        return load_image(
-            rel(maps[key]), colour=colour, where=f"{where}: [mesh] {key}", limit=limit
+        names = getattr(SCENE_KEYS["mesh"].get(key), "names", ())
+        what = f"{where}: [mesh] {key}" + (
+            f" (a file, or one of: {', '.join(names)})" if names else ""
         )
+        return load_image(rel(maps[key]), colour=colour, where=what, limit=limit)
 
     texture_name = PRESET_TEXTURE.get(preset_name, "brown_dachshund")
     if "albedo" in maps and "albedo" not in named:

@@ -68,6 +68,11 @@ def test_full_scene(tmp_path):
         ("[[lights]]\ndirection = [0, 0, 0]\n", "lights\\[0\\].direction = .*not all zero"),
         ("[mesh]\nalbedo = 'missing.png'\n", "\\[mesh\\] albedo .*missing.png: file not found"),
         ("[mesh]\npath = 'nope.obj'\n", "\\[mesh\\] path .*nope.obj: file not found"),
+        # a named map mistyped reads as a file name: the message lists the names
+        (
+            "[mesh]\ntangent_map = 'comb'\n",
+            "\\[mesh\\] tangent_map \\(a file, or one of: flow, combs\\) .*comb: file not found",
+        ),
         ("x = [", "not valid TOML"),
     ],
 )
