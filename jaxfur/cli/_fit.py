@@ -396,15 +396,16 @@ def compile_cache(args) -> str | None:
 def diagnostics(folder, res, gbs, lights, images, masks) -> list:
     """Per target: ``residual_<i>.png`` (ΔE heat map), ``compare_<i>.png`` (reference |
     fit | ΔE) and the ΔE statistics per region (returned, for the report). ``gbs`` and
-    ``lights`` are each target's view. The targets' maps are computed on a thread each
-    (NumPy and the C kernel release the GIL); the files are written here, in order."""
+    ``lights`` are each target's view. The targets' maps and PNGs are computed and encoded
+    on a thread each (NumPy, the C kernel and PIL's encoder release the GIL); the files are
+    written here, in order."""
     from concurrent.futures import ThreadPoolExecutor
 
     import numpy as np
 
     from ..fitting._fit import fitted_inputs
     from ..fitting._regions import diagnose, heat
-    from ..io._output import write_image
+    from ..io._output import encode_image, write_encoded
     from ..model._colour import to_uint8
     from ..model._shading import shade
 
@@ -418,14 +419,15 @@ def diagnostics(folder, res, gbs, lights, images, masks) -> list:
         de, stats = diagnose(fitted, target, g.normal, obj, li)
         hm = heat(np.where(obj, de, 0), obj)
         row = np.concatenate([to_uint8(target), to_uint8(fitted), hm], axis=1)
-        return hm, row, stats
+        files = {f"residual_{i}.png": hm, f"compare_{i}.png": row}
+        return {n: encode_image(folder.file(n), a) for n, a in files.items()}, stats
 
     with ThreadPoolExecutor(max(1, min(len(images), os.cpu_count() or 1))) as pool:
         done = list(pool.map(one, range(len(images))))
-    for i, (hm, row, _) in enumerate(done):
-        write_image(folder.file(f"residual_{i}.png"), hm)
-        write_image(folder.file(f"compare_{i}.png"), row)
-    return [stats for _, _, stats in done]
+    for encoded, _ in done:
+        for name, image in encoded.items():
+            write_encoded(folder.file(name), image)
+    return [stats for _, stats in done]
 
 
 def fit_command(args) -> int:

@@ -304,6 +304,23 @@ def _target(out) -> tuple[str, str, str]:
 def write_image(out: OutputFile | str | os.PathLike, rgb8) -> None:
     """An 8-bit RGB image (``(h, w, 3)`` uint8 array or PIL image) in the format of the
     extension (PNG, JPEG at quality 95, TIFF)."""
+    write_encoded(out, encode_image(out, rgb8))
+
+
+@dataclass(frozen=True)
+class EncodedImage:
+    """``encode_image``'s result: the bytes of the file ``path`` (``write_encoded``)."""
+
+    path: str
+    data: bytes
+
+
+def encode_image(out: OutputFile | str | os.PathLike, rgb8) -> EncodedImage:
+    """``write_image``'s file for ``out``, encoded in memory and not yet written: so that
+    images can be encoded on worker threads (PIL's encoders release the GIL) and written
+    in order (``write_encoded``). The extension's format is checked here."""
+    import io
+
     from PIL import Image
 
     path, flag, fmt = _target(out)
@@ -317,7 +334,22 @@ def write_image(out: OutputFile | str | os.PathLike, rgb8) -> None:
         else Image.fromarray(np.asarray(rgb8, np.uint8), "RGB")
     )
     extra = {"quality": 95} if fmt == "JPEG" else {}
-    write_atomic(path, lambda tmp: img.save(tmp, format=fmt, **extra), flag)
+    buf = io.BytesIO()
+    img.save(buf, format=fmt, **extra)
+    return EncodedImage(path, buf.getvalue())
+
+
+def write_encoded(out: OutputFile | str | os.PathLike, image: EncodedImage) -> None:
+    """Write ``encode_image(out, ...)``'s bytes as ``out``, atomically."""
+    path, flag, _ = _target(out)
+    if os.path.abspath(image.path) != os.path.abspath(path):
+        raise OutputError(f"{_name(path, flag)}: encoded for {image.path}, not this file")
+
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            f.write(image.data)
+
+    write_atomic(path, write, flag)
 
 
 def write_npy(out: OutputFile | str | os.PathLike, array) -> None:

@@ -130,3 +130,22 @@ def test_folders_created_only_when_written_and_reported(tmp_path):
     (tmp_path / "o" / "report.json").mkdir()
     with pytest.raises(OutputError, match="report.json is a folder"):
         output_folder(str(tmp_path / "o"), "--out", ["report.json"])
+
+
+def test_images_encoded_apart_are_written_as_write_image_writes_them(tmp_path):
+    """``encode_image`` (on a worker thread) then ``write_encoded`` (in order) give the file
+    ``write_image`` gives; the extension is checked when encoding, and encoded bytes go only
+    to the file they were encoded for."""
+    from jaxfur.io._output import encode_image, write_encoded
+
+    rgb = np.random.default_rng(1).integers(0, 256, (6, 8, 3), dtype=np.uint8)
+    for name in ("a.png", "a.jpeg"):
+        write_image(tmp_path / name, rgb)
+        enc = encode_image(tmp_path / ("b" + name[1:]), rgb)
+        write_encoded(tmp_path / ("b" + name[1:]), enc)
+        assert (tmp_path / name).read_bytes() == (tmp_path / ("b" + name[1:])).read_bytes()
+    with pytest.raises(OutputError, match="not an image extension"):
+        encode_image(tmp_path / "c.npy", rgb)
+    with pytest.raises(OutputError, match="encoded for .*a.png, not this file"):
+        write_encoded(tmp_path / "c.png", encode_image(tmp_path / "a.png", rgb))
+    assert not (tmp_path / "c.png").exists()
