@@ -72,26 +72,30 @@ def pytest_configure(config):
 # The files that take longest, scheduled first: pytest-xdist (--dist loadfile) hands out
 # whole files in collection order, and a long file started last leaves the other worker
 # idle at the end.
-_HEAVY_FIRST = (  # the files' default-suite seconds, measured at this stop, largest first
-    "tests/model/test_stability.py",  # ~39
-    "tests/gl/test_glsl_parity.py",  # ~33
+_HEAVY_FIRST = (  # the files' default-suite seconds (--durations=0, summed), largest first
+    "tests/model/test_stability.py",  # ~35
+    "tests/gl/test_glsl_parity.py",  # ~26
     "tests/cli/test_cli_fit.py",  # ~24
-    "tests/model/test_shading.py",  # ~23
-    "tests/fitting/test_kept.py",  # ~20 (added later)
-    "tests/fitting/test_hoisted.py",  # ~22
+    "tests/model/test_shading.py",  # ~24
     "tests/render/test_render.py",  # ~22
-    "tests/model/test_one_pass.py",  # ~21
-    "tests/fitting/test_fit.py",  # ~21
-    "tests/fitting/test_bounds.py",  # ~18
-    "tests/fitting/test_losses.py",  # ~16
-    "tests/model/test_adjoint.py",  # ~15
-    "tests/cli/test_cli_render.py",  # ~13
+    "tests/model/test_one_pass.py",  # ~22
+    "tests/fitting/test_hoisted.py",  # ~18
+    "tests/fitting/test_fit.py",  # ~18
+    "tests/fitting/test_kept.py",  # ~17
+    "tests/fitting/test_losses.py",  # ~15
+    "tests/model/test_adjoint.py",  # ~14
+    "tests/fitting/test_overlap.py",  # ~14
     "tests/fitting/test_stepping.py",  # ~13
-    "tests/model/test_features.py",  # ~13
-    "tests/render/test_builtin_maps.py",  # ~12
-    "tests/cli/test_preview.py",  # ~11
-    "tests/cli/test_bad_input.py",  # ~11
+    "tests/cli/test_cli_render.py",  # ~11
+    "tests/fitting/test_solvers.py",  # ~10
     "tests/gl/test_revision2.py",  # ~10
+    "tests/model/test_features.py",  # ~9
+    "tests/render/test_builtin_maps.py",  # ~9
+    "tests/fitting/test_problem.py",  # ~8
+    "tests/cli/test_bad_input.py",  # ~8
+    "tests/cli/test_fit_factors.py",  # ~8
+    "tests/fitting/test_bounds.py",  # ~8
+    "tests/model/test_native.py",  # ~8
 )
 
 
