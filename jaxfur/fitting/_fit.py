@@ -19,7 +19,7 @@ import numpy as np
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
 from ..scene._factors import factor_gbuffer
-from ._lm import FTOL, PHOTO_FTOL, SOLVERS, Settings  # noqa: F401  (SOLVERS: re-exported)
+from ._lm import FTOL, PHOTO_FTOL, Settings
 from ._problem import FitProblem
 from ._residuals import SPACES, image_residual, stack_views  # noqa: F401  (re-exported)
 from ._result import FitResult, outcome, result_factors

@@ -19,7 +19,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from ._errors import InputError
-from ._output import write_atomic
+from ._output import bytes_writer, write_atomic
 
 MAX_CACHE_BYTES = 2**30  # one entry; a larger one is not read
 
@@ -108,12 +108,7 @@ def write_cached_bytes(
     folder = _chosen(folder)
     if folder is None:
         return False
-
-    def write(tmp):
-        with open(tmp, "wb") as f:
-            f.write(data)
-
-    return _write_entry(folder, kind, key + ".bin", write)
+    return _write_entry(folder, kind, key + ".bin", bytes_writer(data))
 
 
 def trim_cache(kind: str, max_bytes: int, folder: str | os.PathLike | None = None) -> int:

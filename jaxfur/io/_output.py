@@ -345,11 +345,17 @@ def write_encoded(out: OutputFile | str | os.PathLike, image: EncodedImage) -> N
     if os.path.abspath(image.path) != os.path.abspath(path):
         raise OutputError(f"{_name(path, flag)}: encoded for {image.path}, not this file")
 
+    write_atomic(path, bytes_writer(image.data), flag)
+
+
+def bytes_writer(data: bytes) -> Callable[[str], None]:
+    """A ``write_atomic`` writer that puts ``data`` in the temporary file."""
+
     def write(tmp):
         with open(tmp, "wb") as f:
-            f.write(image.data)
+            f.write(data)
 
-    write_atomic(path, write, flag)
+    return write
 
 
 def write_npy(out: OutputFile | str | os.PathLike, array) -> None:
