@@ -182,7 +182,9 @@ def console() -> NoReturn:
     arguments, then the process ends with its code without the interpreter's teardown
     (``_interrupt.exit_process``)."""
     from ._interrupt import exit_process
+    from ._startup import hold
 
+    hold()  # the collector off while JAX is imported (``_startup``; ``_run`` settles it)
     exit_process(main())
 
 
@@ -193,6 +195,9 @@ def _run(argv: list[str] | None) -> int:
         _say(getattr(e, "prog", "jaxfur"), f"error: {e}")
         return 2
     prog = f"jaxfur {args.command}"
+    from ._startup import settle
+
+    settle()
     from ..gl._context import GLUnavailableError
     from ..io._cache import caching, user_cache
     from ..io._errors import InputError

@@ -89,17 +89,31 @@ def _bbox(mask, pad: int = 0):
     )
 
 
-def _blur1(x, sigma: float, axis: int) -> np.ndarray:
-    """1-D Gaussian (3 sigma, normalised) along ``axis``, zero outside: shifted sums."""
+def _gaussian_taps(sigma: float) -> np.ndarray:
+    """The 1-D Gaussian's taps out to 3 sigma (at least one a side), normalised."""
     half = max(1, int(np.ceil(3 * sigma)))
     t = np.arange(-half, half + 1)
     k = np.exp(-0.5 * (t / sigma) ** 2)
-    k /= k.sum()
-    x = np.moveaxis(np.asarray(x, np.float64), axis, -1)
-    n = x.shape[-1]
-    xp = np.pad(x, [(0, 0)] * (x.ndim - 1) + [(half, half)])
-    out = sum(k[i] * xp[..., i : i + n] for i in range(len(k)))
-    return np.moveaxis(out, -1, axis)
+    return k / k.sum()
+
+
+_BLOCK = 64  # output samples a matrix product
+
+
+def _blur_last(x, k) -> np.ndarray:
+    """``x`` blurred along its last axis by taps ``k``, zero outside: in blocks of
+    ``_BLOCK`` outputs, each the product of the inputs it reaches with the band of the
+    convolution matrix (a few BLAS calls, where shifted sums were a pass over the image a
+    tap)."""
+    half, n = len(k) // 2, x.shape[-1]
+    out = np.empty(x.shape)
+    for a in range(0, n, _BLOCK):
+        b = min(a + _BLOCK, n)
+        lo, hi = max(a - half, 0), min(b + half, n)
+        d = np.arange(lo, hi)[:, None] - np.arange(a, b)[None, :]  # input - output
+        band = np.where(np.abs(d) <= half, k[np.clip(d + half, 0, 2 * half)], 0.0)
+        out[..., a:b] = x[..., lo:hi] @ band
+    return out
 
 
 def blur_within(img, mask, sigma: float = BLUR_PX) -> np.ndarray:
@@ -125,8 +139,12 @@ def blur_within(img, mask, sigma: float = BLUR_PX) -> np.ndarray:
     if box is None:
         return out
     img, m = img[(..., *box)], m[box]
-    num = _blur1(_blur1(img * m, sigma, -1), sigma, -2)
-    den = _blur1(_blur1(m, sigma, -1), sigma, -2)
+    k = _gaussian_taps(sigma)
+
+    def blur(x):  # separable: the rows, then the columns
+        return np.swapaxes(_blur_last(np.swapaxes(_blur_last(x, k), -1, -2), k), -1, -2)
+
+    num, den = blur(img * m), blur(m)
     out[(..., *box)] = np.where(den > 1e-12, num / np.maximum(den, 1e-12), 0.0)
     return out
 
@@ -201,16 +219,14 @@ def region_stats(fitted, target, masks: dict, object_mask) -> dict:
     fitted, target = np.asarray(fitted, np.float64), np.asarray(target, np.float64)
     om = np.asarray(object_mask, bool)
     masks = {name: np.asarray(m, bool) for name, m in masks.items()}
-    # every statistic lies inside the box of the object and the regions: work there only
-    box = _bbox(np.logical_or.reduce([om, *masks.values()]))
-    if box is None:
-        return {name: {"pixels": 0} for name in masks}
-    return _stats(fitted, target, blur_within(target, om), om, masks, box)[1]
+    # every statistic is over pixels of the object or the regions: work on those only
+    sel = np.logical_or.reduce([om, *masks.values()])
+    return _stats(fitted, target, None, om, masks, sel)[1]
 
 
 def diagnose(fitted, target, normal, object_mask, lights) -> tuple[np.ndarray, dict]:
-    """``delta_e`` within the object's box and ``region_stats`` of the ``regions``, with
-    every map (CIELAB of both images, the blurred target) computed once.
+    """``delta_e`` over the object and ``region_stats`` of the ``regions``, with every map
+    (CIELAB of both images, the blurred images) computed once.
 
     Arguments
     ---------
@@ -225,31 +241,37 @@ def diagnose(fitted, target, normal, object_mask, lights) -> tuple[np.ndarray, d
 
     Returns
     -------
-    ``(dE, stats)``: ``(h, w)`` float64 ΔE*ab per pixel (0 outside the object's box) and
+    ``(dE, stats)``: ``(h, w)`` float64 ΔE*ab per pixel of the object (0 elsewhere) and
     ``region_stats``' dict.
     """
     fitted, target = np.asarray(fitted, np.float64), np.asarray(target, np.float64)
     om = np.asarray(object_mask, bool)
-    bt = blur_within(target, om)
-    masks = regions(normal, om, lights, target, blurred_target=bt)
-    box = _bbox(om)  # the regions lie within the object
-    if box is None:
-        return np.zeros(om.shape), {name: {"pixels": 0} for name in masks}
-    de_box, stats = _stats(fitted, target, bt, om, masks, box)
+    blurred = blur_within(np.concatenate([fitted, target]), om)  # one blur of both
+    masks = regions(normal, om, lights, target, blurred_target=blurred[3:])
+    de_sel, stats = _stats(fitted, target, blurred, om, masks, om)  # the regions lie in it
     de = np.zeros(om.shape)
-    de[box] = de_box
+    de[om] = de_sel
     return de, stats
 
 
-def _stats(fitted, target, blurred_target, om, masks: dict, box) -> tuple[np.ndarray, dict]:
-    """ΔE per pixel over ``box`` and the statistics per region (``region_stats``)."""
-    lab_f, lab_t = lab(fitted[(..., *box)]), lab(target[(..., *box)])
+def _stats(fitted, target, blurred, om, masks: dict, sel) -> tuple[np.ndarray, dict]:
+    """ΔE per pixel of ``sel`` (a mask holding every region) and the statistics per region
+    (``region_stats``); ``blurred``: ``blur_within`` of ``fitted`` and ``target``
+    concatenated (``None``: blurred here)."""
+    if not sel.any():
+        return np.zeros(0), {name: {"pixels": 0} for name in masks}
+    if blurred is None:
+        blurred = blur_within(np.concatenate([fitted, target]), om)
+    # CIELAB of the four images' selected pixels in one call
+    parts = (fitted[:, sel], target[:, sel], blurred[:3, sel], blurred[3:, sel])
+    four = lab(np.concatenate(parts, axis=1))
+    lab_f, lab_t, lab_bf, lab_bt = np.split(four, 4, axis=1)
     de = np.sqrt(np.sum((lab_f - lab_t) ** 2, axis=0))
-    de_b = delta_e(blur_within(fitted, om)[(..., *box)], blurred_target[(..., *box)])
+    de_b = np.sqrt(np.sum((lab_bf - lab_bt) ** 2, axis=0))
     lf, lt = lab_f[0], lab_t[0]
     out = {}
     for name, m in masks.items():
-        m = m[box]
+        m = m[sel]
         if not m.any():
             out[name] = {"pixels": 0}
             continue

@@ -190,14 +190,15 @@ def test_blur_within_is_the_normalised_gaussian_convolution():
 
 def test_diagnose_is_delta_e_and_the_region_stats(sphere64):
     """``diagnose`` (what ``jaxfur fit`` writes) computes each map once: the same numbers as
-    ``delta_e`` within the object and ``region_stats`` of ``regions``, each on its own."""
+    ``delta_e`` on the object's pixels (0 elsewhere) and ``region_stats`` of ``regions``,
+    each on its own."""
     gb, lights = sphere64.gbuffer, sphere64.lights
     target = np.asarray(jaxfur.shade(gb, jaxfur.WetDry.default(), lights, fu=0.0), np.float64)
     rng = np.random.default_rng(3)
     fitted = target * rng.uniform(0.8, 1.2, size=target.shape)
     om = np.asarray(gb.mask) & (rng.uniform(size=target.shape[1:]) > 0.1)
     de, st = diagnose(fitted, target, np.asarray(gb.normal), om, lights)
-    assert np.array_equal(de, delta_e(fitted, target, om))
+    assert np.array_equal(de, np.where(om, delta_e(fitted, target, om), 0.0))
     want = region_stats(fitted, target, regions(np.asarray(gb.normal), om, lights, target), om)
     assert st == want
     empty = np.zeros_like(om)
