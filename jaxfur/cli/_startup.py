@@ -36,6 +36,7 @@ def settle() -> None:
         return
     try:
         import jax.numpy  # noqa: F401 - every command shades or fits with JAX
+
         from ..scene._file import load_scene  # noqa: F401 - every command reads a scene
     finally:
         gc.freeze()
