@@ -396,9 +396,11 @@ def compile_cache(args) -> str | None:
 def diagnostics(folder, res, gbs, lights, images, masks) -> list:
     """Per target: ``residual_<i>.png`` (ΔE heat map), ``compare_<i>.png`` (reference |
     fit | ΔE) and the ΔE statistics per region (returned, for the report). ``gbs`` and
-    ``lights`` are each target's view. The targets' maps and PNGs are computed and encoded
-    on a thread each (NumPy, the C kernel and PIL's encoder release the GIL); the files are
-    written here, in order."""
+    ``lights`` are each target's view. The maps are computed here, one target after the
+    other (NumPy's blur is a few BLAS products on every core: on threads of their own, two
+    targets' BLAS threads oversubscribed the cores and took 3-4x as long); each target's PNGs
+    are encoded on two worker threads (PIL's encoder releases the GIL) while the next
+    target's maps are computed, and the files are written here, in order."""
     from concurrent.futures import ThreadPoolExecutor
 
     import numpy as np
@@ -409,7 +411,7 @@ def diagnostics(folder, res, gbs, lights, images, masks) -> list:
     from ..model._colour import to_uint8
     from ..model._shading import shade
 
-    def one(i):
+    def maps(i):
         g, li, target, m = gbs[i], lights[i], images[i], masks[i]
         g2, l2 = fitted_inputs(g, li, res)
         # the C kernel where it is built and in scope (no program to compile; the same
@@ -419,15 +421,20 @@ def diagnostics(folder, res, gbs, lights, images, masks) -> list:
         de, stats = diagnose(fitted, target, g.normal, obj, li)
         hm = heat(np.where(obj, de, 0), obj)
         row = np.concatenate([to_uint8(target), to_uint8(fitted), hm], axis=1)
-        files = {f"residual_{i}.png": hm, f"compare_{i}.png": row}
-        return {n: encode_image(folder.file(n), a) for n, a in files.items()}, stats
+        return {f"residual_{i}.png": hm, f"compare_{i}.png": row}, stats
 
-    with ThreadPoolExecutor(max(1, min(len(images), os.cpu_count() or 1))) as pool:
-        done = list(pool.map(one, range(len(images))))
-    for encoded, _ in done:
-        for name, image in encoded.items():
-            write_encoded(folder.file(name), image)
-    return [stats for _, stats in done]
+    stats, encoding = [], []
+    with ThreadPoolExecutor(max(1, min(2, os.cpu_count() or 1))) as pool:
+        for i in range(len(images)):
+            files, st = maps(i)
+            stats.append(st)
+            encoding += [
+                (n, pool.submit(encode_image, folder.file(n), a, fast=True))
+                for n, a in files.items()
+            ]
+        for name, future in encoding:
+            write_encoded(folder.file(name), future.result())
+    return stats
 
 
 def fit_command(args) -> int:

@@ -315,10 +315,12 @@ class EncodedImage:
     data: bytes
 
 
-def encode_image(out: OutputFile | str | os.PathLike, rgb8) -> EncodedImage:
+def encode_image(out: OutputFile | str | os.PathLike, rgb8, fast: bool = False) -> EncodedImage:
     """``write_image``'s file for ``out``, encoded in memory and not yet written: so that
     images can be encoded on worker threads (PIL's encoders release the GIL) and written
-    in order (``write_encoded``). The extension's format is checked here."""
+    in order (``write_encoded``). The extension's format is checked here. ``fast``: a PNG
+    at zlib level 1 instead of PIL's 6 (half the time, files ~1.4x as large: for
+    diagnostic figures; other formats are unchanged)."""
     import io
 
     from PIL import Image
@@ -333,7 +335,9 @@ def encode_image(out: OutputFile | str | os.PathLike, rgb8) -> EncodedImage:
         if isinstance(rgb8, Image.Image)
         else Image.fromarray(np.asarray(rgb8, np.uint8), "RGB")
     )
-    extra = {"quality": 95} if fmt == "JPEG" else {}
+    extra = (
+        {"quality": 95} if fmt == "JPEG" else {"compress_level": 1} if fast and fmt == "PNG" else {}
+    )
     buf = io.BytesIO()
     img.save(buf, format=fmt, **extra)
     return EncodedImage(path, buf.getvalue())

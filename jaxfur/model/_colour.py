@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -68,8 +70,35 @@ def to_uint8(linear: Float[Array | np.ndarray, "3 h w"]) -> np.ndarray:
         raise ValueError(f"expected a planar (3, h, w) image, got shape {arr.shape}")
     if not np.isfinite(arr).all():
         raise ValueError(f"image holds {int((~np.isfinite(arr)).sum())} non-finite values")
-    enc = _srgb_encode(arr.astype(np.float64), np)  # in NumPy: no program to compile
-    return np.round(enc.transpose(1, 2, 0) * 255).astype(np.uint8)
+    # the code of each value is the number of thresholds at or below it (in NumPy: no program
+    # to compile; 2.7x faster than encoding every value)
+    codes = np.searchsorted(_uint8_thresholds(), arr, side="right").astype(np.uint8)
+    return np.ascontiguousarray(codes.transpose(1, 2, 0))
+
+
+def _uint8_code(x32: np.ndarray) -> np.ndarray:
+    """The 8-bit sRGB code of float32 linear values: ``round(255 srgb_encode(x))``, encoded
+    in float64 (the definition ``to_uint8``'s thresholds are found from)."""
+    x = np.asarray(x32, np.float32).astype(np.float64)
+    return np.round(_srgb_encode(x, np) * 255).astype(np.uint8)
+
+
+@functools.cache
+def _uint8_thresholds() -> np.ndarray:
+    """``t[v - 1]``, v = 1..255: the smallest float32 whose ``_uint8_code`` is at least ``v``,
+    found by bisection over the float32 bit patterns of [0, 1] (non-negative floats order as
+    their bits), so ``searchsorted(t, x, side="right")`` is ``_uint8_code(x)`` for every
+    float32 ``x`` (the code is non-decreasing in ``x``; negative values give 0 and values
+    above 1 give 255, as the clip does). ``tests/model/test_colour.py`` checks it near every
+    threshold, and under ``--extensive`` on every float32 of [0, 1]."""
+    v = np.arange(1, 256)
+    lo = np.zeros(255, np.int64)  # the code at lo is below v, at hi at least v
+    hi = np.full(255, int(np.float32(1).view(np.int32)), np.int64)
+    while (hi - lo > 1).any():
+        mid = (lo + hi) // 2
+        ok = _uint8_code(mid.astype(np.int32).view(np.float32)) >= v
+        hi, lo = np.where(ok, mid, hi), np.where(ok, lo, mid)
+    return hi.astype(np.int32).view(np.float32)
 
 
 # -- CIE L*a*b* (D65), differentiable: for the photo calibration and as a fitting loss space

@@ -42,3 +42,40 @@ def test_to_uint8_is_srgb_encode_rounded():
 def test_to_uint8_refuses_non_finite():
     with pytest.raises(ValueError, match="non-finite"):
         to_uint8(np.full((3, 1, 1), np.nan, np.float32))
+
+
+def _code_f64(x32):
+    """The 8-bit code written out here (IEC 61966-2-1 in float64, clipped, rounded)."""
+    x = np.clip(np.asarray(x32, np.float32).astype(np.float64), 0, 1)
+    enc = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.maximum(x, 0.0031308) ** (1 / 2.4) - 0.055)
+    return np.round(enc * 255).astype(np.uint8)
+
+
+def _as_image(x):
+    return x.reshape(3, 1, -1)
+
+
+def test_to_uint8_is_exact_near_every_rounding_boundary():
+    """``to_uint8`` looks codes up in thresholds: the same code as the float64 formula on
+    every float32 within 4096 ulps of each of the 255 boundaries, and on random values
+    (negative and above 1 among them)."""
+    from jaxfur.model._colour import _uint8_thresholds
+
+    bits = _uint8_thresholds().view(np.int32)[:, None] + np.arange(-4096, 4097)[None, :]
+    near = np.unique(bits.ravel()).astype(np.int32).view(np.float32)
+    rng = np.random.default_rng(2)
+    x = np.concatenate([near, rng.uniform(-0.5, 1.5, 300_000).astype(np.float32)])
+    x = x[: x.size // 3 * 3]
+    got = to_uint8(_as_image(x)).transpose(2, 0, 1).ravel()
+    assert np.array_equal(got, _code_f64(x))
+
+
+@pytest.mark.extensive  # ~1e9 values, about a minute
+def test_to_uint8_is_exact_on_every_float32_of_the_unit_interval():
+    step = 3 << 22
+    for start in range(0, int(np.float32(1).view(np.int32)) + 1, step):
+        x = np.arange(start, start + step, dtype=np.int64)
+        x = x[x <= np.float32(1).view(np.int32)].astype(np.int32).view(np.float32)
+        x = np.concatenate([x, np.zeros((-x.size) % 3, np.float32)])
+        got = to_uint8(_as_image(x)).transpose(2, 0, 1).ravel()
+        assert np.array_equal(got, _code_f64(x)), start
