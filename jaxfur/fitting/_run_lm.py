@@ -101,7 +101,7 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
     compile_s = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    r_acc, lin_acc = r0, lin
+    r_acc, lin_acc, at_acc = r0, lin, None
     history, steps, converged, finite = [], 0, False, True
     while True:
         y_eval = as_dict(st["y_eval"])
@@ -110,15 +110,17 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
             G1 = np.asarray(program.linear_solve_gram(y_eval, state, r_acc, fus, delta))
             solved = solve_linear(G1, program.keys_lin, dict(lin0))
             lin_try = {kk: jnp.asarray(v, acc) for kk, v in solved.items()}
-        out = program.normal_equations(y_eval, lin_try, state, r_acc, fus, delta)
+        # the sandwich's tile sums in every pass (~3 % of one): the accepted point's pass
+        # then holds everything the report needs, and no pass is made again at the end
+        out = program.normal_equations(y_eval, lin_try, state, r_acc, fus, delta, True)
         G, f, actual, noise = jax.device_get((out["G"], out["f"], out["actual"], out["noise"]))
         G = np.asarray(G, np.float64)
         if vp:
             active = np.array([float(lin_try[kk]) > 0 for kk in program.keys_lin], np.float64)
             G = _reduce(G, k, m, active)
         st, accept, term = _lm.update(st, G, f, actual, noise, cfg, eps, np)
-        if accept:
-            r_acc, lin_acc = out["r"], lin_try
+        if accept:  # the point becomes y_eval itself, with lin_try
+            r_acc, lin_acc, at_acc = out["r"], lin_try, out
         loss = 2 * float(st["f"]) / n
         if not history:
             history.append((0.0, loss))
@@ -136,10 +138,9 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
         if steps >= max_steps:
             break
     run_s = time.perf_counter() - t0
-    # one more pass at the solution, for the full normal equations (with the linear
-    # unknowns) and the sandwich's tile sums (off during the steps)
-    y_acc = as_dict(st["y"])
-    final = program.normal_equations(y_acc, lin_acc, state, r_acc, fus, delta, True)
+    # the full normal equations (with the linear unknowns) and the sandwich's tile sums at
+    # the solution: those of its own pass (G, meat and f do not depend on r_old)
+    final = at_acc
     return LMRun(
         {kk: np.float64(v) for kk, v in zip(keys, st["y"])},
         {kk: np.float64(v) for kk, v in jax.device_get(lin_acc).items()},
