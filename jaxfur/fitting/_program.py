@@ -380,11 +380,15 @@ class Program:
 
     def _block_residual(self, state, u, lin, b, fus_given, delta):
         """The transformed residual of block ``b``: ``(n, 3, R, w)``."""
+        img = self._block_image(state, u, lin, b, fus_given)
+        return self._block_transform(state, b, img)
+
+    def _block_image(self, state, u, lin, b, fus_given):
+        """The model's linear image of block ``b`` with its halo rows: ``(n, 3, R + 2 halo,
+        w)``."""
         n_ext = self.R + 2 * self.halo
         vf = jax.tree_util.tree_map(lambda x: self._rows(x, b, n_ext), state["view"])
         tf = jax.tree_util.tree_map(lambda x: self._rows(x, b, n_ext), state["target"])
-        tg = self._rows(state["targets"], b, n_ext)
-        m = self._rows(state["masks"], b, n_ext)
         fv, ft, factors = self._free(u, lin)
         if "fu" in ft:
             ft = {
@@ -401,6 +405,14 @@ class Program:
         )
         if "S" in out:
             img = img + out["S"]
+        return img
+
+    def _block_transform(self, state, b, img):
+        """Block ``b``'s residual from its linear image ``img`` (``_block_image``): to the
+        loss space, less the target, masked and, with ``blur``, blurred within the mask."""
+        n_ext = self.R + 2 * self.halo
+        tg = self._rows(state["targets"], b, n_ext)
+        m = self._rows(state["masks"], b, n_ext)
         if self.opts.space == "lab":
             img = jax.vmap(linear_to_lab)(img) / 100
         mm = m[:, None] if m.ndim == 3 else m[None, None]
@@ -424,13 +436,13 @@ class Program:
 
         # traced once, as its own jaxpr: each jvp below transforms that jaxpr instead of
         # tracing the model again (XLA inlines the call: the same program, traced faster)
-        block = jax.jit(self._block_residual)
+        image = jax.jit(self._block_image)
 
         def body(b, carry):
             G, f, act, meat, r_new, noise = carry
 
-            def res(uu, ll):
-                return block(state, uu, ll, b, fus_given, delta)
+            def res(uu, ll):  # the linear image: the tangents are taken of it
+                return image(state, uu, ll, b, fus_given)
 
             # one tangent per unknown, of that unknown alone (what it does not touch costs
             # nothing: symbolic zeros), or, for many, one vmapped jvp (BATCHED_TANGENTS_FROM)
@@ -439,12 +451,12 @@ class Program:
                 onehot = {k: i for i, k in enumerate(keys)}
                 tu = {k: (jnp.arange(K - 1) == onehot[k]).astype(v.dtype) for k, v in u.items()}
                 tl = {k: (jnp.arange(K - 1) == onehot[k]).astype(v.dtype) for k, v in lin.items()}
-                r, J = jax.vmap(lambda a, c: jax.jvp(res, (u, lin), (a, c)), out_axes=(None, 0))(
+                img, J = jax.vmap(lambda a, c: jax.jvp(res, (u, lin), (a, c)), out_axes=(None, 0))(
                     tu, tl
                 )
                 cols = list(J)
             else:
-                r = res(u, lin)
+                img = res(u, lin)
                 cols = []
                 for k in keys:
                     if k in u:
@@ -454,6 +466,11 @@ class Program:
                         fn = lambda x, k=k: res(u, {**lin, k: x})  # noqa: E731
                         x0 = lin[k]
                     cols.append(jax.jvp(fn, (x0,), (jnp.ones_like(x0),))[1])
+            # the residual and its tangents through the transform (CIELAB, mask, blur), taken
+            # once: its primal (a cube root a value) is not made again for every tangent, as
+            # it was when each tangent went through it (XLA did not merge the copies)
+            r, transform = jax.linearize(lambda x: self._block_transform(state, b, x), img)
+            cols = [transform(c) for c in cols]
             w = weight(r, delta, loss) if loss != "l2" else None
             sw = None if w is None else jnp.sqrt(w)
             A = jnp.stack(cols + [r])  # (K, n, 3, R, w)

@@ -20,6 +20,8 @@ shading), and the mean L* of target and fit.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..model._colour import _RGB_TO_XYZ, D65_WHITE
@@ -98,22 +100,32 @@ def _gaussian_taps(sigma: float) -> np.ndarray:
 
 
 _BLOCK = 64  # output samples a matrix product
+_ROWS = 32  # rows a product: 32 x 82 x 64 multiply-adds, under OpenBLAS's threading threshold
 
 
 def _blur_last(x, k) -> np.ndarray:
     """``x`` blurred along its last axis by taps ``k``, zero outside: in blocks of
     ``_BLOCK`` outputs, each the product of the inputs it reaches with the band of the
     convolution matrix (a few BLAS calls, where shifted sums were a pass over the image a
-    tap)."""
+    tap). The rows go in stacks of ``_ROWS`` (one ``matmul`` call, a small product each):
+    small products run on the calling thread, where large ones woke OpenBLAS's threads,
+    which then spin for a while (in ``jaxfur fit`` 0.3 s of CPU taken from the PNG
+    encoders on the other core)."""
     half, n = len(k) // 2, x.shape[-1]
-    out = np.empty(x.shape)
+    lead = x.shape[:-1]
+    rows = x.reshape(-1, n)
+    m = rows.shape[0]
+    if m % _ROWS:
+        rows = np.concatenate([rows, np.zeros((_ROWS - m % _ROWS, n))])
+    out = np.empty(rows.shape)
     for a in range(0, n, _BLOCK):
         b = min(a + _BLOCK, n)
         lo, hi = max(a - half, 0), min(b + half, n)
         d = np.arange(lo, hi)[:, None] - np.arange(a, b)[None, :]  # input - output
         band = np.where(np.abs(d) <= half, k[np.clip(d + half, 0, 2 * half)], 0.0)
-        out[..., a:b] = x[..., lo:hi] @ band
-    return out
+        stacked = rows[:, lo:hi].reshape(-1, _ROWS, hi - lo)
+        out[:, a:b] = (stacked @ band).reshape(-1, b - a)
+    return out[:m].reshape(*lead, n)
 
 
 def blur_within(img, mask, sigma: float = BLUR_PX) -> np.ndarray:
@@ -300,10 +312,18 @@ def heat(values, mask, vmax: float = 20.0) -> np.ndarray:
 
     Returns
     -------
-    ``(h, w, 3)`` uint8.
+    ``(h, w, 3)`` uint8: the ramp's 766 colours, red rising first, then green, then blue,
+    one code a step of ``vmax / 765``.
     """
-    t = np.clip(np.asarray(values, np.float64) / vmax, 0, 1)
-    rgb = np.stack([np.clip(3 * t, 0, 1), np.clip(3 * t - 1, 0, 1), np.clip(3 * t - 2, 0, 1)], -1)
-    out = np.round(255 * rgb).astype(np.uint8)
+    t = np.clip(np.asarray(values, np.float32) * np.float32(765 / vmax), 0, 765)
+    out = np.take(_heat_ramp(), np.rint(t).astype(np.intp), axis=0)
     out[~np.asarray(mask, bool)] = 128
     return out
+
+
+@functools.cache
+def _heat_ramp() -> np.ndarray:
+    """``(766, 3)`` uint8: step ``i`` is red ``i``, green ``i - 255``, blue ``i - 510``, each
+    clipped to 0..255."""
+    i = np.arange(766)[:, None] - np.array([0, 255, 510])
+    return np.clip(i, 0, 255).astype(np.uint8)
