@@ -454,7 +454,6 @@ class Program:
                 img, J = jax.vmap(lambda a, c: jax.jvp(res, (u, lin), (a, c)), out_axes=(None, 0))(
                     tu, tl
                 )
-                cols = list(J)
             else:
                 img = res(u, lin)
                 cols = []
@@ -466,14 +465,16 @@ class Program:
                         fn = lambda x, k=k: res(u, {**lin, k: x})  # noqa: E731
                         x0 = lin[k]
                     cols.append(jax.jvp(fn, (x0,), (jnp.ones_like(x0),))[1])
-            # the residual and its tangents through the transform (CIELAB, mask, blur), taken
+                J = jnp.stack(cols)
+            # the residual, and the tangents through the transform (CIELAB, mask, blur) taken
             # once: its primal (a cube root a value) is not made again for every tangent, as
-            # it was when each tangent went through it (XLA did not merge the copies)
+            # it was when each tangent went through it (XLA did not merge the copies); its
+            # linear map vmapped over them, one copy in the program, not one a tangent
             r, transform = jax.linearize(lambda x: self._block_transform(state, b, x), img)
-            cols = [transform(c) for c in cols]
+            J = jax.vmap(transform)(J)
             w = weight(r, delta, loss) if loss != "l2" else None
             sw = None if w is None else jnp.sqrt(w)
-            A = jnp.stack(cols + [r])  # (K, n, 3, R, w)
+            A = jnp.concatenate([J, r[None]])  # (K, n, 3, R, w)
             if sw is not None:
                 A = A * sw
             A2 = A.reshape(K, -1).astype(acc)  # sums in acc precision
@@ -485,7 +486,7 @@ class Program:
             # sandwich (only when asked: one pass at the solution): tile sums of J^T psi(r)
             def tiles(meat):
                 psi = r if w is None else w * r
-                s = jnp.sum((jnp.stack(cols) * psi).astype(acc), axis=(1, 2))  # (K-1, R, w)
+                s = jnp.sum((J * psi).astype(acc), axis=(1, 2))  # (K-1, R, w)
                 s = jnp.pad(s, ((0, 0), (0, 0), (0, ntile_w * TILE - self.wl)))
                 s = s.reshape(K - 1, self.R // TILE, TILE, ntile_w, TILE).sum(axis=(2, 4))
                 s = s.reshape(K - 1, -1)
