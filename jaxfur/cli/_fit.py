@@ -397,10 +397,9 @@ def diagnostics(folder, res, gbs, lights, images, masks) -> list:
     """Per target: ``residual_<i>.png`` (ΔE heat map), ``compare_<i>.png`` (reference |
     fit | ΔE) and the ΔE statistics per region (returned, for the report). ``gbs`` and
     ``lights`` are each target's view. The maps are computed here, one target after the
-    other (NumPy's blur is a few BLAS products on every core: on threads of their own, two
-    targets' BLAS threads oversubscribed the cores and took 3-4x as long); each target's PNGs
-    are encoded on two worker threads (PIL's encoder releases the GIL) while the next
-    target's maps are computed, and the files are written here, in order."""
+    other (on a thread each, two targets' NumPy work took about as long as in turn); each
+    target's PNGs are encoded on two worker threads (PIL's encoder releases the GIL) while
+    the next target's maps are computed, and the files are written here, in order."""
     from concurrent.futures import ThreadPoolExecutor
 
     import numpy as np

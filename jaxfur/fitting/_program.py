@@ -483,7 +483,7 @@ class Program:
             f = f + jnp.sum(rho(r, delta, loss)).astype(acc)
             act = act + jnp.sum(rho(ro, delta, loss) - rho(r, delta, loss)).astype(acc)
 
-            # sandwich (only when asked: one pass at the solution): tile sums of J^T psi(r)
+            # sandwich (only when asked; run_lm asks in every pass): tile sums of J^T psi(r)
             def tiles(meat):
                 psi = r if w is None else w * r
                 s = jnp.sum((J * psi).astype(acc), axis=(1, 2))  # (K-1, R, w)
