@@ -153,7 +153,7 @@ def _write_entry(folder: str, kind: str, name: str, write) -> bool:
     directory = os.path.join(folder, kind)
     try:
         os.makedirs(directory, exist_ok=True)
-        write_atomic(os.path.join(directory, name), write, "cache")
+        write_atomic(os.path.join(directory, name), write, "cache", complete_stays=True)
     except (OSError, InputError):  # OutputError is an InputError: read-only, full, ...
         return False
     return True

@@ -239,14 +239,19 @@ def _not_an_input(path, flag, inputs: InputLog | None) -> None:
         )
 
 
-def write_atomic(path, write: Callable[[str], None], flag: str = "") -> None:
+def write_atomic(
+    path, write: Callable[[str], None], flag: str = "", complete_stays: bool = False
+) -> None:
     """Write ``path`` through ``write(tmp)``, then rename ``tmp`` over it.
 
     ``tmp`` lies beside ``path`` and ends in the same suffix (``np.save`` and PIL see the
     right extension). The rename happens only if ``write`` returned and left a non-empty
     file; on any error or interrupt ``tmp`` is removed. While inputs are being recorded
     (``recording_inputs``), a ``path`` that is one of them is refused. The new file's mode
-    follows the umask.
+    follows the umask. Both ``tmp`` and a new ``path`` are reported to ``on_create``
+    (a forced stop removes them), or, ``complete_stays``, ``tmp`` only: a cache entry,
+    complete once renamed, outlives an interrupted command (its compiled programs and
+    baked textures serve the next one).
     """
     path = os.fspath(path)
     name = _name(path, flag)
@@ -263,7 +268,7 @@ def write_atomic(path, write: Callable[[str], None], flag: str = "") -> None:
         raise OutputError(f"{name}: cannot write in {directory} ({e.strerror})") from None
     os.close(fd)
     _created(tmp)
-    if not os.path.lexists(path):
+    if not complete_stays and not os.path.lexists(path):
         _created(path)
     try:
         write(tmp)

@@ -64,3 +64,20 @@ def test_trim_removes_the_least_recently_used(tmp_path):
     assert trim_cache("p", 250, tmp_path) == 2
     assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["a.bin", "d.bin", "keep.npz"]
     assert trim_cache("p", 250, tmp_path) == 0
+
+
+def test_an_entry_outlives_an_interrupted_command(tmp_path):
+    """A cache entry is complete once renamed: only its temporary file is reported to
+    ``on_create`` (what a forced stop removes), so an interrupted command leaves the next one
+    its compiled programs and baked textures; an output file is reported itself."""
+    from jaxfur.io._cache import write_cached_bytes
+    from jaxfur.io._output import on_create, write_json
+
+    created = []
+    with on_create(created.append):
+        assert write_cached_bytes("programs", "k", b"xyz", tmp_path)
+        write_json(tmp_path / "out.json", {})
+    entry = str(tmp_path / "programs" / "k.bin")
+    assert os.path.exists(entry) and entry not in created
+    assert any(c.endswith(".tmp.bin") for c in created)  # its temporary is
+    assert str(tmp_path / "out.json") in created
