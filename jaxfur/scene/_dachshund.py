@@ -268,10 +268,14 @@ def bake(values: np.ndarray, faces: np.ndarray, raster: AtlasRaster) -> np.ndarr
     f = np.asarray(faces, np.int64)
     size = raster.face.shape[0]
     out = np.zeros((size, size) + v.shape[1:], np.float32)
-    ii, jj = np.nonzero(raster.valid)
-    corners = v[f[raster.face[ii, jj]]]  # (k, 3, ...)
-    b = raster.bary[ii, jj].reshape((-1, 3) + (1,) * (v.ndim - 1))
-    out[ii, jj] = (corners * b).sum(1)
+    valid = raster.valid
+    corner = f[raster.face[valid]]  # (k, 3) vertex indices
+    b = raster.bary[valid].reshape((-1, 3) + (1,) * (v.ndim - 1))
+    # v0 b0 + v1 b1 + v2 b2, added in that order (the bits of a sum over the corner axis)
+    acc = v[corner[:, 0]] * b[:, 0]
+    acc += v[corner[:, 1]] * b[:, 1]
+    acc += v[corner[:, 2]] * b[:, 2]
+    out[valid] = acc
     return out
 
 
@@ -321,9 +325,12 @@ def bake_body(body: dict, faces: np.ndarray, raster: AtlasRaster) -> dict:
     dict
         The same keys, arrays of shape (size, size[, 3]); landmarks unchanged.
     """
+    names = list(body["regions"])  # the regions and ``along`` as one (n, k) bake
+    stacked = np.stack([*(body["regions"][k] for k in names), body["along"]], axis=-1)
+    baked = bake(stacked, faces, raster)
     out = {
-        "regions": {k: bake(v, faces, raster) for k, v in body["regions"].items()},
-        "along": bake(body["along"], faces, raster),
+        "regions": {k: np.ascontiguousarray(baked[..., i]) for i, k in enumerate(names)},
+        "along": np.ascontiguousarray(baked[..., -1]),
         "landmarks": dict(body.get("landmarks", {})),
     }
     if body.get("comb") is not None:
