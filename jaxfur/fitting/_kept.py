@@ -72,6 +72,7 @@ import jax
 import numpy as np
 
 from ..io._cache import read_cached_bytes, trim_cache, write_cached_bytes
+from ._xla import compile_lowered
 
 _KIND = "programs"
 MAX_KEPT_BYTES = 256 * 2**20  # the least recently used programs beyond this are removed
@@ -296,7 +297,7 @@ def _fresh_compile(fn, name: str, args, on_avals=None):
             lowered = jax.jit(_named(fn, f"jaxfur_kept_{name}{tag}")).lower(*args)
             if not tag:
                 _tell(on_avals, lowered)
-            compiled = lowered.compile()
+            compiled = compile_lowered(lowered)
         finally:
             _HITS.reset(token)
         if not hits:
@@ -328,7 +329,7 @@ def compile_program(name: str, fn, owner, args, on_avals=None):
     if key is None:
         lowered = jax.jit(fn).lower(*args)
         _tell(on_avals, lowered)
-        return lowered.compile(), False
+        return compile_lowered(lowered), False
     entry = _unpickled(key, folder)
     if entry is not None:
         try:
