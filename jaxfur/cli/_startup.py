@@ -2,11 +2,10 @@
 
 Importing JAX, equinox and jaxfur makes several hundred thousand long-lived objects (modules,
 functions, classes) and no garbage worth collecting; with the collector on, its full
-collections traverse all of them again and again: ~0.1 s of a 2 s ``jaxfur fit`` on this
-project's machine (``gc.callbacks``: 278 collections, two full ones of 27 ms each). The
-console entry point (not ``main``, which a library caller or a test runs in its own
-process) turns the collector off first (``hold``); once the arguments are parsed and the
-modules every command uses are imported (``settle``), those objects are frozen
+collections traverse all of them again and again (the README's *Fitting* section has the
+measurement). The console entry point (not ``main``, which a library caller or a test runs
+in its own process) turns the collector off first (``hold``); once the arguments are parsed
+and the modules every command uses are imported (``settle``), those objects are frozen
 (``gc.freeze``: moved out of the collector's generations, never scanned again) and the
 collector is turned back on for the command itself, so the command's own garbage is
 collected as usual.

@@ -4,7 +4,7 @@ standard errors, batched fits and the photo calibration.
 
 The names of ``_LAZY`` (optimistix's solvers and the drivers of its protocol) are imported
 on first use: ``fit`` with the default solver (``lm``, driven from the host) loads no
-optimistix, which is 0.2 s of every ``jaxfur fit``.
+optimistix, whose import is a noticeable part of a short ``jaxfur fit`` (README).
 """
 
 from .._lazy import reexport as _reexport

@@ -109,8 +109,7 @@ def _blur_last(x, k) -> np.ndarray:
     convolution matrix (a few BLAS calls, where shifted sums were a pass over the image a
     tap). The rows go in stacks of ``_ROWS`` (one ``matmul`` call, a small product each):
     small products run on the calling thread, where large ones woke OpenBLAS's threads,
-    which then spin for a while (in ``jaxfur fit`` 0.3 s of CPU taken from the PNG
-    encoders on the other core)."""
+    which then spin for a while, taking the core the PNG encoders of ``jaxfur fit`` use."""
     half, n = len(k) // 2, x.shape[-1]
     lead = x.shape[:-1]
     rows = x.reshape(-1, n)

@@ -1,6 +1,6 @@
 """Our Levenberg–Marquardt driven from the host: one pass over the pixels per step (the
 fit's ``Program``), the k x k update in float64 NumPy (``_lm.update``). Nothing here loads
-optimistix: ``jaxfur fit`` with the default solver never imports it (0.2 s of the command).
+optimistix: ``jaxfur fit`` with the default solver never imports it.
 """
 
 from __future__ import annotations

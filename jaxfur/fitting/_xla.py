@@ -3,11 +3,10 @@
 XLA's CPU backend emits fused loops two ways: its fusion emitters (the default in this
 JAX) and the loop emitters before them (``xla_cpu_use_fusion_emitters = false``). For the
 fit's programs (the hoisted ``prepare``, the normal-equations pass: forward tangents in a
-loop over row blocks) the older emitters compiled faster and ran faster here (AMD EPYC, 2
-cores, JAX 0.10.2; the issue-10 command's problem, 512x384, CIELAB): ``prepare`` 1.32 ->
-0.83 s to compile and 58.7 -> 48.4 ms a run, the pass 1.02 -> 0.84 s and 23.5 -> 11.8 ms,
-the pass's sums equal to 1.6e-7 relative (float32 rounding). ``shade`` on its own gained
-nothing (96.8 / 100.9 ms at 1024², the same image), so only the fit's programs ask for them.
+loop over row blocks) the older emitters compiled faster and ran faster on this project's
+machine, with the pass's sums equal to float32 rounding; ``shade`` on its own gained
+nothing, so only the fit's programs ask for them (the measurements: the README's *Fitting*
+section).
 
 An XLA that no longer knows the option compiles as it does by default; other backends are
 left alone.

@@ -324,8 +324,8 @@ def encode_image(out: OutputFile | str | os.PathLike, rgb8, fast: bool = False) 
     """``write_image``'s file for ``out``, encoded in memory and not yet written: so that
     images can be encoded on worker threads (PIL's encoders release the GIL) and written
     in order (``write_encoded``). The extension's format is checked here. ``fast``: a PNG
-    at zlib level 1 instead of PIL's 6 (half the time, files ~1.4x as large: for
-    diagnostic figures; other formats are unchanged)."""
+    at zlib level 1 instead of PIL's 6 (faster, larger files: for diagnostic figures;
+    other formats are unchanged)."""
     import io
 
     from PIL import Image
