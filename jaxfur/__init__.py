@@ -34,9 +34,9 @@ _API = {
         "load_image", "save_npy", "save_png", "fit_camera", "vertex_map", "ColourFactors",
         "apply_factors", "factor_gbuffer", "load_fit_params", "load_params",
     ),
-    "render": ("SSAA_FACTORS", "parity", "render_scene", "scene_gbuffer"),
+    "render": ("SSAA_FACTORS", "parity", "placeholder_gbuffer", "render_scene", "scene_gbuffer"),
     "fitting": (
-        "DEFAULT_FREE", "SOLVERS", "Adam", "LevenbergMarquardt", "FitResult", "fit",
+        "DEFAULT_FREE", "SOLVERS", "Adam", "LevenbergMarquardt", "FitResult", "compile_fit", "fit",
         "stack_views", "BatchFitResult", "fit_batch", "Calibration", "calibrate", "FitProblem",
     ),
 }  # fmt: skip

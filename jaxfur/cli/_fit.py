@@ -436,17 +436,42 @@ def diagnostics(folder, res, gbs, lights, images, masks) -> list:
     return stats
 
 
+def _views(keys, gbs: dict, scenes: dict):
+    """``(gbuffer, lights)`` of the targets' scenes: one view's, or stacked per target."""
+    from ..fitting._residuals import stack_views
+
+    if len(scenes) == 1:
+        return gbs[keys[0]], scenes[keys[0]].lights
+    try:
+        return stack_views([gbs[k] for k in keys], [scenes[k].lights for k in keys])
+    except ValueError as e:
+        raise UsageError(f"--target ... :scene=: {e}") from None
+
+
+def _checked(call, *args, **kwargs):
+    """``call(*args, **kwargs)`` (``fit``, ``compile_fit``), their input errors as the
+    command line's."""
+    from ..fitting._unknowns import FreeSetError
+    from ..io._errors import InputError
+
+    try:
+        return call(*args, **kwargs)
+    except FreeSetError as e:  # e.g. light[3] of a scene with 2 lights
+        raise params_error(e) from None
+    except ValueError as e:  # fit's own checks of its inputs, made before it solves
+        raise InputError(str(e)) from None
+
+
 def fit_command(args) -> int:
     import numpy as np
 
-    from ..fitting._fit import fit, stack_views
+    from ..fitting._fit import compile_fit, fit
     from ..fitting._kept import keeping_programs
-    from ..fitting._unknowns import FreeSetError
     from ..io._budget import check_memory, fit_bytes, max_pixels_override
     from ..io._errors import InputError
     from ..io._input import current_inputs
     from ..io._output import check_outputs, output_folder
-    from ..render._render import scene_gbuffer
+    from ..render._render import placeholder_gbuffer, scene_gbuffer
     from ..scene._file import load_scene
     from ._plot import loss_plot
     from ._util import gl_max_texture
@@ -467,10 +492,13 @@ def fit_command(args) -> int:
     keys = [t.scene or args.scene for t in targets]
     # the start (not the scenes' own [fur]) is the fit's fur; the scenes wear its factors
     fur = (start, start_factors)
-    scenes = {
-        k: load_scene(k, max_pixels=mp, max_side=max_texture, fur=fur) for k in dict.fromkeys(keys)
+    # first without the built-in mesh's textures and maps baked (the camera, lights and
+    # layout are the same), so the fit's programs compile while they are made
+    planned = {
+        k: load_scene(k, max_pixels=mp, max_side=max_texture, fur=fur, bake=False)
+        for k in dict.fromkeys(keys)
     }
-    shape = {k: (s.camera.height, s.camera.width) for k, s in scenes.items()}
+    shape = {k: (s.camera.height, s.camera.width) for k, s in planned.items()}
     if len(set(shape.values())) > 1:
         sizes = ", ".join(f"{k or 'default'}: {w}x{h}" for k, (h, w) in shape.items())
         raise UsageError(
@@ -491,46 +519,45 @@ def fit_command(args) -> int:
         f"fit of {len(targets)} target(s) {w}x{h} with {n_unknowns} unknowns",
         "the scene's camera size, the number of targets or of --params fields",
     )
-    gbs = {k: scene_gbuffer(s) for k, s in scenes.items()}
-    for t, k, m in zip(targets, keys, masks):
-        if not (np.asarray(gbs[k].mask) & m).any():
-            raise InputError(
-                f"--target {t.image}: no pixel to fit (the scene {k or 'default'} "
-                "shows no fur there, or the mask leaves out all of it)"
-            )
-    if len(scenes) == 1:
-        gb, lights = gbs[keys[0]], scenes[keys[0]].lights
-    else:
-        try:
-            gb, lights = stack_views([gbs[k] for k in keys], [scenes[k].lights for k in keys])
-        except ValueError as e:
-            raise UsageError(f"--target ... :scene=: {e}") from None
-    progress = progress_bar_of(f"fit [{args.solver}]", time.perf_counter())
-    try:
-        with keeping_programs(kept):
-            res = fit(
-                gb,
-                lights,
-                images,
-                [t.fu for t in targets],
-                start,
-                free,
-                solver=args.solver,
-                max_steps=args.max_steps,
-                progress=progress,
-                fit_fu=[t.fit_fu for t in targets],
-                space=args.space,
-                mask=np.stack(masks) if use_mask else None,
-                loss=args.loss,
-                robust_scale=args.robust_scale,
-                blur=args.blur,
-                pyramid=args.pyramid,
-                target_kind=args.target_kind,
-            )
-    except FreeSetError as e:  # e.g. light[3] of a scene with 2 lights
-        raise params_error(e) from None
-    except ValueError as e:  # fit's own checks of its inputs, made before it solves
-        raise InputError(str(e)) from None
+    fus = [t.fu for t in targets]
+    options = dict(
+        solver=args.solver,
+        fit_fu=[t.fit_fu for t in targets],
+        space=args.space,
+        mask=np.stack(masks) if use_mask else None,
+        loss=args.loss,
+        robust_scale=args.robust_scale,
+        blur=args.blur,
+        target_kind=args.target_kind,
+    )
+    with keeping_programs(kept):
+        if args.pyramid == 1:  # the fit's programs compile on threads while the data are made
+            like = {k: placeholder_gbuffer(s) for k, s in planned.items()}
+            gb, lights = _views(keys, like, planned)
+            _checked(compile_fit, gb, lights, images, fus, start, free, **options)
+        scenes = {k: load_scene(k, max_pixels=mp, max_side=max_texture, fur=fur) for k in planned}
+        gbs = {k: scene_gbuffer(s) for k, s in scenes.items()}
+        for t, k, m in zip(targets, keys, masks):
+            if not (np.asarray(gbs[k].mask) & m).any():
+                raise InputError(
+                    f"--target {t.image}: no pixel to fit (the scene {k or 'default'} "
+                    "shows no fur there, or the mask leaves out all of it)"
+                )
+        gb, lights = _views(keys, gbs, scenes)
+        progress = progress_bar_of(f"fit [{args.solver}]", time.perf_counter())
+        res = _checked(
+            fit,
+            gb,
+            lights,
+            images,
+            fus,
+            start,
+            free,
+            max_steps=args.max_steps,
+            progress=progress,
+            pyramid=args.pyramid,
+            **options,
+        )
     if res.steps < args.max_steps:
         print(file=sys.stderr)
     report = res.report(truth)

@@ -12,6 +12,7 @@ from ._batch import BatchFitResult as BatchFitResult
 from ._batch import fit_batch as fit_batch
 from ._calibrate import Calibration as Calibration
 from ._calibrate import calibrate as calibrate
+from ._fit import compile_fit as compile_fit
 from ._fit import fit as fit
 from ._lm import SOLVERS as SOLVERS
 from ._problem import FitProblem as FitProblem

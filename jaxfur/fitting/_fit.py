@@ -19,6 +19,7 @@ import numpy as np
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
 from ..scene._factors import factor_gbuffer
+from ._kept import keeping
 from ._lm import FTOL, PHOTO_FTOL, Settings
 from ._problem import FitProblem
 from ._residuals import SPACES, image_residual, stack_views  # noqa: F401  (re-exported)
@@ -26,7 +27,87 @@ from ._result import FitResult, outcome, result_factors
 from ._run_lm import run_lm
 from ._unknowns import DEFAULT_FREE
 
-__all__ = ["DEFAULT_FREE", "FitResult", "fit", "fitted_inputs", "result_factors", "stack_views"]
+__all__ = [
+    "DEFAULT_FREE",
+    "FitResult",
+    "compile_fit",
+    "fit",
+    "fitted_inputs",
+    "result_factors",
+    "stack_views",
+]
+
+
+def _solver_of(solver, target_kind: str):
+    """``(opt, lm)``: the solver ``fit`` runs, and its LM settings (``None``: not an LM)."""
+    if isinstance(solver, str) and solver == "lm":
+        # the named default, our LM from the host: no optimistix to import; a photo fit
+        # stops at PHOTO_FTOL
+        opt = Settings(ftol=PHOTO_FTOL if target_kind == "photo" else FTOL)
+        return opt, opt
+    from ._solvers import LevenbergMarquardt
+    from ._solvers import solver as make_solver
+
+    opt = make_solver(solver)
+    return opt, (opt if isinstance(opt, LevenbergMarquardt) else None)
+
+
+def compile_fit(
+    gbuffer: GBuffer,
+    lights,
+    targets,
+    fus,
+    start: WetDry,
+    free=None,
+    *,
+    solver="lm",
+    mask=None,
+    fit_fu=None,
+    space: str | None = None,
+    loss: str = "l2",
+    robust_scale: float | None = None,
+    blur: float = 0.0,
+    target_kind: str = "render",
+) -> None:
+    """Start compiling, on threads, the programs a ``fit`` with the same arguments runs at
+    its finest level (``prepare``, the pass, the linear solve), from data of the same
+    layout: their values are not read (``render.placeholder_gbuffer`` and zero targets
+    will do), so the compile can run while the real data are made. Only inside
+    ``keeping_programs`` (the command line), where the later ``fit`` gets these programs,
+    waiting for those still being made; elsewhere it does nothing.
+
+    Arguments
+    ---------
+    gbuffer, lights, targets, fus, start, free, solver, mask, fit_fu, space, loss,
+    robust_scale, blur, target_kind
+        As ``fit``'s, of the same shapes, maps and values where they are not data (the
+        lights, wetness, start and options: a program is shared only where it is the same
+        program).
+
+    Returns
+    -------
+    ``None``; bad arguments raise as ``fit``'s would.
+    """
+    if not keeping():
+        return
+    _, lm = _solver_of(solver, target_kind)
+    problem = FitProblem.make(
+        gbuffer,
+        lights,
+        targets,
+        fus,
+        start,
+        free,
+        mask=mask,
+        fit_fu=fit_fu,
+        space=space,
+        loss=loss,
+        robust_scale=robust_scale,
+        blur=blur,
+        target_kind=target_kind,
+        project_linear=lm is not None,
+    )
+    problem.program.compile_everything_ahead(problem.fus, problem.targets, problem.masks)
 
 
 def fit(
@@ -110,16 +191,7 @@ def fit(
     """
     if int(pyramid) != pyramid or pyramid < 1:
         raise ValueError(f"pyramid = {pyramid!r}: expected a number of levels >= 1")
-    if isinstance(solver, str) and solver == "lm":
-        # the named default, our LM from the host: no optimistix to import; a photo fit
-        # stops at PHOTO_FTOL
-        opt = lm = Settings(ftol=PHOTO_FTOL if target_kind == "photo" else FTOL)
-    else:
-        from ._solvers import LevenbergMarquardt
-        from ._solvers import solver as make_solver
-
-        opt = make_solver(solver)
-        lm = opt if isinstance(opt, LevenbergMarquardt) else None
+    opt, lm = _solver_of(solver, target_kind)
     problem = FitProblem.make(
         gbuffer,
         lights,

@@ -79,16 +79,25 @@ MAX_KEPT_BYTES = 256 * 2**20  # the least recently used programs beyond this are
 _FOLDER: contextvars.ContextVar[str | None] = contextvars.ContextVar(
     "jaxfur_programs", default=None
 )
+# key -> Future of compile_program's result: the programs made (or being made) inside this
+# keeping_programs block, shared by every Program that traces the same one
+_MADE: contextvars.ContextVar[dict | None] = contextvars.ContextVar("jaxfur_made", default=None)
+_MADE_LOCK = threading.Lock()
 
 
 @contextlib.contextmanager
 def keeping_programs(folder) -> Iterator[None]:
     """Inside the ``with`` block, the fit's compiled programs are kept under
-    ``folder/programs`` and read back from there (``None``: nothing is kept)."""
-    token = _FOLDER.set(None if folder is None else os.fspath(folder))
+    ``folder/programs`` and read back from there (``None``: nothing is kept), and a program
+    made once in the block is made once only: another ``Program`` tracing the same one (the
+    same key) gets it, waiting for it if a thread is still making it (``compile_program``)."""
+    folder = None if folder is None else os.fspath(folder)
+    token = _FOLDER.set(folder)
+    made = _MADE.set(None if folder is None else {})
     try:
         yield
     finally:
+        _MADE.reset(made)
         _FOLDER.reset(token)
 
 
@@ -322,14 +331,43 @@ def compile_program(name: str, fn, owner, args, on_avals=None):
     (``kept=True``). ``owner.NOT_TRACED`` names the attributes the program never reads.
     ``on_avals(out)``, if given, is called with the program's output types (``out_avals``)
     as soon as they are known: once loaded, or once lowered, before XLA compiles it."""
-    from jax.experimental import serialize_executable
-
     folder = _FOLDER.get()
     key = None if folder is None else program_key(name, owner, args)
     if key is None:
         lowered = jax.jit(fn).lower(*args)
         _tell(on_avals, lowered)
         return compile_lowered(lowered), False
+    made = _MADE.get()
+    if made is None:
+        return _kept_or_compiled(name, fn, owner, args, on_avals, key, folder)
+    with _MADE_LOCK:
+        future = made.get(key)
+        mine = future is None
+        if mine:
+            future = made[key] = Future()
+    if not mine:
+        try:
+            compiled, kept = future.result()
+        except BaseException:  # noqa: BLE001 - it failed there: made here (and raised here)
+            return _kept_or_compiled(name, fn, owner, args, on_avals, key, folder)
+        _tell(on_avals, compiled)
+        return compiled, kept
+    try:
+        result = _kept_or_compiled(name, fn, owner, args, on_avals, key, folder)
+    except BaseException as e:
+        with _MADE_LOCK:
+            made.pop(key, None)  # a later caller makes it again
+        future.set_exception(e)
+        raise
+    future.set_result(result)
+    return result
+
+
+def _kept_or_compiled(name: str, fn, owner, args, on_avals, key: str, folder: str):
+    """``compile_program``'s work for a keyed program: loaded from ``folder``, else compiled
+    (and kept there)."""
+    from jax.experimental import serialize_executable
+
     entry = _unpickled(key, folder)
     if entry is not None:
         try:
@@ -373,8 +411,8 @@ def compile_ahead(jobs, owner) -> dict:
     Arguments
     ---------
     jobs
-        ``(name, fn, args)`` each: ``compile_program(name, fn, owner, args)``; ``args`` may
-        be ``jax.ShapeDtypeStruct``\\ s.
+        ``(name, fn, args)`` or ``(name, fn, args, on_avals)`` each: ``compile_program(name,
+        fn, owner, args, on_avals)``; ``args`` may be ``jax.ShapeDtypeStruct``\\ s.
     owner
         As ``compile_program``'s (its attributes are read on the thread, not written).
 
@@ -385,18 +423,19 @@ def compile_ahead(jobs, owner) -> dict:
     failed); it raises what ``compile_program`` raised. The thread is not a daemon: an
     interpreter that exits waits for it rather than tear JAX down under a running compile.
     """
-    futures = {name: Future() for name, _, _ in jobs}
+    jobs = [(*job, None)[:4] for job in jobs]
+    futures = {job[0]: Future() for job in jobs}
     config = config_values()
 
     def work():
         try:
             give_up = config_values() != config
-            for name, fn, args in jobs:
+            for name, fn, args, on_avals in jobs:
                 if give_up:
                     break
                 t0 = time.perf_counter()
                 try:
-                    compiled, kept = compile_program(name, fn, owner, args)
+                    compiled, kept = compile_program(name, fn, owner, args, on_avals)
                 except BaseException as e:  # noqa: BLE001 - raised where it is needed
                     futures[name].set_exception(e)
                     break

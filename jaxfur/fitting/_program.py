@@ -40,8 +40,10 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..model._colour import linear_to_lab
+from ..model._concrete import concrete, to_device
 from ..model._features import Features
 from ..model._split import ShadingSplit, root_values
 from ._compact import permute_tiles, tile_order, unpermute_tiles
@@ -164,8 +166,7 @@ class Program:
         self.nb = math.ceil(self.h / self.R)
         self.h_pad = self.nb * self.R
         n_l = len(lights)
-        dirs = jnp.stack([jnp.asarray(li.direction) for li in lights], axis=-2)
-        cols = jnp.stack([jnp.asarray(li.color) for li in lights], axis=-2)
+        dirs, cols = (_stacked([getattr(li, k) for li in lights]) for k in ("direction", "color"))
         one = jax.tree_util.tree_map(lambda x: x[0], gbuffer) if self.per_view else gbuffer
         free_roots = {k.root for k in keys_nl if k.is_param or k.kind == "light"}
         if any(self.fit_fu):
@@ -253,7 +254,7 @@ class Program:
     def zeros_r(self):
         """A zero residual in the padded layout, ``(n, 3, h_pad, wl)`` (``r_old`` before any
         step)."""
-        return jnp.zeros((self.n, 3, self.h_pad, self.wl), self.dt)
+        return to_device(np.zeros((self.n, 3, self.h_pad, self.wl), self.dt))
 
     def _blocks(self, state):
         """The pass's trip count: the blocks holding covered tiles (data), or all."""
@@ -275,14 +276,7 @@ class Program:
     def prepare(self, fus, targets, masks, data=None):
         """The hoisted state (compiled once, data as arguments); ``data``: ``data_of``
         another G-buffer (default: the one the program was made with)."""
-        view, target = (self.view_data, self.target_data) if data is None else data
-        args = (
-            view,
-            target,
-            jnp.asarray(fus, self.dt),
-            jnp.asarray(targets, self.dt),
-            jnp.asarray(masks, self.dt),
-        )
+        args = self._prepare_args(fus, targets, masks, data)
         ahead = self._compile_ahead if keeping() else None
         try:
             c = self._compile("prepare", self._prepare, *args, on_avals=ahead)
@@ -290,6 +284,27 @@ class Program:
         except Exception:  # e.g. bad data: no compile ahead outlives the error (the process
             wait(list(self._ahead.values()))  # may end next: not under a running compile)
             raise
+
+    def _prepare_args(self, fus, targets, masks, data=None) -> tuple:
+        view, target = (self.view_data, self.target_data) if data is None else data
+        return (
+            view,
+            target,
+            jnp.asarray(fus, self.dt),
+            jnp.asarray(targets, self.dt),
+            jnp.asarray(masks, self.dt),
+        )
+
+    def compile_everything_ahead(self, fus, targets, masks) -> None:
+        """Under ``keeping_programs``: compile ``prepare`` on a thread, and from its output
+        types the pass and the linear solve on another (``_kept.compile_ahead``), for
+        arguments of the types ``prepare(fus, targets, masks)`` takes; their values are not
+        read. Another ``Program`` of the same problem (a later ``fit`` of the real data)
+        gets these programs, or waits for them (``_kept.keeping_programs``)."""
+        if keeping() and "prepare" not in self._compiled and "prepare" not in self._ahead:
+            args = self._prepare_args(fus, targets, masks)
+            job = ("prepare", self._prepare, args, self._compile_ahead)
+            self._ahead.update(compile_ahead([job], self))
 
     def _compile_ahead(self, state) -> None:
         """Start the pass and the linear solve on a thread (``_kept.compile_ahead``); ``state``:
@@ -578,7 +593,8 @@ class Program:
         """Compile the programs a solve needs now (or join their compiles ahead), so compile
         and run time are reported apart."""
         r0 = self.zeros_r()
-        self._compile("pass", self._pass, u, lin, state, r0, fus_given, delta, jnp.asarray(False))
+        meat = to_device(np.asarray(False))
+        self._compile("pass", self._pass, u, lin, state, r0, fus_given, delta, meat)
         if self.keys_lin:
             self._compile("linear", self._linear, u, state, r0, fus_given, delta)
         return r0
@@ -592,6 +608,15 @@ class Program:
 # (whole command 39 s -> 23 s). One jvp each skips what an unknown does not touch
 # (symbolic zeros); many of them make a program XLA compiles slowly and fuses worse.
 BATCHED_TANGENTS_FROM = 12
+
+
+def _stacked(vectors) -> jax.Array:
+    """The lights' vectors stacked on the second-to-last axis (by a transfer where all are
+    known now: no compile, ``_concrete.to_device``)."""
+    values = [concrete(v) for v in vectors]
+    if all(v is not None for v in values):
+        return to_device(np.stack(values, axis=-2))
+    return jnp.stack([jnp.asarray(v) for v in vectors], axis=-2)
 
 
 _GB_NAMES = ("normal", "tangent", "view", "albedo", "skin", "tangent_map", "wetness", "drying")

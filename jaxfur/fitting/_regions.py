@@ -168,6 +168,13 @@ def _erode(mask, px: int) -> np.ndarray:
     return out
 
 
+def _along(v, planes) -> np.ndarray:
+    """``sum_c v[c] planes[c]`` for a 3-vector and ``(3, h, w)`` planes, as three products
+    and two sums: ``tensordot`` made it a BLAS product, whose woken threads then spin for a
+    while, taking the core the PNG encoders use."""
+    return v[0] * planes[0] + v[1] * planes[1] + v[2] * planes[2]
+
+
 def regions(normal, mask, lights, target, blurred_target=None) -> dict:
     """The regions of one view (see the module doc).
 
@@ -195,9 +202,9 @@ def regions(normal, mask, lights, target, blurred_target=None) -> dict:
     key = max(lights, key=lambda li: float(np.sum(np.asarray(li.color))))
     L = np.asarray(key.direction, np.float64)
     L = L / np.linalg.norm(L)
-    nl = np.tensordot(L, n, axes=1)
+    nl = _along(L, n)
     bt = blur_within(target, mask) if blurred_target is None else blurred_target
-    Y = np.tensordot(_M[1], bt, axes=1)
+    Y = _along(_M[1], bt)
     cut = np.quantile(Y[mask], 1 - HIGHLIGHT_FRACTION) if mask.any() else np.inf
     inner = _erode(mask, SILHOUETTE_PX)
     return {

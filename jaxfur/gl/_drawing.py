@@ -37,12 +37,20 @@ def closed_outward(mesh: Mesh) -> bool:
     return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum()) > 0
 
 
+def _clip_coordinates(mesh: Mesh, camera: Camera) -> np.ndarray:
+    """``(n, 4)`` float64 clip coordinates of the vertices: ``view_proj @ (p, 1)``, summed
+    column by column (no BLAS product, whose threads spin on after it returns and take the
+    core a compile running alongside needs)."""
+    p = np.asarray(mesh.positions, np.float64)
+    m = camera.view_proj()
+    return p[:, :1] * m[:, 0] + p[:, 1:2] * m[:, 1] + p[:, 2:3] * m[:, 2] + m[:, 3]
+
+
 def beyond_near_plane(mesh: Mesh, camera: Camera) -> bool:
     """Whether every vertex of ``mesh`` lies beyond ``camera``'s near plane: then no
     triangle is clipped by it, and the eye is outside any closed surface the mesh forms
     (a surface around the eye has points behind it)."""
-    p = np.column_stack([np.asarray(mesh.positions, np.float64), np.ones(len(mesh.positions))])
-    clip = p @ camera.view_proj().T
+    clip = _clip_coordinates(mesh, camera)
     return bool(np.all(clip[:, 2] > -clip[:, 3]))
 
 
@@ -86,8 +94,7 @@ def screen_bands(mesh: Mesh, camera: Camera, size: tuple[int, int], band: int = 
     triangles that reach the band. Returns ``(x0, x1)``, two ``(n_bands,)`` integer arrays
     (``x0 >= x1`` where no triangle reaches the band), or ``None`` (any sample) where a
     vertex is not beyond the near plane (a clipped triangle can reach anywhere)."""
-    p = np.column_stack([np.asarray(mesh.positions, np.float64), np.ones(len(mesh.positions))])
-    clip = p @ camera.view_proj().T
+    clip = _clip_coordinates(mesh, camera)
     if not np.all(clip[:, 2] > -clip[:, 3]):
         return None
     w, h = size

@@ -7,9 +7,9 @@ the realtime renderer shades them where they are.
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
+from ..model._concrete import to_device
 from ..model._gbuffer import GBuffer
 from ..model._tangents import DEFAULT_LIFT
 from ..scene._camera import Camera
@@ -249,7 +249,7 @@ class GBufferPass:
             ).reshape(h, w, 4)[::-1]
             for i in range(self.n_targets)
         ]
-        planar = lambda a: jnp.asarray(np.ascontiguousarray(a.transpose(2, 0, 1)))  # noqa: E731
+        planar = lambda a: to_device(np.ascontiguousarray(a.transpose(2, 0, 1)))  # noqa: E731
         n, t, e, aw = planes[:4]
         td = planes[4] if self.has_td else None
         sk = planes[-1] if self.has["skin"] else None
@@ -258,10 +258,10 @@ class GBufferPass:
             tangent=planar(t[..., :3]),
             view=planar(e[..., :3]),
             albedo=planar(aw[..., :3]),
-            mask=jnp.asarray(n[..., 3] > 0.5),
-            wetness=jnp.asarray(np.clip(aw[..., 3], 0, 1)) if self.has["wetness"] else None,
+            mask=to_device(n[..., 3] > 0.5),
+            wetness=to_device(np.clip(aw[..., 3], 0, 1)) if self.has["wetness"] else None,
             tangent_map=planar(td[..., :3]) if self.has["tangent_map"] else None,
-            drying=jnp.asarray(np.clip(td[..., 3], 0, 1)) if self.has["drying"] else None,
+            drying=to_device(np.clip(td[..., 3], 0, 1)) if self.has["drying"] else None,
             skin=planar(sk[..., :3]) if self.has["skin"] else None,
         )
 

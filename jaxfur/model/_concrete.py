@@ -22,8 +22,21 @@ def concrete(x) -> np.ndarray | None:
         return None
 
 
+def to_device(x: np.ndarray) -> jax.Array:
+    """A NumPy value as a JAX array of the same (canonical) dtype, by a transfer:
+    ``jnp.asarray`` of a NumPy array compiles a small program for each new shape and dtype
+    (milliseconds each, in every fresh process), ``jax.device_put`` compiles none."""
+    return jax.device_put(np.asarray(x))
+
+
 def as_float(x) -> jax.Array:
     """``x`` as a floating JAX array, keeping an existing floating dtype."""
-    if isinstance(x, (jax.Array, np.ndarray)) and jnp.issubdtype(x.dtype, jnp.inexact):
-        return jnp.asarray(x)
+    if isinstance(x, jax.Array):  # arrays and tracers
+        if jnp.issubdtype(x.dtype, jnp.inexact):
+            return x
+        return jnp.asarray(x, dtype=jnp.result_type(float))
+    if isinstance(x, np.ndarray) and np.issubdtype(x.dtype, np.inexact):
+        return to_device(x)
+    if isinstance(x, (bool, int, float, np.number, np.bool_)) and not isinstance(x, complex):
+        return to_device(np.asarray(x, dtype=jnp.result_type(float)))
     return jnp.asarray(x, dtype=jnp.result_type(float))

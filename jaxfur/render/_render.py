@@ -9,6 +9,7 @@ import numpy as np
 from ..gl._raster import rasterize
 from ..gl._realtime import RealtimeRenderer
 from ..gl._shade import shade_gl
+from ..model._concrete import to_device
 from ..model._gbuffer import GBuffer
 from ..model._shading import shade
 from ..scene._file import Scene
@@ -43,6 +44,40 @@ def scene_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
         lift=scene.lift,
         two_sided=scene.two_sided,
         scale=ssaa,
+    )
+
+
+def placeholder_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
+    """A G-buffer of the layout ``scene_gbuffer(scene, ssaa)`` has (the same planes and
+    maps, shapes and dtypes) without rendering it: its values stand in (unit vectors,
+    every pixel covered), for planning and compiling a program before the data exist
+    (``scene`` may be ``load_scene(..., bake=False)``'s).
+
+    Arguments:
+        scene: a ``Scene``.
+        ssaa: samples per pixel axis, one of ``SSAA_FACTORS``.
+
+    Returns:
+        The planar ``GBuffer``; which optional planes it has follows the scene's maps as
+        the G-buffer pass's do (``wetness``, ``tangent_map``, ``drying``, ``skin``).
+    """
+    _check_ssaa(ssaa)
+    h, w = scene.camera.height * ssaa, scene.camera.width * ssaa
+
+    def plane(c: int):
+        shape = (c, h, w) if c else (h, w)
+        return to_device(np.full(shape, 0.5 if c else 1.0, np.float32))
+
+    return GBuffer(
+        normal=plane(3),
+        tangent=plane(3),
+        view=plane(3),
+        albedo=plane(3),
+        mask=to_device(np.ones((h, w), bool)),
+        wetness=None if scene.wetness_map is None else plane(0),
+        tangent_map=None if scene.tangent_map is None else plane(3),
+        drying=None if scene.drying_map is None else plane(0),
+        skin=None if scene.skin is None else plane(3),
     )
 
 

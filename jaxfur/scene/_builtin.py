@@ -164,6 +164,21 @@ def builtin_albedo(breed: str, size: int = ATLAS_SIZE) -> np.ndarray:
 
 
 @functools.cache
+def atlas_placeholder(breed: str | None = None, size: int = ATLAS_SIZE) -> np.ndarray:
+    """What stands in for an atlas texture left unbaked (``load_scene(bake=False)``): ones,
+    of the baked texture's shape and type (a tangent map of ones decodes to a non-zero
+    vector, as the baked one does); ``breed`` is checked as ``builtin_albedo`` checks it.
+
+    Returns
+    -------
+    (size, size, 3) float32 read-only array of ones.
+    """
+    if breed is not None and breed not in BREEDS:
+        raise ValueError(f"unknown breed texture {breed!r}; known: {', '.join(BREEDS)}")
+    return _frozen(np.ones((size, size, 3), np.float32))
+
+
+@functools.cache
 def builtin_tangent_map(size: int = ATLAS_SIZE) -> np.ndarray:
     """The built-in mesh's dynamic tangent map (SPEC 4) of its hair flow.
 

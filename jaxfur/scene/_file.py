@@ -39,6 +39,7 @@ from ._builtin import (
     DRYING_MAPS,
     PRESET_TEXTURE,
     WETNESS_MAPS,
+    atlas_placeholder,
     builtin_albedo,
     builtin_mesh,
     builtin_tangent_map,
@@ -154,6 +155,7 @@ def load_scene(
     max_side: int = LLVMPIPE_MAX_TEXTURE,
     preset: str | None = None,
     fur: tuple[WetDry, ColourFactors | None] | None = None,
+    bake: bool = True,
 ) -> Scene:
     """Parse a scene file (or ``None``: the built-in default).
 
@@ -171,6 +173,11 @@ def load_scene(
     fur: ``(params, factors)`` that replace the file's ``[fur] preset`` or ``params`` and
         the colour factors of its params file (the command line's ``--params``, or a fit's
         start: ``load_fit_params``); the textures stay the file's. Not with ``preset``.
+    bake: ``False`` leaves the built-in mesh's atlas textures and the named per-vertex maps
+        unbaked: zeros of their shapes stand in for them. The scene has the same camera,
+        lights, fur and layout (which maps it has: ``render.placeholder_gbuffer``), for
+        planning a program before the slow part is made; everything else is read and
+        checked as usual.
 
     Returns
     -------
@@ -193,6 +200,7 @@ def load_scene(
         max_side=max_side,
         preset=preset,
         fur=fur,
+        bake=bake,
     )
 
 
@@ -248,6 +256,7 @@ def scene_from_dict(
     max_side=LLVMPIPE_MAX_TEXTURE,
     preset: str | None = None,
     fur: tuple[WetDry, ColourFactors | None] | None = None,
+    bake: bool = True,
 ) -> Scene:
     """A scene from a parsed TOML dict (``load_scene`` without the file); same arguments."""
     unknown = sorted(set(d) - set(SCENE_KEYS))
@@ -328,7 +337,8 @@ def scene_from_dict(
     if "albedo" in maps and "albedo" not in named:
         albedo = image("albedo", colour=True)
     elif builtin:  # a breed texture: the one named, or the preset's
-        albedo = builtin_albedo(maps.get("albedo", texture_name))
+        breed = maps.get("albedo", texture_name)
+        albedo = builtin_albedo(breed) if bake else atlas_placeholder(breed)
     else:  # a mesh file without a texture: the preset's uniform colour
         albedo = np.asarray(PRESET_ALBEDO.get(preset_name, (0.35, 0.2, 0.09)), np.float32)
 
@@ -337,6 +347,8 @@ def scene_from_dict(
         if v is None:
             return None
         if key in named:  # per vertex, on any mesh
+            if not bake:
+                return np.zeros(len(mesh.positions), np.float32)
             return vertex_map(v, mesh, sun=m.get("sun", DEFAULT_SUN))
         return image(key, colour=False).mean(-1)
 
@@ -348,7 +360,7 @@ def scene_from_dict(
     if named.get("tangent_map") == COMBED_TANGENTS:
         tangent_map = None  # the G-buffer pass combs: per-vertex combs and [fur] lift
     elif "tangent_map" in named:
-        tangent_map = builtin_tangent_map()
+        tangent_map = builtin_tangent_map() if bake else atlas_placeholder()
     elif "tangent_map" in maps:
         tangent_map = image("tangent_map", colour=False)
     else:

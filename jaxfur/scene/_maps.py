@@ -41,6 +41,15 @@ BASSET_TAN = np.array([0.36, 0.17, 0.055])
 TIGER_ORANGE = np.array([0.52, 0.17, 0.028])
 
 
+def _dot(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``a @ v`` for ``(..., 3)`` points and one 3-vector, in float64, as three products and
+    two sums: no BLAS call (whose threads spin on after a large product and take the core a
+    compile needs, and whose kernels round differently from one build to the next)."""
+    a = np.asarray(a, np.float64)
+    v = np.asarray(v, np.float64)
+    return a[..., 0] * v[0] + a[..., 1] * v[1] + a[..., 2] * v[2]
+
+
 # ----------------------------------------------------------------------------------------
 # Noise
 
@@ -218,7 +227,7 @@ def _spots(p: np.ndarray, cell: float, r_lo: float, r_hi: float, seed: int) -> n
 
 def _brown(p, n, body, seed):
     r = body["regions"]
-    up = n @ UP
+    up = _dot(n, UP)
     top = _smoothstep(0.2, 0.9, up) * _smoothstep(0.55, 0.75, p[:, 1])  # the back
     dark = 1 - 0.28 * top * (1 - r["muzzle"]) - 0.2 * r["ear"] - 0.1 * r["muzzle"]
     col = RED_BROWN * dark[:, None]
@@ -227,7 +236,7 @@ def _brown(p, n, body, seed):
 
 def _black_and_tan(p, n, body, seed):
     r, a, lm = body["regions"], body["along"], body["landmarks"]
-    up = n @ UP
+    up = _dot(n, UP)
     wobble = 0.12 * fbm(p, 0.05, seed + 2)
     limbs = r["leg"] + r["paw"]
     tan = r["muzzle"] * (1 - 0.8 * _smoothstep(0.6, 0.9, up))  # sides and chin, dark bridge
@@ -255,7 +264,7 @@ def _dalmatian(p, n, body, seed):
 
 def _basset(p, n, body, seed):
     r, a, lm = body["regions"], body["along"], body["landmarks"]
-    up = n @ UP
+    up = _dot(n, UP)
     wobble = 0.15 * fbm(p, 0.08, seed + 6)
     saddle = r["torso"] * _smoothstep(-0.25, 0.15, up + wobble)
     saddle *= _smoothstep(-0.62, -0.5, p[:, 0]) * _smoothstep(0.5, 0.38, p[:, 0] + wobble)
@@ -278,7 +287,7 @@ def _basset(p, n, body, seed):
 
 def _tiger(p, n, body, seed):
     r, a = body["regions"], body["along"]
-    up = n @ UP
+    up = _dot(n, UP)
     warp = 0.05 * fbm(p, 0.12, seed + 9)
     # stripes wrap around the body (bands across the spine), rings round legs and tail
     body_phase = 8.0 * (p[:, 0] + warp) + 0.8 * np.sin(7 * p[:, 1] + 3 * p[:, 0])
@@ -402,7 +411,7 @@ def directional_visibility(
     d = d / np.linalg.norm(d)
     e1, e2 = _basis(d)
     o = np.asarray(occluders, np.float64)
-    uo, vo, ho = o @ e1, o @ e2, o @ d
+    uo, vo, ho = _dot(o, e1), _dot(o, e2), _dot(o, d)
     u0, v0 = uo.min() - cell, vo.min() - cell
     nu = int((uo.max() - u0) / cell) + 2
     nv = int((vo.max() - v0) / cell) + 2
@@ -410,14 +419,14 @@ def directional_visibility(
     key = ((uo - u0) / cell).astype(np.int64) * nv + ((vo - v0) / cell).astype(np.int64)
     np.maximum.at(top, key, ho)
     p = np.asarray(points, np.float64)
-    iu = np.clip(((p @ e1 - u0) / cell).astype(np.int64), 0, nu - 1)
-    iv = np.clip(((p @ e2 - v0) / cell).astype(np.int64), 0, nv - 1)
+    iu = np.clip(((_dot(p, e1) - u0) / cell).astype(np.int64), 0, nu - 1)
+    iv = np.clip(((_dot(p, e2) - v0) / cell).astype(np.int64), 0, nv - 1)
     if normals is None:
         bias = 2 * cell
     else:
-        cos = np.clip(np.asarray(normals, np.float64) @ d, 1e-3, 1)
+        cos = np.clip(_dot(normals, d), 1e-3, 1)
         bias = cell * np.minimum(1.5 + 1.5 * np.sqrt(1 - cos * cos) / cos, 6)
-    return (p @ d >= top[iu * nv + iv] - bias).astype(np.float64)
+    return (_dot(p, d) >= top[iu * nv + iv] - bias).astype(np.float64)
 
 
 def sky_visibility(
@@ -459,7 +468,7 @@ def sky_visibility(
     dirs = np.stack([rad * np.cos(phi), y, rad * np.sin(phi)], -1)
     total = np.zeros(len(p))
     for d in dirs:
-        w = np.clip(n @ d, 0, None)
+        w = np.clip(_dot(n, d), 0, None)
         total += w * directional_visibility(p, d, occ, n, cell)
     return np.clip(total / dirs[:, 1].sum(), 0, 1).reshape(shape)
 
@@ -510,7 +519,7 @@ def rain_wetness(
     del body
     p, n, occ, shape = _flat_samples(points, normals, occluders)
     sky = sky_visibility(p, n, occ)
-    exposure = 0.4 * _height01(p, occ) + 0.35 * np.clip(n @ UP, 0, None) + 0.25 * sky
+    exposure = 0.4 * _height01(p, occ) + 0.35 * np.clip(_dot(n, UP), 0, None) + 0.25 * sky
     m = 1 - (exposure - 0.1) / 0.8 + 0.06 * fbm(p, 0.1, seed + 21)
     return np.clip(m, 0, 1).astype(np.float32).reshape(shape)
 
@@ -556,6 +565,6 @@ def sun_drying(
     if not (np.isfinite(length) and length > 0):
         raise ValueError(f"sun = {sun!r}: expected a non-zero, finite direction [x, y, z]")
     s = s / length
-    lit = np.clip(n @ s, 0, None) * directional_visibility(p, s, occ, n)
+    lit = np.clip(_dot(n, s), 0, None) * directional_visibility(p, s, occ, n)
     m = 0.85 * lit + 0.15 * _height01(p, occ) + 0.05 * fbm(p, 0.1, seed + 31)
     return np.clip(m, 0, 1).astype(np.float32).reshape(shape)

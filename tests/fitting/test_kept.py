@@ -2,8 +2,11 @@
 the traced program reads, a kept program computes what a fresh compile computes on other
 data, and an entry that does not load is a miss."""
 
+import contextvars
 import dataclasses
 import os
+import threading
+import time
 
 import jax
 import jax.numpy as jnp
@@ -13,7 +16,13 @@ import pytest
 import jaxfur
 from jaxfur.fitting import _kept
 from jaxfur.fitting._fit import fit
-from jaxfur.fitting._kept import Unkeyable, fingerprint, keeping_programs, program_key
+from jaxfur.fitting._kept import (
+    Unkeyable,
+    arg_types,
+    fingerprint,
+    keeping_programs,
+    program_key,
+)
 from jaxfur.fitting._problem import FitProblem
 from jaxfur.model._split import ShadingSplit
 
@@ -211,3 +220,87 @@ def test_a_program_kept_elsewhere_is_kept_again(tiger_fit_problem, tmp_path,
     a, b = (sorted(os.listdir(tmp_path / f / "programs")) for f in "ab")
     assert len(a) >= 2 and a == b
     _same(*loaded)
+
+
+class Owner:
+    """A program's owner: what it traces is ``scale``."""
+
+    NOT_TRACED = ()
+
+    def __init__(self, scale):
+        self.scale = scale
+
+    def fn(self, x):
+        return x * self.scale
+
+
+@pytest.fixture
+def made(monkeypatch):
+    """The programs ``_kept`` compiled or loaded (memo hits are not counted); ``gate``:
+    an event the first one waits for, ``fail``: what the first one raises."""
+    state = {"calls": [], "gate": None, "fail": None}
+    real = _kept._kept_or_compiled
+
+    def counted(name, *a, **kw):
+        state["calls"].append(name)
+        if state["gate"] is not None and len(state["calls"]) == 1:
+            assert state["gate"].wait(30)
+        if state["fail"] is not None and len(state["calls"]) == 1:
+            raise state["fail"]
+        return real(name, *a, **kw)
+
+    monkeypatch.setattr(_kept, "_kept_or_compiled", counted)
+    return state
+
+
+def test_a_program_is_made_once_a_block(tmp_path, made):
+    """Two owners tracing the same program get one executable in a block; another traced
+    value is another program; the next block loads it from the folder; outside a block
+    nothing is shared."""
+    x = jnp.ones(3)
+    with keeping_programs(tmp_path):
+        a, kept_a = _kept.compile_program("t", Owner(2.0).fn, Owner(2.0), (x,))
+        b, kept_b = _kept.compile_program("t", Owner(2.0).fn, Owner(2.0), (x,))
+        c, _ = _kept.compile_program("t", Owner(3.0).fn, Owner(3.0), (x,))
+    assert a is b and not kept_a and not kept_b and c is not a
+    assert made["calls"] == ["t", "t"]
+    np.testing.assert_array_equal(a(x), 2 * x)
+    np.testing.assert_array_equal(c(x), 3 * x)
+    with keeping_programs(tmp_path):
+        d, kept_d = _kept.compile_program("t", Owner(2.0).fn, Owner(2.0), (x,))
+    assert kept_d and d is not a and made["calls"] == ["t", "t", "t"]
+    _kept.compile_program("t", Owner(2.0).fn, Owner(2.0), (x,))  # not keeping: compiled
+    assert made["calls"] == ["t", "t", "t"]  # (a key needs a folder: not counted here)
+
+
+def test_a_caller_waits_for_the_program_a_thread_makes(tmp_path, made):
+    """The second caller waits for the first's compile and gets its executable (told its
+    output types, as a loaded one is); if the first fails, the waiting caller makes it
+    itself, and the first raises its own error."""
+    x = jnp.ones(3)
+    for fail in (None, RuntimeError("no")):
+        made.update(calls=[], gate=threading.Event(), fail=fail)
+        got, told = {}, []
+        with keeping_programs(tmp_path / str(fail is None)):
+            ctx = contextvars.copy_context()
+
+            def first(got):
+                try:
+                    got["first"] = _kept.compile_program("t", Owner(2.0).fn, Owner(2.0), (x,))
+                except RuntimeError as e:
+                    got["first"] = e
+
+            t = threading.Thread(target=ctx.run, args=(first, got))
+            t.start()
+            while not made["calls"]:  # the first is inside, held at the gate
+                time.sleep(0.001)
+            done = threading.Timer(0.2, made["gate"].set)
+            done.start()
+            second = _kept.compile_program("t", Owner(2.0).fn, Owner(2.0), (x,), told.append)
+            t.join()
+        if fail is None:
+            assert second == got["first"] and made["calls"] == ["t"]
+        else:
+            assert got["first"] is fail and made["calls"] == ["t", "t"]
+        np.testing.assert_array_equal(second[0](x), 2 * x)
+        assert arg_types(told) == arg_types([2 * x])

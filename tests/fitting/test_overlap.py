@@ -22,9 +22,10 @@ import pytest
 import jaxfur
 from jaxfur.cli import _interrupt
 from jaxfur.fitting import _kept, _program
-from jaxfur.fitting._fit import fit
+from jaxfur.fitting._fit import compile_fit, fit
 from jaxfur.fitting._kept import arg_types, keeping_programs, out_avals, program_key
 from jaxfur.fitting._problem import FitProblem
+from jaxfur.render import placeholder_gbuffer
 
 ROOT = Path(__file__).resolve().parents[2]
 FREE = ("wet.Kd", "dry.p", "albedo")  # the albedo factors: a linear solve too
@@ -125,18 +126,26 @@ def _same(a, b):
     assert a.std_errors == b.std_errors
 
 
+@pytest.fixture(scope="module")
+def in_order(tiger_fit_problem):
+    """The fit compiled in order (no kept programs): ``(result, spy)``."""
+    with pytest.MonkeyPatch.context() as mp:
+        spy = Spy(mp)
+        return _fit(tiger_fit_problem), spy
+
+
 def test_a_fit_compiled_ahead_ends_where_one_compiled_in_order_ends(
-    tiger_fit_problem, tmp_path, monkeypatch
+    tiger_fit_problem, tmp_path, monkeypatch, in_order
 ):
     """In order (no kept programs), then compiled ahead cold, then loaded ahead warm: the
     same parameters, every step's loss, factors and standard errors, to the bit. Ahead,
     prepare is made on the main thread and the pass and linear solve on the thread; each
     program's ``compile_times`` is its own wall time there, ``waited`` what the caller
     waited for it (at most that, once the thread's own time is spent)."""
-    spy = Spy(monkeypatch)
-    in_order = _fit(tiger_fit_problem)
+    in_order, first = in_order
     main = threading.main_thread().name
-    assert {t for _, t in spy.calls} == {main} and not spy.owners
+    assert {t for _, t in first.calls} == {main} and not first.owners
+    spy = Spy(monkeypatch)
     runs = []
     for kept in ("compiled", "kept"):
         spy.calls.clear()
@@ -337,3 +346,35 @@ def test_no_compile_ahead_outlives_a_failing_prepare(tiger_fit_problem, tmp_path
     assert e.value is err
     ahead = p.program._ahead
     assert set(ahead) == {"pass"} and ahead["pass"].done()
+
+
+def test_a_fit_compiled_ahead_from_a_placeholder_gbuffer(
+    tiger_fit_problem, tmp_path, monkeypatch, in_order
+):
+    """``compile_fit`` on the scene's placeholder G-buffer and zero targets, then the fit
+    of the real data in the same ``keeping_programs`` block: each program is made once,
+    on the compile threads (the fit gets them there), and the fit ends where one compiled
+    in order ends, to the bit."""
+    sc, gb, truth, tg = tiger_fit_problem
+    made = []
+    real = _kept._kept_or_compiled
+
+    def counted(name, *a, **kw):
+        made.append((name, threading.current_thread().name))
+        return real(name, *a, **kw)
+
+    monkeypatch.setattr(_kept, "_kept_or_compiled", counted)
+    start = jaxfur.preset("dalmatian")
+    like = placeholder_gbuffer(sc)
+    assert arg_types(like) == arg_types(gb)
+    with keeping_programs(tmp_path):
+        compile_fit(like, sc.lights, np.zeros(tg.shape, np.float32), [0.0, 1.0], start, FREE)
+        res = _fit(tiger_fit_problem)
+    _same(res, in_order[0])
+    assert sorted(n for n, _ in made) == ["linear", "pass", "prepare"]
+    assert all(t.startswith(_kept.COMPILING) for _, t in made)
+    assert res.levels[0]["programs"] == {"prepare": "compiled", "pass": "compiled",
+                                         "linear": "compiled"}  # fmt: skip
+    with keeping_programs(None):  # nothing kept: nothing to share, nothing done
+        compile_fit(like, sc.lights, np.zeros(tg.shape, np.float32), [0.0, 1.0], start, FREE)
+    assert len(made) == 3

@@ -204,3 +204,14 @@ def test_diagnose_is_delta_e_and_the_region_stats(sphere64):
     empty = np.zeros_like(om)
     de0, st0 = diagnose(fitted, target, np.asarray(gb.normal), empty, lights)
     assert not de0.any() and all(v == {"pixels": 0} for v in st0.values())
+
+
+def test_along_is_the_float64_contraction():
+    """``_regions._along`` (no BLAS call) is ``tensordot(v, planes, 1)`` to rounding."""
+    from jaxfur.fitting import _regions
+
+    rng = np.random.default_rng(1)
+    planes, v = rng.normal(size=(3, 7, 9)), rng.normal(size=3)
+    want = np.tensordot(v, planes, axes=1)
+    bound = 4 * np.finfo(np.float64).eps * np.tensordot(np.abs(v), np.abs(planes), axes=1)
+    assert (np.abs(_regions._along(v, planes) - want) <= bound).all()

@@ -265,3 +265,18 @@ def test_culling_and_clearing_only_the_mesh_bands_keep_every_frame_right(dog):
         rt.release()
         full.release()
     assert not BackFaceCulling(dog.mesh, True, True).possible  # two-sided: back faces seen
+
+
+def test_clip_coordinates_are_the_float64_product():
+    """``_drawing._clip_coordinates`` (column by column, no BLAS call) is ``(p, 1) @ VP.T``
+    in float64 to rounding."""
+    from jaxfur.gl._drawing import _clip_coordinates
+
+    rng = np.random.default_rng(2)
+    p = rng.normal(size=(300, 3)).astype(np.float32)
+    mesh = Mesh(p, p / np.linalg.norm(p, axis=1, keepdims=True), None, np.zeros((0, 3), int))
+    cam = Camera(eye=(0.5, 1.0, 4.0), target=(0.0, 0.2, 0.0))
+    ph = np.column_stack([p.astype(np.float64), np.ones(len(p))])
+    m = cam.view_proj()
+    bound = 8 * np.finfo(np.float64).eps * (np.abs(ph) @ np.abs(m).T)
+    assert (np.abs(_clip_coordinates(mesh, cam) - ph @ m.T) <= bound).all()

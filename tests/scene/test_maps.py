@@ -224,3 +224,20 @@ def test_per_vertex_map_is_interpolated_across_each_triangle():
     np.testing.assert_allclose(np.asarray(gb.drying)[inside], 1 - expect[inside], atol=2e-6)
     with pytest.raises(ValueError, match="per-vertex wetness map of 2 values"):
         rasterize(mesh, cam, (0.3, 0.2, 0.1), wetness=vals[:2])
+
+
+def test_dot_is_the_float64_product():
+    """``_maps._dot`` (three products, two sums: no BLAS call) is ``a @ v`` in float64 to
+    rounding, for float32 and float64 points; against ``UP`` it is the y component."""
+    from jaxfur.scene import _maps
+
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(500, 3))
+    v = rng.normal(size=3)
+    for x in (a, a.astype(np.float32)):
+        want = np.asarray(x, np.float64) @ v
+        got = _maps._dot(x, v)
+        assert got.dtype == np.float64
+        bound = 4 * np.finfo(np.float64).eps * (np.abs(x) @ np.abs(v))
+        assert (np.abs(got - want) <= bound).all()
+    np.testing.assert_array_equal(_maps._dot(a, _maps.UP), a[:, 1])
