@@ -195,17 +195,18 @@ def _run(argv: list[str] | None) -> int:
         _say(getattr(e, "prog", "jaxfur"), f"error: {e}")
         return 2
     prog = f"jaxfur {args.command}"
-    from ._startup import settle
+    from ..io._cache import caching, user_cache
+    from ._startup import prebake, settle
 
+    cache = None if getattr(args, "no_asset_cache", False) else user_cache()
+    prebake(args, cache)  # the built-in textures, in a process of their own, while JAX imports
     settle()
     from ..gl._context import GLUnavailableError
-    from ..io._cache import caching, user_cache
     from ..io._errors import InputError
     from ..io._input import recording_inputs
     from ..io._output import on_create
     from ._interrupt import remove_on_interrupt
 
-    cache = None if getattr(args, "no_asset_cache", False) else user_cache()
     try:
         with recording_inputs(), on_create(remove_on_interrupt), caching(cache):
             return _commands()[args.command](args)

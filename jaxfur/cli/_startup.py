@@ -1,4 +1,5 @@
-"""The console's start-up: Python's cyclic garbage collector held off while JAX is imported.
+"""The console's start-up: Python's cyclic garbage collector held off while JAX is imported,
+and the built-in mesh's textures baked meanwhile, in a process of their own (``prebake``).
 
 Importing JAX, equinox and jaxfur makes several hundred thousand long-lived objects (modules,
 functions, classes) and no garbage worth collecting; with the collector on, its full
@@ -41,3 +42,22 @@ def settle() -> None:
         gc.freeze()
         gc.enable()
         _held = False
+
+
+def prebake(args, cache) -> None:
+    """Start baking the built-in textures the command's scenes need into the asset cache
+    ``cache`` (``scene._prebake``), for the commands that read scene files; ``None``: no
+    cache, nothing baked ahead. The console entry point's only (after ``hold``): ``main``
+    in a caller's process starts no process."""
+    if not _held or cache is None or not hasattr(args, "scene"):  # the console only
+        return
+    from ..scene._prebake import start
+    from ._fit import parse_target
+
+    scenes = []
+    for spec in getattr(args, "target", None) or ():  # jaxfur fit's --target ...:scene=
+        try:
+            scenes.append(parse_target(spec).scene or args.scene)
+        except Exception:  # noqa: BLE001 - the command reports it
+            pass
+    start(list(dict.fromkeys(scenes or [args.scene])), cache, getattr(args, "preset", None))

@@ -44,6 +44,14 @@ PRESET_TEXTURE = {
     "dog": "brown_dachshund",
     "tiger": "tiger",
 }
+DEFAULT_FUR_PRESET = "brown_dachshund"  # a scene's [fur] preset when it names none
+DEFAULT_TEXTURE = "brown_dachshund"  # the built-in mesh's breed texture for other presets
+# The built-in mesh's defaults when the scene names none (README "Scenes").
+BUILTIN_WETNESS_MAP = "rain"
+BUILTIN_TANGENT_MAP = "flow"  # its hair flow baked into a dynamic tangent map (SPEC 4)
+# no tangent map: the mesh's per-vertex combing directions (the built-in's hair flow, a
+# file's [fur] comb), lifted off the skin by [fur] lift (SPEC 4's combed tangent)
+COMBED_TANGENTS = "combs"
 # named per-vertex maps: which scene key takes each name
 WETNESS_MAPS = ("height", "rain")
 DRYING_MAPS = ("sun",)
@@ -125,6 +133,9 @@ def _kept(name: str, size: int, make) -> np.ndarray:
     when there is one (a hit of another shape or type is a miss)."""
     if cache_folder() is None:
         return _frozen(make())
+    from . import _prebake
+
+    _prebake.wait()  # the baking process of the command line, if one runs
     key = f"{name}-{size}-{_bake_digest()}"
     hit = read_cached("atlas", key, ("texture",))
     if hit is not None:

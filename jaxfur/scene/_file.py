@@ -35,7 +35,12 @@ from ..model._presets import PRESET_ALBEDO, PRESETS
 from ..model._presets import preset as preset_params
 from ..model._tangents import DEFAULT_LIFT, TANGENT_MAP_MIN_LENGTH
 from ._builtin import (
+    BUILTIN_TANGENT_MAP,
+    BUILTIN_WETNESS_MAP,
+    COMBED_TANGENTS,
+    DEFAULT_FUR_PRESET,
     DEFAULT_SUN,
+    DEFAULT_TEXTURE,
     DRYING_MAPS,
     PRESET_TEXTURE,
     WETNESS_MAPS,
@@ -58,13 +63,6 @@ CAMERA_MAX_SIDE = 8192  # Camera's own limit (scene/_camera.py)
 LIFT_MAX = 10.0  # lift = 10: hairs 84 degrees off the skin; beyond, numerically standing up
 LIGHT_MAX = 1e4  # a light colour component (linear RGB intensity)
 
-
-# The built-in mesh's defaults when the scene names none (README "Scenes").
-BUILTIN_WETNESS_MAP = "rain"
-BUILTIN_TANGENT_MAP = "flow"  # its hair flow baked into a dynamic tangent map (SPEC 4)
-# no tangent map: the mesh's per-vertex combing directions (the built-in's hair flow, a
-# file's [fur] comb), lifted off the skin by [fur] lift (SPEC 4's combed tangent)
-COMBED_TANGENTS = "combs"
 
 SCENE_KEYS = {
     "mesh": {
@@ -286,7 +284,7 @@ def scene_from_dict(
         preset_name = None
         wd, factors = load_fit_params(rel(fur["params"]), f"{where}: [fur] params")
     else:
-        preset_name = fur.get("preset", "brown_dachshund")
+        preset_name = fur.get("preset", DEFAULT_FUR_PRESET)
         wd = preset_params(preset_name)
     if override is not None:  # the fur and factors of --params, or of a fit's start
         wd, factors = override
@@ -333,7 +331,7 @@ def scene_from_dict(
         )
         return load_image(rel(maps[key]), colour=colour, where=what, limit=limit)
 
-    texture_name = PRESET_TEXTURE.get(preset_name, "brown_dachshund")
+    texture_name = PRESET_TEXTURE.get(preset_name, DEFAULT_TEXTURE)
     if "albedo" in maps and "albedo" not in named:
         albedo = image("albedo", colour=True)
     elif builtin:  # a breed texture: the one named, or the preset's

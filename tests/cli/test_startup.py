@@ -60,3 +60,28 @@ def test_the_console_holds_the_collector_and_main_settles_it(restore_gc, monkeyp
     with pytest.raises(SystemExit):
         _main.console()
     assert seen == {"held": True, "on_after": True, "code": 2}
+
+
+def test_the_console_bakes_ahead_for_the_scenes_of_the_command(restore_gc, monkeypatch, tmp_path):
+    """After ``hold`` (the console), ``prebake`` starts the baking process for the
+    command's scenes (a fit's targets' ``scene=``, else ``--scene``) with ``--preset``;
+    without a cache folder, for a command without scenes, or from ``main`` alone, none."""
+    import argparse
+
+    from jaxfur.scene import _prebake
+
+    started = []
+    monkeypatch.setattr(_prebake, "start", lambda *a: started.append(a))
+    fit = argparse.Namespace(
+        scene="s.toml", target=["a.npy:fu=0", "b.npy:fu=1:scene=t.toml", "c.npy:fu=1"]
+    )
+    render = argparse.Namespace(scene=None, preset="tiger")
+    _startup.prebake(fit, tmp_path)  # not the console: nothing
+    assert started == []
+    gc.enable()
+    _startup.hold()
+    _startup.prebake(fit, tmp_path)
+    _startup.prebake(render, tmp_path)
+    _startup.prebake(render, None)
+    _startup.prebake(argparse.Namespace(manifest="m.toml"), tmp_path)
+    assert started == [(["s.toml", "t.toml"], tmp_path, None), ([None], tmp_path, "tiger")]
