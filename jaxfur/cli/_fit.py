@@ -492,10 +492,11 @@ def fit_command(args) -> int:
     keys = [t.scene or args.scene for t in targets]
     # the start (not the scenes' own [fur]) is the fit's fur; the scenes wear its factors
     fur = (start, start_factors)
-    # first without the built-in mesh's textures and maps baked (the camera, lights and
-    # layout are the same), so the fit's programs compile while they are made
+    # with kept programs, first without the built-in mesh's textures and maps baked (the
+    # camera, lights and layout are the same), so the fit's programs compile while they are
+    ahead = kept is not None and args.pyramid == 1
     planned = {
-        k: load_scene(k, max_pixels=mp, max_side=max_texture, fur=fur, bake=False)
+        k: load_scene(k, max_pixels=mp, max_side=max_texture, fur=fur, bake=not ahead)
         for k in dict.fromkeys(keys)
     }
     shape = {k: (s.camera.height, s.camera.width) for k, s in planned.items()}
@@ -531,11 +532,14 @@ def fit_command(args) -> int:
         target_kind=args.target_kind,
     )
     with keeping_programs(kept):
-        if args.pyramid == 1:  # the fit's programs compile on threads while the data are made
+        scenes = planned
+        if ahead:  # the fit's programs compile on threads while the data are made
             like = {k: placeholder_gbuffer(s) for k, s in planned.items()}
             gb, lights = _views(keys, like, planned)
             _checked(compile_fit, gb, lights, images, fus, start, free, **options)
-        scenes = {k: load_scene(k, max_pixels=mp, max_side=max_texture, fur=fur) for k in planned}
+            scenes = {
+                k: load_scene(k, max_pixels=mp, max_side=max_texture, fur=fur) for k in planned
+            }
         gbs = {k: scene_gbuffer(s) for k, s in scenes.items()}
         for t, k, m in zip(targets, keys, masks):
             if not (np.asarray(gbs[k].mask) & m).any():

@@ -348,6 +348,9 @@ def test_no_compile_ahead_outlives_a_failing_prepare(tiger_fit_problem, tmp_path
     assert set(ahead) == {"pass"} and ahead["pass"].done()
 
 
+# slow (a compile of its own); the default tier's CLI fit (tests/cli/test_cli_fit.py)
+# runs the same path and checks the fit it ends with
+@pytest.mark.extensive
 def test_a_fit_compiled_ahead_from_a_placeholder_gbuffer(
     tiger_fit_problem, tmp_path, monkeypatch, in_order
 ):

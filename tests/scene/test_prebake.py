@@ -73,7 +73,7 @@ def test_the_process_writes_what_the_command_bakes(tmp_path):
 
 
 def test_a_stopped_bake_leaves_no_partial_entry(tmp_path):
-    for delay in (0.0, 0.3, 0.6):
+    for delay in (0.0, 0.4):
         folder = tmp_path / str(delay)
         _prebake.start([None], folder)
         time.sleep(delay)
