@@ -66,6 +66,12 @@ def _entry(folder: str | None, kind: str, name: str) -> str | None:
     return path if stat.S_ISREG(st.st_mode) and st.st_size <= MAX_CACHE_BYTES else None
 
 
+def has_cached(kind: str, key: str) -> bool:
+    """Whether entry ``key`` of ``kind`` is there to read (``read_cached`` may still find it
+    unreadable), without reading it."""
+    return _entry(cache_folder(), kind, key + ".npz") is not None
+
+
 def read_cached(kind: str, key: str, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
     """The arrays ``names`` of entry ``key`` of ``kind`` (``<folder>/<kind>/<key>.npz``), or
     ``None`` when there is no cache, no such entry, or the entry cannot be read whole."""

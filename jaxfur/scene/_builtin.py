@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io._cache import cache_folder, read_cached, write_cached
+from ..io._cache import cache_folder, has_cached, read_cached, write_cached
 from . import _dachshund, _flow, _maps
 from ._dachshund import Dachshund, atlas_raster, bake, bake_body, load_dachshund
 from ._flow import bake_tangent_map
@@ -128,6 +128,16 @@ def _bake_digest() -> str:
     return h.hexdigest()[:16]
 
 
+def _atlas_key(name: str, size: int) -> str:
+    """The asset cache key of atlas texture ``name`` (``albedo-<breed>``, ``tangent``)."""
+    return f"{name}-{size}-{_bake_digest()}"
+
+
+def atlas_cached(name: str, size: int = ATLAS_SIZE) -> bool:
+    """Whether the cache folder chosen holds atlas texture ``name`` (not read)."""
+    return cache_folder() is not None and has_cached("atlas", _atlas_key(name, size))
+
+
 def _kept(name: str, size: int, make) -> np.ndarray:
     """``make()``, a ``(size, size, 3)`` float32 atlas texture, through the cache folder
     when there is one (a hit of another shape or type is a miss)."""
@@ -136,7 +146,7 @@ def _kept(name: str, size: int, make) -> np.ndarray:
     from . import _prebake
 
     _prebake.wait()  # the baking process of the command line, if one runs
-    key = f"{name}-{size}-{_bake_digest()}"
+    key = _atlas_key(name, size)
     hit = read_cached("atlas", key, ("texture",))
     if hit is not None:
         a = hit["texture"]

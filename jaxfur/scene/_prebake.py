@@ -27,6 +27,7 @@ from ._builtin import (
     DEFAULT_FUR_PRESET,
     DEFAULT_TEXTURE,
     PRESET_TEXTURE,
+    atlas_cached,
     builtin_albedo,
     builtin_tangent_map,
 )
@@ -63,6 +64,8 @@ def bake(names) -> None:
     """Bake the textures ``names`` (``textures_needed``'s) into the cache folder chosen
     (``io.caching``)."""
     for name in names:
+        if atlas_cached(name):  # a later run: nothing to bake, nothing to read
+            continue
         if name == "tangent":
             builtin_tangent_map()
         else:
