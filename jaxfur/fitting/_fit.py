@@ -91,22 +91,9 @@ def compile_fit(
     if not keeping():
         return
     _, lm = _solver_of(solver, target_kind)
-    problem = FitProblem.make(
-        gbuffer,
-        lights,
-        targets,
-        fus,
-        start,
-        free,
-        mask=mask,
-        fit_fu=fit_fu,
-        space=space,
-        loss=loss,
-        robust_scale=robust_scale,
-        blur=blur,
-        target_kind=target_kind,
-        project_linear=lm is not None,
-    )
+    kw = dict(mask=mask, fit_fu=fit_fu, space=space, loss=loss, robust_scale=robust_scale)
+    kw.update(blur=blur, target_kind=target_kind, project_linear=lm is not None)
+    problem = FitProblem.make(gbuffer, lights, targets, fus, start, free, **kw)
     problem.program.compile_everything_ahead(problem.fus, problem.targets, problem.masks)
 
 
