@@ -311,6 +311,9 @@ def vertex_map(name: str, mesh: Mesh, *, sun=DEFAULT_SUN) -> np.ndarray:
         h.update(np.ascontiguousarray(np.asarray(a), dt).tobytes())
     key = f"{name}-{h.hexdigest()[:32]}-{_bake_digest()}"
     n_vertices = len(mesh.positions)
+    from . import _prebake
+
+    _prebake.wait()  # the baking process of the command line, if one runs
     hit = read_cached("vertex_maps", key, ("map",))
     if hit is not None:
         m = hit["map"]

@@ -4,11 +4,11 @@ A command line that reads scenes (``jaxfur fit``, ``render``...) spends its firs
 importing JAX on one core. ``start`` runs ``python -m jaxfur.scene._prebake`` beside it:
 that process imports NumPy and the bakers only (this subpackage's modules that import JAX
 are imported on first use: ``scene/__init__``), reads the scene files, and bakes the
-textures they need (``textures_needed``) into the asset cache, where ``_builtin`` finds
-them. ``_builtin`` waits for it (``wait``) before it looks in the cache; whatever it did not
-make (it failed, or it was stopped) is baked there as before. It writes nothing but cache
-entries, atomically, and says nothing; a Ctrl-C ends it with the command, and the command's
-exit stops it (``stop``).
+textures and per-vertex maps they need (``textures_needed``) into the asset cache, where
+``_builtin`` finds them. ``_builtin`` waits for it (``wait``) before it looks in the
+cache; whatever it did not make (it failed, or it was stopped) is baked there as before.
+It writes nothing but cache entries, atomically, and says nothing; a Ctrl-C ends it with
+the command, and the command's exit stops it (``stop``).
 
 What it predicts is checked against what ``load_scene`` bakes (tests/scene/test_prebake.py):
 a wrong guess costs a bake the command did not need, on a core it was not using.
@@ -24,12 +24,16 @@ import sys
 
 from ._builtin import (
     BUILTIN_TANGENT_MAP,
+    BUILTIN_WETNESS_MAP,
     DEFAULT_FUR_PRESET,
+    DEFAULT_SUN,
     DEFAULT_TEXTURE,
     PRESET_TEXTURE,
     atlas_cached,
     builtin_albedo,
+    builtin_mesh,
     builtin_tangent_map,
+    vertex_map,
 )
 from ._maps import BREEDS
 
@@ -39,9 +43,10 @@ _child: subprocess.Popen | None = None
 
 
 def textures_needed(d: dict, preset: str | None = None) -> tuple[str, ...]:
-    """The built-in atlas textures a scene of TOML dict ``d`` wears: ``"albedo-<breed>"``
-    and ``"tangent"`` (its hair flow), or none (a mesh file). ``preset`` is the command
-    line's ``--preset``. A dict ``load_scene`` would reject may give anything."""
+    """What the built-in mesh bakes for a scene of TOML dict ``d``: its atlas textures
+    ``"albedo-<breed>"`` and ``"tangent"`` (its hair flow), and its per-vertex maps
+    ``"rain"`` and ``"sun@x,y,z"`` (toward the sun); nothing for a mesh file. ``preset`` is
+    the command line's ``--preset``. A dict ``load_scene`` would reject may give anything."""
     mesh, fur = d.get("mesh", {}), d.get("fur", {})
     if not isinstance(mesh, dict) or not isinstance(fur, dict) or "path" in mesh:
         return ()
@@ -57,6 +62,11 @@ def textures_needed(d: dict, preset: str | None = None) -> tuple[str, ...]:
     tangent = mesh.get("tangent_map")
     if tangent == BUILTIN_TANGENT_MAP or (tangent is None and "comb" not in fur):
         out.append("tangent")
+    if mesh.get("wetness_map", BUILTIN_WETNESS_MAP) == "rain":  # the cached per-vertex maps
+        out.append("rain")
+    if mesh.get("drying_map") == "sun":
+        sun = mesh.get("sun", DEFAULT_SUN)
+        out.append("sun@" + ",".join(repr(float(x)) for x in sun))
     return tuple(out)
 
 
@@ -64,9 +74,13 @@ def bake(names) -> None:
     """Bake the textures ``names`` (``textures_needed``'s) into the cache folder chosen
     (``io.caching``)."""
     for name in names:
-        if atlas_cached(name):  # a later run: nothing to bake, nothing to read
+        kind, _, toward = name.partition("@")
+        if kind in ("rain", "sun"):
+            sun = [float(x) for x in toward.split(",")] if toward else DEFAULT_SUN
+            vertex_map(kind, builtin_mesh("dachshund"), sun=sun)
+        elif atlas_cached(name):  # a later run: nothing to bake, nothing to read
             continue
-        if name == "tangent":
+        elif name == "tangent":
             builtin_tangent_map()
         else:
             builtin_albedo(name.removeprefix("albedo-"))

@@ -23,6 +23,8 @@ DICTS = {
     "comb": {"fur": {"comb": [0.0, -1.0, 0.0]}},
     "albedo file": {"mesh": {"albedo": "a.png"}},
     "mesh file": {"mesh": {"path": "m.obj"}},
+    "sun": {"mesh": {"drying_map": "sun", "sun": [0.3, 1, -0.4], "wetness_map": "height"}},
+    "sun, default": {"mesh": {"drying_map": "sun"}},
 }
 
 
@@ -39,8 +41,14 @@ def test_the_prediction_is_what_load_scene_bakes(name, preset, monkeypatch, tmp_
         baked.append("tangent")
         return _builtin.atlas_placeholder()
 
+    def vertex_map(kind, mesh, sun):
+        if kind != "height":  # not kept: computed where it is used
+            baked.append(kind + ("" if kind == "rain" else "@" + ",".join(map(repr, sun))))
+        return np.zeros(len(mesh.positions), np.float32)
+
     monkeypatch.setattr(_file, "builtin_albedo", albedo)
     monkeypatch.setattr(_file, "builtin_tangent_map", tangent)
+    monkeypatch.setattr(_file, "vertex_map", vertex_map)
     d = {**DICTS[name], **SIZE}
     predicted = _prebake.textures_needed(d, preset)
     if "albedo file" in name or "mesh file" in name:  # files it does not read
