@@ -293,6 +293,23 @@ def _tell(on_avals, stage) -> None:
             on_avals(avals)
 
 
+def _not_in_jax_cache():
+    """On this thread, a compile JAX's persistent cache does not keep (JAX's thread-local
+    ``persistent_cache_min_compile_time_secs``, past any compile): a program kept here is
+    found here, and a JAX cache entry of it would serve only a compile under a name of its
+    own (``_fresh_compile``), which could not be kept. Where this JAX has no such setting,
+    nothing changes."""
+    from jax._src import config  # private: guarded
+
+    state = getattr(config, "persistent_cache_min_compile_time_secs", None)
+    if state is None or not callable(state):
+        return contextlib.nullcontext()
+    try:
+        return state(float("inf"))
+    except Exception:  # noqa: BLE001 - another JAX: its cache as it is
+        return contextlib.nullcontext()
+
+
 def _fresh_compile(fn, name: str, args, on_avals=None):
     """``(compiled, fresh)``: ``fn`` traced on ``args`` and compiled, under a name of its own
     (``jaxfur_kept_<name>``) and, where JAX's persistent cache served that anyway, once more
@@ -306,7 +323,8 @@ def _fresh_compile(fn, name: str, args, on_avals=None):
             lowered = jax.jit(_named(fn, f"jaxfur_kept_{name}{tag}")).lower(*args)
             if not tag:
                 _tell(on_avals, lowered)
-            compiled = compile_lowered(lowered)
+            with _not_in_jax_cache():
+                compiled = compile_lowered(lowered)
         finally:
             _HITS.reset(token)
         if not hits:

@@ -304,3 +304,25 @@ def test_a_caller_waits_for_the_program_a_thread_makes(tmp_path, made):
             assert got["first"] is fail and made["calls"] == ["t", "t"]
         np.testing.assert_array_equal(second[0](x), 2 * x)
         assert arg_types(told) == arg_types([2 * x])
+
+
+def test_a_kept_program_is_not_also_in_jax_cache(tmp_path, jax_caches_everything):
+    """A program compiled to be kept leaves no entry in JAX's persistent cache (one there
+    would serve only a compile under a name of its own, which cannot be kept); a plain
+    compile of the same function does (the check can see an entry)."""
+    folder = jax.config.jax_compilation_cache_dir
+
+    def entries(name):
+        return [f for f in os.listdir(folder) if name in f] if os.path.isdir(folder) else []
+
+    x = jnp.full(5, 3.0)
+    with keeping_programs(tmp_path):
+        compiled, _ = _kept.compile_program("uncached", Owner(7.0).fn, Owner(7.0), (x,))
+    np.testing.assert_array_equal(compiled(x), 7 * x)
+    assert entries("jaxfur_kept_uncached") == []
+
+    def jaxfur_plain_uncached(y):
+        return y * 7.0
+
+    jax.jit(jaxfur_plain_uncached).lower(x).compile()
+    assert entries("jaxfur_plain_uncached")
