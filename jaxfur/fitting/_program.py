@@ -34,7 +34,6 @@ time its caller spent waiting for it.
 from __future__ import annotations
 
 import math
-import threading
 import time
 from concurrent.futures import wait
 from dataclasses import dataclass
@@ -301,28 +300,11 @@ class Program:
         types the pass and the linear solve on another (``_kept.compile_ahead``), for
         arguments of the types ``prepare(fus, targets, masks)`` takes; their values are not
         read. Another ``Program`` of the same problem (a later ``fit`` of the real data)
-        gets these programs, or waits for them (``_kept.keeping_programs``).
-
-        Returns once they are traced and lowered (or loaded), while XLA compiles them: the
-        caller's own Python in the meantime would take the interpreter from the tracing,
-        which is the longer path (measured on the command line's fit: 0.06 s of 4)."""
-        if not keeping() or "prepare" in self._compiled or "prepare" in self._ahead:
-            return
-        args = self._prepare_args(fus, targets, masks)
-        lowered = threading.Event()
-
-        def then(state):  # prepare's output types: the pass and the linear solve
-            if "pass" in self._compiled or "pass" in self._ahead:
-                lowered.set()
-                return
-            jobs = self.ahead_jobs(state)
-            jobs[-1] = (*jobs[-1], lambda out: lowered.set())  # the last one, lowered
-            self._ahead.update(compile_ahead(jobs, self))
-
-        self._ahead.update(compile_ahead([("prepare", self._prepare, args, then)], self))
-        while not lowered.wait(0.005):
-            if all(f.done() for f in list(self._ahead.values())):  # failed, or given up
-                break
+        gets these programs, or waits for them (``_kept.keeping_programs``)."""
+        if keeping() and "prepare" not in self._compiled and "prepare" not in self._ahead:
+            args = self._prepare_args(fus, targets, masks)
+            job = ("prepare", self._prepare, args, self._compile_ahead)
+            self._ahead.update(compile_ahead([job], self))
 
     def _compile_ahead(self, state) -> None:
         """Start the pass and the linear solve on a thread (``_kept.compile_ahead``); ``state``:
