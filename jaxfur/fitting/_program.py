@@ -581,7 +581,10 @@ class Program:
         the loss ``"f"``, the reduction from ``r_old`` (``"actual"``), its rounding
         (``"noise"``), the new residual ``"r"`` and, ``with_meat``, the sandwich's
         ``"meat"``."""
-        args = (u, lin, state, r_old, fus_given, delta, jnp.asarray(with_meat))
+        meat = with_meat
+        if not isinstance(meat, jax.Array):  # a transfer: no compile (``to_device``)
+            meat = to_device(np.asarray(bool(meat)))
+        args = (u, lin, state, r_old, fus_given, delta, meat)
         return self._compile("pass", self._pass, *args)(*args)
 
     def linear_solve_gram(self, u, state, r_old, fus_given, delta):

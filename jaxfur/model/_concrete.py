@@ -22,7 +22,7 @@ def concrete(x) -> np.ndarray | None:
         return None
 
 
-def to_device(x: np.ndarray) -> jax.Array:
+def to_device(x: np.ndarray | np.generic) -> jax.Array:
     """A NumPy value as a JAX array of the same (canonical) dtype, by a transfer:
     ``jnp.asarray`` of a NumPy array compiles a small program for each new shape and dtype
     (milliseconds each, in every fresh process), ``jax.device_put`` compiles none."""
@@ -37,6 +37,11 @@ def as_float(x) -> jax.Array:
         return jnp.asarray(x, dtype=jnp.result_type(float))
     if isinstance(x, np.ndarray) and np.issubdtype(x.dtype, np.inexact):
         return to_device(x)
-    if isinstance(x, (bool, int, float, np.number, np.bool_)) and not isinstance(x, complex):
+    if _real(x) or (isinstance(x, (list, tuple)) and all(_real(v) for v in x)):
         return to_device(np.asarray(x, dtype=jnp.result_type(float)))
     return jnp.asarray(x, dtype=jnp.result_type(float))
+
+
+def _real(x) -> bool:
+    """A Python or NumPy real number (not an array, not complex)."""
+    return isinstance(x, (bool, int, float, np.integer, np.floating, np.bool_))

@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._concrete import concrete, to_device
 from ._features import Features
 from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, specular_base
 from ._opacity import A_h, alpha_f
@@ -388,10 +389,11 @@ def root_values(gbuffer, lights_dirs, lights_colors, params, fu=None) -> dict:
     out["dirs"] = jnp.asarray(lights_dirs, dt)
     out["colors"] = jnp.asarray(lights_colors, dt)
     for i in range(np.shape(lights_dirs)[-2]):
-        out[f"I_{i}"] = jnp.ones((), dt)
+        out[f"I_{i}"] = to_device(np.ones((), dt))  # a transfer: no compile
     for side, p in (("dry", params.dry), ("wet", params.wet)):
         for name in FIELDS:
             out[f"{side}.{name}"] = jnp.asarray(getattr(p, name), dt)
     if fu is not None:
-        out["fu"] = jnp.asarray(fu, dt)
+        known = concrete(fu)
+        out["fu"] = jnp.asarray(fu, dt) if known is None else to_device(known.astype(dt))
     return out
