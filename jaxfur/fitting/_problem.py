@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..model._concrete import to_device
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
 from ._checks import batch_sharding, check_data, check_lights
@@ -375,7 +376,8 @@ class FitProblem:
         any program: pass these, or ``stack``'s, as optimistix's ``args``)."""
         acc = self.program.acc
         d = 1.0 if self.scale is None else float(self.scale)
-        return (self.state, jnp.asarray(self.fus, acc), jnp.asarray(d, acc))
+        fus, d = (to_device(np.asarray(x, acc)) for x in (self.fus, d))  # transfers: no compile
+        return (self.state, fus, d)
 
     def residual(self, y: dict, args) -> jax.Array:
         """The transformed residual, with optimistix's signature.

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..model._concrete import to_device
 from . import _lm
 from ._projection import solve_linear
 
@@ -91,11 +92,11 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
     eps = float(jnp.finfo(program.dt).eps)  # what the residuals resolve
     st = _lm.init_state(k, np.float64, solver.tau, np.array([u0[kk] for kk in keys], np.float64))
 
-    def as_dict(v):
-        return {kk: jnp.asarray(x, acc) for kk, x in zip(keys, v)}
+    def as_dict(v):  # host values as device scalars, by transfers (no compile: to_device)
+        return {kk: to_device(np.asarray(x, acc)) for kk, x in zip(keys, v)}
 
     t0 = time.perf_counter()
-    lin = {kk: jnp.asarray(lin0[kk], acc) for kk in program.keys_lin}
+    lin = {kk: to_device(np.asarray(lin0[kk], acc)) for kk in program.keys_lin}
     # joins the pass and the linear solve compiled ahead (Program._compile_ahead), if so
     r0 = program.compile_all(as_dict(st["y"]), lin, state, fus, delta)
     compile_s = time.perf_counter() - t0
@@ -109,7 +110,7 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
         if vp:
             G1 = np.asarray(program.linear_solve_gram(y_eval, state, r_acc, fus, delta))
             solved = solve_linear(G1, program.keys_lin, dict(lin0))
-            lin_try = {kk: jnp.asarray(v, acc) for kk, v in solved.items()}
+            lin_try = {kk: to_device(np.asarray(v, acc)) for kk, v in solved.items()}
         # the sandwich's tile sums in every pass (~3 % of one): the accepted point's pass
         # then holds everything the report needs, and no pass is made again at the end
         out = program.normal_equations(y_eval, lin_try, state, r_acc, fus, delta, True)
