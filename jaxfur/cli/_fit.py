@@ -493,7 +493,8 @@ def fit_command(args) -> int:
     # the start (not the scenes' own [fur]) is the fit's fur; the scenes wear its factors
     fur = (start, start_factors)
     # with kept programs, first without the built-in mesh's textures and maps baked (the
-    # camera, lights and layout are the same), so the fit's programs compile while they are
+    # camera, lights and layout are the same), so the fit's programs compile while the
+    # real scenes are baked and rendered (fitting.compile_fit)
     ahead = kept is not None and args.pyramid == 1
     planned = {
         k: load_scene(k, max_pixels=mp, max_side=max_texture, fur=fur, bake=not ahead)

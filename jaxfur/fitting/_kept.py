@@ -38,6 +38,12 @@ thread); its caller uses what it made only for arguments of exactly the types it
 for (``arg_types``), or compiles the program itself. Library calls outside
 ``keeping_programs`` compile in the caller's thread, in order.
 
+Inside one ``keeping_programs`` block a program is made once: another ``Program`` tracing
+the same one (the same key) gets it, waiting for it while a thread makes it. So
+``fit.compile_fit`` can compile a fit's programs from a placeholder G-buffer while the real
+one is rendered, and the fit of the real data finds them. A kept program is not also
+written to JAX's persistent cache (``_not_in_jax_cache``).
+
 ``kept_value`` keeps plain data the same way (the fit's ``ShadingSplit``, whose planning
 evaluates the shading graph abstractly, 0.2 s).
 
