@@ -52,6 +52,25 @@ def _solver_of(solver, target_kind: str):
     return opt, (opt if isinstance(opt, LevenbergMarquardt) else None)
 
 
+def _problem_of(gbuffer, lights, targets, fus, start, free, solver, target_kind, **options):
+    """``(opt, lm, problem)``: ``_solver_of``'s and the ``FitProblem`` ``fit`` solves (one
+    construction for ``fit`` and ``compile_fit``, so that the programs compiled ahead are
+    the ones the fit asks for); ``options``: ``FitProblem.make``'s loss and data options."""
+    opt, lm = _solver_of(solver, target_kind)
+    problem = FitProblem.make(
+        gbuffer,
+        lights,
+        targets,
+        fus,
+        start,
+        free,
+        target_kind=target_kind,
+        project_linear=lm is not None,
+        **options,
+    )
+    return opt, lm, problem
+
+
 def compile_fit(
     gbuffer: GBuffer,
     lights,
@@ -90,10 +109,22 @@ def compile_fit(
     """
     if not keeping():
         return
-    _, lm = _solver_of(solver, target_kind)
-    kw = dict(mask=mask, fit_fu=fit_fu, space=space, loss=loss, robust_scale=robust_scale)
-    kw.update(blur=blur, target_kind=target_kind, project_linear=lm is not None)
-    problem = FitProblem.make(gbuffer, lights, targets, fus, start, free, **kw)
+    _, _, problem = _problem_of(
+        gbuffer,
+        lights,
+        targets,
+        fus,
+        start,
+        free,
+        solver,
+        target_kind,
+        mask=mask,
+        fit_fu=fit_fu,
+        space=space,
+        loss=loss,
+        robust_scale=robust_scale,
+        blur=blur,
+    )
     problem.program.compile_everything_ahead(problem.fus, problem.targets, problem.masks)
 
 
@@ -178,22 +209,21 @@ def fit(
     """
     if int(pyramid) != pyramid or pyramid < 1:
         raise ValueError(f"pyramid = {pyramid!r}: expected a number of levels >= 1")
-    opt, lm = _solver_of(solver, target_kind)
-    problem = FitProblem.make(
+    opt, lm, problem = _problem_of(
         gbuffer,
         lights,
         targets,
         fus,
         start,
         free,
+        solver,
+        target_kind,
         mask=mask,
         fit_fu=fit_fu,
         space=space,
         loss=loss,
         robust_scale=robust_scale,
         blur=blur,
-        target_kind=target_kind,
-        project_linear=lm is not None,
     )
     levels = problem.pyramid(pyramid)
     compile_s = prepare_s = run_s = 0.0

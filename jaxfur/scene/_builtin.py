@@ -29,7 +29,7 @@ from ..io._cache import cache_folder, has_cached, read_cached, write_cached
 from . import _dachshund, _flow, _maps
 from ._dachshund import Dachshund, atlas_raster, bake, bake_body, load_dachshund
 from ._flow import bake_tangent_map
-from ._maps import BREEDS, breed_albedo, rain_wetness, sun_drying
+from ._maps import breed_albedo, check_breed, rain_wetness, sun_drying
 from ._mesh import Mesh, MeshError
 
 BUILTIN_MESHES = ("dachshund",)
@@ -61,6 +61,12 @@ DEFAULT_SUN = (0.35, 1.0, 0.25)  # toward the sun: high, a little to the front a
 CANONICAL_LENGTH = 2.85
 OCCLUDER_SPACING = 0.02  # surface samples at most this far apart (the shadow-map cell 0.03)
 MAX_OCCLUDERS = 400_000
+
+
+def preset_texture(preset_name: str | None) -> str:
+    """The breed texture the built-in mesh wears for a preset when the scene names none
+    (``None``: a params file, no preset)."""
+    return PRESET_TEXTURE.get(preset_name, DEFAULT_TEXTURE)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -172,8 +178,7 @@ def builtin_albedo(breed: str, size: int = ATLAS_SIZE) -> np.ndarray:
     -------
     (size, size, 3) float32 read-only array; texels off the charts are 0.
     """
-    if breed not in BREEDS:
-        raise ValueError(f"unknown breed texture {breed!r}; known: {', '.join(BREEDS)}")
+    check_breed(breed)
 
     def make():
         r, pts, nrm, body = _atlas(size)
@@ -194,8 +199,8 @@ def atlas_placeholder(breed: str | None = None, size: int = ATLAS_SIZE) -> np.nd
     -------
     (size, size, 3) float32 read-only array of ones.
     """
-    if breed is not None and breed not in BREEDS:
-        raise ValueError(f"unknown breed texture {breed!r}; known: {', '.join(BREEDS)}")
+    if breed is not None:
+        check_breed(breed)
     return _frozen(np.ones((size, size, 3), np.float32))
 
 

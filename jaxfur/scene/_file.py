@@ -40,14 +40,13 @@ from ._builtin import (
     COMBED_TANGENTS,
     DEFAULT_FUR_PRESET,
     DEFAULT_SUN,
-    DEFAULT_TEXTURE,
     DRYING_MAPS,
-    PRESET_TEXTURE,
     WETNESS_MAPS,
     atlas_placeholder,
     builtin_albedo,
     builtin_mesh,
     builtin_tangent_map,
+    preset_texture,
     vertex_map,
 )
 from ._camera import Camera
@@ -172,7 +171,8 @@ def load_scene(
         the colour factors of its params file (the command line's ``--params``, or a fit's
         start: ``load_fit_params``); the textures stay the file's. Not with ``preset``.
     bake: ``False`` leaves the built-in mesh's atlas textures and the named per-vertex maps
-        unbaked: zeros of their shapes stand in for them. The scene has the same camera,
+        unbaked: placeholders of their shapes stand in for them (``atlas_placeholder``,
+        zeros per vertex). The scene has the same camera,
         lights, fur and layout (which maps it has: ``render.placeholder_gbuffer``), for
         planning a program before the slow part is made; everything else is read and
         checked as usual.
@@ -331,7 +331,7 @@ def scene_from_dict(
         )
         return load_image(rel(maps[key]), colour=colour, where=what, limit=limit)
 
-    texture_name = PRESET_TEXTURE.get(preset_name, DEFAULT_TEXTURE)
+    texture_name = preset_texture(preset_name)
     if "albedo" in maps and "albedo" not in named:
         albedo = image("albedo", colour=True)
     elif builtin:  # a breed texture: the one named, or the preset's

@@ -121,6 +121,12 @@ def clump_variation(points: np.ndarray, seed: int = 0, amount: float = 0.04) -> 
     return 1 + amount * n
 
 
+def check_breed(breed: str) -> None:
+    """A ``ValueError`` naming ``breed`` and the known ones, unless it is one of ``BREEDS``."""
+    if breed not in BREEDS:
+        raise ValueError(f"unknown breed texture {breed!r}; known: {', '.join(BREEDS)}")
+
+
 def _smoothstep(e0: float | np.ndarray, e1: float | np.ndarray, x: np.ndarray) -> np.ndarray:
     t = np.clip((x - e0) / (e1 - e0), 0, 1)
     return t * t * (3 - 2 * t)
@@ -358,8 +364,7 @@ def breed_albedo(
     -------
     (..., 3) float32 array in [0, 1]
     """
-    if breed not in _BREED_FUNCS:
-        raise ValueError(f"unknown breed texture {breed!r}; known: {', '.join(BREEDS)}")
+    check_breed(breed)
     p, n, b, shape = _flat(points, normals, body)
     col = _BREED_FUNCS[breed](p, n, b, seed) * clump_variation(p, seed)[:, None]
     return np.clip(col, 0, 1).astype(np.float32).reshape(shape + (3,))

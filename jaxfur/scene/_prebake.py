@@ -27,12 +27,11 @@ from ._builtin import (
     BUILTIN_WETNESS_MAP,
     DEFAULT_FUR_PRESET,
     DEFAULT_SUN,
-    DEFAULT_TEXTURE,
-    PRESET_TEXTURE,
     atlas_cached,
     builtin_albedo,
     builtin_mesh,
     builtin_tangent_map,
+    preset_texture,
     vertex_map,
 )
 from ._maps import BREEDS
@@ -56,7 +55,7 @@ def textures_needed(d: dict, preset: str | None = None) -> tuple[str, ...]:
         name = preset if preset is not None else fur.get("preset", DEFAULT_FUR_PRESET)
         if preset is None and "params" in fur:
             name = None
-        albedo = PRESET_TEXTURE.get(name, DEFAULT_TEXTURE)
+        albedo = preset_texture(name)
     if isinstance(albedo, str) and albedo in BREEDS:
         out.append(f"albedo-{albedo}")
     tangent = mesh.get("tangent_map")
