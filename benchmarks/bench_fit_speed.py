@@ -113,9 +113,6 @@ if "command" in PARTS:
         """)
     )
     cmd = [
-        sys.executable,
-        "-m",
-        "jaxfur.cli",
         "fit",
         "--scene",
         scene,
@@ -129,8 +126,13 @@ if "command" in PARTS:
 
     def run(cache, out, tree=ROOT):
         env = dict(ENV, XDG_CACHE_HOME=cache, PYTHONPATH=tree)  # the tree's jaxfur first
+        # the command as the tree's executable starts it: ``python -m jaxfur`` is the
+        # ``jaxfur`` entry point (``jaxfur._console``); a tree from before it had only
+        # ``python -m jaxfur.cli``
+        entry = "jaxfur" if os.path.exists(f"{tree}/jaxfur/__main__.py") else "jaxfur.cli"
+        argv = [sys.executable, "-m", entry, *cmd, "--out", out]
         t0 = time.perf_counter()
-        r = subprocess.run(cmd + ["--out", out], cwd=tmp, env=env, capture_output=True, text=True)
+        r = subprocess.run(argv, cwd=tmp, env=env, capture_output=True, text=True)
         wall = time.perf_counter() - t0
         if r.returncode != 0:
             raise SystemExit(r.stderr[-3000:])
