@@ -11,6 +11,15 @@ that depend on a free root, and stores the *frontier*: the fixed nodes a free no
 free rest from it, as many times as a solver asks. The frontier is pruned: a cheap node
 (products, sums, selections) is replaced by its inputs where they take fewer bytes.
 
+The lights are one axis, not one copy of the graph each: the per-light nodes (``L``,
+``sinTL``, ``aL``, ``fdir``, ``whair``, ``diff``, ``spec``...) hold every light at once,
+``(n, h, w)`` (the directions ``(n, 1, 1)`` against the ``(h, w)`` planes), and the light
+sums read them a light at a time. The compiled programs then hold one copy of the
+per-light tree: with the default scene's two lights, prepare compiled in 0.60 s instead of
+0.81 s and the pass in 0.63 s instead of 0.75 s; the pass at 1024² ran 10-17 % slower a
+step (XLA stores a light-axis term the sums read twice), 4 % at 512² and 320² (the
+README's *Fitting* section).
+
 The outputs are the three colour terms of (3.19), each ``(3, h, w)``:
 
 - ``H = sum_i I_i psi_diffuse_i w_hair_i * albedo`` (hair diffuse),
@@ -108,82 +117,98 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
         lobe_view = ("cosTsE", "sinTsE")
     else:
         lobe_view = ("cosTE", "sinTE")
-    terms = {"H": [], "Q": [], "S": []}
-    for i in range(f.n_lights):
-        x = f"_{i}"
-        node("L" + x, ("dirs",), lambda d, i=i: normalize((d[i, 0], d[i, 1], d[i, 2]), (0, 0, 1)))
-        node("sTL" + x, ("T", "L" + x), sin_between)
-        node("sinTL" + x, ("sTL" + x,), lambda s: s[0], cheap=True)
-        node("cTL" + x, ("sTL" + x,), lambda s: s[1], cheap=True)
-        node("NL" + x, ("N", "L" + x), dot)
-        node("cosTL" + x, ("T", "L" + x), dot)
+    # every light at once: the light nodes carry a leading light axis (the light's
+    # directions are (n, 1, 1) against (h, w) planes), so the compiled program holds one
+    # copy of the per-light tree, not one a light
+    if f.n_lights > 0:
+        node("L", ("dirs", "N"), _light_dirs)
+        node("sTL", ("T", "L"), sin_between)
+        node("sinTL", ("sTL",), lambda s: s[0], cheap=True)
+        node("cTL", ("sTL",), lambda s: s[1], cheap=True)
+        node("NL", ("N", "L"), dot)
+        node("cosTL", ("T", "L"), dot)
         node(
-            "aL" + x,
-            ("sinTL" + x, "NL" + x, "DA", "P.ni"),
+            "aL",
+            ("sinTL", "NL", "DA", "P.ni"),
             lambda s, nl, da, ni: alpha_f(s, nl, da, ni, finite_ni=f.finite_ni),
         )
         if f.hair_shadow:  # alpha_f(E) [1 - s alpha_f(L)], (3.18)
-            node("shadow" + x, ("aE", "aL" + x, "P.s"), lambda e, a, s: e * (1 - s * a), cheap=True)
+            node("shadow", ("aE", "aL", "P.s"), lambda e, a, s: e * (1 - s * a), cheap=True)
         else:
-            node("shadow" + x, ("aE",), lambda e: e, cheap=True)
+            node("shadow", ("aE",), lambda e: e, cheap=True)
         if f.directional:
-            node("K" + x, ("cTL" + x, "cTE", "sinTL" + x, "sinTE"), K_dihedral)  # (3.4)
-            node("fdir" + x, ("K" + x, "P.rho_reflect", "P.rho_transmit"), f_dir, cheap=True)
+            node("K", ("cTL", "cTE", "sinTL", "sinTE"), K_dihedral)  # (3.4)
+            node("fdir", ("K", "P.rho_reflect", "P.rho_transmit"), f_dir, cheap=True)
         else:  # K drops out of (3.5) when rho_reflect == rho_transmit
-            node("fdir" + x, ("P.rho_reflect",), lambda r: r, cheap=True)
+            node("fdir", ("P.rho_reflect",), lambda r: r, cheap=True)
         if f.surface_shadow:  # (3.6, 3.7)
-            node("fsurf" + x, ("NL" + x, "P.rho_surface", "P.wmin", "P.wmax"), f_surface)
-            node("g" + x, ("fdir" + x, "fsurf" + x), lambda a, b: a * b, cheap=True)
+            node("fsurf", ("NL", "P.rho_surface", "P.wmin", "P.wmax"), f_surface)
+            node("g", ("fdir", "fsurf"), lambda a, b: a * b, cheap=True)
         else:
-            node("g" + x, ("fdir" + x,), lambda a: a, cheap=True)
-        node("whair" + x, ("shadow" + x, "g" + x), lambda a, b: a * b, cheap=True)
-        node("dsin" + x, ("whair" + x, "sinTL" + x), lambda a, b: a * b, cheap=True)
-        node("diff" + x, ("P.Kd", "dsin" + x), psi_diffuse, cheap=True)  # (3.1)
-        node("wskin" + x, ("aE", "aL" + x), lambda e, a: (1 - e) * (1 - a), cheap=True)  # (3.17)
-        node("col" + x, ("colors", "I" + x), lambda c, s, i=i: c[i] * s, cheap=True)
-        terms["H"].append(("col" + x, "diff" + x))
-        terms["Q"].append(("col" + x, "wskin" + x))
+            node("g", ("fdir",), lambda a: a, cheap=True)
+        node("whair", ("shadow", "g"), lambda a, b: a * b, cheap=True)
+        node("dsin", ("whair", "sinTL"), lambda a, b: a * b, cheap=True)
+        node("diff", ("P.Kd", "dsin"), psi_diffuse, cheap=True)  # (3.1)
+        node("wskin", ("aE", "aL"), lambda e, a: (1 - e) * (1 - a), cheap=True)  # (3.17)
+        factors = tuple(f"I_{i}" for i in range(f.n_lights))
+        node("col", ("colors", *factors), lambda c, *I: c * jnp.stack(I)[:, None], cheap=True)
         if f.specular:
             if f.shift:
-                node("sinTsL" + x, ("Ts", "L" + x), lambda t, v: sin_between(t, v)[0])
-                node("cosTsL" + x, ("Ts", "L" + x), dot)
-                lobe_light = ("cosTsL" + x, "sinTsL" + x)
+                node("sinTsL", ("Ts", "L"), lambda t, v: sin_between(t, v)[0])
+                node("cosTsL", ("Ts", "L"), dot)
+                lobe_light = ("cosTsL", "sinTsL")
             else:
-                lobe_light = ("cosTL" + x, "sinTL" + x)
+                lobe_light = ("cosTL", "sinTL")
             node(
-                "sb" + x,
+                "sb",
                 (lobe_light[0], lobe_view[0], lobe_light[1], lobe_view[1]),
                 lambda a, b, c, d: specular_base(a, b, c, d, convention=f.convention),
             )
-            node("lobe" + x, ("sb" + x, "P.p"), lambda sb, p: safe_pow(sb[0], sb[1], p))
+            node("lobe", ("sb", "P.p"), lambda sb, p: safe_pow(sb[0], sb[1], p))
             node(
-                "spec" + x,
-                ("whair" + x, "P.Ks", "lobe" + x),
+                "spec",
+                ("whair", "P.Ks", "lobe"),
                 lambda w, ks, lo: w * (ks * lo),
                 cheap=True,
             )  # (3.2)
-            terms["S"].append(("col" + x, "spec" + x))
+    terms = {"H": "diff", "Q": "wskin", "S": "spec"}
+    for out, term in terms.items():
+        if term in g:  # sum_i I_i c_i x_i, channels first
+            node("sum" + out, ("col", term), _light_sum, cheap=True)
     skin = "skin" if f.skin else "albedo"
     node("skin3", (skin, "P.Kdskin"), lambda s, k: s * k, cheap=True)  # psi_skin (3.16)
-
-    def light_sum(*a):  # sum_i I_i x_i, channels first
-        out = 0
-        for c, v in zip(a[0::2], a[1::2]):
-            out = out + c[:, None, None] * v
-        return out
-
-    for out, pairs in terms.items():
-        if pairs:
-            node("sum" + out, tuple(n for p in pairs for n in p), light_sum, cheap=True)
-    if f.tint and terms["S"]:  # the lobe's colour (1 - t) + t albedo (R29)
+    if f.tint and "sumS" in g:  # the lobe's colour (1 - t) + t albedo (R29)
         node("H", ("sumH", "sumS", "P.tint", "albedo"), lambda h, s, t, a: (h + t * s) * a, True)
         node("S", ("sumS", "P.tint"), lambda s, t: (1 - t) * s, cheap=True)
     else:
         node("H", ("sumH", "albedo"), lambda s, a: s * a, cheap=True)
-        if terms["S"]:
+        if "sumS" in g:
             node("S", ("sumS",), lambda s: s, cheap=True)
     node("Q", ("sumQ", "skin3"), lambda s, k: s * k, cheap=True)
     return g
+
+
+def _light_dirs(dirs, N):
+    """The lights' unit directions ``L`` from ``dirs`` ``(n, 3)``: each component
+    ``(n, 1, ..., 1)``, a light axis before the axes of the planes (``N``'s)."""
+    shape = (dirs.shape[0],) + (1,) * jnp.ndim(N[0])
+    return normalize(tuple(dirs[:, k].reshape(shape) for k in range(3)), (0, 0, 1))
+
+
+def _light_sum(col, x):
+    """``sum_i col_i x_i``, channels first: ``col`` ``(n, 3)``, ``x`` ``(n, ...)`` (a
+    term of every light) -> ``(3, ...)``."""
+    if jnp.ndim(x) < 1 or jnp.shape(x)[0] != col.shape[0]:
+        raise ValueError(
+            f"ShadingSplit: a light term of shape {jnp.shape(x)} for {col.shape[0]} lights"
+        )
+    # a slice a light, not a reduction over the light axis: XLA's CPU loop emitters (the
+    # fit's) emitted ``jnp.sum(..., axis=0)`` as its own loop over a stored (n, 3, ...)
+    # product, and the pass ran 5x slower
+    out = 0
+    for i in range(col.shape[0]):
+        out = out + col[i][(...,) + (None,) * (jnp.ndim(x) - 1)] * x[i]
+    return out
 
 
 def _nbytes(struct) -> int:

@@ -63,8 +63,9 @@ def test_prepare_then_finish_is_shade(sphere64, free):
 
 
 def test_what_is_stored_for_kd_alone():
-    """Free Kd: the diffuse term needs only its per-light weight; the skin and specular
-    terms are fixed images (per target: they depend on the wetness)."""
+    """Free Kd: the diffuse term needs only its per-light weight (one node with a light
+    axis, ``(2, h, w)``); the skin and specular terms are fixed images (per target: they
+    depend on the wetness)."""
     sc = small_default_scene(48, 36)
     gb = scene_gbuffer(sc)
     start = jaxfur.WetDry.default()
@@ -73,8 +74,7 @@ def test_what_is_stored_for_kd_alone():
     roots = root_values(gb, dirs, cols, start, 0.0)
     f = Features.of(gb, start, 2)
     split = ShadingSplit.make(f, {"dry.Kd", "wet.Kd"}, {"fu"}, roots)
-    assert set(split.frontier) == {"col_0", "col_1", "dsin_0", "dsin_1", "fu_local", "albedo",
-                                   "Q", "S"}  # fmt: skip
+    assert set(split.frontier) == {"col", "dsin", "fu_local", "albedo", "Q", "S"}
     rep = split.report()
     plane = 48 * 36 * 4
     assert rep["bytes_per_view"] <= 3 * plane + 64  # the albedo (the colours are 6 numbers)
@@ -137,7 +137,7 @@ def test_fit_reports_its_memory(tiger_fit_problem):
     mem = res.memory
     assert mem["total"] == sum(v for k, v in mem.items() if isinstance(v, int) and k != "total")
     assert mem["targets"] == 2 * 3 * 40 * 48 * 4  # padded to whole blocks of 8 rows
-    assert "dsin_0" in mem["stored_nodes"] and res.report()["memory_bytes"] == mem
+    assert "dsin" in mem["stored_nodes"] and res.report()["memory_bytes"] == mem
 
 
 @pytest.mark.extensive
