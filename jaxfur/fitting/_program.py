@@ -460,8 +460,9 @@ class Program:
                 return image(state, uu, ll, b, fus_given)
 
             # one tangent per unknown, of that unknown alone (what it does not touch costs
-            # nothing: symbolic zeros), or, for many, one vmapped jvp (BATCHED_TANGENTS_FROM)
-            if len(keys) >= BATCHED_TANGENTS_FROM:
+            # nothing: symbolic zeros), or one vmapped jvp (for many, or a small image:
+            # batched_tangents)
+            if batched_tangents(len(keys), self.n * self.h * self.w):
                 # every tangent in one vmapped jvp: one primal, one traced tangent program
                 onehot = {k: i for i, k in enumerate(keys)}
                 tu = {k: (jnp.arange(K - 1) == onehot[k]).astype(v.dtype) for k, v in u.items()}
@@ -611,6 +612,20 @@ class Program:
 # (whole command 39 s -> 23 s). One jvp each skips what an unknown does not touch
 # (symbolic zeros); many of them make a program XLA compiles slowly and fuses worse.
 BATCHED_TANGENTS_FROM = 12
+# ... and for fewer, up to this many pixels x targets: there the compile the batched pass
+# saves is worth more than the steps it slows. The default dog, Kd, Ks, p (6 tangents),
+# two targets: batched, the pass compiled in 0.40 s instead of 0.66 s (traced and lowered
+# in 0.22 s instead of 0.30 s) and ran 1.37x longer a step (512^2: 18.2 against 13.3 ms;
+# 1024^2: 65 against 47 ms); the cold 512x384 command 3.44-3.57 s against 3.74-3.78 s, the
+# warm one the same (1.67-1.71 s). 2^20 pixel-targets (1024^2 with one target) is about
+# where 30 steps cost the 0.3 s saved.
+BATCHED_TANGENTS_UP_TO_PIXELS = 2**20
+
+
+def batched_tangents(n_tangents: int, pixel_targets: int) -> bool:
+    """Whether the pass takes its ``n_tangents`` tangents in one vmapped jvp (else one jvp
+    each), for ``pixel_targets`` pixels x targets (the frame's, covered or not)."""
+    return n_tangents >= BATCHED_TANGENTS_FROM or pixel_targets <= BATCHED_TANGENTS_UP_TO_PIXELS
 
 
 def _stacked(vectors) -> jax.Array:

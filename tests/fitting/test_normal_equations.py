@@ -253,7 +253,7 @@ def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch,
     (what a fit of many unknowns takes). The extensive test frees whole fields, dry and
     wet."""
     monkeypatch.setattr(_program, "BLOCK_PIXELS", 8 * 16)
-    monkeypatch.setattr(_program, "BATCHED_TANGENTS_FROM", 1 if tangents == "batched" else 10**6)
+    monkeypatch.setattr(_program, "batched_tangents", lambda k, px: tangents == "batched")
     gb, lights = sphere16
     free = ("dry.l", "rt", "D", "wet.Ks", "dry.p", "tint", "shift", "rho_transmit", "wmin", "s")
     free += ("wet.Kdskin",)
@@ -264,6 +264,24 @@ def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch,
                                                     delta=0.02)  # fmt: skip
     assert prog.nb == 2 and prog.halo == 5
     _check(out, G_ref, f_ref, prog, r_old, cols, d, loss="huber")
+
+
+def test_one_jvp_each_in_the_default_suite(sphere16, monkeypatch):
+    """The pass with one jvp per tangent (what a fit of few unknowns on a large image
+    takes; every fit of the default suite is small and batched) against the explicit
+    Jacobian: two kinds of node, two targets, one block."""
+    monkeypatch.setattr(_program, "batched_tangents", lambda k, px: False)
+    gb, lights = sphere16
+    prog, out, G_ref, f_ref, cols, old, d = _case(gb, lights, ("dry.l", "wet.Ks"), fus=(0.3, 0.8))
+    _check(out, G_ref, f_ref, prog, old, cols, d)
+
+
+def test_which_fits_take_their_tangents_batched():
+    """Many tangents, or a small image (pixels x targets up to 2^20); else one jvp each."""
+    assert _program.batched_tangents(12, 10**9)
+    assert _program.batched_tangents(6, 2 * 512 * 384)  # the command's fit
+    assert _program.batched_tangents(6, 2**20) and not _program.batched_tangents(6, 2**20 + 1)
+    assert not _program.batched_tangents(11, 2 * 1024 * 1024)
 
 
 @pytest.mark.extensive  # the default suite: the layout (test_compact.py) and every fit
@@ -287,7 +305,7 @@ def test_covered_tiles_first_and_empty_blocks_skipped(sphere16, monkeypatch):
 @pytest.mark.extensive  # the projection itself: test_losses.py, in the default suite
 @pytest.mark.parametrize("tangents", ["each", "batched"])
 def test_wetness_lights_and_linear_factors_by_projection(dog64, monkeypatch, tangents):
-    monkeypatch.setattr(_program, "BATCHED_TANGENTS_FROM", 1 if tangents == "batched" else 10**6)
+    monkeypatch.setattr(_program, "batched_tangents", lambda k, px: tangents == "batched")
     gb, lights = dog64
     prog, out, G_ref, f_ref, cols, r_old, d = _case(
         gb, lights, ("wet.Ks", "light[1]", "albedo", "skin"), fit_fu=(False, True),
