@@ -14,11 +14,13 @@ free rest from it, as many times as a solver asks. The frontier is pruned: a che
 The lights are one axis, not one copy of the graph each: the per-light nodes (``L``,
 ``sinTL``, ``aL``, ``fdir``, ``whair``, ``diff``, ``spec``...) hold every light at once,
 ``(n, h, w)`` (the directions ``(n, 1, 1)`` against the ``(h, w)`` planes), and the light
-sums read them a light at a time. The compiled programs then hold one copy of the
-per-light tree: with the default scene's two lights, prepare compiled in 0.60 s instead of
-0.81 s and the pass in 0.63 s instead of 0.75 s; the pass at 1024² ran 10-17 % slower a
-step (XLA stores a light-axis term the sums read twice), 4 % at 512² and 320² (the
-README's *Fitting* section).
+sums read them a light at a time. ``prepare`` computes on that axis: its program holds one
+copy of the per-light tree (the default scene's two lights: compiled in 0.60 s instead of
+0.81 s, run 6 % slower, once a fit). ``finish`` (a step) evaluates what it recomputes per
+light, from the stored values sliced to each light (``_evaluate(per_light=True)``): on the
+light axis the pass compiled 0.12 s faster but ran 10-25 % slower a step at 1024² (XLA
+stored a light-axis term whole, then read it once per light); per light it runs as fast as
+one copy of the graph a light did.
 
 The outputs are the three colour terms of (3.19), each ``(3, h, w)``:
 
@@ -57,6 +59,7 @@ from ._tangents import hair_frame, specular_tangent
 from ._wetness import local_wetness
 
 OUTPUTS = ("H", "Q", "S")
+_LIGHT_ORIGINS = ("L", "col")  # the nodes that make the light axis (of the lights' roots)
 GBUFFER_ROOTS = ("normal", "tangent", "view", "albedo", "skin", "tangent_map", "wetness", "drying")
 
 
@@ -65,6 +68,7 @@ class _Node:
     inputs: tuple[str, ...]
     fn: Callable
     cheap: bool = False  # products, sums, selections: worth recomputing to save memory
+    sums_lights: bool = False  # sum_i col_i x_i over the light axis (inputs: col, x)
 
 
 def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]:
@@ -72,8 +76,8 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
     ``maps``: which of the wetness and drying maps the G-buffer has."""
     g: dict[str, _Node] = {}
 
-    def node(name, inputs, fn, cheap=False):
-        g[name] = _Node(tuple(inputs), fn, cheap)
+    def node(name, inputs, fn, cheap=False, sums_lights=False):
+        g[name] = _Node(tuple(inputs), fn, cheap, sums_lights)
 
     frame_in = ("normal", "tangent", "view") + (("tangent_map",) if f.tangent_map else ())
     node("frame", frame_in, lambda *a: hair_frame(*a))
@@ -174,7 +178,7 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
     terms = {"H": "diff", "Q": "wskin", "S": "spec"}
     for out, term in terms.items():
         if term in g:  # sum_i I_i c_i x_i, channels first
-            node("sum" + out, ("col", term), _light_sum, cheap=True)
+            node("sum" + out, ("col", term), _light_sum, cheap=True, sums_lights=True)
     skin = "skin" if f.skin else "albedo"
     node("skin3", (skin, "P.Kdskin"), lambda s, k: s * k, cheap=True)  # psi_skin (3.16)
     if f.tint and "sumS" in g:  # the lobe's colour (1 - t) + t albedo (R29)
@@ -309,7 +313,7 @@ class ShadingSplit:
 
         def one(t, ft):
             env = {**view, **free_view, **t, **ft}
-            out = _evaluate(g, self.outputs, env)
+            out = _evaluate(g, self.outputs, env, per_light=True)
             return {o: out[o] for o in self.outputs}
 
         return jax.vmap(one, axis_size=n_targets)(target, free_target)
@@ -330,21 +334,61 @@ class ShadingSplit:
         }
 
 
-def _evaluate(g, want, env: dict, barrier=frozenset()) -> dict:
+def _evaluate(g, want, env: dict, barrier=frozenset(), per_light: bool = False) -> dict:
     """Compute the nodes ``want`` (and what they need) into ``env``; the nodes in
     ``barrier`` are materialised (``lax.optimization_barrier``) rather than recomputed
-    inside every consumer, which keeps a many-output program small to compile."""
+    inside every consumer, which keeps a many-output program small to compile.
+
+    ``per_light``: the light sums evaluate their term once per light, from the light-axis
+    values (``L``, ``col``, the stored ones) sliced to that light, instead of on the light
+    axis then sliced (``finish``: see the module doc)."""
+    lit = _light_nodes(g) if per_light else frozenset()
+    sliced: dict = {}  # light index -> that light's values
 
     def get(n):
         if n not in env:
             node = g[n]
-            v = node.fn(*(get(m) for m in node.inputs))
+            if per_light and node.sums_lights:
+                col, x = node.inputs
+                c = get(col)
+                v = 0
+                for i in range(c.shape[0]):
+                    xi = get_light(x, i)
+                    v = v + c[i][(...,) + (None,) * jnp.ndim(xi)] * xi
+            else:
+                v = node.fn(*(get(m) for m in node.inputs))
             env[n] = jax.lax.optimization_barrier(v) if n in barrier else v
         return env[n]
+
+    def get_light(n, i):  # node n (on the light axis) for light i
+        mine = sliced.setdefault(i, {})
+        if n not in mine:
+            if n in env or n not in lit or n in _LIGHT_ORIGINS:  # made whole: sliced
+                mine[n] = jax.tree_util.tree_map(lambda a: a[i], get(n))
+            else:
+                node = g[n]
+                mine[n] = node.fn(*(get_light(m, i) if m in lit else get(m) for m in node.inputs))
+        return mine[n]
 
     for n in want:
         get(n)
     return env
+
+
+def _light_nodes(g) -> frozenset:
+    """The nodes on the light axis: ``_LIGHT_ORIGINS`` and what reads them, up to the
+    light sums."""
+    lit: set = set()
+    changed = True
+    while changed:
+        changed = False
+        for n, node in g.items():
+            if n in lit or node.sums_lights:
+                continue
+            if n in _LIGHT_ORIGINS or any(m in lit for m in node.inputs):
+                lit.add(n)
+                changed = True
+    return frozenset(lit)
 
 
 def _shared(g, want) -> frozenset:
