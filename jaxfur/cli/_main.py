@@ -16,7 +16,7 @@ import sys
 from typing import NoReturn
 
 from . import _fit as cli_fit
-from ._util import ArgumentParser, UsageError, add_asset_cache, add_max_pixels
+from ._util import ArgumentParser, UsageError, VersionAction, add_asset_cache, add_max_pixels
 
 
 def _scene_args(p) -> None:
@@ -40,6 +40,7 @@ def _parser() -> ArgumentParser:
     ap = ArgumentParser(
         prog="jaxfur", description="Dry and Wet Fake Fur shading in JAX, with a GLSL twin."
     )
+    ap.add_argument("--version", action=VersionAction)
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser(
         "render",

@@ -24,6 +24,20 @@ class ArgumentParser(argparse.ArgumentParser):
         raise e
 
 
+class VersionAction(argparse.Action):
+    """``--version``: ``jaxfur <version>`` (the installed package's metadata, read when
+    asked: not on every command) on stdout, then exit 0."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, help="print the version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        import jaxfur
+
+        print(f"jaxfur {jaxfur.__version__}")
+        parser.exit()
+
+
 def add_max_pixels(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--max-pixels",

@@ -158,6 +158,15 @@ def test_help_exits_cleanly(cmd):
     assert e.value.code == 0
 
 
+def test_version_prints_the_installed_version(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out == f"jaxfur {version('jaxfur')}\n"
+
+
 def test_the_extension_decides_the_format(tmp_path):
     for name, fmt in (("o.jpg", "JPEG"), ("o.tif", "TIFF"), ("o.png", "PNG")):
         out = tmp_path / name
