@@ -270,6 +270,12 @@ def fit(
                 "converged": bool(ok),
                 # each program: compiled in this run, or loaded from the kept ones (_kept)
                 "programs": {k: "kept" if v else "compiled" for k, v in p.program.kept.items()},
+                # and each one's own seconds loading, or tracing, lowering and compiling
+                # (on a thread alongside other work, or where the fit waited for it: the
+                # report's compile_seconds is the waiting only)
+                "program_seconds": {
+                    k: round(float(v), 4) for k, v in p.program.compile_times.items()
+                },
             }
         )
     if G is None:  # an optimistix solver: one pass at the solution for the standard errors

@@ -81,6 +81,8 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys, 
     first = json.loads((tmp_path / "ok" / "report.json").read_text())["levels"][-1]
     again = json.loads((tmp_path / "bad" / "report.json").read_text())["levels"][-1]
     assert set(first["programs"].values()) == {"compiled"}
+    assert first["program_seconds"].keys() == first["programs"].keys()
+    assert all(t > 0 for t in first["program_seconds"].values())
     assert set(again["programs"].values()) == {"kept"} and again["programs"].keys() >= {
         "prepare",
         "pass",
