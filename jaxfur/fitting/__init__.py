@@ -14,6 +14,7 @@ from ._calibrate import Calibration as Calibration
 from ._calibrate import calibrate as calibrate
 from ._fit import compile_fit as compile_fit
 from ._fit import fit as fit
+from ._kept import keeping_programs as keeping_programs
 from ._lm import SOLVERS as SOLVERS
 from ._problem import FitProblem as FitProblem
 from ._residuals import SPACES as SPACES

@@ -96,7 +96,19 @@ def keeping_programs(folder) -> Iterator[None]:
     """Inside the ``with`` block, the fit's compiled programs are kept under
     ``folder/programs`` and read back from there (``None``: nothing is kept), and a program
     made once in the block is made once only: another ``Program`` tracing the same one (the
-    same key) gets it, waiting for it if a thread is still making it (``compile_program``)."""
+    same key) gets it, waiting for it if a thread is still making it (``compile_program``).
+    What ``jaxfur fit`` does around its fit, and what ``compile_fit`` needs to compile ahead.
+
+    Arguments
+    ---------
+    folder
+        A cache folder (``jaxfur fit``'s: ``$XDG_CACHE_HOME/jaxfur``), or ``None``. Its
+        entries are native code, loaded as JAX's own persistent cache loads its: only a
+        folder the user trusts; at most 256 MiB, the least recently used removed first.
+
+    Returns
+    -------
+    A context manager (nothing is bound by ``as``)."""
     folder = None if folder is None else os.fspath(folder)
     token = _FOLDER.set(folder)
     made = _MADE.set(None if folder is None else {})
