@@ -209,9 +209,14 @@ def _light_sum(col, x):
     # a slice a light, not a reduction over the light axis: XLA's CPU loop emitters (the
     # fit's) emitted ``jnp.sum(..., axis=0)`` as its own loop over a stored (n, 3, ...)
     # product, and the pass ran 5x slower
+    return _sum_of_lights(col, [x[i] for i in range(col.shape[0])])
+
+
+def _sum_of_lights(col, terms):
+    """``sum_i col_i terms_i``: ``col`` ``(n, 3)``, a term ``(...)`` a light."""
     out = 0
-    for i in range(col.shape[0]):
-        out = out + col[i][(...,) + (None,) * (jnp.ndim(x) - 1)] * x[i]
+    for c, t in zip(col, terms):
+        out = out + c[(...,) + (None,) * jnp.ndim(t)] * t
     return out
 
 
@@ -351,19 +356,18 @@ def _evaluate(g, want, env: dict, barrier=frozenset(), per_light: bool = False) 
             if per_light and node.sums_lights:
                 col, x = node.inputs
                 c = get(col)
-                v = 0
-                for i in range(c.shape[0]):
-                    xi = get_light(x, i)
-                    v = v + c[i][(...,) + (None,) * jnp.ndim(xi)] * xi
+                v = _sum_of_lights(c, [get_light(x, i) for i in range(c.shape[0])])
             else:
                 v = node.fn(*(get(m) for m in node.inputs))
             env[n] = jax.lax.optimization_barrier(v) if n in barrier else v
         return env[n]
 
     def get_light(n, i):  # node n (on the light axis) for light i
+        if n not in lit:
+            raise ValueError(f"ShadingSplit: {n} is not on the light axis")
         mine = sliced.setdefault(i, {})
         if n not in mine:
-            if n in env or n not in lit or n in _LIGHT_ORIGINS:  # made whole: sliced
+            if n in env or n in _LIGHT_ORIGINS:  # made whole (stored, or L, col): sliced
                 mine[n] = jax.tree_util.tree_map(lambda a: a[i], get(n))
             else:
                 node = g[n]

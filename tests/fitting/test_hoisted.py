@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -62,6 +63,36 @@ def test_prepare_then_finish_is_shade(sphere64, free):
     assert not set(split.frontier) & (set(free) | frame)
 
 
+@pytest.mark.parametrize("n_lights", [1, 3])
+def test_the_light_axis_holds_any_number_of_lights(sphere64, n_lights):
+    """One light, or three (one grazing, one behind): the split's light axis (prepare on
+    the axis, a step per light) is ``shade`` with those lights, for a free set that
+    recomputes per-light terms (the lobe and a light's intensity factor)."""
+    from jaxfur.model import Light
+
+    gb = sphere64.gbuffer
+    lights = list(sphere64.lights[:1])
+    if n_lights == 3:
+        lights += [sphere64.lights[1], Light((1.0, 0.0, 0.05), (0.2, 0.3, 0.4))]
+    wd = jaxfur.preset("dalmatian")
+    f = Features.of(gb, wd, len(lights)).general()
+    dirs = jnp.stack([li.direction for li in lights])
+    cols = jnp.stack([li.color for li in lights])
+    roots = root_values(gb, dirs, cols, wd, fu=0.4)
+    free = ("dry.p", "wet.Ks", f"I_{n_lights - 1}")
+    split = ShadingSplit.make(f, free, {"fu"}, roots)
+    view = {k: v for k, v in roots.items() if k not in free and k != "fu"}
+    fus = jnp.array([0.4])
+    vf, tf = jax.jit(lambda v, t: split.prepare(v, t, 1))(view, {"fu": fus})
+    out = jax.jit(lambda v, t, fv: split.finish(v, t, fv, {}, 1))(
+        vf, tf, {k: roots[k] for k in free}
+    )
+    total = out["H"] + out["Q"] + out.get("S", 0)
+    ref = jaxfur.shade(gb, wd, lights, fu=0.4)[None]
+    m = np.asarray(gb.mask)
+    assert np.max(np.abs(np.asarray(total - ref)[:, :, m])) <= 1e-13
+
+
 def test_what_is_stored_for_kd_alone():
     """Free Kd: the diffuse term needs only its per-light weight (one node with a light
     axis, ``(2, h, w)``); the skin and specular terms are fixed images (per target: they
@@ -92,8 +123,6 @@ def _programs(w, h):
     prog = Program(gb, sc.lights, 2, start, keys, [], plan, [False, False], Options())
     tg = np.zeros((2, 3, h, w), np.float32)
     m = np.ones((2, h, w), np.float32)
-    import jax
-
     prep_args = (prog.view_data, prog.target_data, jnp.zeros(2), jnp.asarray(tg), jnp.asarray(m))
     prep = jax.jit(prog._prepare).lower(*prep_args).as_text()
     # the state's shapes and dtypes are all the step's lowering needs: prepare is not run
