@@ -37,7 +37,8 @@ _API = {
     "render": ("SSAA_FACTORS", "parity", "placeholder_gbuffer", "render_scene", "scene_gbuffer"),
     "fitting": (
         "DEFAULT_FREE", "SOLVERS", "Adam", "LevenbergMarquardt", "FitResult", "compile_fit", "fit",
-        "keeping_programs", "stack_views", "BatchFitResult", "fit_batch", "Calibration", "calibrate", "FitProblem",
+        "keeping_programs", "stack_views", "BatchFitResult", "fit_batch", "Calibration",
+        "calibrate", "FitProblem",
     ),
 }  # fmt: skip
 _WHERE = {name: sub for sub, names in _API.items() for name in names}
