@@ -50,9 +50,10 @@ def test_prepare_then_finish_is_shade(sphere64, free):
     split = ShadingSplit.make(f, free, {"fu"}, roots)
     fus = jnp.array([0.3, 0.9])
     view = {k: v for k, v in roots.items() if k not in free and k != "fu"}
-    vf, tf = split.prepare(view, {} if "fu" in free else {"fu": fus}, 2)
-    out = split.finish(vf, tf, {k: roots[k] for k in free if k != "fu"},
-                       {"fu": fus} if "fu" in free else {}, 2)  # fmt: skip
+    vf, tf = jax.jit(lambda v, t: split.prepare(v, t, 2))(view, {} if "fu" in free else {"fu": fus})
+    out = jax.jit(lambda v, t, fv, ft: split.finish(v, t, fv, ft, 2))(
+        vf, tf, {k: roots[k] for k in free if k != "fu"}, {"fu": fus} if "fu" in free else {}
+    )
     total = out["H"] + out["Q"] + out.get("S", 0)
     ref = jnp.stack([jaxfur.shade(gb, wd, lights, fu=x) for x in fus])
     m = np.asarray(gb.mask)
