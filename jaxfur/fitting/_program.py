@@ -414,7 +414,10 @@ class Program:
                     ]
                 )
             }
-        out = self.split.finish(vf, tf, fv, ft, self.n)
+        # a step's lights a light at a time on large images (faster steps), on the light
+        # axis on small ones (a faster compile: SMALL_FIT_PIXELS)
+        per_light = self.n * self.h * self.w > SMALL_FIT_PIXELS
+        out = self.split.finish(vf, tf, fv, ft, self.n, per_light=per_light)
         img = (
             factors["albedo"][:, None, None] * out["H"] + factors["skin"][:, None, None] * out["Q"]
         )
@@ -612,20 +615,23 @@ class Program:
 # (whole command 39 s -> 23 s). One jvp each skips what an unknown does not touch
 # (symbolic zeros); many of them make a program XLA compiles slowly and fuses worse.
 BATCHED_TANGENTS_FROM = 12
-# ... and for fewer, up to this many pixels x targets: there the compile the batched pass
-# saves is worth more than the steps it slows. The default dog, Kd, Ks, p (6 tangents),
-# two targets: batched, the pass compiled in 0.40 s instead of 0.66 s (traced and lowered
-# in 0.22 s instead of 0.30 s) and ran 1.37x longer a step (512^2: 18.2 against 13.3 ms;
-# 1024^2: 65 against 47 ms); the cold 512x384 command 3.44-3.57 s against 3.74-3.78 s, the
-# warm one the same (1.67-1.71 s). 2^20 pixel-targets (1024^2 with one target) is about
-# where 30 steps cost the 0.3 s saved.
-BATCHED_TANGENTS_UP_TO_PIXELS = 2**20
+# A small fit: up to this many pixels x targets (the frame's, covered or not) the compile
+# a program form saves is worth more than the steps it slows, so the pass takes all its
+# tangents batched (for fewer than BATCHED_TANGENTS_FROM too) and its lights on the split's
+# light axis (model/_split.py). The default dog, Kd, Ks, p (6 tangents), two targets:
+# batched, the pass compiled in 0.40 s instead of 0.66 s (traced and lowered in 0.22 s
+# instead of 0.30 s) and ran 1.37x longer a step (512^2: 18.2 against 13.3 ms; 1024^2: 65
+# against 47 ms); the cold 512x384 command 3.44-3.57 s against 3.74-3.78 s, the warm one
+# the same (1.67-1.71 s). The light axis: 0.03 s off that pass's compile, 0.23-0.34 s off
+# the photo set's (22 tangents, 320^2, two targets) for 4 % a step. 2^20 pixel-targets
+# (1024^2 with one target) is about where 30 steps cost the 0.3 s saved.
+SMALL_FIT_PIXELS = 2**20
 
 
 def batched_tangents(n_tangents: int, pixel_targets: int) -> bool:
     """Whether the pass takes its ``n_tangents`` tangents in one vmapped jvp (else one jvp
     each), for ``pixel_targets`` pixels x targets (the frame's, covered or not)."""
-    return n_tangents >= BATCHED_TANGENTS_FROM or pixel_targets <= BATCHED_TANGENTS_UP_TO_PIXELS
+    return n_tangents >= BATCHED_TANGENTS_FROM or pixel_targets <= SMALL_FIT_PIXELS
 
 
 def _stacked(vectors) -> jax.Array:

@@ -17,10 +17,12 @@ The lights are one axis, not one copy of the graph each: the per-light nodes (``
 sums read them a light at a time. ``prepare`` computes on that axis: its program holds one
 copy of the per-light tree (the default scene's two lights: compiled in 0.60 s instead of
 0.81 s, run 6 % slower, once a fit). ``finish`` (a step) evaluates what it recomputes per
-light, from the stored values sliced to each light (``_evaluate(per_light=True)``): on the
-light axis the pass compiled 0.12 s faster but ran 10-25 % slower a step at 1024² (XLA
-stored a light-axis term whole, then read it once per light); per light it runs as fast as
-one copy of the graph a light did.
+light, from the stored values sliced to each light (``_evaluate(per_light=True)``), or on
+the light axis (``per_light=False``). On the axis the pass compiled 0.12 s faster (0.2-0.3 s
+with the photo set's 22 tangents) but ran 4 % slower a step at 320² and 512², 10-25 % at
+1024² (XLA stored a light-axis term whole, then read it once per light); per light it runs
+as fast as one copy of the graph a light did. A fit chooses by its image size
+(``fitting._program``).
 
 The outputs are the three colour terms of (3.19), each ``(3, h, w)``:
 
@@ -309,16 +311,24 @@ class ShadingSplit:
         return {n: env_v[n] for n in want_v}, env_t
 
     def finish(
-        self, view: dict, target: dict, free_view: dict, free_target: dict, n_targets: int
+        self,
+        view: dict,
+        target: dict,
+        free_view: dict,
+        free_target: dict,
+        n_targets: int,
+        per_light: bool = True,
     ) -> dict:
         """The outputs ``{H, Q, S}`` with a leading target axis, from the frontier
         (``prepare``'s two dicts, possibly cut to a block of rows) and the free roots:
-        ``free_view`` shared by all targets, ``free_target`` with the target axis."""
+        ``free_view`` shared by all targets, ``free_target`` with the target axis.
+        ``per_light``: what is recomputed, a light at a time (faster to run), else on the
+        light axis (faster to compile; see the module doc)."""
         g = _graph(self.features, self.maps)
 
         def one(t, ft):
             env = {**view, **free_view, **t, **ft}
-            out = _evaluate(g, self.outputs, env, per_light=True)
+            out = _evaluate(g, self.outputs, env, per_light=per_light)
             return {o: out[o] for o in self.outputs}
 
         return jax.vmap(one, axis_size=n_targets)(target, free_target)
