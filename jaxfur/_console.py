@@ -1,11 +1,11 @@
 """The ``jaxfur`` executable's entry point, before anything imports NumPy.
 
 NumPy's OpenBLAS starts a thread per core when NumPy is imported, and each one spins
-(busy-waits for work) for a while before it sleeps: on this project's 2-core machine
-~0.13 s of CPU in the console and ~0.08 s in its baking process (``scene._prebake``), taken
-from the import and the bake it overlaps, with nothing for them to do (the command makes no
-BLAS call worth a thread: ``model._maps._dot`` and the README's *Fitting* section). So the
-console asks OpenBLAS for one thread, unless the user chose a number
+(busy-waits for work) for a while before it sleeps, in the console and in its baking
+process (``scene._prebake``): CPU taken from the import and the bake it overlaps, with
+nothing for the threads to do (the command makes no BLAS call worth a thread:
+``model._maps._dot``; the measurement: the README's *Fitting* section). So the console
+asks OpenBLAS for one thread, unless the user chose a number
 (``OPENBLAS_NUM_THREADS`` set) or NumPy is already imported (``python -m jaxfur.cli``: too
 late to matter). It is set for this process and the processes it starts; a library caller
 (``jaxfur.cli.main``, ``import jaxfur``) is left alone.

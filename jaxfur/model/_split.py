@@ -15,14 +15,14 @@ The lights are one axis, not one copy of the graph each: the per-light nodes (``
 ``sinTL``, ``aL``, ``fdir``, ``whair``, ``diff``, ``spec``...) hold every light at once,
 ``(n, h, w)`` (the directions ``(n, 1, 1)`` against the ``(h, w)`` planes), and the light
 sums read them a light at a time. ``prepare`` computes on that axis: its program holds one
-copy of the per-light tree (the default scene's two lights: compiled in 0.60 s instead of
-0.81 s, run 6 % slower, once a fit). ``finish`` (a step) evaluates what it recomputes per
-light, from the stored values sliced to each light (``_evaluate(per_light=True)``), or on
-the light axis (``per_light=False``). On the axis the pass compiled 0.12 s faster (0.2-0.3 s
-with the photo set's 22 tangents) but ran 4 % slower a step at 320² and 512², 10-25 % at
-1024² (XLA stored a light-axis term whole, then read it once per light); per light it runs
-as fast as one copy of the graph a light did. A fit chooses by its image size
-(``fitting._program``).
+copy of the per-light tree, which XLA compiles faster (it runs a little slower, once a
+fit). ``finish`` (a step) evaluates what it recomputes per light, from the stored values
+sliced to each light (``_evaluate(per_light=True)``), or on the light axis
+(``per_light=False``): on the axis the pass compiles faster but runs slower a step, the
+more so the larger the image (XLA stores a light-axis term whole, then reads it once per
+light); per light it runs as fast as one copy of the graph a light did. A fit chooses by
+its image size (``fitting._program.SMALL_FIT_PIXELS``; the measurements: the README's
+*Fitting* section).
 
 The outputs are the three colour terms of (3.19), each ``(3, h, w)``:
 
