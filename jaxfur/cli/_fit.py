@@ -31,7 +31,14 @@ import time
 from dataclasses import dataclass
 
 from ._interrupt import check_interrupt, writing_outputs
-from ._util import UsageError, add_asset_cache, add_max_pixels, progress_bar
+from ._util import (
+    UsageError,
+    add_asset_cache,
+    add_compile_cache,
+    add_max_pixels,
+    jax_compile_cache,
+    progress_bar,
+)
 
 _FIELDS_HELP = (
     "comma-separated unknowns: fields (Kd: dry and wet), one side (wet.Kd), albedo, skin "
@@ -155,12 +162,7 @@ def _common(p) -> None:
         help="loss space: linear RGB or CIE L*a*b*/100 (perceptually even); default: lab for "
         "--target-kind photo, linear for renders",
     )
-    p.add_argument(
-        "--no-compile-cache",
-        action="store_true",
-        help="do not use JAX's persistent compilation cache (~/.cache/jaxfur/xla) or keep "
-        "the fit's compiled programs (~/.cache/jaxfur/programs)",
-    )
+    add_compile_cache(p, " or keep the fit's compiled programs (~/.cache/jaxfur/programs)")
     add_max_pixels(p)
     add_asset_cache(p)
 
@@ -377,8 +379,6 @@ def compile_cache(args) -> str | None:
     program is cached, however quick. Returns the folder the fit's own programs are kept
     in (``fitting._kept``: a warm fit does not trace them), or ``None`` when off
     (``--no-compile-cache``, or ``JAXFUR_KEEP_PROGRAMS=0``: JAX's cache only)."""
-    import jax
-
     from ..io._cache import user_cache
 
     if getattr(args, "no_compile_cache", False):
@@ -386,10 +386,7 @@ def compile_cache(args) -> str | None:
     keep = os.environ.get(ENV_KEEP_PROGRAMS, "1")
     if keep not in ("0", "1"):
         raise UsageError(f"{ENV_KEEP_PROGRAMS}={keep!r}: expected 0 (off) or 1 (on, the default)")
-    if not jax.config.jax_compilation_cache_dir:  # else already chosen (JAX_COMPILATION_...)
-        jax.config.update("jax_compilation_cache_dir", os.path.join(user_cache(), "xla"))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
-        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    jax_compile_cache(args)
     return user_cache() if keep == "1" else None
 
 

@@ -16,7 +16,14 @@ import sys
 from typing import NoReturn
 
 from . import _fit as cli_fit
-from ._util import ArgumentParser, UsageError, VersionAction, add_asset_cache, add_max_pixels
+from ._util import (
+    ArgumentParser,
+    UsageError,
+    VersionAction,
+    add_asset_cache,
+    add_compile_cache,
+    add_max_pixels,
+)
 
 
 def _scene_args(p) -> None:
@@ -34,6 +41,7 @@ def _scene_args(p) -> None:
     )
     add_max_pixels(p)
     add_asset_cache(p)
+    add_compile_cache(p)
 
 
 def _parser() -> ArgumentParser:

@@ -23,7 +23,15 @@ from ..io._output import (
     output_file,
 )
 from ._interrupt import check_interrupt, writing_outputs
-from ._util import UsageError, check_fu, check_preset, check_size, gl_max_texture, progress_bar
+from ._util import (
+    UsageError,
+    check_fu,
+    check_preset,
+    check_size,
+    gl_max_texture,
+    jax_compile_cache,
+    progress_bar,
+)
 
 SHEET_MAX_WIDTH = 4096  # the contact sheet wraps into rows at most this wide
 _LOWER = "--width/--height (or the scene's camera) or --ssaa"
@@ -96,6 +104,7 @@ def render_command(args) -> int:
     lin = output_file(args.linear, "--linear", NPY_FORMATS) if args.linear is not None else None
     if args.float64:
         jax.config.update("jax_enable_x64", True)  # entry point, not library code
+    jax_compile_cache(args)  # the next render of this kind loads its programs
     import numpy as np
 
     from ..scene._images import save_npy, save_png
@@ -211,6 +220,7 @@ def parity_command(args) -> int:
 
     from ..render._render import parity
 
+    jax_compile_cache(args)
     max_texture = gl_max_texture()
     scene = load_cli_scene(args, max_texture=max_texture, ssaa=args.ssaa)
     cam = scene.camera
@@ -248,6 +258,7 @@ def animate_command(args) -> int:
     if not (2 <= args.frames <= 240):
         raise UsageError(f"--frames {args.frames}: expected 2 to 240")
     out = output_file(args.out, "--out", GIF_FORMATS)
+    jax_compile_cache(args)
     sheet_path = (
         args.sheet if args.sheet is not None else os.path.splitext(args.out)[0] + "_sheet.png"
     )
@@ -293,6 +304,7 @@ def preview_command(args) -> int:
 
     if args.frames is not None and not (1 <= args.frames <= 100_000):
         raise UsageError(f"--frames {args.frames}: expected 1 to 100000")
+    jax_compile_cache(args)
     if args.offscreen:
         window, max_texture = None, gl_max_texture()
     else:  # the window's context first: no EGL context may be current before it (gl/_context)

@@ -4,6 +4,7 @@ progress bar, and the checks every command makes before work (GL size, memory)."
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -46,6 +47,36 @@ def add_max_pixels(p: argparse.ArgumentParser) -> None:
         help="largest image read, in pixels (default: textures max(4096^2, 4x the samples "
         "rendered), photographs 8192^2; or JAXFUR_MAX_PIXELS)",
     )
+
+
+def add_compile_cache(p: argparse.ArgumentParser, also: str = "") -> None:
+    """``--no-compile-cache``; ``also``: what else the command keeps there (help text)."""
+    p.add_argument(
+        "--no-compile-cache",
+        action="store_true",
+        help="do not use JAX's persistent compilation cache (~/.cache/jaxfur/xla)" + also,
+    )
+
+
+def jax_compile_cache(args) -> bool:
+    """JAX's persistent compilation cache in the user's cache folder
+    (``$XDG_CACHE_HOME/jaxfur/xla``), every program cached however quick, before anything
+    is compiled: the next run of the same command loads its programs instead of compiling
+    them. Off with ``--no-compile-cache``; a cache folder JAX already has (its own
+    ``JAX_COMPILATION_CACHE_DIR``, a caller's configuration) is kept. Returns whether the
+    command may use it (not ``--no-compile-cache``). A command's entry point, not library
+    code: it changes JAX's configuration for the process."""
+    if getattr(args, "no_compile_cache", False):
+        return False
+    import jax
+
+    from ..io._cache import user_cache
+
+    if not jax.config.jax_compilation_cache_dir:  # else already chosen
+        jax.config.update("jax_compilation_cache_dir", os.path.join(user_cache(), "xla"))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return True
 
 
 def add_asset_cache(p: argparse.ArgumentParser) -> None:

@@ -208,3 +208,50 @@ def test_a_mesh_file_is_kept_in_the_user_cache_unless_asked_not_to(tmp_path, mon
     folder = tmp_path / "xdg" / "jaxfur" / "mesh"
     kept = list(folder.glob("*.npz")) if folder.exists() else []
     assert len(kept) == (0 if flag else 1)
+
+
+def test_the_render_commands_use_the_session_compile_cache(tmp_path):
+    """``jax_compile_cache`` leaves a cache folder JAX already has (the test session's)
+    alone; ``--no-compile-cache`` is a flag of every scene command, and says no."""
+    from argparse import Namespace
+
+    import jax
+
+    from jaxfur.cli._util import jax_compile_cache
+
+    before = jax.config.jax_compilation_cache_dir
+    assert before  # tests/conftest.py's
+    assert jax_compile_cache(Namespace(no_compile_cache=False))
+    assert jax.config.jax_compilation_cache_dir == before
+    assert not jax_compile_cache(Namespace(no_compile_cache=True))
+    out = tmp_path / "o.png"
+    assert main(["render", "--width", "16", "--height", "12", "--no-compile-cache",
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert out.exists()
+
+
+@pytest.mark.extensive  # two fresh processes
+def test_a_second_render_compiles_nothing(tmp_path):
+    """In fresh processes (the executable's way), ``jaxfur render`` fills JAX's cache in
+    the user's cache folder; the same render again adds no entry (it loaded them);
+    ``--no-compile-cache`` makes no cache folder."""
+    import os
+    import subprocess
+    import sys
+
+    def render(cache, *extra):
+        env = dict(os.environ, XDG_CACHE_HOME=str(cache))
+        for k in ("JAX_COMPILATION_CACHE_DIR", "XLA_FLAGS"):
+            env.pop(k, None)
+        argv = ["render", "--width", "32", "--height", "24", "--out", str(tmp_path / "o.png")]
+        subprocess.run([sys.executable, "-m", "jaxfur", *argv, *extra], env=env, check=True,
+                       capture_output=True)  # fmt: skip
+
+    xla = tmp_path / "c" / "jaxfur" / "xla"
+    render(tmp_path / "c")
+    first = sorted(p.name for p in xla.iterdir())
+    assert first
+    render(tmp_path / "c")
+    assert sorted(p.name for p in xla.iterdir()) == first
+    render(tmp_path / "n", "--no-compile-cache")
+    assert not (tmp_path / "n" / "jaxfur" / "xla").exists()
