@@ -62,9 +62,10 @@ def jax_compile_cache(args) -> bool:
     """JAX's persistent compilation cache in the user's cache folder
     (``$XDG_CACHE_HOME/jaxfur/xla``), every program cached however quick, before anything
     is compiled: the next run of the same command loads its programs instead of compiling
-    them. Off with ``--no-compile-cache``; a cache folder JAX already has (its own
+    them. Off with ``--no-compile-cache``, and where the folder cannot be made or written
+    (the command runs without it); a cache folder JAX already has (its own
     ``JAX_COMPILATION_CACHE_DIR``, a caller's configuration) is kept. Returns whether the
-    command may use it (not ``--no-compile-cache``). A command's entry point, not library
+    cache is on. A command's entry point, not library
     code: it changes JAX's configuration for the process."""
     if getattr(args, "no_compile_cache", False):
         return False
@@ -73,7 +74,14 @@ def jax_compile_cache(args) -> bool:
     from ..io._cache import user_cache
 
     if not jax.config.jax_compilation_cache_dir:  # else already chosen
-        jax.config.update("jax_compilation_cache_dir", os.path.join(user_cache(), "xla"))
+        folder = os.path.join(user_cache(), "xla")
+        try:  # a folder that cannot be made or written: no cache (JAX would warn each time)
+            os.makedirs(folder, exist_ok=True)
+        except OSError:
+            return False
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return False
+        jax.config.update("jax_compilation_cache_dir", folder)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return True

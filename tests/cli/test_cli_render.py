@@ -255,3 +255,30 @@ def test_a_second_render_compiles_nothing(tmp_path):
     assert sorted(p.name for p in xla.iterdir()) == first
     render(tmp_path / "n", "--no-compile-cache")
     assert not (tmp_path / "n" / "jaxfur" / "xla").exists()
+
+
+def test_the_compile_cache_folder_is_the_users_or_none(tmp_path):
+    """In a fresh process: the cache goes to ``$XDG_CACHE_HOME/jaxfur/xla``; where that
+    cannot be made (the cache home is a file) the command runs without one, JAX left
+    unconfigured (no warning at every compile)."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import jax; from argparse import Namespace; "
+        "from jaxfur.cli._util import jax_compile_cache; "
+        "print(jax_compile_cache(Namespace(no_compile_cache=False)), "
+        "jax.config.jax_compilation_cache_dir)"
+    )
+
+    def run(home):
+        env = dict(os.environ, XDG_CACHE_HOME=str(home))
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                             text=True, check=True)  # fmt: skip
+        return out.stdout.split()
+
+    assert run(tmp_path / "home") == ["True", str(tmp_path / "home" / "jaxfur" / "xla")]
+    (tmp_path / "file").write_text("")
+    assert run(tmp_path / "file") == ["False", "None"]
