@@ -374,11 +374,10 @@ ENV_KEEP_PROGRAMS = "JAXFUR_KEEP_PROGRAMS"  # 0: JAX's cache only (the test suit
 
 
 def compile_cache(args) -> str | None:
-    """JAX's persistent compilation cache in the user's cache folder, before anything is
-    compiled (``--no-compile-cache``: off; a cache folder JAX already has is kept); every
-    program is cached, however quick. Returns the folder the fit's own programs are kept
-    in (``fitting._kept``: a warm fit does not trace them), or ``None`` when off
-    (``--no-compile-cache``, or ``JAXFUR_KEEP_PROGRAMS=0``: JAX's cache only)."""
+    """JAX's persistent compilation cache on (``_util.jax_compile_cache``). Returns the
+    folder the fit's own programs are kept in (``fitting._kept``: a warm fit does not trace
+    them), or ``None`` when off (``--no-compile-cache``, or ``JAXFUR_KEEP_PROGRAMS=0``:
+    JAX's cache only)."""
     from ..io._cache import user_cache
 
     if getattr(args, "no_compile_cache", False):

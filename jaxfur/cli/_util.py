@@ -4,7 +4,6 @@ progress bar, and the checks every command makes before work (GL size, memory)."
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 
@@ -65,21 +64,17 @@ def jax_compile_cache(args) -> bool:
     them. Off with ``--no-compile-cache``, and where the folder cannot be made or written
     (the command runs without it); a cache folder JAX already has (its own
     ``JAX_COMPILATION_CACHE_DIR``, a caller's configuration) is kept. Returns whether the
-    cache is on. A command's entry point, not library
-    code: it changes JAX's configuration for the process."""
+    cache is on. A command's entry point, not library code: it changes JAX's configuration
+    for the process."""
     if getattr(args, "no_compile_cache", False):
         return False
     import jax
 
-    from ..io._cache import user_cache
+    from ..io._cache import kind_folder, user_cache
 
     if not jax.config.jax_compilation_cache_dir:  # else already chosen
-        folder = os.path.join(user_cache(), "xla")
-        try:  # a folder that cannot be made or written: no cache (JAX would warn each time)
-            os.makedirs(folder, exist_ok=True)
-        except OSError:
-            return False
-        if not os.access(folder, os.W_OK | os.X_OK):
+        folder = kind_folder("xla", user_cache())
+        if folder is None:  # it cannot be made or written: no cache (JAX would warn each time)
             return False
         jax.config.update("jax_compilation_cache_dir", folder)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)

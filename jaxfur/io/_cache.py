@@ -155,10 +155,22 @@ def write_cached(kind: str, key: str, arrays: dict[str, np.ndarray]) -> bool:
     return _write_entry(folder, kind, key + ".npz", lambda tmp: np.savez(tmp, **arrays))
 
 
-def _write_entry(folder: str, kind: str, name: str, write) -> bool:
-    directory = os.path.join(folder, kind)
+def kind_folder(kind: str, folder: str | os.PathLike) -> str | None:
+    """The cache folder ``folder/kind``, made if need be; ``None`` where it cannot be made
+    or written (a cache that cannot be written is skipped)."""
+    directory = os.path.join(os.fspath(folder), kind)
     try:
         os.makedirs(directory, exist_ok=True)
+    except OSError:
+        return None
+    return directory if os.access(directory, os.W_OK | os.X_OK) else None
+
+
+def _write_entry(folder: str, kind: str, name: str, write) -> bool:
+    directory = kind_folder(kind, folder)
+    if directory is None:
+        return False
+    try:
         write_atomic(os.path.join(directory, name), write, "cache", complete_stays=True)
     except (OSError, InputError):  # OutputError is an InputError: read-only, full, ...
         return False
