@@ -142,9 +142,13 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
         shadow ``rho_surface, wmin, wmax`` (Goldman's hair diffuse has no cosine; the surface
         shadow is what darkens the side away from the light), the hair albedo and the skin
         colour as RGB factors, and the wet-skin factor ``wet.Kdskin`` when ``Kdskin`` varies
-        with wetness, and the specular tint ``tint`` (R29). One scale only, again: the
+        with wetness, the specular tint ``tint`` (R29) and shift ``shift`` (R30), and the
+        intensities of the lights but the first (``fill_lights``: how strong a photograph's
+        lights are relative to each other is seldom known, and the model's and a real coat's
+        response to a light differ by the light's angle). One scale only, again: the
         albedo factor takes the diffuse scale, so ``Kd`` is free only wet (``wet.Kd``: the
-        darkening); the skin factor takes the skin scale, so ``Kdskin`` is free only wet.
+        darkening); the skin factor takes the skin scale, so ``Kdskin`` is free only wet; the
+        first light's intensity stays the scale of both.
 
     Returns
     -------
@@ -155,7 +159,8 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
     if target_kind == "photo":
         out = ("l", "rb", "wet.Kd", "Ks", "p", "tint", "shift", "rho_transmit", "D")
         out += ("rho_surface", "wmin", "wmax", "albedo", "skin")
-        return out + (("wet.Kdskin",) if "Kdskin" in WET_FIELDS else ())
+        out += ("wet.Kdskin",) if "Kdskin" in WET_FIELDS else ()
+        return out + ("fill_lights",)
     raise ValueError(f"target kind {target_kind!r}: choose 'render' or 'photo'")
 
 
@@ -173,8 +178,9 @@ def unknowns(free, n_lights: int | None = None) -> list[Unknown]:
     free
         Names: a field (``Kd`` gives ``dry.Kd, wet.Kd`` for a wet-varying field, ``D`` for
         a shared one), one side of a wet-varying field (``wet.Kd``), ``albedo`` or ``skin``
-        (three RGB factors each), ``light[i]`` or ``lights`` (every light's intensity
-        factor).
+        (three RGB factors each), ``light[i]``, ``lights`` (every light's intensity
+        factor) or ``fill_lights`` (every light's but the first: the first's scale is the
+        albedo's and the skin's, which carry the image's scale with every light free).
     n_lights
         The scene's number of lights, if known (``lights`` then gives one factor per light,
         and ``light[i]`` is checked against it).
@@ -193,6 +199,8 @@ def unknowns(free, n_lights: int | None = None) -> list[Unknown]:
             out += [Unknown.factor(name, c) for c in CHANNELS]
         elif name == "lights":  # without n_lights (a check before the scene is read): one
             out += [Unknown.light(i) for i in range(1 if n_lights is None else n_lights)]
+        elif name == "fill_lights":  # every light but the first; none before the scene is read
+            out += [Unknown.light(i) for i in range(1, n_lights or 1)]
         elif light is not None:
             if n_lights is not None and light >= n_lights:
                 raise FreeSetError(f"{name!r}: the scene has {n_lights} light(s)")
@@ -206,7 +214,7 @@ def unknowns(free, n_lights: int | None = None) -> list[Unknown]:
             allowed = fittable + [f"dry.X / wet.X for X in {list(WET_FIELDS)}"]
             raise FreeSetError(
                 f"{name!r} cannot be fitted; choose from {allowed}, albedo, skin, "
-                "light[i] or lights"
+                "light[i], lights or fill_lights"
             )
     if len(set(out)) != len(out):
         raise FreeSetError(f"an unknown is given twice ({', '.join(free)})")

@@ -102,6 +102,8 @@ def test_default_free_sets_free_one_scale_only():
     assert {"rho_surface", "wmin", "wmax", "albedo", "skin"} <= set(photo)
     assert "Kd" not in photo and "wet.Kd" in photo and "rho_reflect" not in photo
     assert "Kdskin" not in photo and "dry.Kdskin" not in photo
+    # the first light stays the scale: the others' intensities are free, not all lights'
+    assert "fill_lights" in photo and "lights" not in photo and "light[0]" not in photo
     with pytest.raises(ValueError, match="target kind"):
         default_free("painting")
     with pytest.raises(ValueError, match="^free: 'wet.D' cannot be fitted"):

@@ -67,6 +67,17 @@ def test_the_residual_count_and_the_data_of_another_fit(ks_problem):
         problem.with_data(dataclasses.replace(gb, wetness=None), targets, [0.0, 1.0])
 
 
+@pytest.mark.parametrize("n_lights, want", [(None, []), (1, []), (3, [1, 2])])
+def test_fill_lights_are_every_light_but_the_first(n_lights, want):
+    """The first light's intensity is the scale the albedo and skin factors carry (with
+    every light free, scaling all lights up and both factors and Ks down changes nothing);
+    before the scene is read there are none to name."""
+    keys = unknowns(("albedo", "fill_lights"), n_lights=n_lights)
+    assert keys[3:] == [Unknown.light(i) for i in want]
+    with pytest.raises(FreeSetError, match="given twice"):
+        unknowns(("fill_lights", "light[2]"), n_lights=3)
+
+
 def test_unknowns_are_typed_keys_printed_by_name():
     keys = unknowns(("Kd", "D", "wet.Ks", "albedo", "lights"), n_lights=2)
     names = ["dry.Kd", "wet.Kd", "D", "wet.Ks", "albedo.r", "albedo.g", "albedo.b"]
