@@ -25,8 +25,8 @@ _API = {
         "GBuffer", "Light", "comb_tangent", "decode_tangent_map", "K_dihedral", "f_dir",
         "f_surface", "psi_diffuse", "psi_hair", "psi_specular", "specular_base", "A_h",
         "alpha_f", "opacity", "local_wetness", "wetness_level", "Features", "shade",
-        "linear_to_lab", "srgb_decode", "srgb_encode", "srgb_to_lab", "to_uint8", "shard_rows",
-        "native_available",
+        "lab_to_linear", "linear_to_lab", "srgb_decode", "srgb_encode", "srgb_to_lab", "to_uint8",
+        "shard_rows", "native_available",
     ),
     "scene": (
         "Camera", "Mesh", "MeshError", "builtin_mesh", "load_mesh", "AnalyticScene",

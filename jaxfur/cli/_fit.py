@@ -24,6 +24,7 @@ trace them either.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import sys
@@ -110,8 +111,8 @@ def _losses(p) -> None:
     p.add_argument(
         "--loss",
         choices=("l2", "huber", "cauchy"),
-        default="l2",
-        help="least squares (default) or a robust loss (by reweighting inside LM)",
+        help="least squares or a robust loss (by reweighting inside LM); default: huber for "
+        "--target-kind photo, l2 for renders",
     )
     p.add_argument(
         "--robust-scale",
@@ -125,6 +126,15 @@ def _losses(p) -> None:
         default=0.0,
         metavar="SIGMA",
         help="compare images blurred by a Gaussian of SIGMA pixels (default 0: none)",
+    )
+    p.add_argument(
+        "--texture-sigma",
+        type=float,
+        metavar="SIGMA",
+        help="the scale in pixels of a texture the targets hold and the model does not draw "
+        "(strands, glints): the fit solves a second time to meet each target's local mean "
+        "colour, which that texture, compared pixel by pixel in CIELAB, pulls dark (needs "
+        "the lab space; 0: off); default: 3 for --target-kind photo in the lab space, else 0",
     )
     p.add_argument(
         "--pyramid",
@@ -478,11 +488,25 @@ def fit_command(args) -> int:
     free, n_free, start, truth, start_factors = settings(args)
     for flag, v, ok in (
         ("--blur", args.blur, args.blur >= 0),
+        (
+            "--texture-sigma",
+            args.texture_sigma,
+            args.texture_sigma is None or 0 <= args.texture_sigma < math.inf,
+        ),
         ("--pyramid", args.pyramid, 1 <= args.pyramid <= 8),
         ("--robust-scale", args.robust_scale, args.robust_scale is None or args.robust_scale > 0),
     ):
         if not ok:
-            raise UsageError(f"{flag} {v}: expected a value > 0 (--blur >= 0, --pyramid 1 to 8)")
+            raise UsageError(
+                f"{flag} {v}: expected a value > 0 (--blur and --texture-sigma >= 0, "
+                "--pyramid 1 to 8)"
+            )
+    space = args.space or ("lab" if args.target_kind == "photo" else "linear")
+    if args.texture_sigma is not None and args.texture_sigma > 0 and space != "lab":
+        raise UsageError(
+            f"--texture-sigma {args.texture_sigma} needs the lab loss space (the loss space is "
+            f"{space}): it corrects CIELAB's curvature; in linear RGB a texture averages out"
+        )
     kept = compile_cache(args)
     mp, max_texture = max_pixels_override(args.max_pixels), gl_max_texture()
     keys = [t.scene or args.scene for t in targets]
@@ -526,6 +550,7 @@ def fit_command(args) -> int:
         loss=args.loss,
         robust_scale=args.robust_scale,
         blur=args.blur,
+        texture_sigma=args.texture_sigma,
         target_kind=args.target_kind,
     )
     with keeping_programs(kept):

@@ -11,6 +11,7 @@ a bound, and the memory it kept.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax
@@ -19,12 +20,14 @@ import numpy as np
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
 from ..scene._factors import factor_gbuffer
+from ._checks import check_data
 from ._kept import keeping
 from ._lm import FTOL, PHOTO_FTOL, Settings
 from ._problem import FitProblem
 from ._residuals import SPACES, image_residual, stack_views  # noqa: F401  (re-exported)
 from ._result import FitResult, outcome, result_factors
 from ._run_lm import run_lm
+from ._texture import fitted_images, photo_defaults, texture_targets
 from ._unknowns import DEFAULT_FREE
 
 __all__ = [
@@ -83,9 +86,10 @@ def compile_fit(
     mask=None,
     fit_fu=None,
     space: str | None = None,
-    loss: str = "l2",
+    loss: str | None = None,
     robust_scale: float | None = None,
     blur: float = 0.0,
+    texture_sigma: float | None = None,
     target_kind: str = "render",
 ) -> None:
     """Start compiling, on threads, the programs a ``fit`` with the same arguments runs at
@@ -98,8 +102,9 @@ def compile_fit(
     Arguments
     ---------
     gbuffer, lights, targets, fus, start, free, solver, mask, fit_fu, space, loss,
-    robust_scale, blur, target_kind
-        As ``fit``'s, of the same shapes, maps and values where they are not data (the
+    robust_scale, blur, texture_sigma, target_kind
+        As ``fit``'s (``texture_sigma``'s two passes share one set of programs), of the
+        same shapes, maps and values where they are not data (the
         lights, wetness, start and options: a program is shared only where it is the same
         program).
 
@@ -109,6 +114,7 @@ def compile_fit(
     """
     if not keeping():
         return
+    loss, _ = photo_defaults(loss, texture_sigma, space, target_kind)
     _, _, problem = _problem_of(
         gbuffer,
         lights,
@@ -142,9 +148,10 @@ def fit(
     progress=None,
     fit_fu=None,
     space: str | None = None,
-    loss: str = "l2",
+    loss: str | None = None,
     robust_scale: float | None = None,
     blur: float = 0.0,
+    texture_sigma: float | None = None,
     pyramid: int = 1,
     target_kind: str = "render",
 ) -> FitResult:
@@ -189,12 +196,21 @@ def fit(
         ``target_kind="photo"``: on a strand reference it fits 2.7 blurred ΔE closer than
         linear RGB, see the README).
     loss
-        ``l2``, ``huber`` or ``cauchy`` (IRLS inside LM).
+        ``l2``, ``huber`` or ``cauchy`` (IRLS inside LM); default (``None``) ``huber`` for
+        ``target_kind="photo"``, else ``l2`` (``photo_defaults``).
     robust_scale
         The robust loss's scale in loss units; default from the start's residuals
         (``_losses.robust_scale``).
     blur
         The sigma in pixels of a Gaussian applied to the masked residual.
+    texture_sigma
+        With ``space="lab"``: the scale in pixels of a texture the targets hold and the
+        model does not draw (strands, glints). Compared pixel by pixel in CIELAB such a
+        texture pulls the fit darker than its local mean colour; with ``texture_sigma`` the
+        fit solves twice, the second time against targets given back the texture's part of
+        that gap (``_texture``), and meets the CIELAB of their local mean colour where the
+        texture is. 0: one solve, the pixels' own CIELAB. Default (``None``):
+        ``PHOTO_TEXTURE_PX`` for ``target_kind="photo"`` in the lab space, else 0.
     pyramid
         Levels of 2x2 pooling, solved coarse to fine (each level starts from the one
         before).
@@ -209,6 +225,47 @@ def fit(
     """
     if int(pyramid) != pyramid or pyramid < 1:
         raise ValueError(f"pyramid = {pyramid!r}: expected a number of levels >= 1")
+    loss, sigma = photo_defaults(loss, texture_sigma, space, target_kind)
+    kw = dict(solver=solver, max_steps=max_steps, mask=mask, progress=progress, fit_fu=fit_fu)
+    kw.update(space=space, loss=loss, robust_scale=robust_scale, blur=blur, pyramid=pyramid)
+    kw.update(target_kind=target_kind)
+    first = _fit(gbuffer, lights, targets, fus, start, free, **kw)
+    if sigma == 0:
+        return first
+    # the texture's part of the Jensen gap given back to the targets, then solved again
+    # (_texture): the same shapes and options, so the same compiled programs
+    checked, _, masks, _, per_view = check_data(gbuffer, targets, fus, mask, fit_fu)
+    fitted = fitted_images(gbuffer, lights, first, per_view)
+    second = _fit(
+        gbuffer, lights, texture_targets(checked, fitted, masks, sigma), fus, start, free, **kw
+    )
+    return _joined(first, second, sigma)
+
+
+def _joined(first: FitResult, second: FitResult, sigma: float) -> FitResult:
+    """The second pass's result, with the first's steps and times added and both passes
+    in ``options["texture_passes"]``."""
+    offset = first.history[-1][0] if first.history else 0.0
+    passes = [
+        {"steps": r.steps, "loss": r.loss, "converged": r.converged, "levels": r.levels}
+        for r in (first, second)
+    ]
+    return dataclasses.replace(
+        second,
+        steps=first.steps + second.steps,
+        compile_s=first.compile_s + second.compile_s,
+        run_s=first.run_s + second.run_s,
+        prepare_s=first.prepare_s + second.prepare_s,
+        history=first.history + [(offset + t, v) for t, v in second.history],
+        options={**second.options, "texture_sigma": sigma, "texture_passes": passes},
+    )
+
+
+def _fit(
+    gbuffer, lights, targets, fus, start, free, *, solver, max_steps, mask, progress, fit_fu,
+    space, loss, robust_scale, blur, pyramid, target_kind,
+) -> FitResult:  # fmt: skip
+    """One solve of ``fit`` (no texture pass)."""
     opt, lm, problem = _problem_of(
         gbuffer,
         lights,
@@ -287,6 +344,7 @@ def fit(
         loss=p.options.loss,
         robust_scale=p.scale,
         blur=blur,
+        texture_sigma=0.0,
         pyramid=len(levels),
         target_kind=target_kind,
         solver=str(solver),

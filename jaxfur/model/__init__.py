@@ -6,6 +6,7 @@ maps 5.2, tangents 4, the blend 3.16-3.19 in ``shade``), which terms a scene nee
 (``Features``) and colour (sRGB, CIELAB). Imports nothing above it.
 """
 
+from ._colour import lab_to_linear as lab_to_linear
 from ._colour import linear_to_lab as linear_to_lab
 from ._colour import srgb_decode as srgb_decode
 from ._colour import srgb_encode as srgb_encode

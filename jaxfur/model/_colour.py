@@ -164,6 +164,35 @@ def linear_to_lab(rgb: Float[Array, "3 *hw"], white=D65_WHITE) -> Float[Array, "
     return jnp.stack([116 * fy - 16, 500 * (fx - fy), 200 * (fy - fz)])
 
 
+def _lab_f_inverse(f):
+    # t = f^3 above delta, the toe's inverse below (both branches finite everywhere)
+    return jnp.where(f > _DELTA, f**3, 3 * _DELTA**2 * (f - 4 / 29))
+
+
+# XYZ -> linear sRGB: the inverse of _RGB_TO_XYZ (IEC 61966-2-1's rounded matrix, inverted
+# here so that lab_to_linear inverts linear_to_lab to rounding)
+_XYZ_TO_RGB = tuple(map(tuple, np.linalg.inv(np.array(_RGB_TO_XYZ)).tolist()))
+
+
+def lab_to_linear(lab: Float[Array, "3 *hw"], white=D65_WHITE) -> Float[Array, "3 *hw"]:  # noqa: F821
+    """Planar CIE L*a*b* (D65) -> planar linear sRGB: the inverse of ``linear_to_lab``.
+
+    Colours outside the sRGB gamut come back with components below 0 or above 1 (kept,
+    not clipped: ``linear_to_lab`` of the result is ``lab`` again).
+
+    Arguments:
+        lab: ``(3, ...)`` L*, a*, b*.
+        white: the reference white's XYZ (default D65).
+
+    Returns:
+        ``(3, ...)`` linear sRGB.
+    """
+    fy = (lab[0] + 16) / 116
+    f = (fy + lab[1] / 500, fy, fy - lab[2] / 200)
+    xyz = [_lab_f_inverse(f[i]) * white[i] for i in range(3)]
+    return jnp.stack([sum(_XYZ_TO_RGB[i][j] * xyz[j] for j in range(3)) for i in range(3)])
+
+
 def srgb_to_lab(srgb: Float[Array, "3 *hw"]) -> Float[Array, "3 *hw"]:  # noqa: F821
     """Planar sRGB-encoded values in [0, 1] -> CIE L*a*b* (D65).
 

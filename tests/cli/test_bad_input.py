@@ -534,6 +534,19 @@ def test_option_values(files, capsys, args, needle):
     refused(capsys, files, argv("render", files, extra=args), needle)
 
 
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--texture-sigma", "-1"], "--texture-sigma -1.0: expected a value > 0"),
+        (["--texture-sigma", "inf"], "--texture-sigma inf"),
+        (["--texture-sigma", "3", "--space", "linear"], "needs the lab loss space"),
+        (["--texture-sigma", "3", "--target-kind", "render"], "(the loss space is linear)"),
+    ],
+)
+def test_fit_option_values(files, capsys, args, needle):
+    refused(capsys, files, argv("fit", files, extra=args), needle)
+
+
 # -- 10. work that runs: a failed fit leaves no stale params.json ---------------------------
 
 

@@ -79,3 +79,32 @@ def test_to_uint8_is_exact_on_every_float32_of_the_unit_interval():
         x = np.concatenate([x, np.zeros((-x.size) % 3, np.float32)])
         got = to_uint8(_as_image(x)).transpose(2, 0, 1).ravel()
         assert np.array_equal(got, _code_f64(x)), start
+
+
+# linear sRGB -> CIE L*a*b* (D65) of the primaries, as published (e.g. B. Lindbloom's
+# calculator, to the 4 digits given)
+PRIMARIES = [
+    ((1.0, 0.0, 0.0), (53.2408, 80.0925, 67.2032)),
+    ((0.0, 1.0, 0.0), (87.7347, -86.1827, 83.1793)),
+    ((0.0, 0.0, 1.0), (32.2970, 79.1875, -107.8602)),
+]
+
+
+@pytest.mark.parametrize("rgb, lab", PRIMARIES)
+def test_lab_to_linear_of_the_primaries(rgb, lab):
+    from jaxfur.model import lab_to_linear
+
+    got = np.asarray(lab_to_linear(jnp.asarray(lab, jnp.float64)))
+    assert np.allclose(got, rgb, atol=2e-4), got  # the published values' 4 digits
+
+
+def test_lab_to_linear_inverts_linear_to_lab():
+    """Both ways round, in and out of the gamut and through the toe (L* < 8: the linear
+    part of f), to float64 rounding; out-of-gamut colours are not clipped."""
+    from jaxfur.model import lab_to_linear, linear_to_lab
+
+    rng = np.random.default_rng(3)
+    rgb = np.concatenate([rng.uniform(-0.2, 1.5, (3, 500)), rng.uniform(0, 2e-3, (3, 100))], axis=1)
+    back = np.asarray(lab_to_linear(linear_to_lab(jnp.asarray(rgb))))
+    assert np.abs(back - rgb).max() < 1e-12
+    assert (back < 0).any()  # kept

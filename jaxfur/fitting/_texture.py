@@ -1,0 +1,141 @@
+"""Fits that see through a texture the model does not draw (``fit(texture_sigma=)``).
+
+Strand references and photographs of fur vary from pixel to pixel (strands, glints) where
+the model is smooth. Compared pixel by pixel in CIELAB, whose cube root is concave, such a
+texture is met by an image darker than its local mean colour (Jensen's inequality: the mean
+of the pixels' L* lies below the L* of their mean), most where the texture is strongest,
+the highlights. The Jensen gap of an image ``x`` over a Gaussian ``B`` of ``sigma`` pixels
+within the mask is ``gap(x) = Lab(B x) - B Lab(x)`` (>= 0 in L*).
+
+The target's gap holds the texture's part and the part of the shading's own structure
+(silhouettes, creases, terminators), which the model has too. ``fit`` therefore solves
+twice: as asked, then against targets whose CIELAB is ``Lab(t) + gap(t) - gap(m)``, ``m``
+the first solution's render: the texture's part of the gap is given back, so the fit meets
+the CIELAB of the target's local mean colour where the texture is, and the target's own
+structure stays. Both passes have the same shapes and options, so they share their
+compiled programs.
+
+``photo_defaults``: a photo fit (``target_kind="photo"``) sees through a texture of
+``PHOTO_TEXTURE_PX`` with Huber's loss unless told otherwise; on the strand references the
+two together fit 9 of 10 closer (blurred ΔE, README *Fitting*), either alone not.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..model._colour import lab_to_linear, linear_to_lab
+from ..model._shading import shade
+from ._regions import blur_within
+
+# a photo fit's texture scale, in pixels: the strand references' glints and clumps (320x240;
+# their metric blurs by the same 3 px)
+PHOTO_TEXTURE_PX = 3.0
+
+
+def _lab(x):
+    return np.asarray(linear_to_lab(jnp.asarray(x, jnp.float32)), np.float64)
+
+
+def jensen_gap(image, mask, sigma: float) -> np.ndarray:
+    """``Lab(B x) - B Lab(x)`` of one image (the module doc).
+
+    Arguments
+    ---------
+    image
+        ``(3, h, w)`` linear.
+    mask
+        ``(h, w)``: the blur's support (``_regions.blur_within``).
+    sigma
+        In pixels (> 0).
+
+    Returns
+    -------
+    ``(3, h, w)`` float64 in CIELAB units; 0 where the blurred mask is.
+    """
+    m = np.asarray(mask, bool)
+    gap = _lab(blur_within(image, m, sigma)) - blur_within(_lab(image), m, sigma)
+    return np.where(m, gap, 0.0)
+
+
+def texture_targets(targets, fitted, masks, sigma: float) -> np.ndarray:
+    """Targets whose CIELAB is ``Lab(t) + gap(t) - gap(m)`` (the module doc), as linear
+    images (the fit's loss takes their CIELAB again); outside the masks, unchanged.
+
+    Arguments
+    ---------
+    targets, fitted
+        ``(n, 3, h, w)`` linear: the targets and a first fit's renders of them.
+    masks
+        ``(n, h, w)``: the pixels each target is fitted on.
+    sigma
+        The texture's scale in pixels (> 0).
+
+    Returns
+    -------
+    ``(n, 3, h, w)`` float32.
+    """
+    out = []
+    for t, f, m in zip(np.asarray(targets), np.asarray(fitted), np.asarray(masks, bool)):
+        lab = _lab(t) + jensen_gap(t, m, sigma) - jensen_gap(f, m, sigma)
+        new = np.asarray(lab_to_linear(jnp.asarray(lab, jnp.float32)), np.float64)
+        out.append(np.where(m, new, t))
+    return np.stack(out).astype(np.float32)
+
+
+def fitted_images(gbuffer, lights, result, per_view: bool) -> np.ndarray:
+    """``result``'s render of every target (its parameters, wetness and colour factors).
+
+    Arguments
+    ---------
+    gbuffer, lights
+        As given to ``fit`` (per view: a leading target axis, ``stack_views``).
+    result
+        ``fit``'s ``FitResult``.
+    per_view
+        Whether ``gbuffer`` and ``lights`` carry a target axis.
+
+    Returns
+    -------
+    ``(n, 3, h, w)`` float64.
+    """
+    from ._fit import fitted_inputs
+
+    out = []
+    for i, fu in enumerate(result.fus):
+
+        def view(x, i=i):
+            return x[i]
+
+        g = jax.tree_util.tree_map(view, gbuffer) if per_view else gbuffer
+        li = jax.tree_util.tree_map(view, tuple(lights)) if per_view else lights
+        g2, l2 = fitted_inputs(g, li, result)
+        out.append(np.asarray(shade(g2, result.params, l2, fu=fu, kernel="native"), np.float64))
+    return np.stack(out)
+
+
+def photo_defaults(loss, texture_sigma, space, target_kind: str) -> tuple[str, float]:
+    """``(loss, texture_sigma)`` of a fit, ``None`` giving the target kind's default: for
+    a ``photo`` (an image the model did not make, with a texture it does not draw) Huber's
+    loss and a texture of ``PHOTO_TEXTURE_PX`` (in the lab space), for a render least
+    squares and none (README, *Fitting*: measured on the strand references). A texture
+    sigma is checked: finite, >= 0, and > 0 only with the lab space."""
+    photo = target_kind == "photo"
+    resolved = space if space is not None else ("lab" if photo else "linear")
+    if loss is None:
+        loss = "huber" if photo else "l2"
+    if texture_sigma is None:
+        texture_sigma = PHOTO_TEXTURE_PX if photo and resolved == "lab" else 0.0
+    sigma = texture_sigma
+    if not (sigma >= 0 and math.isfinite(sigma)):
+        raise ValueError(f"texture_sigma = {sigma!r}: expected a sigma >= 0 in pixels")
+    if sigma > 0 and resolved != "lab":
+        raise ValueError(
+            f"texture_sigma = {sigma!r} with space {resolved!r}: it corrects CIELAB's "
+            "curvature, so it needs space='lab' (in linear RGB a texture averages out)"
+        )
+    return loss, float(sigma)
