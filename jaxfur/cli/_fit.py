@@ -608,8 +608,15 @@ def fit_command(args) -> int:
         report["regions"] = diagnostics(folder, res, view, light_sets, images, masks)
         write_fit(folder, None, res, report, factors)
         loss_plot(res.history, folder.file("loss.png"), title=f"{args.solver}")
+    passes = res.options.get("texture_passes")
+    solves = (
+        f" in two solves ({'+'.join(str(p['steps']) for p in passes)}: the second sees through "
+        f"a texture of {res.options['texture_sigma']:g} px, --texture-sigma)"
+        if passes
+        else ""
+    )
     print(
-        f"{res.message}: loss {res.loss:.3e} after {res.steps} steps "
+        f"{res.message}: loss {res.loss:.3e} after {res.steps} steps{solves} "
         f"(compile {res.compile_s:.2f} s, run {res.run_s:.2f} s); wrote {args.out}"
     )
     for line in res.undetermined:
