@@ -609,6 +609,7 @@ def fit_command(args) -> int:
         write_fit(folder, None, res, report, factors)
         loss_plot(res.history, folder.file("loss.png"), title=f"{args.solver}")
     passes = res.options.get("texture_passes")
+    passes = passes if isinstance(passes, list) else None  # a str: the second did not run
     solves = (
         f" in two solves ({'+'.join(str(p['steps']) for p in passes)}: the second sees through "
         f"a texture of {res.options['texture_sigma']:g} px, --texture-sigma)"

@@ -236,9 +236,15 @@ def fit(
     # (_texture): the same shapes and options, so the same compiled programs
     checked, _, masks, _, per_view = check_data(gbuffer, targets, fus, mask, fit_fu)
     fitted = fitted_images(gbuffer, lights, first, per_view)
-    second = _fit(
-        gbuffer, lights, texture_targets(checked, fitted, masks, sigma), fus, start, free, **kw
-    )
+    if not np.isfinite(fitted).all():  # nothing to correct by: the first solve stands
+        note = "not run: the first solve's render is not finite"
+        return dataclasses.replace(
+            first, options={**first.options, "texture_sigma": sigma, "texture_passes": note}
+        )
+    # from the start again: resumed where the first ended, the second stays in its basin
+    # (the dense sphere: blurred 3.05 / 4.92 against 3.00 / 4.81 from the start)
+    corrected = texture_targets(checked, fitted, masks, sigma)
+    second = _fit(gbuffer, lights, corrected, fus, start, free, **kw)
     return _joined(first, second, sigma)
 
 

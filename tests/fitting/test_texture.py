@@ -90,3 +90,20 @@ def test_a_fit_sees_through_a_texture(tiger_fit_problem):
     assert np.abs(np.asarray(seen.factors["albedo"]) - 1).max() < 0.015, seen.factors
     assert seen.options["texture_sigma"] == 3.0 and len(seen.options["texture_passes"]) == 2
     assert seen.steps == sum(p["steps"] for p in seen.options["texture_passes"])
+
+
+@pytest.mark.extensive
+def test_a_first_solve_that_renders_no_finite_image_stands(tiger_fit_problem, monkeypatch):
+    """Nothing to correct the targets by: no second solve (whose targets would hold NaN),
+    the first's result, and the report says why."""
+    import jaxfur.fitting._fit as fit_module
+
+    sc, gb, truth, targets = tiger_fit_problem
+
+    def not_finite(*args):
+        return np.full((2, 3, *targets.shape[-2:]), np.nan)
+
+    monkeypatch.setattr(fit_module, "fitted_images", not_finite)
+    kw = dict(free=("albedo",), space="lab", loss="l2")
+    res = fit(gb, sc.lights, np.asarray(targets), [0.0, 1.0], truth, texture_sigma=3.0, **kw)
+    assert "not finite" in res.options["texture_passes"] and res.converged
