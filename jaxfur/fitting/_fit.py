@@ -20,14 +20,13 @@ import numpy as np
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
 from ..scene._factors import factor_gbuffer
-from ._checks import check_data
 from ._kept import keeping
 from ._lm import FTOL, PHOTO_FTOL, Settings
 from ._problem import FitProblem
 from ._residuals import SPACES, image_residual, stack_views  # noqa: F401  (re-exported)
 from ._result import FitResult, outcome, result_factors
 from ._run_lm import run_lm
-from ._texture import fitted_images, photo_defaults, texture_targets
+from ._texture import photo_defaults, second_targets
 from ._unknowns import DEFAULT_FREE
 
 __all__ = [
@@ -234,16 +233,14 @@ def fit(
         return first
     # the texture's part of the Jensen gap given back to the targets, then solved again
     # (_texture): the same shapes and options, so the same compiled programs
-    checked, _, masks, _, per_view = check_data(gbuffer, targets, fus, mask, fit_fu)
-    fitted = fitted_images(gbuffer, lights, first, per_view)
-    if not np.isfinite(fitted).all():  # nothing to correct by: the first solve stands
+    corrected = second_targets(gbuffer, lights, targets, fus, mask, fit_fu, first, sigma)
+    if corrected is None:  # nothing to correct by: the first solve stands
         note = "not run: the first solve's render is not finite"
         return dataclasses.replace(
             first, options={**first.options, "texture_sigma": sigma, "texture_passes": note}
         )
     # from the start again: resumed where the first ended, the second stays in its basin
     # (the dense sphere: blurred 3.05 / 4.92 against 3.00 / 4.81 from the start)
-    corrected = texture_targets(checked, fitted, masks, sigma)
     second = _fit(gbuffer, lights, corrected, fus, start, free, **kw)
     return _joined(first, second, sigma)
 

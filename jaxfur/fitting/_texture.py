@@ -30,6 +30,7 @@ import numpy as np
 
 from ..model._colour import lab_to_linear, linear_to_lab
 from ..model._shading import shade
+from ._checks import check_data
 from ._regions import blur_within
 
 # a photo fit's texture scale, in pixels: the strand references' glints and clumps (320x240;
@@ -85,6 +86,31 @@ def texture_targets(targets, fitted, masks, sigma: float) -> np.ndarray:
         new = np.asarray(lab_to_linear(jnp.asarray(lab, jnp.float32)), np.float64)
         out.append(np.where(m, new, t))
     return np.stack(out).astype(np.float32)
+
+
+def second_targets(gbuffer, lights, targets, fus, mask, fit_fu, first, sigma: float):
+    """The targets of the texture's second solve: ``texture_targets`` of ``fit``'s data
+    against the first solve's renders, or ``None`` where a render is not finite (nothing
+    to correct by).
+
+    Arguments
+    ---------
+    gbuffer, lights, targets, fus, mask, fit_fu
+        ``fit``'s data.
+    first
+        The first solve's ``FitResult``.
+    sigma
+        The texture's scale in pixels (> 0).
+
+    Returns
+    -------
+    ``(n, 3, h, w)`` float32, or ``None``.
+    """
+    checked, _, masks, _, per_view = check_data(gbuffer, targets, fus, mask, fit_fu)
+    fitted = fitted_images(gbuffer, lights, first, per_view)
+    if not np.isfinite(fitted).all():
+        return None
+    return texture_targets(checked, fitted, masks, sigma)
 
 
 def fitted_images(gbuffer, lights, result, per_view: bool) -> np.ndarray:

@@ -96,14 +96,14 @@ def test_a_fit_sees_through_a_texture(tiger_fit_problem):
 def test_a_first_solve_that_renders_no_finite_image_stands(tiger_fit_problem, monkeypatch):
     """Nothing to correct the targets by: no second solve (whose targets would hold NaN),
     the first's result, and the report says why."""
-    import jaxfur.fitting._fit as fit_module
+    import jaxfur.fitting._texture as texture_module
 
     sc, gb, truth, targets = tiger_fit_problem
 
     def not_finite(*args):
         return np.full((2, 3, *targets.shape[-2:]), np.nan)
 
-    monkeypatch.setattr(fit_module, "fitted_images", not_finite)
+    monkeypatch.setattr(texture_module, "fitted_images", not_finite)
     kw = dict(free=("albedo",), space="lab", loss="l2")
     res = fit(gb, sc.lights, np.asarray(targets), [0.0, 1.0], truth, texture_sigma=3.0, **kw)
     assert "not finite" in res.options["texture_passes"] and res.converged
