@@ -233,9 +233,8 @@ def fit(
         return first
     # the texture's part of the Jensen gap given back to the targets, then solved again
     # (_texture): the same shapes and options, so the same compiled programs
-    corrected = second_targets(gbuffer, lights, targets, fus, mask, fit_fu, first, sigma)
-    if corrected is None:  # nothing to correct by: the first solve stands
-        note = "not run: the first solve's render is not finite"
+    corrected, note = second_targets(gbuffer, lights, targets, fus, mask, fit_fu, first, sigma)
+    if corrected is None:  # nothing to correct by, or no texture: the first solve stands
         return dataclasses.replace(
             first, options={**first.options, "texture_sigma": sigma, "texture_passes": note}
         )

@@ -366,8 +366,12 @@ class FitProblem:
             jnp.asarray(self.fus, acc),
             jnp.ones((), acc),
         )
-        r0 = np.asarray(self.program.to_image(out["r"], self.state))
-        mask = np.broadcast_to(self.masks[:, None] > 0, r0.shape)
+        # the median needs no image order: the residual and the masks as the pass lays
+        # them out (padded, covered tiles first), read on the host (no XLA op to compile)
+        r0 = np.asarray(out["r"])
+        prog = self.program
+        m = np.asarray(self.state["masks"])[..., prog.halo : prog.halo + r0.shape[-2], :] > 0
+        mask = np.broadcast_to(m[:, None] if m.ndim == 3 else m[None, None], r0.shape)
         return _robust_scale(r0, mask, self.options.loss)
 
     @cached_property

@@ -25,10 +25,9 @@ from __future__ import annotations
 import math
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from ..model._colour import lab_to_linear, linear_to_lab
+from ..model._colour import D65_WHITE, _lab_to_linear, _linear_to_lab
 from ..model._shading import shade
 from ._checks import check_data
 from ._regions import blur_within
@@ -36,10 +35,13 @@ from ._regions import blur_within
 # a photo fit's texture scale, in pixels: the strand references' glints and clumps (320x240;
 # their metric blurs by the same 3 px)
 PHOTO_TEXTURE_PX = 3.0
+# below this (ΔE*ab, any pixel) the targets hold no texture to see through: a render of the
+# model changes by ~1e-5 (float32), a strand reference by 4-11 at its most (0.4-1.1 mean)
+NO_TEXTURE_DE = 0.01
 
 
-def _lab(x):
-    return np.asarray(linear_to_lab(jnp.asarray(x, jnp.float32)), np.float64)
+def _lab(x):  # on the host, float64: no XLA program to compile
+    return _linear_to_lab(np.asarray(x, np.float64), D65_WHITE, np)
 
 
 def jensen_gap(image, mask, sigma: float) -> np.ndarray:
@@ -63,7 +65,7 @@ def jensen_gap(image, mask, sigma: float) -> np.ndarray:
     return np.where(m, gap, 0.0)
 
 
-def texture_targets(targets, fitted, masks, sigma: float) -> np.ndarray:
+def texture_targets(targets, fitted, masks, sigma: float) -> tuple[np.ndarray, float]:
     """Targets whose CIELAB is ``Lab(t) + gap(t) - gap(m)`` (the module doc), as linear
     images (the fit's loss takes their CIELAB again); outside the masks, unchanged.
 
@@ -78,20 +80,33 @@ def texture_targets(targets, fitted, masks, sigma: float) -> np.ndarray:
 
     Returns
     -------
-    ``(n, 3, h, w)`` float32.
+    ``(targets, largest)``: ``(n, 3, h, w)`` float32, and the largest change of a pixel's
+    CIELAB, in ΔE*ab.
     """
-    out = []
-    for t, f, m in zip(np.asarray(targets), np.asarray(fitted), np.asarray(masks, bool)):
-        lab = _lab(t) + jensen_gap(t, m, sigma) - jensen_gap(f, m, sigma)
-        new = np.asarray(lab_to_linear(jnp.asarray(lab, jnp.float32)), np.float64)
-        out.append(np.where(m, new, t))
-    return np.stack(out).astype(np.float32)
+    out, largest = np.array(targets, np.float32), 0.0
+    for i, (t, f, m) in enumerate(zip(out, np.asarray(fitted), np.asarray(masks, bool))):
+        if not m.any():
+            continue
+        # the mask's bounding box holds every pixel that changes and all its blur reads
+        rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+        box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        t, f, m = t[(..., *box)].astype(np.float64), f[(..., *box)], m[box]
+        lab_t, lab_f = _lab(t), _lab(f)
+        # jensen_gap of both, in one blur (the mask's normalisation shared)
+        b = blur_within(np.concatenate([t, f, lab_t, lab_f]), m, sigma)
+        change = np.where(m, _lab(b[0:3]) - b[6:9] - (_lab(b[3:6]) - b[9:12]), 0.0)
+        largest = max(largest, float(np.sqrt((change**2).sum(axis=0)).max()))
+        new = _lab_to_linear(lab_t + change, D65_WHITE, np)
+        out[(i, slice(None), *box)] = np.where(m, new, t)
+    return out, largest
 
 
 def second_targets(gbuffer, lights, targets, fus, mask, fit_fu, first, sigma: float):
     """The targets of the texture's second solve: ``texture_targets`` of ``fit``'s data
-    against the first solve's renders, or ``None`` where a render is not finite (nothing
-    to correct by).
+    against the first solve's renders; ``None`` where a render is not finite (nothing to
+    correct by) or where no pixel changes by ``NO_TEXTURE_DE`` (the targets hold no texture
+    the model does not draw, a render of the model: the second solve would solve the
+    first's problem again).
 
     Arguments
     ---------
@@ -104,13 +119,16 @@ def second_targets(gbuffer, lights, targets, fus, mask, fit_fu, first, sigma: fl
 
     Returns
     -------
-    ``(n, 3, h, w)`` float32, or ``None``.
+    ``(targets, why)``: ``(n, 3, h, w)`` float32 and ``""``, or ``None`` and the reason.
     """
     checked, _, masks, _, per_view = check_data(gbuffer, targets, fus, mask, fit_fu)
     fitted = fitted_images(gbuffer, lights, first, per_view)
     if not np.isfinite(fitted).all():
-        return None
-    return texture_targets(checked, fitted, masks, sigma)
+        return None, "not run: the first solve's render is not finite"
+    corrected, largest = texture_targets(checked, fitted, masks, sigma)
+    if largest < NO_TEXTURE_DE:
+        return None, f"not run: no texture (no target pixel changes by {NO_TEXTURE_DE} ΔE)"
+    return corrected, ""
 
 
 def fitted_images(gbuffer, lights, result, per_view: bool) -> np.ndarray:

@@ -142,11 +142,11 @@ D65_WHITE = (0.95047, 1.00000, 1.08883)
 _DELTA = 6 / 29
 
 
-def _lab_f(t):
+def _lab_f(t, xp=jnp):
     # t^(1/3) above delta^3, the linear toe below; the cube root never sees t <= delta^3,
     # so its infinite slope at 0 cannot reach a gradient (double where)
     cube = t > _DELTA**3
-    return jnp.where(cube, jnp.cbrt(jnp.where(cube, t, 1.0)), t / (3 * _DELTA**2) + 4 / 29)
+    return xp.where(cube, xp.cbrt(xp.where(cube, t, 1.0)), t / (3 * _DELTA**2) + 4 / 29)
 
 
 def linear_to_lab(rgb: Float[Array, "3 *hw"], white=D65_WHITE) -> Float[Array, "3 *hw"]:  # noqa: F821
@@ -159,14 +159,20 @@ def linear_to_lab(rgb: Float[Array, "3 *hw"], white=D65_WHITE) -> Float[Array, "
     Returns:
         ``(3, ...)`` L* in [0, 100], a*, b*.
     """
+    return _linear_to_lab(rgb, white, jnp)
+
+
+def _linear_to_lab(rgb, white, xp):
+    """``linear_to_lab`` in the array module ``xp`` (``jnp``, or ``np`` on the host: no
+    XLA program, float64)."""
     xyz = [sum(_RGB_TO_XYZ[i][j] * rgb[j] for j in range(3)) / white[i] for i in range(3)]
-    fx, fy, fz = (_lab_f(v) for v in xyz)
-    return jnp.stack([116 * fy - 16, 500 * (fx - fy), 200 * (fy - fz)])
+    fx, fy, fz = (_lab_f(v, xp) for v in xyz)
+    return xp.stack([116 * fy - 16, 500 * (fx - fy), 200 * (fy - fz)])
 
 
-def _lab_f_inverse(f):
+def _lab_f_inverse(f, xp=jnp):
     # t = f^3 above delta, the toe's inverse below (both branches finite everywhere)
-    return jnp.where(f > _DELTA, f**3, 3 * _DELTA**2 * (f - 4 / 29))
+    return xp.where(f > _DELTA, f**3, 3 * _DELTA**2 * (f - 4 / 29))
 
 
 # XYZ -> linear sRGB: the inverse of _RGB_TO_XYZ (IEC 61966-2-1's rounded matrix, inverted
@@ -187,10 +193,15 @@ def lab_to_linear(lab: Float[Array, "3 *hw"], white=D65_WHITE) -> Float[Array, "
     Returns:
         ``(3, ...)`` linear sRGB.
     """
+    return _lab_to_linear(lab, white, jnp)
+
+
+def _lab_to_linear(lab, white, xp):
+    """``lab_to_linear`` in the array module ``xp`` (``jnp``, or ``np`` on the host)."""
     fy = (lab[0] + 16) / 116
     f = (fy + lab[1] / 500, fy, fy - lab[2] / 200)
-    xyz = [_lab_f_inverse(f[i]) * white[i] for i in range(3)]
-    return jnp.stack([sum(_XYZ_TO_RGB[i][j] * xyz[j] for j in range(3)) for i in range(3)])
+    xyz = [_lab_f_inverse(f[i], xp) * white[i] for i in range(3)]
+    return xp.stack([sum(_XYZ_TO_RGB[i][j] * xyz[j] for j in range(3)) for i in range(3)])
 
 
 def srgb_to_lab(srgb: Float[Array, "3 *hw"]) -> Float[Array, "3 *hw"]:  # noqa: F821

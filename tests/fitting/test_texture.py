@@ -50,13 +50,15 @@ def test_corrected_targets_meet_the_local_mean_colour():
     target = c * (1 + 0.5 * _checker(h, w))[None]
     mask = np.zeros((1, h, w), bool)
     mask[:, 2:-2, 2:-2] = True
-    got = texture_targets(target[None], c[None], mask, 3.0)[0]
+    got, largest = texture_targets(target[None], c[None], mask, 3.0)
+    got = got[0]
     lab = _lab(got)[:, 10:-10, 10:-10].reshape(3, -1, 2).mean(axis=(1, 2))
     plain = _lab(target)[:, 10:-10, 10:-10].reshape(3, -1, 2).mean(axis=(1, 2))
     assert np.abs(lab - _lab(A)).max() < 2e-3
     assert plain[0] < _lab(A)[0] - 1.0
-    same = texture_targets(target[None], target[None], mask, 3.0)[0]
-    assert np.abs(same - target).max() < 1e-5  # float32 CIELAB both ways
+    assert largest > 1.0  # ΔE: the texture's gap
+    same, none = texture_targets(target[None], target[None], mask, 3.0)
+    assert np.abs(same[0] - target).max() < 1e-6 and none < 1e-5  # float32 rounding only
     assert (got[:, ~mask[0]] == target.astype(np.float32)[:, ~mask[0]]).all()
 
 
@@ -90,6 +92,9 @@ def test_a_fit_sees_through_a_texture(tiger_fit_problem):
     assert np.abs(np.asarray(seen.factors["albedo"]) - 1).max() < 0.015, seen.factors
     assert seen.options["texture_sigma"] == 3.0 and len(seen.options["texture_passes"]) == 2
     assert seen.steps == sum(p["steps"] for p in seen.options["texture_passes"])
+    # the renders themselves hold no texture: one solve, and the report says why
+    once = fit(gb, sc.lights, np.asarray(targets), [0.0, 1.0], truth, texture_sigma=3.0, **kw)
+    assert "no texture" in once.options["texture_passes"], once.options
 
 
 @pytest.mark.extensive
