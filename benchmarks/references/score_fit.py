@@ -104,12 +104,17 @@ def main(argv=None) -> int:
     res = score(ref, fitted, np.asarray(gb.mask), np.asarray(gb.normal), scene.lights, noise)
     res["reference"], res["scene"] = a.reference, a.scene
     res["fitted"] = a.fitted or a.params
+    report(res, a.json)
+    return 0
+
+
+def report(res: dict, path: str | None) -> None:
+    """Print the scores as JSON, and write them to ``path`` when one is given."""
     text = json.dumps(res, indent=2)
-    if a.json:
-        with open(a.json, "w") as fh:
+    if path:
+        with open(path, "w") as fh:
             fh.write(text + "\n")
     print(text)
-    return 0
 
 
 if __name__ == "__main__":

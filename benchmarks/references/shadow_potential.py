@@ -119,11 +119,7 @@ def main(argv=None) -> int:
     for name, img in (("fit", full), ("fit_with_cast_shadows", shadowed)):
         s = score_fit.score(ref, img, mask, normal, scene.lights)
         res[name] = {k: {"dE_blurred": s[k]["dE_blurred"], "dE": s[k]["dE"]} for k in REGIONS}
-    text = json.dumps(res, indent=2)
-    if a.json:
-        with open(a.json, "w") as fh:
-            fh.write(text + "\n")
-    print(text)
+    score_fit.report(res, a.json)
     return 0
 
 
