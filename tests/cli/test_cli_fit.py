@@ -357,7 +357,9 @@ def test_fit_out_must_be_a_folder(tmp_path, capsys):
 
 def test_fit_mask_leaves_out_what_the_model_does_not_show(tmp_path, setup):
     """A photo with something in front of the animal (here: the right half painted
-    grey): without a mask the fit is pulled off, with one it recovers the truth."""
+    grey): without a mask the least-squares fit is pulled off, with one it recovers the
+    truth (least squares, one solve: the mask is what is tested, not the robust loss or
+    the texture's second solve of the photo default)."""
     from PIL import Image
 
     sc, gb, truth, targets, start = setup
@@ -376,6 +378,10 @@ def test_fit_mask_leaves_out_what_the_model_does_not_show(tmp_path, setup):
         str(tmp_path / "s.toml"),
         "--params",
         "Kd,Ks,p",
+        "--loss",
+        "l2",
+        "--texture-sigma",
+        "0",
         "--truth",
         str(tmp_path / "truth.json"),
         "--target",
