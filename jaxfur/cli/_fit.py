@@ -473,6 +473,7 @@ def fit_command(args) -> int:
 
     from ..fitting._fit import compile_fit, fit
     from ..fitting._kept import keeping_programs
+    from ..fitting._residuals import loss_space
     from ..io._budget import check_memory, fit_bytes, max_pixels_override
     from ..io._errors import InputError
     from ..io._input import current_inputs
@@ -501,7 +502,7 @@ def fit_command(args) -> int:
                 f"{flag} {v}: expected a value > 0 (--blur and --texture-sigma >= 0, "
                 "--pyramid 1 to 8)"
             )
-    space = args.space or ("lab" if args.target_kind == "photo" else "linear")
+    space = loss_space(args.space, args.target_kind)
     if args.texture_sigma is not None and args.texture_sigma > 0 and space != "lab":
         raise UsageError(
             f"--texture-sigma {args.texture_sigma} needs the lab loss space (the loss space is "

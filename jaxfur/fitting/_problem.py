@@ -37,7 +37,7 @@ from ._checks import batch_sharding, check_data, check_lights
 from ._losses import check_loss, pool_gbuffer, pool_images, pool_masks, pyramid_levels
 from ._losses import robust_scale as _robust_scale
 from ._program import Options, Program
-from ._residuals import SPACES
+from ._residuals import SPACES, loss_space
 from ._result import FitResult, result_of
 from ._unknowns import (
     Unknown,
@@ -174,8 +174,7 @@ class FitProblem:
         raises ``FreeSetError`` (a ``ValueError`` naming ``free``).
         """
         check_loss(loss)
-        if space is None:  # ΔE is what a photo fit is judged by; a render is matched exactly
-            space = "lab" if target_kind == "photo" else "linear"
+        space = loss_space(space, target_kind)
         if space not in SPACES:
             raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
         if not (blur >= 0 and math.isfinite(blur)):

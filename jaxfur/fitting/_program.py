@@ -162,6 +162,9 @@ class Program:
         self.halo = halo(opts.blur)
         per_pixel = n_targets * (len(self.keys_nl) + len(self.keys_lin) + 1)
         self.R = block_rows(self.h, self.wl, per_pixel, self.halo)
+        # pixels x targets of the frame (covered or not): what decides a small fit's forms
+        # (SMALL_FIT_PIXELS: batched tangents, the lights on the split's axis)
+        self.pixel_targets = n_targets * self.h * self.w
         self.kernel = gaussian_kernel(opts.blur) if opts.blur > 0 else None
         self.nb = math.ceil(self.h / self.R)
         self.h_pad = self.nb * self.R
@@ -416,7 +419,7 @@ class Program:
             }
         # a step's lights a light at a time on large images (faster steps), on the light
         # axis on small ones (a faster compile: SMALL_FIT_PIXELS)
-        per_light = self.n * self.h * self.w > SMALL_FIT_PIXELS
+        per_light = self.pixel_targets > SMALL_FIT_PIXELS
         out = self.split.finish(vf, tf, fv, ft, self.n, per_light=per_light)
         img = (
             factors["albedo"][:, None, None] * out["H"] + factors["skin"][:, None, None] * out["Q"]
@@ -465,7 +468,7 @@ class Program:
             # one tangent per unknown, of that unknown alone (what it does not touch costs
             # nothing: symbolic zeros), or one vmapped jvp (for many, or a small image:
             # batched_tangents)
-            if batched_tangents(len(keys), self.n * self.h * self.w):
+            if batched_tangents(len(keys), self.pixel_targets):
                 # every tangent in one vmapped jvp: one primal, one traced tangent program
                 onehot = {k: i for i, k in enumerate(keys)}
                 tu = {k: (jnp.arange(K - 1) == onehot[k]).astype(v.dtype) for k, v in u.items()}

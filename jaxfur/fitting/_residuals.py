@@ -13,6 +13,15 @@ from ..model._shading import shade
 SPACES = ("linear", "lab")
 
 
+def loss_space(space: str | None, target_kind: str) -> str | None:
+    """The loss space of a fit: ``space``, or by default ``lab`` for a photo (ΔE is what
+    a photo fit is judged by) and ``linear`` for a render (matched exactly). Not checked
+    here (``FitProblem.make`` checks it against ``SPACES``)."""
+    if space is not None:
+        return space
+    return "lab" if target_kind == "photo" else "linear"
+
+
 def to_space(images, space: str):
     """Images in the loss space.
 

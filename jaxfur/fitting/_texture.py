@@ -31,6 +31,7 @@ from ..model._colour import D65_WHITE, _lab_to_linear, _linear_to_lab
 from ..model._shading import shade
 from ._checks import check_data
 from ._regions import blur_within
+from ._residuals import loss_space
 
 # a photo fit's texture scale, in pixels: the strand references' glints and clumps (320x240;
 # their metric blurs by the same 3 px)
@@ -61,8 +62,21 @@ def jensen_gap(image, mask, sigma: float) -> np.ndarray:
     ``(3, h, w)`` float64 in CIELAB units; 0 where the blurred mask is.
     """
     m = np.asarray(mask, bool)
-    gap = _lab(blur_within(image, m, sigma)) - blur_within(_lab(image), m, sigma)
-    return np.where(m, gap, 0.0)
+    (gap,), _ = _gaps([np.asarray(image, np.float64)], m, sigma)
+    return gap
+
+
+def _gaps(images, mask, sigma: float) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """``jensen_gap`` of each image in one blur (the mask's normalisation shared), and
+    each image's CIELAB: ``(gaps, labs)``."""
+    labs = [_lab(x) for x in images]
+    b = blur_within(np.concatenate([*images, *labs]), mask, sigma)
+    k = len(images)
+    gaps = [
+        np.where(mask, _lab(b[3 * i : 3 * i + 3]) - b[3 * (k + i) : 3 * (k + i) + 3], 0.0)
+        for i in range(k)
+    ]
+    return gaps, labs
 
 
 def texture_targets(targets, fitted, masks, sigma: float) -> tuple[np.ndarray, float]:
@@ -91,10 +105,8 @@ def texture_targets(targets, fitted, masks, sigma: float) -> tuple[np.ndarray, f
         rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
         box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
         t, f, m = t[(..., *box)].astype(np.float64), f[(..., *box)], m[box]
-        lab_t, lab_f = _lab(t), _lab(f)
-        # jensen_gap of both, in one blur (the mask's normalisation shared)
-        b = blur_within(np.concatenate([t, f, lab_t, lab_f]), m, sigma)
-        change = np.where(m, _lab(b[0:3]) - b[6:9] - (_lab(b[3:6]) - b[9:12]), 0.0)
+        (gap_t, gap_f), (lab_t, _) = _gaps([t, f], m, sigma)
+        change = gap_t - gap_f
         largest = max(largest, float(np.sqrt((change**2).sum(axis=0)).max()))
         new = _lab_to_linear(lab_t + change, D65_WHITE, np)
         out[(i, slice(None), *box)] = np.where(m, new, t)
@@ -169,7 +181,7 @@ def photo_defaults(loss, texture_sigma, space, target_kind: str) -> tuple[str, f
     squares and none (README, *Fitting*: measured on the strand references). A texture
     sigma is checked: finite, >= 0, and > 0 only with the lab space."""
     photo = target_kind == "photo"
-    resolved = space if space is not None else ("lab" if photo else "linear")
+    resolved = loss_space(space, target_kind)
     if loss is None:
         loss = "huber" if photo else "l2"
     if texture_sigma is None:
