@@ -10,7 +10,8 @@ them, every such sum in one loop; a per-pixel map: none). Inside one compiled
 subexpressions of the two passes are computed once).
 
 With ``g_i = w_hair_i f_dir_i f_surface_i`` (3.8, 3.18), ``c_i = w_skin_i`` (3.17) and the
-light colour ``I_i``, (3.19) is, per channel ``k``,
+light colour ``I_i`` (times the cast-shadow visibility ``V_i`` where the G-buffer has
+one), (3.19) is, per channel ``k``,
 
     out_k = sum_i I_ik [ g_i Kd sin(T,L_i) albedo_k + g_i Ks lobe_i t_k + c_i Kdskin S_k ],
 
@@ -171,6 +172,9 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
         gd = sum(u[k] * (I[k] * alb[k]) for k in range(3))  # d lambda / d(diffuse plane)
         gbs = sum(u[k] * I[k] for k in range(3))  # ... / d(specular plane)
         gs = gd if not f.skin else sum(u[k] * (I[k] * S[k]) for k in range(3))  # ... skin
+        if f.cast_shadow:  # V_i scales light i's whole term (docs/model.md, cast shadows)
+            V = gb.visibility[i]
+            gd, gbs, gs = V * gd, V * gbs, V * gs
         L = normalize((dirs[i, 0], dirs[i, 1], dirs[i, 2]), (0.0, 0.0, 1.0))
         sin_TL, cTL = sin_between(T, L)
         NL = dot(N, L)

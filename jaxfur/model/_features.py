@@ -28,7 +28,8 @@ class Features:
     ---------
     n_lights
         How many lights the program loops over.
-    tangent_map, local_wetness, drying, wetness_map, drying_map, wet_dry, skin, mask
+    tangent_map, local_wetness, drying, wetness_map, drying_map, wet_dry, skin, mask,
+    cast_shadow
         Which inputs it reads (see the comments of each field).
     specular, tint, shift, directional, surface_shadow, hair_shadow, finite_ni
         Which terms it evaluates; off only where the term is exactly neutral.
@@ -45,6 +46,7 @@ class Features:
     wet_dry: bool = False  # params is a WetDry: apply 3.20
     skin: bool = False  # separate skin colour (else the albedo)
     mask: bool = False  # zero the pixels outside GBuffer.mask
+    cast_shadow: bool = False  # multiply light i's term by GBuffer.visibility[i]
     specular: bool = True  # some Ks != 0: evaluate (3.2)
     tint: bool = True  # some tint != 0 (and a specular term): colour the lobe (R29)
     shift: bool = True  # some shift != 0 (and a specular term): tilt the lobe's tangent (R30)
@@ -92,6 +94,7 @@ class Features:
             wet_dry=wet_dry,
             skin=gbuffer.skin is not None,
             mask=gbuffer.mask is not None,
+            cast_shadow=gbuffer.visibility is not None,
             specular=specular,
             tint=specular and not all_values("tint", lambda v: (v == 0).all()),
             shift=specular and not all_values("shift", lambda v: (v == 0).all()),

@@ -43,6 +43,13 @@ class GBuffer(eqx.Module):
         vectors; falls back to ``tangent`` where it decodes to ~zero. Optional.
     drying
         ``(h, w)`` drying-map value in [0, 1]; defaults to ``1 - wetness``.
+    visibility
+        ``(n, h, w)`` cast-shadow visibility of each of the ``n`` lights in [0, 1]: the
+        share of light ``i`` that reaches the surface under the pixel past the rest of the
+        mesh (1 = unshadowed; docs/model.md, "Cast shadows"). ``shade`` multiplies light
+        ``i``'s term of (3.19) by it. Optional: without it nothing is shadowed by the body
+        (the thesis' model). The G-buffer pass makes it from shadow maps
+        (``rasterize(..., lights=...)``).
 
     All arrays share one float dtype (the dtype ``shade`` computes in) and one ``h w``.
     """
@@ -56,6 +63,7 @@ class GBuffer(eqx.Module):
     skin: Float[Array, "3 h w"] | None = None
     tangent_map: Float[Array, "3 h w"] | None = None
     drying: Float[Array, "h w"] | None = None
+    visibility: Float[Array, "n h w"] | None = None
 
     def __check_init__(self):
         n = self.normal
@@ -68,6 +76,12 @@ class GBuffer(eqx.Module):
             _check(name, getattr(self, name), (3, *hw))
         for name in ("mask", "wetness", "drying"):
             _check(name, getattr(self, name), hw)
+        vis = self.visibility
+        if vis is not None and (vis.ndim != 3 or tuple(vis.shape[1:]) != hw):
+            raise ValueError(
+                f"GBuffer.visibility has shape {tuple(vis.shape)}; expected (n_lights, {hw[0]}, "
+                f"{hw[1]})"
+            )
         for name in (
             "normal",
             "tangent",
@@ -77,20 +91,23 @@ class GBuffer(eqx.Module):
             "tangent_map",
             "wetness",
             "drying",
+            "visibility",
         ):
             x = getattr(self, name)
             if x is not None and not jnp.issubdtype(x.dtype, jnp.floating):
                 raise ValueError(f"GBuffer.{name} has dtype {x.dtype}; expected a floating dtype")
         if self.mask is not None and self.mask.dtype != jnp.bool_:
             raise ValueError(f"GBuffer.mask has dtype {self.mask.dtype}; expected bool")
-        for name in ("wetness", "drying"):
+        for name in ("wetness", "drying", "visibility"):
             v = concrete(getattr(self, name))
             if v is not None and not ((v >= 0) & (v <= 1)).all():
                 bad = v[~((v >= 0) & (v <= 1))].flat[0]
-                raise ValueError(
-                    f"GBuffer.{name} holds {bad:g}; map values must lie in [0, 1] "
-                    "(8-bit value / 255)"
+                what = (
+                    "values must lie in [0, 1] (1 = unshadowed)"
+                    if name == "visibility"
+                    else "map values must lie in [0, 1] (8-bit value / 255)"
                 )
+                raise ValueError(f"GBuffer.{name} holds {bad:g}; {what}")
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -114,6 +131,17 @@ class GBuffer(eqx.Module):
             cast(self.skin),
             cast(self.tangent_map),
             cast(self.drying),
+            cast(self.visibility),
+        )
+
+
+def check_visibility(gbuffer: GBuffer, n_lights: int, where: str) -> None:
+    """A ValueError unless ``gbuffer.visibility`` (if any) has one plane a light."""
+    vis = gbuffer.visibility
+    if vis is not None and vis.shape[0] != n_lights:
+        raise ValueError(
+            f"{where}: GBuffer.visibility has {vis.shape[0]} planes for {n_lights} lights "
+            "(one cast-shadow plane a light, in the lights' order)"
         )
 
 

@@ -132,6 +132,8 @@ def out_of_scope(gbuffer, params, adjoint: str = "jax") -> str | None:
         return f"JAX's default backend is {jax.default_backend()!r} (the kernel is a CPU one)"
     if gbuffer.dtype != jnp.float32:
         return f"the G-buffer is {gbuffer.dtype} (the native kernel is float32)"
+    if gbuffer.visibility is not None:
+        return "the G-buffer has cast shadows (GBuffer.visibility; not in the native kernel)"
     sets = (params.dry, params.wet) if isinstance(params, WetDry) else (params,)
     for p in sets:
         for name in FIELDS:

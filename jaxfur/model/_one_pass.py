@@ -91,6 +91,8 @@ def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
             a, b = a + P.tint * b, (1 - P.tint) * b
         # without a skin colour psi_skin = Kdskin albedo (3.16): a + Kdskin c is one plane
         ws = (a, b, c) if f.skin else (a + P.Kdskin * c, b)
+        if f.cast_shadow:  # light i's cast shadow scales its whole term (docs/model.md)
+            ws = tuple(gb.visibility[i] * x for x in ws)
         planes.append(tuple(jnp.broadcast_to(x, sin_TE.shape) for x in ws))
     return tuple(planes), P
 

@@ -12,7 +12,7 @@ from jaxtyping import Array, Float
 
 from ._adjoint import radiance_hand
 from ._features import Features
-from ._gbuffer import GBuffer, Light
+from ._gbuffer import GBuffer, Light, check_visibility
 from ._hair import (
     psi_diffuse,
     psi_hair,
@@ -107,6 +107,7 @@ def shade(
     for i, light in enumerate(lights):
         if not isinstance(light, Light):
             raise ValueError(f"shade: lights[{i}] must be a Light, got {type(light).__name__}")
+    check_visibility(gbuffer, len(lights), "shade")
     if features is None:
         features = Features.of(gbuffer, params, len(lights), drying)
     elif features.n_lights != len(lights):
@@ -213,14 +214,17 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
     def add(out, terms, I):
         return out + I[:, None, None] * terms
 
+    # the cast shadow of light i (GBuffer.visibility, docs/model.md) scales its whole term
+    vis = per_channel(gb.visibility) if f.cast_shadow else None
     if f.n_lights <= _UNROLL_LIGHTS:
         for i in range(f.n_lights):
-            out = add(out, light_terms(dirs[i]), colors[i])
+            term = light_terms(dirs[i])
+            out = add(out, term if vis is None else vis[i] * term, colors[i])
     else:
 
         def body(out, x):
-            L, I = x
-            return add(out, light_terms(L), I), None
+            L, I, V = x
+            return add(out, light_terms(L) if V is None else V * light_terms(L), I), None
 
-        out, _ = jax.lax.scan(body, out, (dirs, colors))
+        out, _ = jax.lax.scan(body, out, (dirs, colors, vis))
     return out

@@ -1,0 +1,159 @@
+"""Cast shadows in the shading (GBuffer.visibility; docs/model.md, "Cast shadows").
+
+The promise: light ``i``'s whole term of (3.19), hair and skin, is multiplied by its
+visibility ``V_i``. Expected values come from ``tests/reference.py``'s float64 model of one
+pixel, a light at a time (which knows nothing of visibility), and from the identity it
+implies: a light with ``V = 0`` is a light that is not there. Every kernel (one-pass,
+channel-first beyond 16 lights, the hand adjoint, the native fallback) is checked.
+"""
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jaxtyping
+import numpy as np
+import pytest
+from conftest import pixel_gbuffer
+from reference import shade_pixel
+
+import jaxfur
+from jaxfur import Features, FurParams, Light, shade
+from jaxfur.model._shading import _radiance_impl
+
+LIGHTS = (
+    Light((0.4, 0.5, 0.8), (1.0, 0.9, 0.8)),
+    Light((-0.3, 0.1, 0.9)),
+    Light((0.0, -0.6, 0.5), (0.2, 0.4, 1.0)),
+)
+
+
+def _with_vis(gb, vis):
+    return dataclasses.replace(gb, visibility=vis)  # (runs the checks: tree_at would not)
+
+
+def _random_vis(gb, n, seed=0):
+    v = np.random.default_rng(seed).uniform(0, 1, (n, *gb.shape))
+    v[:, ::3] = 0.0  # whole rows in shadow and lit, beside partial values
+    v[:, 1::5] = 1.0
+    return jnp.asarray(v, gb.dtype)
+
+
+N4 = [(0.1, 0.2, 1.0), (0.5, -0.2, 0.8), (0.0, 0.0, 1.0), (-0.3, 0.4, 0.7)]
+T4 = [(1.0, 0.3, -0.1), (0.2, 1.0, 0.1), (1.0, 0.0, 0.0), (0.3, 0.2, 0.6)]
+E4 = [(0.2, 0.1, 1.0), (0.0, 0.3, 1.0), (0.4, -0.2, 0.9), (0.1, 0.1, 1.0)]
+VIS4 = np.array([[1.0, 0.0, 0.25, 0.7], [0.5, 1.0, 0.0, 0.1], [0.0, 0.3, 1.0, 0.9]])
+
+
+def test_pixels_against_the_float64_reference():
+    """Four pixels, three lights, partial visibilities: sum_i V_i lambda_i (reference)."""
+    N, T, E, vis = N4, T4, E4, VIS4
+    gb = _with_vis(pixel_gbuffer(N, T, E), jnp.asarray(vis[:, None, :]))
+    assert gb.visibility.shape == (3, 1, 4)
+    p = jaxfur.preset("tiger").dry
+    pd = {k: float(getattr(p, k)) for k in jaxfur.FIELDS}
+    out = np.asarray(shade(gb, p, LIGHTS))
+    for j in range(4):
+        ref = sum(
+            vis[i, j]
+            * np.asarray(
+                shade_pixel(
+                    N[j],
+                    T[j],
+                    E[j],
+                    (0.5, 0.3, 0.2),
+                    pd,
+                    [(LIGHTS[i].direction, LIGHTS[i].color)],
+                    specular=p.specular,
+                )
+            )
+            for i in range(3)
+        )
+        np.testing.assert_allclose(out[:, 0, j], ref, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "dt", [jnp.float64, pytest.param(jnp.float32, marks=pytest.mark.extensive)]
+)
+def test_a_shadowed_light_is_a_light_not_there(sphere32, dt):
+    """``V_i = 0`` everywhere equals shading without light ``i``; ``V = 1`` equals no plane."""
+    gb, _ = sphere32
+    gb = gb.astype(dt)
+    p = jaxfur.preset("dalmatian").astype(dt)
+    ones = jnp.ones((3, *gb.shape), dt)
+    tol = 1e-12 if dt == jnp.float64 else 2e-6
+    plain = shade(gb, p, LIGHTS, fu=0.4)
+    np.testing.assert_allclose(shade(_with_vis(gb, ones), p, LIGHTS, fu=0.4), plain, atol=tol)
+    off = ones.at[1].set(0.0)
+    without = shade(gb, p, (LIGHTS[0], LIGHTS[2]), fu=0.4)
+    np.testing.assert_allclose(shade(_with_vis(gb, off), p, LIGHTS, fu=0.4), without, atol=tol)
+
+
+def test_every_kernel_agrees(sphere64):
+    """One-pass (shade's), channel-first and per-pixel layouts (the value and the JVP's
+    kernels) and the native fallback give the same image."""
+    gb, _ = sphere64
+    vis = _random_vis(gb, 3)
+    gbv = _with_vis(gb, vis)
+    p = jaxfur.preset("tiger")
+    f = Features.of(gbv, p, 3)
+    assert f.cast_shadow and not Features.of(gb, p, 3).cast_shadow
+    a = shade(gbv, p, LIGHTS, fu=0.3)
+    dirs = jnp.stack([li.direction for li in LIGHTS]).astype(gb.dtype)
+    cols = jnp.stack([li.color for li in LIGHTS]).astype(gb.dtype)
+    unmasked = eqx.tree_at(lambda g: g.mask, gbv, None, is_leaf=lambda x: x is None)
+    for cf in (True, False):
+        b = _radiance_impl(f, unmasked, p.astype(gb.dtype), dirs, cols, jnp.asarray(0.3), cf)
+        np.testing.assert_allclose(a, jnp.where(gb.mask, b, 0), atol=1e-12)
+    # the native kernel has no cast shadows: it runs the JAX kernel
+    d = shade(gbv.astype(jnp.float32), p, LIGHTS, fu=0.3, kernel="native")
+    np.testing.assert_allclose(d, a, atol=2e-6)
+
+
+def test_beyond_sixteen_lights(sphere64):
+    """18 lights (shade's scan): six copies of the three, the visibility with them."""
+    gb, _ = sphere64
+    vis = _random_vis(gb, 3)
+    p = jaxfur.preset("tiger")
+    a = shade(_with_vis(gb, vis), p, LIGHTS, fu=0.3)
+    c = shade(_with_vis(gb, jnp.concatenate([vis] * 6)), p, LIGHTS * 6, fu=0.3)
+    np.testing.assert_allclose(c, 6 * np.asarray(a), atol=1e-11)
+
+
+def test_gradients_hand_adjoint_and_visibility():
+    """The hand adjoint's parameter gradients equal JAX's with cast shadows; the
+    gradient in a visibility plane is that light's term (the float64 reference), and
+    finite at V = 0."""
+    gb = _with_vis(pixel_gbuffer(N4, T4, E4), jnp.asarray(VIS4[:, None, :]))
+    p = jaxfur.preset("tiger").dry
+    w = jnp.asarray(np.random.default_rng(2).normal(size=(3, *gb.shape)))
+
+    def loss(params, vis, adjoint):
+        return jnp.sum(w * shade(_with_vis(gb, vis), params, LIGHTS, adjoint=adjoint))
+
+    g_jax, g_vis = jax.grad(loss, argnums=(0, 1))(p, gb.visibility, "jax")
+    g_hand = jax.grad(loss)(p, gb.visibility, "hand")
+    for name in jaxfur.FIELDS:
+        a, b = getattr(g_jax, name), getattr(g_hand, name)
+        np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12, err_msg=name)
+    g_vis = np.asarray(g_vis)
+    assert np.isfinite(g_vis).all()
+    pd = {k: float(getattr(p, k)) for k in jaxfur.FIELDS}
+    for i, li in enumerate(LIGHTS):
+        for j in range(4):
+            term = shade_pixel(N4[j], T4[j], E4[j], (0.5, 0.3, 0.2), pd, [(li.direction, li.color)])
+            expect = float(np.dot(np.asarray(w)[:, 0, j], np.asarray(term)))
+            np.testing.assert_allclose(g_vis[i, 0, j], expect, rtol=1e-12, atol=1e-15)
+
+
+def test_bad_visibility_planes(sphere64):
+    gb, _ = sphere64
+    h, w = gb.shape
+    # under the test-time jaxtyping hook the named-axis check fires first, naming the field
+    with pytest.raises((ValueError, jaxtyping.TypeCheckError), match="visibility"):
+        _with_vis(gb, jnp.ones((3, 2, 2)))
+    with pytest.raises(ValueError, match="visibility holds 1.5; values must lie in"):
+        _with_vis(gb, jnp.full((3, h, w), 1.5))
+    with pytest.raises(ValueError, match="2 planes for 3 lights"):
+        shade(_with_vis(gb, jnp.ones((2, h, w))), FurParams(), LIGHTS)
