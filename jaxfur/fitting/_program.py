@@ -45,7 +45,7 @@ import numpy as np
 from ..model._colour import linear_to_lab
 from ..model._concrete import concrete, to_device
 from ..model._features import Features
-from ..model._split import ShadingSplit, root_values
+from ..model._split import GBUFFER_ROOTS, ShadingSplit, root_values
 from ._compact import permute_tiles, tile_order, unpermute_tiles
 from ._kept import arg_types, compile_ahead, compile_program, keeping, kept_value
 from ._losses import blur_rows_cols, gaussian_kernel, halo, rho, weight
@@ -178,7 +178,7 @@ class Program:
         roots = root_values(
             one, dirs[0] if self.per_view else dirs, cols[0] if self.per_view else cols, start, 0.0
         )
-        view_roots = {"dirs", "colors", *[n for n in roots if n in _GB_NAMES]}
+        view_roots = {"dirs", "colors", *[n for n in roots if n in GBUFFER_ROOTS]}
         per_target = {"fu"} | (view_roots if self.per_view else set())
         shapes = jax.tree_util.tree_map(lambda x: (jnp.shape(x), str(jnp.result_type(x))), roots)
         self.split = kept_value(  # ShadingSplit reads the roots' shapes only
@@ -644,6 +644,3 @@ def _stacked(vectors) -> jax.Array:
     if all(v is not None for v in values):
         return to_device(np.stack(values, axis=-2))
     return jnp.stack([jnp.asarray(v) for v in vectors], axis=-2)
-
-
-_GB_NAMES = ("normal", "tangent", "view", "albedo", "skin", "tangent_map", "wetness", "drying")

@@ -123,7 +123,7 @@ def stack_views(gbuffers, lights) -> tuple[GBuffer, tuple]:
     def maps(g):
         return [
             f
-            for f in ("mask", "wetness", "skin", "tangent_map", "drying")
+            for f in ("mask", "wetness", "skin", "tangent_map", "drying", "visibility")
             if getattr(g, f) is not None
         ]
 

@@ -36,7 +36,8 @@ skin colour (both enter linearly) without re-evaluating anything. With a specula
 above. Tests check the sum against ``shade`` for every free set.
 
 Roots (the names a caller provides): the G-buffer planes ``normal, tangent, view, albedo,
-skin, tangent_map, wetness, drying``, the lights ``dirs`` ``(n, 3)`` and ``colors``
+skin, tangent_map, wetness, drying, visibility`` (the cast shadows: on the light axis, a
+factor of ``w_hair`` and ``w_skin``), the lights ``dirs`` ``(n, 3)`` and ``colors``
 ``(n, 3)``, one intensity factor ``I0, I1, ...`` per light, the global wetness ``fu`` and
 every parameter ``dry.<field>`` / ``wet.<field>``.
 """
@@ -61,8 +62,19 @@ from ._tangents import hair_frame, specular_tangent
 from ._wetness import local_wetness
 
 OUTPUTS = ("H", "Q", "S")
-_LIGHT_ORIGINS = ("L", "col")  # the nodes that make the light axis (of the lights' roots)
-GBUFFER_ROOTS = ("normal", "tangent", "view", "albedo", "skin", "tangent_map", "wetness", "drying")
+# the nodes that make the light axis (of the lights' roots, and the cast shadows' planes)
+_LIGHT_ORIGINS = ("L", "col", "vis")
+GBUFFER_ROOTS = (
+    "normal",
+    "tangent",
+    "view",
+    "albedo",
+    "skin",
+    "tangent_map",
+    "wetness",
+    "drying",
+    "visibility",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,10 +164,16 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
             node("g", ("fdir", "fsurf"), lambda a, b: a * b, cheap=True)
         else:
             node("g", ("fdir",), lambda a: a, cheap=True)
-        node("whair", ("shadow", "g"), lambda a, b: a * b, cheap=True)
+        if f.cast_shadow:  # light i's cast shadow scales its whole term (docs/model.md)
+            node("vis", ("visibility",), lambda v: v, cheap=True)
+            node("whair", ("shadow", "g", "vis"), lambda a, b, v: v * (a * b), cheap=True)
+            wskin = lambda e, a, v: v * ((1 - e) * (1 - a))  # noqa: E731
+            node("wskin", ("aE", "aL", "vis"), wskin, cheap=True)  # (3.17)
+        else:
+            node("whair", ("shadow", "g"), lambda a, b: a * b, cheap=True)
+            node("wskin", ("aE", "aL"), lambda e, a: (1 - e) * (1 - a), cheap=True)  # (3.17)
         node("dsin", ("whair", "sinTL"), lambda a, b: a * b, cheap=True)
         node("diff", ("P.Kd", "dsin"), psi_diffuse, cheap=True)  # (3.1)
-        node("wskin", ("aE", "aL"), lambda e, a: (1 - e) * (1 - a), cheap=True)  # (3.17)
         factors = tuple(f"I_{i}" for i in range(f.n_lights))
         node("col", ("colors", *factors), lambda c, *I: c * jnp.stack(I)[:, None], cheap=True)
         if f.specular:

@@ -64,22 +64,30 @@ def test_prepare_then_finish_is_shade(sphere64, free):
     assert not set(split.frontier) & (set(free) | frame)
 
 
-@pytest.mark.parametrize("n_lights", [1, 3])
-def test_the_light_axis_holds_any_number_of_lights(sphere64, n_lights):
+@pytest.mark.parametrize(("n_lights", "cast"), [(1, False), (3, False), (3, True)])
+def test_the_light_axis_holds_any_number_of_lights(sphere64, n_lights, cast):
     """One light, or three (one grazing, one behind): the split's light axis (prepare on
     the axis, a step per light) is ``shade`` with those lights, for a free set that
-    recomputes per-light terms (the lobe and a light's intensity factor)."""
+    recomputes per-light terms (the lobe and a light's intensity factor); with cast
+    shadows (``GBuffer.visibility``, partial values) too."""
+    import dataclasses
+
     from jaxfur.model import Light
 
     gb = sphere64.gbuffer
     lights = list(sphere64.lights[:1])
     if n_lights == 3:
         lights += [sphere64.lights[1], Light((1.0, 0.0, 0.05), (0.2, 0.3, 0.4))]
+    if cast:
+        vis = np.random.default_rng(3).uniform(0, 1, (n_lights, *gb.shape))
+        vis[:, ::4] = 0.0
+        gb = dataclasses.replace(gb, visibility=jnp.asarray(vis))
     wd = jaxfur.preset("dalmatian")
     f = Features.of(gb, wd, len(lights)).general()
     dirs = jnp.stack([li.direction for li in lights])
     cols = jnp.stack([li.color for li in lights])
     roots = root_values(gb, dirs, cols, wd, fu=0.4)
+    assert ("visibility" in roots) == cast == f.cast_shadow
     free = ("dry.p", "wet.Ks", f"I_{n_lights - 1}")
     split = ShadingSplit.make(f, free, {"fu"}, roots)
     view = {k: v for k, v in roots.items() if k not in free and k != "fu"}
@@ -92,6 +100,12 @@ def test_the_light_axis_holds_any_number_of_lights(sphere64, n_lights):
     ref = jaxfur.shade(gb, wd, lights, fu=0.4)[None]
     m = np.asarray(gb.mask)
     assert np.max(np.abs(np.asarray(total - ref)[:, :, m])) <= 1e-13
+    if cast:  # on the light axis as well (the visibility is one of its origins)
+        out = jax.jit(lambda v, t, fv: split.finish(v, t, fv, {}, 1, per_light=False))(
+            vf, tf, {k: roots[k] for k in free}
+        )
+        total = out["H"] + out["Q"] + out.get("S", 0)
+        assert np.max(np.abs(np.asarray(total - ref)[:, :, m])) <= 1e-13
 
 
 def test_what_is_stored_for_kd_alone():
