@@ -50,6 +50,9 @@ in vec2 v_maps;  // per-vertex map values, interpolated
 #else
 #define DRYING_OF(ij) 0.0
 #endif
+#ifdef CAST_SHADOWS  // the shadow maps looked up here, as the G-buffer pass does
+#define VISIBILITY_OF(ij, i) cast_shadow(v_position, NORMAL_OF(ij), i)
+#endif
 #ifdef HAS_TANGENT_MAP
 #define TANGENT_MAP_OF(ij) texture(tangent_tex, v_uv).rgb
 #else

@@ -1,7 +1,8 @@
 // G-buffer pass: the planes of jaxfur.GBuffer, one render target each (alpha of the first
-// marks coverage; the tangent map + drying target and the skin target only when the scene
-// has them). Prepended by the loader (jaxfur/gl/_program.py): #version, the generated
-// constants and map #defines (HAS_*, TWO_SIDED), safe.glsl, tangents.glsl.
+// marks coverage; the tangent map + drying target, the skin target and the cast shadows'
+// visibility target only when the scene has them). Prepended by the loader
+// (jaxfur/gl/_program.py): #version, the generated constants and map #defines (HAS_*,
+// TWO_SIDED, CAST_SHADOWS), safe.glsl, tangents.glsl and, with CAST_SHADOWS, shadow.glsl.
 uniform vec3 eye;
 uniform float lift;
 uniform sampler2D albedo_map;
@@ -33,6 +34,9 @@ layout(location = 5) out vec4 out_skin;  // the skin colour, when the scene has 
 #endif
 #elif defined(HAS_SKIN)
 layout(location = 4) out vec4 out_skin;
+#endif
+#ifdef CAST_SHADOWS  // the last target: one light a channel (N_SHADOWS <= 4, shadow.glsl)
+layout(location = VISIBILITY_LOCATION) out vec4 out_visibility;
 #endif
 
 void main() {
@@ -67,5 +71,10 @@ void main() {
     d = texture(drying_map, v_uv).r;
 #endif
     out_tangent_map_drying = vec4(tm, d);
+#endif
+#ifdef CAST_SHADOWS
+    vec4 vis = vec4(1.0);
+    for (int i = 0; i < N_SHADOWS; ++i) vis[i] = cast_shadow(v_position, N, i);
+    out_visibility = vis;
 #endif
 }

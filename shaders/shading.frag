@@ -34,6 +34,9 @@ uniform sampler2D gb_drying;
 #if defined(MASK) && !defined(GBUFFER_PACKED)
 uniform sampler2D gb_mask;
 #endif
+#ifdef CAST_SHADOW
+uniform sampler2D gb_visibility;  // one light a channel
+#endif
 #endif  // FORWARD
 
 out vec4 frag;
@@ -49,6 +52,7 @@ out vec4 frag;
 #define ALBEDO_OF(ij) texelFetch(gb_albedo, ij, 0).rgb
 #define SKIN_OF(ij) texelFetch(gb_skin, ij, 0).rgb
 #define TANGENT_MAP_OF(ij) texelFetch(gb_tangent_map, ij, 0).rgb
+#define VISIBILITY_OF(ij, i) texelFetch(gb_visibility, ij, 0)[i]  // GBuffer.visibility[i]
 #ifdef GBUFFER_PACKED
 #define MASK_OF(ij) texelFetch(gb_normal, ij, 0).a
 #define WETNESS_OF(ij) texelFetch(gb_wetness, ij, 0).a
@@ -157,7 +161,11 @@ void main() {
         float w_hair = aE;
 #endif
         float w_skin = (1.0 - aE) * (1.0 - aL);  // (3.17)
+#ifdef CAST_SHADOW  // the cast shadow scales light i's whole term (docs/model.md)
+        radiance += light_color[i] * (VISIBILITY_OF(ij, i) * (w_hair * hair + w_skin * psi_skin));
+#else
         radiance += light_color[i] * (w_hair * hair + w_skin * psi_skin);  // (3.19)
+#endif
     }
     frag = vec4(radiance, 1.0);
 }

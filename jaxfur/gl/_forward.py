@@ -29,6 +29,7 @@ from ._program import depth_sources, forward_sources
 from ._raster import mesh_vertex_array, surface_flags, upload_surface
 from ._realtime import _SceneRenderer
 from ._shade import set_lights
+from ._shadow import ShadowAtlas
 
 
 class ForwardRenderer(_SceneRenderer):
@@ -103,9 +104,12 @@ class ForwardRenderer(_SceneRenderer):
     def _build(self) -> None:
         ctx, sc = self.ctx, self.scene
         mesh, wetness, drying = sc.mesh, sc.wetness_map, sc.drying_map
-        flags = surface_flags(mesh, wetness, sc.tangent_map, drying, sc.two_sided, sc.skin)
+        shadows = sc.cast_shadows
+        flags = surface_flags(mesh, wetness, sc.tangent_map, drying, sc.two_sided, sc.skin, shadows)
         vert, frag = forward_sources(
-            self.program_features, tuple(k for k, on in flags.items() if on)
+            self.program_features,
+            tuple(k for k, on in flags.items() if on),
+            {"N_SHADOWS": len(sc.lights)} if shadows else None,
         )
         self.prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
         self.maps, vbo, ibo = upload_surface(
@@ -119,6 +123,8 @@ class ForwardRenderer(_SceneRenderer):
             ("albedo_tex", "wetness_tex", "tangent_tex", "drying_tex", "skin_tex"),
         )
         self.vao = self._own(mesh_vertex_array(ctx, self.prog, vbo, ibo))
+        # the shadow maps, looked up by each fragment (forward.frag, shadow.glsl)
+        self.atlas = self._own(ShadowAtlas(ctx, mesh, vbo, ibo, sc.lights)) if shadows else None
         self.nearest_first = NearestFirst(mesh, ibo) if self.order else None
         if self.prepass:
             vert, frag = depth_sources()
@@ -146,6 +152,8 @@ class ForwardRenderer(_SceneRenderer):
         ctx = self.ctx
         for unit, tex in self.maps:
             tex.use(unit)
+        if self.atlas is not None:
+            self.atlas.bind(self.prog, len(self.maps))
         view_proj = self.camera.view_proj().T.astype("f4").tobytes()
         self.prog["view_proj"].write(view_proj)
         self.prog["eye"].value = tuple(float(x) for x in self.camera.eye)

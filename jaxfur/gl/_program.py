@@ -16,7 +16,7 @@ from importlib import resources
 
 import numpy as np
 
-from ..model import _colour, _opacity, _safe, _tangents, _wetness
+from ..model import _cast_shadow, _colour, _opacity, _safe, _tangents, _wetness
 from ..model._features import Features
 from ..model._params import FIELDS, WET_FIELDS
 
@@ -67,6 +67,9 @@ def shared_constants() -> dict[str, float | int | tuple | str]:
         "SRGB_SCALE": _colour.SRGB_SCALE,
         "SRGB_OFFSET": _colour.SRGB_OFFSET,
         "SRGB_GAMMA": _colour.SRGB_GAMMA,
+        "SHADOW_MAP_SIZE": _cast_shadow.SHADOW_MAP_SIZE,
+        "SHADOW_FACING": _cast_shadow.SHADOW_FACING,
+        "SHADOW_DEPTH_BIAS": _cast_shadow.SHADOW_DEPTH_BIAS,
     }
 
 
@@ -111,6 +114,7 @@ def defines(f: Features) -> list[str]:
         "HAIR_SHADOW": f.hair_shadow,
         "FINITE_NI": f.finite_ni,
         "MIRROR": f.convention == "mirror",
+        "CAST_SHADOW": f.cast_shadow,
     }
     out = [f"#define N_LIGHTS {f.n_lights}", f"#define N_LIGHTS_ARRAY {max(f.n_lights, 1)}"]
     return out + [f"#define {name}" for name, on in flags.items() if on]
@@ -135,19 +139,38 @@ def fragment_source(f: Features, extra: tuple[str, ...] = ()) -> str:
     return "\n".join(parts)
 
 
-def gbuffer_sources(flags: tuple[str, ...]) -> tuple[str, str]:
+def gbuffer_sources(
+    flags: tuple[str, ...], values: dict[str, int] | None = None
+) -> tuple[str, str]:
     """Vertex and fragment source of the G-buffer pass with the given flags (``HAS_*``,
-    ``VERTEX_*``, ``TWO_SIDED``), defined in both stages."""
-    frag = header(flags) + "".join(shader_source(n) for n in _GBUFFER_LIBRARY)
-    return header(flags) + shader_source("gbuffer.vert"), frag + shader_source("gbuffer.frag")
+    ``VERTEX_*``, ``TWO_SIDED``, ``CAST_SHADOWS``) and ``values`` (``N_SHADOWS``,
+    ``VISIBILITY_LOCATION``), defined in both stages."""
+    head = header(flags, values)
+    frag = head + "".join(shader_source(n) for n in _surface_library(flags))
+    return head + shader_source("gbuffer.vert"), frag + shader_source("gbuffer.frag")
 
 
-def forward_sources(f: Features, flags: tuple[str, ...]) -> tuple[str, str]:
+def _surface_library(flags) -> tuple[str, ...]:
+    """The files the surface stage needs: the frame's, and the shadow lookup's."""
+    return _GBUFFER_LIBRARY + (("shadow.glsl",) if "CAST_SHADOWS" in flags else ())
+
+
+def shadow_sources() -> tuple[str, str]:
+    """Vertex and fragment source of the shadow maps' depth pass (``gl/_shadow.py``)."""
+    return header() + shader_source("gbuffer.vert"), header() + shader_source("shadow_depth.frag")
+
+
+def forward_sources(
+    f: Features, flags: tuple[str, ...], values: dict[str, int] | None = None
+) -> tuple[str, str]:
     """Vertex and fragment source of the forward pass: the G-buffer pass's vertex stage and
-    map flags (``HAS_*``, ``VERTEX_*``, ``TWO_SIDED``), ``forward.frag``'s surface in place
-    of the G-buffer planes, then the shading pass (``FORWARD``)."""
-    parts = [header(flags), *defines(f), "#define FORWARD", "#define UNIT_FRAME"]
+    map flags (``HAS_*``, ``VERTEX_*``, ``TWO_SIDED``, ``CAST_SHADOWS`` with ``values``'
+    ``N_SHADOWS``), ``forward.frag``'s surface in place of the G-buffer planes, then the
+    shading pass (``FORWARD``)."""
+    parts = [header(flags, values), *defines(f), "#define FORWARD", "#define UNIT_FRAME"]
     parts += [shader_source(name) for name in _LIBRARY]
+    if "CAST_SHADOWS" in flags:
+        parts.append(shader_source("shadow.glsl"))
     parts += [shader_source("forward.frag"), shader_source("shading.frag")]
     return header(flags) + shader_source("gbuffer.vert"), "\n".join(parts)
 

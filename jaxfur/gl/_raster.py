@@ -1,8 +1,9 @@
 """The G-buffer pass: rasterise a mesh with moderngl into packed float render targets.
 
 Targets: 0 = normal + coverage, 1 = tangent, 2 = view, 3 = albedo + wetness map,
-4 = tangent map + drying map. ``rasterize`` reads them back into the planar ``GBuffer``;
-the realtime renderer shades them where they are.
+4 = tangent map + drying map, then the skin colour, then the cast shadows' visibility (one
+light a channel), each only when the scene has it. ``rasterize`` reads them back into the
+planar ``GBuffer``; the realtime renderer shades them where they are.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from ..scene._mesh import Mesh
 from ._context import gl_context
 from ._drawing import BackFaceCulling, ClearRegion, NearestFirst, clear_targets, draw_mesh
 from ._program import gbuffer_sources
+from ._shadow import ShadowAtlas, check_shadow_lights
 
 # Render-target format of the G-buffer: float32, as the JAX side reads it back. (float16
 # targets were measured too: 57.7 vs 58.7 ms a 1024^2 frame, not worth the precision.)
@@ -50,9 +52,12 @@ def _per_vertex(values, mesh: Mesh, what: str) -> bool:
     return True
 
 
-def surface_flags(mesh: Mesh, wetness, tangent_map, drying, two_sided: bool, skin=None) -> dict:
+def surface_flags(
+    mesh: Mesh, wetness, tangent_map, drying, two_sided: bool, skin=None, cast_shadows=False
+) -> dict:
     """The surface stage's shader flags (gbuffer.frag's; forward.frag shares its code)."""
     return {
+        "CAST_SHADOWS": bool(cast_shadows),
         "HAS_SKIN": skin is not None,
         "HAS_WETNESS": wetness is not None,
         "HAS_TANGENT_MAP": tangent_map is not None,
@@ -136,6 +141,10 @@ class GBufferPass:
     cull
         Leave out back faces where that cannot uncover anything (``BackFaceCulling``;
         ``preview``'s choice); by default every triangle is drawn.
+    shadow_lights
+        The lights whose cast shadows to compute (``ShadowAtlas``; at most
+        ``MAX_SHADOW_LIGHTS``): the G-buffer's ``visibility``, one plane each, in their
+        order. ``None`` (the default): no cast shadows.
     ctx
         The moderngl context to use (default: ``gl_context()``).
 
@@ -157,9 +166,14 @@ class GBufferPass:
         scale: int = 1,
         order: bool = False,
         cull: bool = False,
+        shadow_lights=None,
         ctx=None,
     ):
         self.ctx = ctx or gl_context()
+        self.shadow_lights = None if shadow_lights is None else tuple(shadow_lights)
+        if self.shadow_lights is not None:
+            check_shadow_lights(len(self.shadow_lights))
+        self.atlas = None
         self.two_sided, self.order = bool(two_sided), bool(order)
         self.culling = BackFaceCulling(mesh, self.two_sided, cull)
         self.camera, self.scale = camera, scale
@@ -182,8 +196,20 @@ class GBufferPass:
 
     def _build(self, mesh, albedo, wetness, tangent_map, drying, skin, lift) -> None:
         ctx = self.ctx
-        flags = surface_flags(mesh, wetness, tangent_map, drying, self.two_sided, skin)
-        vert, frag = gbuffer_sources(tuple(k for k, on in flags.items() if on))
+        shadows = self.shadow_lights is not None
+        flags = surface_flags(mesh, wetness, tangent_map, drying, self.two_sided, skin, shadows)
+        # the tangent map + drying map target only when the scene has one of them, then the
+        # skin target when it has a skin colour (gbuffer.frag's locations 4 and 5), then the
+        # cast shadows' visibility
+        self.has_td = tangent_map is not None or drying is not None
+        n_surface = 4 + self.has_td + (skin is not None)
+        self.n_targets = n_surface + shadows
+        values = (
+            {"N_SHADOWS": len(self.shadow_lights), "VISIBILITY_LOCATION": n_surface}
+            if shadows
+            else None
+        )
+        vert, frag = gbuffer_sources(tuple(k for k, on in flags.items() if on), values)
         self.prog = self._own(ctx.program(vertex_shader=vert, fragment_shader=frag))
         self.maps, self.vbo, self.ibo = upload_surface(
             ctx,
@@ -196,12 +222,10 @@ class GBufferPass:
             ("albedo_map", "wetness_map", "tangent_map", "drying_map", "skin_map"),
         )
         self.vao = self._own(mesh_vertex_array(ctx, self.prog, self.vbo, self.ibo))
+        if shadows:  # the depth from each light, before the first draw (gl/_shadow.py)
+            self.atlas = self._own(ShadowAtlas(ctx, mesh, self.vbo, self.ibo, self.shadow_lights))
         self.nearest_first = NearestFirst(mesh, self.ibo) if self.order else None
         w, h = self.size
-        # the tangent map + drying map target only when the scene has one of them, then the
-        # skin target when it has a skin colour (gbuffer.frag's locations 4 and 5)
-        self.has_td = tangent_map is not None or drying is not None
-        self.n_targets = 4 + self.has_td + (skin is not None)
         self.targets = [
             self._own(ctx.texture((w, h), 4, dtype=GBUFFER_DTYPE)) for _ in range(self.n_targets)
         ]
@@ -232,6 +256,8 @@ class GBufferPass:
         ctx = self.ctx
         for unit, tex in self.maps:
             tex.use(unit)
+        if self.atlas is not None:
+            self.atlas.bind(self.prog, len(self.maps))
         self.prog["view_proj"].write(self.camera.view_proj().T.astype("f4").tobytes())
         self.prog["eye"].value = tuple(float(x) for x in self.camera.eye)
         self.fbo.use()
@@ -252,7 +278,8 @@ class GBufferPass:
         planar = lambda a: to_device(np.ascontiguousarray(a.transpose(2, 0, 1)))  # noqa: E731
         n, t, e, aw = planes[:4]
         td = planes[4] if self.has_td else None
-        sk = planes[-1] if self.has["skin"] else None
+        sk = planes[4 + self.has_td] if self.has["skin"] else None
+        n_vis = 0 if self.atlas is None else self.atlas.n
         return GBuffer(
             normal=planar(n[..., :3]),
             tangent=planar(t[..., :3]),
@@ -263,6 +290,7 @@ class GBufferPass:
             tangent_map=planar(td[..., :3]) if self.has["tangent_map"] else None,
             drying=to_device(np.clip(td[..., 3], 0, 1)) if self.has["drying"] else None,
             skin=planar(sk[..., :3]) if self.has["skin"] else None,
+            visibility=planar(planes[-1][..., :n_vis]) if n_vis else None,
         )
 
     def release(self) -> None:
@@ -283,13 +311,15 @@ def rasterize(
     lift: float = DEFAULT_LIFT,
     two_sided: bool = False,
     scale: int = 1,
+    shadow_lights=None,
     ctx=None,
 ) -> GBuffer:
     """The G-buffer of ``mesh`` seen by ``camera``, at ``scale`` x the camera's resolution.
 
     Arguments
     ---------
-    mesh, camera, albedo, wetness, tangent_map, drying, skin, lift, two_sided, scale, ctx
+    mesh, camera, albedo, wetness, tangent_map, drying, skin, lift, two_sided, scale,
+    shadow_lights, ctx
         As for ``GBufferPass``: texture images are ``(h, w[, c])`` float arrays, row 0 at
         the top, linear values; ``albedo`` and ``skin`` may be ``(3,)`` uniform colours.
 
@@ -308,6 +338,7 @@ def rasterize(
         lift=lift,
         two_sided=two_sided,
         scale=scale,
+        shadow_lights=shadow_lights,
         ctx=ctx,
     ) as gp:
         gp.draw()

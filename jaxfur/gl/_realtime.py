@@ -38,6 +38,7 @@ def _features(scene: Scene, drying: bool) -> Features:
         tangent_map=z3 if scene.tangent_map is not None else None,
         drying=z1 if scene.drying_map is not None else None,
         skin=z3 if scene.skin is not None else None,
+        visibility=jnp.ones((len(scene.lights), 1, 1)) if scene.cast_shadows else None,
     )
     return Features.of(stand_in, scene.fur, len(scene.lights), drying)
 
@@ -229,6 +230,7 @@ class RealtimeRenderer(_SceneRenderer):
             scale=ssaa,
             order=True,  # nearest first: fewer hidden fragments written to the targets
             cull=self.cull,
+            shadow_lights=scene.lights if scene.cast_shadows else None,
             ctx=ctx,
         )
         self.shade_prog = self._own(
@@ -250,7 +252,9 @@ class RealtimeRenderer(_SceneRenderer):
             if f.drying_map:
                 self.bindings["gb_drying"] = t[4]
         if f.skin:
-            self.bindings["gb_skin"] = t[-1]
+            self.bindings["gb_skin"] = t[4 + self.gpass.has_td]
+        if f.cast_shadow:
+            self.bindings["gb_visibility"] = t[-1]  # the last target (gl/_raster.py)
         w, h = self.gpass.size
         self.samples = self._own(ctx.texture((w, h), 4, dtype="f4"))
         self.samples.filter = (ctx.NEAREST, ctx.NEAREST)

@@ -8,10 +8,11 @@ import numpy as np
 
 from ..model import _safe
 from ..model._features import Features
-from ..model._gbuffer import GBuffer, Light
+from ..model._gbuffer import GBuffer, Light, check_visibility
 from ..model._params import FIELDS, WET_FIELDS, FurParams, WetDry, check_fu
 from ._context import gl_context
 from ._program import fragment_source, vertex_source
+from ._shadow import check_shadow_lights
 
 
 def _interleaved(x) -> bytes:
@@ -167,9 +168,13 @@ class GLShader:
             textures["gb_drying"] = gbuffer.drying
         if f.mask:
             textures["gb_mask"] = np.asarray(gbuffer.mask, np.float32)
+        if f.cast_shadow:  # one light a channel (gl/_shadow.py: at most MAX_SHADOW_LIGHTS)
+            check_shadow_lights(len(lights))
+            check_visibility(gbuffer, len(lights), "shade_gl")
+            textures["gb_visibility"] = gbuffer.visibility
         self.textures = []
         for unit, (name, data) in enumerate(textures.items()):
-            comps = 3 if np.ndim(data) == 3 else 1
+            comps = np.shape(data)[0] if np.ndim(data) == 3 else 1
             tex = self._own(ctx.texture((w, h), comps, _interleaved(data), dtype="f4"))
             tex.filter = (ctx.NEAREST, ctx.NEAREST)
             tex.use(unit)

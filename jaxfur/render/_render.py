@@ -44,6 +44,7 @@ def scene_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
         lift=scene.lift,
         two_sided=scene.two_sided,
         scale=ssaa,
+        shadow_lights=scene.lights if scene.cast_shadows else None,
     )
 
 
@@ -59,7 +60,8 @@ def placeholder_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
 
     Returns:
         The planar ``GBuffer``; which optional planes it has follows the scene's maps as
-        the G-buffer pass's do (``wetness``, ``tangent_map``, ``drying``, ``skin``).
+        the G-buffer pass's do (``wetness``, ``tangent_map``, ``drying``, ``skin``,
+        ``visibility`` with cast shadows).
     """
     _check_ssaa(ssaa)
     h, w = scene.camera.height * ssaa, scene.camera.width * ssaa
@@ -78,6 +80,11 @@ def placeholder_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
         tangent_map=None if scene.tangent_map is None else plane(3),
         drying=None if scene.drying_map is None else plane(0),
         skin=None if scene.skin is None else plane(3),
+        visibility=(
+            to_device(np.ones((len(scene.lights), h, w), np.float32))
+            if scene.cast_shadows
+            else None
+        ),
     )
 
 

@@ -4,7 +4,8 @@
                 tangent_map = "t.png" | "flow" | "combs"; wetness_map = "w.png" | "rain" | "height";
                 drying_map = "d.png" | "sun"; sun = [x, y, z];
                 skin = "skin.png" | [r, g, b] (linear; default: the albedo);
-                two_sided = true (an open mesh; closed meshes are shaded one-sided)
+                two_sided = true (an open mesh; closed meshes are shaded one-sided);
+                cast_shadows = true (the body shadows its fur from each light, at most 4)
     [camera]    eye, target, up, fov_y, width, height (a mesh file without eye and target:
                 fitted to its bounds)
     [[lights]]  direction, color
@@ -29,6 +30,7 @@ import numpy as np
 from ..io._budget import LLVMPIPE_MAX_TEXTURE, texture_limit
 from ..io._input import read_toml
 from ..io._keys import Bool, Float, Int, OneOf, Path, Str, Vec, check_table, show
+from ..model._cast_shadow import MAX_SHADOW_LIGHTS
 from ..model._gbuffer import Light
 from ..model._params import WetDry
 from ..model._presets import PRESET_ALBEDO, PRESETS
@@ -75,6 +77,8 @@ SCENE_KEYS = {
         # the skin's colour (SPEC 3, 3.16): an sRGB image in the mesh's UVs or linear RGB
         "skin": OneOf((Vec(3, 0.0, 1.0), Path("an sRGB image file name"))),
         "two_sided": Bool(),  # an open mesh: shade both sides (SPEC 4), default false
+        # the mesh shadows itself from every light (docs/model.md, "Cast shadows")
+        "cast_shadows": Bool(),
     },
     "camera": {
         "eye": Vec(3),
@@ -125,6 +129,9 @@ class Scene:
         How reports name the scene.
     two_sided
         Shade back faces too (open meshes); closed meshes are one-sided (SPEC 4, rev. 2).
+    cast_shadows
+        The mesh casts shadows on itself from every light (shadow maps; the G-buffer's
+        ``visibility``, docs/model.md). Off by default (the thesis' model has none).
     """
 
     mesh: Mesh
@@ -140,6 +147,7 @@ class Scene:
     drying_map: np.ndarray | None = None
     name: str = "default"
     two_sided: bool = False  # SPEC 4: closed meshes one-sided; True flips N toward the eye
+    cast_shadows: bool = False  # the mesh shadows itself (GBuffer.visibility)
 
 
 def load_scene(
@@ -291,6 +299,11 @@ def scene_from_dict(
     # the built-in animal defaults to half wet (the "wet-dog default"); other meshes to dry
     fu = fur.get("fu", 0.5 if "path" not in m else 0.0)
     lights = _lights(d, where)
+    if m.get("cast_shadows", False) and len(lights) > MAX_SHADOW_LIGHTS:
+        raise SceneError(
+            f"{where}: [mesh] cast_shadows = true with {len(lights)} lights; the GL passes "
+            f"shadow at most {MAX_SHADOW_LIGHTS} lights"
+        )
     if factors is not None:  # one light factor per light: checked before the mesh is read
         try:
             factors.light_factors(len(lights))
@@ -387,5 +400,6 @@ def scene_from_dict(
         drying_map=data_map("drying_map"),
         name=where,
         two_sided=m.get("two_sided", False),
+        cast_shadows=m.get("cast_shadows", False),
     )
     return apply_factors(scene, factors)

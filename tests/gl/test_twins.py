@@ -19,7 +19,7 @@ import pytest
 
 import jaxfur.model
 from jaxfur.gl._program import header, shared_constants
-from jaxfur.model import _colour, _opacity, _tangents, _wetness
+from jaxfur.model import _cast_shadow, _colour, _opacity, _tangents, _wetness
 from jaxfur.model._params import FIELDS, WET_FIELDS
 
 SHADERS = pathlib.Path(__file__).resolve().parents[2] / "shaders"
@@ -144,6 +144,10 @@ EXPECTED = {
     "SRGB_SCALE": 1.055,
     "SRGB_OFFSET": 0.055,
     "SRGB_GAMMA": 2.4,
+    "SHADOW_MAP_SIZE": _cast_shadow.SHADOW_MAP_SIZE,
+    "SHADOW_FACING": _cast_shadow.SHADOW_FACING,
+    # two texels' worth of window depth over the depth range (docs/model.md), by hand
+    "SHADOW_DEPTH_BIAS": 2 * (2 / _cast_shadow.SHADOW_MAP_SIZE) / (3.5 - 0.5),
 }
 
 
