@@ -154,6 +154,7 @@ def test_scene_export_round_trip(tmp_path):
     for light, (d, c) in zip(s.lights, sc.LIGHTS):
         assert np.allclose(light.direction, d) and np.allclose(light.color, c)
     assert (s.fu, s.lift) == (1.0, 0.075)
+    assert s.cast_shadows  # the path-traced body shadows its strands
     assert np.allclose(s.mesh.positions, sm.mesh.positions)
     alb = np.asarray(s.albedo).reshape(-1, 3)
     assert np.abs(alb - np.asarray(coat.colour())).max() < 0.01  # 8-bit sRGB

@@ -238,9 +238,12 @@ def scene_toml(
     every texel follows ``fu`` from the start (Table 3.1: m = 0 is wetness level 1). The
     built-in dog is shaded with its combed tangents (``tangent_map = "combs"``: the
     per-vertex hair flow lifted by ``lift``), the tangents its strands are grown along;
-    the default flow map lies flat on the skin, where the strands lean out by the lift."""
+    the default flow map lies flat on the skin, where the strands lean out by the lift.
+    The mesh casts shadows on itself (``cast_shadows``), as the path-traced body does on
+    its strands."""
     out = [f"# {line}" for line in comment.splitlines()]
     out.append("[mesh]")
+    out.append("cast_shadows = true")
     for k, v in mesh_table.items():
         out.append(f"{k} = {_toml_value(v)}")
     out.append(f"albedo = {_toml_value(albedo_png)}")
