@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..model._gbuffer import GBuffer
+from ..model._split import GBUFFER_ROOTS
 
 ROBUST = ("l2", "huber", "cauchy")
 # the usual tuning constants (95 % efficiency under Gaussian noise), times the robust sigma
@@ -195,8 +196,7 @@ def pool_gbuffer(gb: GBuffer) -> GBuffer:
     def pool(x, reduce=jnp.mean):
         return None if x is None else reduce(_blocks_2x2(x), axis=(-3, -1))
 
-    names = ("normal", "tangent", "view", "albedo", "mask", "wetness", "skin", "tangent_map")
-    names += ("drying",)
+    names = ("mask", *GBUFFER_ROOTS)  # every plane (the cast shadows' too)
     pooled = tuple(pool(getattr(gb, n), jnp.all if n == "mask" else jnp.mean) for n in names)
     # tree_at, not the constructor: a G-buffer stacked per view (a leading target axis,
     # stack_views) is pooled alike, and GBuffer() checks one view's (3, h, w)

@@ -2,6 +2,8 @@
 blurred residuals, pyramids, sandwich standard errors, albedo and skin factors by
 variable projection."""
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -87,6 +89,11 @@ def test_pooling_keeps_only_fully_covered_pixels(problem):
     assert np.array_equal(pool_masks(m.astype(float)) > 0, blocks.all(axis=(1, 3)))
     # the pooled normal is the mean of the four (the shader renormalises it)
     assert np.allclose(half.normal[:, 3, 5], np.asarray(gb.normal)[:, 6:8, 10:12].mean((1, 2)))
+    # every plane is pooled: the cast shadows' (one a light) too
+    vis = np.random.default_rng(0).uniform(0, 1, (2, 36, 48))
+    half = pool_gbuffer(dataclasses.replace(gb, visibility=jnp.asarray(vis, gb.dtype)))
+    assert half.visibility.shape == (2, 18, 24)
+    assert np.allclose(half.visibility[1, 3, 5], vis[1, 6:8, 10:12].mean())
 
 
 def test_pooling_a_g_buffer_stacked_per_view(problem):
