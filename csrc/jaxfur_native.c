@@ -14,9 +14,12 @@
  * the per-channel tail after it: _one_pass.py), each stage a loop the compiler vectorises
  * across pixels (#pragma omp simd; glibc's libmvec for exp/log/log1p/expm1 when
  * JAXFUR_MVEC is defined; the tail of stage 2 specialised per combination of its terms),
- * the image written with streaming stores. Rows of blocks are spread over POSIX threads;
- * the GIL is released while they run. Kernel clones for AVX-512 and AVX2 with a portable
- * default are chosen at load time (gcc target_clones) when JAXFUR_CLONES is defined.
+ * the image written with streaming stores. With cast shadows (F_CAST_SHADOW) light i's
+ * weights are multiplied by its visibility plane vis[i hw + p] before the channels, as
+ * _one_pass.pixel_weights does, and a block the light does not reach at all skips it.
+ * Rows of blocks are spread over POSIX threads; the GIL is released while they run. Kernel
+ * clones for AVX-512 and AVX2 with a portable default are chosen at load time (gcc
+ * target_clones) when JAXFUR_CLONES is defined.
  *
  * Constants shared with the Python model (Table 3.1, WETNESS_FLOOR, C_SATURATE,
  * TANGENT_MAP_MIN_LENGTH) come from jaxfur/model as generated -D defines (setup.py); the
@@ -82,7 +85,8 @@ enum {
     F_SURFACE = 1 << 12,
     F_HAIR_SHADOW = 1 << 13,
     F_FINITE_NI = 1 << 14,
-    F_GOLDMAN = 1 << 15,
+    F_CAST_SHADOW = 1 << 15,
+    F_GOLDMAN = 1 << 16, /* after the booleans: _native.py's _GOLDMAN_BIT */
 };
 
 /* FurParams fields in jaxfur.model.FIELDS order, then the wet values of WET_FIELDS
@@ -96,6 +100,7 @@ static const float TABLE_Y[5] = {JAXFUR_TABLE_Y};
 
 typedef struct {
     const float *normal, *tangent, *view, *albedo, *skin, *tmap, *wet, *dry;
+    const float *vis; /* (n_lights, hw): light i's cast-shadow visibility, or NULL */
     const uint8_t *mask;
     float *out;
     Py_ssize_t hw;
@@ -354,20 +359,56 @@ INLINE void stage_view(const Job *J, Scratch *S, Py_ssize_t i0, int n, const int
     alpha_block_(S, S->sin_TE, S->EN, S->aE, n, ni, inv_ni, finite_ni, fin); /* alpha_f(E) */
 }
 
+/* channel_tail's sum for one light over a block (3.16, 3.19), from the weights a, b, c of
+ * pixel_weights: with a skin colour, else psi_skin = Kdskin albedo in one plane d = a +
+ * Kdskin c. With a cast shadow (`cast`, a constant where inlined) the weights are first
+ * multiplied by the light's visibility V, as _one_pass.pixel_weights does: (V a, V b, V c),
+ * or (V d, V b). */
+INLINE void channel_sum_(const Job *J, Scratch *S, Py_ssize_t i0, int n, const float *I,
+                         const float *a_, const float *b_, const float *c_, const float *V,
+                         const int skin, const int cast) {
+    const Py_ssize_t hw = J->hw;
+    const float *ax = J->albedo + i0, *ay = ax + hw, *az = ay + hw;
+    const float *kx = J->skin ? J->skin + i0 : ax, *ky = kx + hw, *kz = ky + hw;
+    const float I0 = I[0], I1 = I[1], I2 = I[2];
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float a = a_[j], b = b_[j], c = c_[j], k = S->Kdskin[j];
+        float r0 = ax[j], r1 = ay[j], r2 = az[j], t0, t1, t2;
+        if (skin) {
+            if (cast) {
+                float v = V[j];
+                a = v * a, b = v * b, c = v * c;
+            }
+            t0 = a * r0 + b + c * (kx[j] * k);
+            t1 = a * r1 + b + c * (ky[j] * k);
+            t2 = a * r2 + b + c * (kz[j] * k);
+        } else {
+            float d = a + k * c;
+            if (cast) {
+                float v = V[j];
+                d = v * d, b = v * b;
+            }
+            t0 = d * r0 + b, t1 = d * r1 + b, t2 = d * r2 + b;
+        }
+        S->acc[0][j] = S->acc[0][j] + I0 * t0;
+        S->acc[1][j] = S->acc[1][j] + I1 * t1;
+        S->acc[2][j] = S->acc[2][j] + I2 * t2;
+    }
+}
+
 /* The tail of stage_light: K_dihedral, f_dir, f_surface, psi_specular, the weights of
  * pixel_weights (3.16-3.19) and channel_tail's sum, as two loops (the per-pixel weights a,
  * b, c, then the channels: fewer values live at once). specular, tint, skin, surface,
  * directional, hair_shadow: constants where inlined, one specialisation per combination
  * (light_tail), so that a term a scene leaves out costs nothing; 7-9 % of the run time
- * at 1024^2 against selecting between both arms per pixel. */
+ * at 1024^2 against selecting between both arms per pixel. V: the light's visibility over
+ * the block (F_CAST_SHADOW), else NULL; one test a block and light chooses the sum's loop
+ * (the sum without a cast shadow is the loop it was before it). */
 INLINE void light_tail_(const Job *J, Scratch *S, Py_ssize_t i0, int n, const float *I,
-                        const int specular, const int tint, const int skin, const int surface,
-                        const int directional, const int hair_shadow) {
+                        const float *V, const int specular, const int tint, const int skin,
+                        const int surface, const int directional, const int hair_shadow) {
     const float *P = J->P;
-    const Py_ssize_t hw = J->hw;
-    const float *ax = J->albedo + i0, *ay = ax + hw, *az = ay + hw;
-    const float *kx = J->skin ? J->skin + i0 : ax, *ky = kx + hw, *kz = ky + hw;
-    const float I0 = I[0], I1 = I[1], I2 = I[2];
     const float rr = P[P_RR], rtr = P[P_RTR], rs = P[P_RS], wmin = P[P_WMIN];
     const float wmax = P[P_WMAX], s = P[P_S], tn = P[P_TINT];
     const int width_ok = wmax - wmin > EPS2;
@@ -398,33 +439,20 @@ INLINE void light_tail_(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
         }
         pa[j] = a, pb[j] = b, pc[j] = c;
     }
-#pragma omp simd
-    for (int j = 0; j < n; j++) {
-        /* (3.16), (3.19): with a skin colour, else psi_skin = Kdskin albedo in one plane */
-        float a = pa[j], b = pb[j], c = pc[j], k = S->Kdskin[j];
-        float r0 = ax[j], r1 = ay[j], r2 = az[j], t0, t1, t2;
-        if (skin) {
-            t0 = a * r0 + b + c * (kx[j] * k);
-            t1 = a * r1 + b + c * (ky[j] * k);
-            t2 = a * r2 + b + c * (kz[j] * k);
-        } else {
-            float d = a + k * c;
-            t0 = d * r0 + b, t1 = d * r1 + b, t2 = d * r2 + b;
-        }
-        S->acc[0][j] = S->acc[0][j] + I0 * t0;
-        S->acc[1][j] = S->acc[1][j] + I1 * t1;
-        S->acc[2][j] = S->acc[2][j] + I2 * t2;
-    }
+    if (V)
+        channel_sum_(J, S, i0, n, I, pa, pb, pc, V, skin, 1);
+    else
+        channel_sum_(J, S, i0, n, I, pa, pb, pc, V, skin, 0);
 }
 
 /* light_tail_ for key = specular | tint << 1 | skin << 2 | surface << 3 | directional << 4
  * | hair_shadow << 5 (tint only with specular: 48 keys) */
 CLONES static void light_tail(const Job *J, Scratch *S, Py_ssize_t i0, int n, const float *I,
-                              int key) {
+                              const float *V, int key) {
     switch (key) {
 #define LT(k) \
     case k: \
-        light_tail_(J, S, i0, n, I, (k) & 1, ((k) >> 1) & 1, ((k) >> 2) & 1, ((k) >> 3) & 1, \
+        light_tail_(J, S, i0, n, I, V, (k) & 1, ((k) >> 1) & 1, ((k) >> 2) & 1, ((k) >> 3) & 1, \
                     ((k) >> 4) & 1, ((k) >> 5) & 1); \
         break;
 #define LT4(k) LT(k) LT(k + 1) LT(k + 3) /* k + 2: tint without specular */
@@ -433,12 +461,14 @@ CLONES static void light_tail(const Job *J, Scratch *S, Py_ssize_t i0, int n, co
     }
 }
 
-/* Stage 2 of one block for one light (unit L, colour I): light_factors, the planes of
- * pixel_weights and channel_tail's sum (3.16-3.19), in loops split around the
- * transcendentals (alpha_block_, pow_block_; one loop before them was 6 % slower: more
- * values live at once). specular, fin, shift: constants where inlined. */
+/* Stage 2 of one block for one light (unit L, colour I, visibility V over the block or
+ * NULL): light_factors, the planes of pixel_weights and channel_tail's sum (3.16-3.19),
+ * in loops split around the transcendentals (alpha_block_, pow_block_; one loop before
+ * them was 6 % slower: more values live at once). specular, fin, shift: constants where
+ * inlined. */
 INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const float *L,
-                        const float *I, const int specular, const int fin, const int shift) {
+                        const float *I, const float *V, const int specular, const int fin,
+                        const int shift) {
     const int fl = J->flags;
     const float *P = J->P;
     const Py_ssize_t hw = J->hw;
@@ -487,7 +517,7 @@ INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
         }
         pow_block_(S, S->base, S->om, S->p, S->pw, n); /* safe_pow */
     }
-    light_tail(J, S, i0, n, I,
+    light_tail(J, S, i0, n, I, V,
                specular | tint << 1 | skin << 2 | surface << 3 | directional << 4 |
                    hair_shadow << 5);
 }
@@ -516,6 +546,7 @@ CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, 
     const int local = (fl & F_WET_DRY) && (fl & F_LOCAL_WETNESS);
     const int vkey = fin | ((fl & F_TANGENT_MAP) ? 2 : 0) | (shift << 2) | (local << 3);
     const int lkey = spec | (fin << 1) | (shift << 2);
+    const int cast = (fl & F_CAST_SHADOW) && J->vis;
     for (Py_ssize_t i0 = start; i0 < stop; i0 += BLOCK) {
         int n = (int)((stop - i0) < BLOCK ? (stop - i0) : BLOCK);
         float *o0 = J->out + i0, *o1 = o0 + hw, *o2 = o1 + hw;
@@ -537,9 +568,16 @@ CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, 
         }
         for (int k = 0; k < J->n_lights; k++) {
             const float *L = Lu + 3 * k, *I = J->colors + 3 * k;
+            const float *V = cast ? J->vis + (Py_ssize_t)k * hw + i0 : NULL;
+            if (V) { /* light k cast-shadowed over the whole block: its term, V times a term
+                      * the guards keep finite, is 0 there; the sum is the same without it */
+                int lit = 0;
+                for (int j = 0; j < n && !lit; j++) lit = V[j] != 0.0f;
+                if (!lit) continue;
+            }
             switch (lkey) {
 #define SL(k) \
-    case k: stage_light(J, &S, i0, n, L, I, (k) & 1, ((k) >> 1) & 1, ((k) >> 2) & 1); break;
+    case k: stage_light(J, &S, i0, n, L, I, V, (k) & 1, ((k) >> 1) & 1, ((k) >> 2) & 1); break;
 #define SL4(k) SL(k) SL(k + 1) SL(k + 2) SL(k + 3)
                 SL4(0) SL4(4)
             }
@@ -660,33 +698,36 @@ static int get_buf(PyObject *obj, Buf *b, const char *name, Py_ssize_t count, in
     return 0;
 }
 
+#define NBUF 14 /* the buffer arguments of shade(), out to params */
+
 static PyObject *py_shade(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *objs[13];
+    PyObject *objs[NBUF];
     Py_ssize_t hw;
     int n_lights, flags, nthreads;
-    if (!PyArg_ParseTuple(args, "nOOOOOOOOOOOOOiii", &hw, &objs[0], &objs[1], &objs[2],
+    if (!PyArg_ParseTuple(args, "nOOOOOOOOOOOOOOiii", &hw, &objs[0], &objs[1], &objs[2],
                           &objs[3], &objs[4], &objs[5], &objs[6], &objs[7], &objs[8],
-                          &objs[9], &objs[10], &objs[11], &objs[12], &n_lights, &flags,
-                          &nthreads))
+                          &objs[9], &objs[10], &objs[11], &objs[12], &objs[13], &n_lights,
+                          &flags, &nthreads))
         return NULL;
     if (hw < 0 || n_lights < 0) {
         PyErr_SetString(PyExc_ValueError, "_native_ext.shade: hw and n_lights must be >= 0");
         return NULL;
     }
     /* params: the 24 float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
-    static const char *names[] = {"out", "normal", "tangent", "view", "albedo", "skin",
-                                  "tangent_map", "wetness", "drying", "mask", "dirs",
-                                  "colors", "params"};
-    Py_ssize_t counts[] = {3 * hw, 3 * hw, 3 * hw, 3 * hw, 3 * hw, 3 * hw, 3 * hw, hw, hw, hw,
-                           3 * (Py_ssize_t)n_lights, 3 * (Py_ssize_t)n_lights, N_PARAMS};
-    int sizes[] = {4, 4, 4, 4, 4, 4, 4, 4, 4, 1, 4, 4, 4};
-    int optional[] = {0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 0, 0, 0};
-    Buf b[13];
+    static const char *names[NBUF] = {"out", "normal", "tangent", "view", "albedo", "skin",
+                                      "tangent_map", "wetness", "drying", "visibility",
+                                      "mask", "dirs", "colors", "params"};
+    Py_ssize_t counts[NBUF] = {3 * hw, 3 * hw, 3 * hw, 3 * hw, 3 * hw, 3 * hw, 3 * hw, hw, hw,
+                               (Py_ssize_t)n_lights * hw, hw, 3 * (Py_ssize_t)n_lights,
+                               3 * (Py_ssize_t)n_lights, N_PARAMS};
+    int sizes[NBUF] = {4, 4, 4, 4, 4, 4, 4, 4, 4, 4, 1, 4, 4, 4};
+    int optional[NBUF] = {0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 0, 0, 0};
+    Buf b[NBUF];
     memset(b, 0, sizeof b);
-    for (int i = 0; i < 13; i++) {
+    for (int i = 0; i < NBUF; i++) {
         if (get_buf(objs[i], &b[i], names[i], counts[i], sizes[i], i == 0, optional[i]) < 0) {
-            release_all(b, 13);
+            release_all(b, NBUF);
             return NULL;
         }
     }
@@ -695,29 +736,29 @@ static PyObject *py_shade(PyObject *self, PyObject *args) {
 #define PTR(i) (b[i].held ? b[i].view.buf : NULL)
     J.out = (float *)PTR(0);
     J.normal = PTR(1), J.tangent = PTR(2), J.view = PTR(3), J.albedo = PTR(4);
-    J.skin = PTR(5), J.tmap = PTR(6), J.wet = PTR(7), J.dry = PTR(8);
-    J.mask = (const uint8_t *)PTR(9);
-    J.dirs = PTR(10), J.colors = PTR(11);
+    J.skin = PTR(5), J.tmap = PTR(6), J.wet = PTR(7), J.dry = PTR(8), J.vis = PTR(9);
+    J.mask = (const uint8_t *)PTR(10);
+    J.dirs = PTR(11), J.colors = PTR(12);
 #undef PTR
-    memcpy(J.P, b[12].view.buf, sizeof J.P);
+    memcpy(J.P, b[13].view.buf, sizeof J.P);
     J.hw = hw, J.n_lights = n_lights, J.flags = flags;
     if (((flags & F_SKIN) && !J.skin) || ((flags & F_TANGENT_MAP) && !J.tmap) ||
         ((flags & F_WETNESS_MAP) && !J.wet) || ((flags & F_DRYING_MAP) && !J.dry) ||
-        ((flags & F_MASK) && !J.mask)) {
-        release_all(b, 13);
+        ((flags & F_MASK) && !J.mask) || ((flags & F_CAST_SHADOW) && !J.vis)) {
+        release_all(b, NBUF);
         PyErr_SetString(PyExc_ValueError, "_native_ext.shade: a flag names a missing plane");
         return NULL;
     }
     float *Lu = PyMem_Malloc(sizeof(float) * 3 * (size_t)(n_lights > 0 ? n_lights : 1));
     if (!Lu) {
-        release_all(b, 13);
+        release_all(b, NBUF);
         return PyErr_NoMemory();
     }
     unit_lights(J.dirs, n_lights, Lu);
     int err;
     Py_BEGIN_ALLOW_THREADS err = shade_threads(&J, Lu, nthreads);
     Py_END_ALLOW_THREADS PyMem_Free(Lu);
-    release_all(b, 13);
+    release_all(b, NBUF);
     return PyLong_FromLong(err);
 }
 
@@ -756,10 +797,10 @@ static PyObject *py_constants(PyObject *self, PyObject *noargs) {
 
 static PyMethodDef methods[] = {
     {"shade", py_shade, METH_VARARGS,
-     "shade(hw, out, normal, tangent, view, albedo, skin, tangent_map, wetness, drying, mask, "
-     "dirs, colors, params, n_lights, flags, nthreads) -> 0 or the errno of a thread that "
-     "could not start (its share then ran on the caller). Float32 planar buffers; see "
-     "jaxfur/model/_native.py."},
+     "shade(hw, out, normal, tangent, view, albedo, skin, tangent_map, wetness, drying, "
+     "visibility, mask, dirs, colors, params, n_lights, flags, nthreads) -> 0 or the errno of "
+     "a thread that could not start (its share then ran on the caller). Float32 planar "
+     "buffers (visibility: n_lights planes of hw, light-major); see jaxfur/model/_native.py."},
     {"info", py_info, METH_NOARGS, "The kernel clone in use and whether libmvec is used."},
     {"constants", py_constants, METH_NOARGS, "The model constants compiled in."},
     {NULL, NULL, 0, NULL},

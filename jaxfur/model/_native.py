@@ -7,12 +7,13 @@ there (``setup.py``: an optional extension; without one the install warns and go
 
 Scope: a float32 G-buffer, and parameters whose fields are scalars (0-d): a ``FurParams``,
 or a ``WetDry`` with a global ``fu``, with or without wetness/drying maps, tangent map,
-skin and mask, any number of lights, every ``Features`` flag and both specular
-conventions, on arrays that live on the CPU. Everything else (per-pixel parameter maps,
-float64, bfloat16/float16, arrays on an accelerator or sharded over several devices,
-``adjoint="hand"``) runs the JAX kernel, as does every call where the extension is not
-built (``native_available()`` says whether it is). The value matches the JAX float32
-kernel to float32 rounding (the transcendentals are glibc's, not XLA's).
+skin, mask and cast shadows (``GBuffer.visibility``: light i's weights times its plane, as
+``_one_pass.pixel_weights``), any number of lights, every ``Features`` flag and both
+specular conventions, on arrays that live on the CPU. Everything else (per-pixel
+parameter maps, float64, bfloat16/float16, arrays on an accelerator or sharded over
+several devices, ``adjoint="hand"``) runs the JAX kernel, as does every call where the
+extension is not built (``native_available()`` says whether it is). The value matches the
+JAX float32 kernel to float32 rounding (the transcendentals are glibc's, not XLA's).
 
 Inside a user's ``jit``/``vmap``/``grad``: the kernel is a ``jax.pure_callback`` inside a
 ``jax.custom_jvp`` whose tangent rule is JAX's own derivative of the JAX kernel (so
@@ -54,10 +55,22 @@ _FLAG_BITS = (
     "surface_shadow",
     "hair_shadow",
     "finite_ni",
+    "cast_shadow",
 )
-_GOLDMAN_BIT = 1 << len(_FLAG_BITS)
+_GOLDMAN_BIT = 1 << len(_FLAG_BITS)  # after the booleans (F_GOLDMAN)
 _N_PARAMS = len(FIELDS) + len(WET_FIELDS) + 1  # FIELDS, the wet WET_FIELDS, fu
-_PLANES = ("normal", "tangent", "view", "albedo", "skin", "tangent_map", "wetness", "drying")
+# The float32 planes, in the C kernel's argument order (visibility: (n_lights, h, w))
+_PLANES = (
+    "normal",
+    "tangent",
+    "view",
+    "albedo",
+    "skin",
+    "tangent_map",
+    "wetness",
+    "drying",
+    "visibility",
+)
 
 _ext = None
 _loaded = False
@@ -132,8 +145,6 @@ def out_of_scope(gbuffer, params, adjoint: str = "jax") -> str | None:
         return f"JAX's default backend is {jax.default_backend()!r} (the kernel is a CPU one)"
     if gbuffer.dtype != jnp.float32:
         return f"the G-buffer is {gbuffer.dtype} (the native kernel is float32)"
-    if gbuffer.visibility is not None:
-        return "the G-buffer has cast shadows (GBuffer.visibility; not in the native kernel)"
     sets = (params.dry, params.wet) if isinstance(params, WetDry) else (params,)
     for p in sets:
         for name in FIELDS:
@@ -171,6 +182,7 @@ def _host(f: Features, hw: tuple[int, int], present: tuple[bool, ...], n_lights:
     """The callback: numpy arrays in (a batch as leading axes), the image out."""
     ext = _load()
     h, w = hw
+    # (3, h, w) planes and visibility (n_lights, h, w): 3 axes; the maps (h, w): 2
     base_ndim = [3 if name not in ("wetness", "drying") else 2 for name in _PLANES]
     base_ndim = [nd for nd, p in zip(base_ndim, present) if p] + ([2] if f.mask else [])
     base_ndim += [2, 2, 1]  # dirs, colors, params

@@ -4,7 +4,7 @@ The promise: light ``i``'s whole term of (3.19), hair and skin, is multiplied by
 visibility ``V_i``. Expected values come from ``tests/reference.py``'s float64 model of one
 pixel, a light at a time (which knows nothing of visibility), and from the identity it
 implies: a light with ``V = 0`` is a light that is not there. Every kernel (one-pass,
-channel-first beyond 16 lights, the hand adjoint, the native fallback) is checked.
+channel-first beyond 16 lights, the hand adjoint, the native kernel) is checked.
 """
 
 import dataclasses
@@ -20,6 +20,7 @@ from reference import shade_pixel
 
 import jaxfur
 from jaxfur import Features, FurParams, Light, shade
+from jaxfur.model import _native
 from jaxfur.model._shading import _radiance_impl
 
 LIGHTS = (
@@ -92,7 +93,7 @@ def test_a_shadowed_light_is_a_light_not_there(sphere32, dt):
 
 def test_every_kernel_agrees(sphere64):
     """One-pass (shade's), channel-first and per-pixel layouts (the value and the JVP's
-    kernels) and the native fallback give the same image."""
+    kernels) and the native kernel give the same image."""
     gb, _ = sphere64
     vis = _random_vis(gb, 3)
     gbv = _with_vis(gb, vis)
@@ -106,7 +107,9 @@ def test_every_kernel_agrees(sphere64):
     for cf in (True, False):
         b = _radiance_impl(f, unmasked, p.astype(gb.dtype), dirs, cols, jnp.asarray(0.3), cf)
         np.testing.assert_allclose(a, jnp.where(gb.mask, b, 0), atol=1e-12)
-    # the native kernel has no cast shadows: it runs the JAX kernel
+    # the native kernel computes the cast shadows itself (tests/model/test_native.py)
+    if _native.native_available():
+        assert _native.out_of_scope(gbv.astype(jnp.float32), p) is None
     d = shade(gbv.astype(jnp.float32), p, LIGHTS, fu=0.3, kernel="native")
     np.testing.assert_allclose(d, a, atol=2e-6)
 

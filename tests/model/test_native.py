@@ -6,6 +6,9 @@ Promises checked here:
   and is as close to float64 as the JAX float32 kernel is (per case: the stiff cases'
   own bounds of ``stability_cases.py``; the scenes: REF_BOUND against the independent
   float64 reference ``tests/reference.py``, and against the JAX float64 kernel);
+- cast shadows (GBuffer.visibility): light i's whole term times its plane, as the JAX
+  kernel computes it (PROMISE_JAX) and as the float64 reference a light at a time does;
+  a light shadowed everywhere is, to the bit, a light not there;
 - outside its scope, and where the extension is not built, ``kernel="native"`` gives the
   JAX kernel's image exactly;
 - inside ``jit``/``vmap``/``grad``: the same values as the eager call, a batch per
@@ -15,6 +18,7 @@ Without the extension these tests skip, unless ``JAXFUR_REQUIRE_NATIVE=1`` (CI: 
 where they fail. Expensive cases (a JAX program of their own each) run with --extensive.
 """
 
+import dataclasses
 import math
 import os
 
@@ -281,6 +285,145 @@ def test_zero_lights_are_black(sphere32):
     assert out.shape == (3, *gb.shape) and (np.asarray(out) == 0).all()
 
 
+# -- cast shadows (GBuffer.visibility): light i's whole term, hair and skin, times V_i -----
+
+
+def _random_visibility(n, shape, seed):
+    """``n`` planes of ``shape`` in [0, 1]: random, with whole rows in shadow (0) and lit
+    (1); in a single row (``shape`` (k,) or (1, k)), those pixels."""
+    v = np.random.default_rng(seed).uniform(0, 1, (n, *shape))
+    rows = v if len(shape) == 2 and shape[0] > 1 else v.reshape(n, -1)
+    rows[:, ::3] = 0.0
+    rows[:, 1::5] = 1.0
+    return v
+
+
+# name: (skin plane, lights). Measured: 4.5e-8 and 6.0e-8 against the JAX float32 kernel,
+# <= 1.0e-7 against tests/reference.py (the next test)
+CAST_CASES = {"one_light": (False, _LIGHTS["1"]), "three_lights_skin": (True, LIGHTS3)}
+
+
+@pytest.mark.parametrize("name", CAST_CASES)
+def test_cast_shadows_match_jax_float32(sphere32, name):
+    """The sphere (wetness map, tangent map, mask) with visibility planes, without and with
+    a skin plane, 1 and 3 lights (a JAX program of its own each; every combination of the
+    two against float64: the next test). Light 0 is also shadowed over rows 9-14, which
+    hold a whole block of the kernel (pixels 256-319): the block skips that light."""
+    skin, lights = CAST_CASES[name]
+    gb, _ = sphere32
+    v = _random_visibility(len(lights), gb.shape, seed=len(name))
+    v[0, 9:15] = 0.0
+    extra = {"visibility": jnp.asarray(v, jnp.float32)}
+    if skin:
+        rng = np.random.default_rng(5)
+        extra["skin"] = jnp.asarray(rng.uniform(0.1, 0.9, (3, *gb.shape)), jnp.float32)
+    gbv = dataclasses.replace(gb, **extra)
+    p = jaxfur.preset("tiger")
+    f = Features.of(gbv, p, len(lights))
+    assert f.cast_shadow and f.skin == skin and _native.out_of_scope(gbv, p) is None
+    nat = shade(gbv, p, lights, fu=0.5, kernel="native")
+    j32 = shade(gbv, p, lights, fu=0.5)
+    e = _err(nat, j32)
+    assert e <= PROMISE_JAX and e <= REGRESSION_JAX, e
+    # the planes matter here (the agreement is not that of two unshadowed images)
+    unshadowed = shade(
+        dataclasses.replace(gbv, visibility=None), p, lights, fu=0.5, kernel="native"
+    )
+    assert _err(nat, unshadowed) > 0.05
+
+
+@pytest.mark.parametrize(("skin", "n"), [(False, 1), (False, 3), (True, 1), (True, 3)])
+def test_cast_shadows_match_the_float64_reference(skin, n):
+    """sum_i V_i lambda_i, lambda_i from tests/reference.py a light at a time (which knows
+    nothing of visibility), on 40 masked pixels: V 0 at every third pixel, 1 at every
+    fifth, random between; with 3 lights, light 0 shadowed at every pixel (the block
+    skips it)."""
+    px = _pixels(40, seed=11 + n, skin=skin, mask=True)
+    lights = _LIGHTS[str(n)]
+    v = _random_visibility(n, (40,), seed=n)
+    if n == 3:
+        v[0] = 0.0
+    extra = {k: px[k] for k in ("skin", "mask") if k in px}
+    gb = pixel_gbuffer(px["N"], px["T"], px["E"], albedo=px["albedo"], dtype=jnp.float32, **extra)
+    gb = dataclasses.replace(gb, visibility=jnp.asarray(v[:, None, :], jnp.float32))
+    params = FurParams(Kdskin=0.7, tint=0.3, shift=0.2)
+    assert _native.out_of_scope(gb, params) is None
+    nat = shade(gb, params, lights, kernel="native")
+    want = sum(v[i] * _reference(px, params, lights[i : i + 1], 0.0, False) for i in range(n))
+    e = _err(nat, want)
+    assert e <= REF_BOUND and e <= REF_REGRESSION, e
+
+
+def test_a_shadowed_light_is_a_light_not_there(sphere32):
+    """V_i = 0 everywhere: the image without light i, to the bit (the lights add into the
+    sum in turn; a shadowed one adds nothing). V = 1 everywhere: the image without planes."""
+    gb, _ = sphere32
+    p = jaxfur.preset("dalmatian")
+    v = _random_visibility(3, gb.shape, seed=4)
+    v[1] = 0.0
+    vis = jnp.asarray(v, jnp.float32)
+    a = shade(dataclasses.replace(gb, visibility=vis), p, LIGHTS3, fu=0.4, kernel="native")
+    two = (LIGHTS3[0], LIGHTS3[2])
+    b = shade(dataclasses.replace(gb, visibility=vis[::2]), p, two, fu=0.4, kernel="native")
+    assert (np.asarray(a) == np.asarray(b)).all()
+    ones = dataclasses.replace(gb, visibility=jnp.ones((3, *gb.shape), jnp.float32))
+    lit = shade(ones, p, LIGHTS3, fu=0.4, kernel="native")
+    plain = shade(gb, p, LIGHTS3, fu=0.4, kernel="native")
+    assert (np.asarray(lit) == np.asarray(plain)).all()
+    assert _err(a, plain) > 0.05  # light 1 does light the sphere
+
+
+def test_cast_shadows_under_jit_and_vmap():
+    """The visibility planes through the callback, jitted and batched (a batch of planes:
+    the second has the lights' planes swapped), equal the eager kernel per element."""
+    gb, lights = _tiny()
+    vis = jnp.asarray(_random_visibility(2, gb.shape, seed=6), jnp.float32)
+    batch = jnp.stack([vis, vis[::-1]])
+    p = jaxfur.preset("tiger").astype(jnp.float32)
+
+    def with_vis(v, q, features=None):
+        gbv = dataclasses.replace(gb, visibility=v)
+        return shade(gbv, q, lights, fu=0.3, kernel="native", features=features)
+
+    out = jax.jit(jax.vmap(with_vis, in_axes=(0, None)))(batch, p)
+    # traced parameters take the general flags: the eager calls are given the same ones
+    f = Features.of(dataclasses.replace(gb, visibility=vis), p, len(lights)).general()
+    for i in range(2):
+        assert (np.asarray(out[i]) == np.asarray(with_vis(batch[i], p, f))).all()
+    assert not (np.asarray(out[0]) == np.asarray(out[1])).all()
+
+
+def test_visibility_argument_is_checked():
+    """The C entry point checks the planes' size (n_lights x hw float32) like the other
+    buffers', and that the cast-shadow flag has its planes."""
+    ext = _native._load()
+    hw, n = 5, 2
+    rng = np.random.default_rng(0)
+    planes = [rng.uniform(0.1, 1, 3 * hw).astype(np.float32) for _ in range(4)]
+    dirs = np.asarray([[0.3, 0.8, 0.6], [-0.6, 0.2, 0.7]], np.float32)
+    colors = np.ones((n, 3), np.float32)
+    pvec = np.asarray(_native._param_values(FurParams(), 0.0), np.float32)
+    flags = _native.flags_of(Features(n_lights=n, cast_shadow=True))
+    assert flags & (1 << _native._FLAG_BITS.index("cast_shadow"))
+
+    def call(vis, flags=flags):
+        out = np.full((3, hw), np.nan, np.float32)
+        ext.shade(hw, out, *planes, None, None, None, None, vis, None, dirs, colors, pvec, n,
+                  flags, 1)  # fmt: skip
+        return out
+
+    with pytest.raises(ValueError, match="visibility must be a C-contiguous buffer of 10 float"):
+        call(np.ones(hw, np.float32))
+    with pytest.raises(ValueError, match="visibility must be"):
+        call(np.ones(2 * hw, np.float64))
+    with pytest.raises(ValueError, match="a flag names a missing plane"):
+        call(None)
+    lit = call(np.ones(n * hw, np.float32))
+    assert np.isfinite(lit).all() and (lit > 0).all()
+    assert (call(np.zeros(n * hw, np.float32)) == 0).all()
+    assert (call(None, flags & ~(1 << _native._FLAG_BITS.index("cast_shadow"))) == lit).all()
+
+
 # -- the stiff cases: finite, and the JAX float32 kernel's own bound against float64 -------
 
 
@@ -345,6 +488,8 @@ def test_out_of_scope_inputs_run_the_jax_kernel(sphere32, sphere64, monkeypatch)
     assert "float64" in _native.out_of_scope(gb64, p)
     assert "not 0-d" in _native.out_of_scope(gb32, pm)
     assert "adjoint" in _native.out_of_scope(gb32, p, adjoint="hand")
+    vis64 = dataclasses.replace(gb32, visibility=jnp.ones((2, *gb32.shape), jnp.float64))
+    assert "GBuffer.visibility is float64" in _native.out_of_scope(vis64, p)
     seen = []
     monkeypatch.setattr(_shading, "_shade", lambda *a: seen.append(a[-1]) or a[0].normal)
     monkeypatch.setattr(_shading, "shade_now", lambda *a: pytest.fail("native ran"))
