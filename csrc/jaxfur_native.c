@@ -16,7 +16,7 @@
  * JAXFUR_MVEC is defined; the tail of stage 2 specialised per combination of its terms),
  * the image written with streaming stores. With cast shadows (F_CAST_SHADOW) light i's
  * weights are multiplied by its visibility plane vis[i hw + p] before the channels, as
- * _one_pass.pixel_weights does, and a block the light does not reach at all skips it.
+ * _one_pass.pixel_weights does (a shadowed light is computed too: NaN in, NaN out, as JAX).
  * Rows of blocks are spread over POSIX threads; the GIL is released while they run. Kernel
  * clones for AVX-512 and AVX2 with a portable default are chosen at load time (gcc
  * target_clones) when JAXFUR_CLONES is defined.
@@ -569,12 +569,6 @@ CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, 
         for (int k = 0; k < J->n_lights; k++) {
             const float *L = Lu + 3 * k, *I = J->colors + 3 * k;
             const float *V = cast ? J->vis + (Py_ssize_t)k * hw + i0 : NULL;
-            if (V) { /* light k cast-shadowed over the whole block: its term, V times a term
-                      * the guards keep finite, is 0 there; the sum is the same without it */
-                int lit = 0;
-                for (int j = 0; j < n && !lit; j++) lit = V[j] != 0.0f;
-                if (!lit) continue;
-            }
             switch (lkey) {
 #define SL(k) \
     case k: stage_light(J, &S, i0, n, L, I, V, (k) & 1, ((k) >> 1) & 1, ((k) >> 2) & 1); break;

@@ -308,7 +308,7 @@ def test_cast_shadows_match_jax_float32(sphere32, name):
     """The sphere (wetness map, tangent map, mask) with visibility planes, without and with
     a skin plane, 1 and 3 lights (a JAX program of its own each; every combination of the
     two against float64: the next test). Light 0 is also shadowed over rows 9-14, which
-    hold a whole block of the kernel (pixels 256-319): the block skips that light."""
+    hold a whole block of the kernel (pixels 256-319)."""
     skin, lights = CAST_CASES[name]
     gb, _ = sphere32
     v = _random_visibility(len(lights), gb.shape, seed=len(name))
@@ -336,8 +336,7 @@ def test_cast_shadows_match_jax_float32(sphere32, name):
 def test_cast_shadows_match_the_float64_reference(skin, n):
     """sum_i V_i lambda_i, lambda_i from tests/reference.py a light at a time (which knows
     nothing of visibility), on 40 masked pixels: V 0 at every third pixel, 1 at every
-    fifth, random between; with 3 lights, light 0 shadowed at every pixel (the block
-    skips it)."""
+    fifth, random between; with 3 lights, light 0 shadowed at every pixel."""
     px = _pixels(40, seed=11 + n, skin=skin, mask=True)
     lights = _LIGHTS[str(n)]
     v = _random_visibility(n, (40,), seed=n)
