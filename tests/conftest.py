@@ -77,6 +77,7 @@ _HEAVY_FIRST = (  # the files' default-suite seconds (--durations=0, summed), la
     "tests/gl/test_glsl_parity.py",  # ~26
     "tests/cli/test_cli_fit.py",  # ~24
     "tests/model/test_shading.py",  # ~24
+    "tests/model/test_cast_shadow.py",  # ~14
     "tests/render/test_render.py",  # ~22
     "tests/model/test_one_pass.py",  # ~22
     "tests/fitting/test_hoisted.py",  # ~18

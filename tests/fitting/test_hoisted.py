@@ -64,7 +64,9 @@ def test_prepare_then_finish_is_shade(sphere64, free):
     assert not set(split.frontier) & (set(free) | frame)
 
 
-@pytest.mark.parametrize(("n_lights", "cast"), [(1, False), (3, False), (3, True)])
+# three lights with cast shadows (the split's visibility root on the light axis); without
+# them the split of several lights is test_prepare_then_finish_is_shade's (two lights)
+@pytest.mark.parametrize(("n_lights", "cast"), [(1, False), (3, True)])
 def test_the_light_axis_holds_any_number_of_lights(sphere64, n_lights, cast):
     """One light, or three (one grazing, one behind): the split's light axis (prepare on
     the axis, a step per light) is ``shade`` with those lights, for a free set that

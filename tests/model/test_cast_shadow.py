@@ -9,7 +9,6 @@ channel-first beyond 16 lights, the hand adjoint, the native kernel) is checked.
 
 import dataclasses
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jaxtyping
@@ -21,7 +20,6 @@ from reference import shade_pixel
 import jaxfur
 from jaxfur import Features, FurParams, Light, shade
 from jaxfur.model import _native
-from jaxfur.model._shading import _radiance_impl
 
 LIGHTS = (
     Light((0.4, 0.5, 0.8), (1.0, 0.9, 0.8)),
@@ -92,8 +90,9 @@ def test_a_shadowed_light_is_a_light_not_there(sphere32, dt):
 
 
 def test_every_kernel_agrees(sphere64):
-    """One-pass (shade's), channel-first and per-pixel layouts (the value and the JVP's
-    kernels) and the native kernel give the same image."""
+    """One-pass (shade's value) and the native kernel give the same image. (The other
+    layouts: the channel-first scan beyond 16 lights in ``test_beyond_sixteen_lights``, the
+    per-pixel one of the JVP in the gradients against the hand adjoint below.)"""
     gb, _ = sphere64
     vis = _random_vis(gb, 3)
     gbv = _with_vis(gb, vis)
@@ -101,12 +100,6 @@ def test_every_kernel_agrees(sphere64):
     f = Features.of(gbv, p, 3)
     assert f.cast_shadow and not Features.of(gb, p, 3).cast_shadow
     a = shade(gbv, p, LIGHTS, fu=0.3)
-    dirs = jnp.stack([li.direction for li in LIGHTS]).astype(gb.dtype)
-    cols = jnp.stack([li.color for li in LIGHTS]).astype(gb.dtype)
-    unmasked = eqx.tree_at(lambda g: g.mask, gbv, None, is_leaf=lambda x: x is None)
-    for cf in (True, False):
-        b = _radiance_impl(f, unmasked, p.astype(gb.dtype), dirs, cols, jnp.asarray(0.3), cf)
-        np.testing.assert_allclose(a, jnp.where(gb.mask, b, 0), atol=1e-12)
     # the native kernel computes the cast shadows itself (tests/model/test_native.py)
     if _native.native_available():
         assert _native.out_of_scope(gbv.astype(jnp.float32), p) is None
@@ -124,29 +117,43 @@ def test_beyond_sixteen_lights(sphere64):
     np.testing.assert_allclose(c, 6 * np.asarray(a), atol=1e-11)
 
 
-def test_gradients_hand_adjoint_and_visibility():
-    """The hand adjoint's parameter gradients equal JAX's with cast shadows; the
-    gradient in a visibility plane is that light's term (the float64 reference), and
-    finite at V = 0."""
-    gb = _with_vis(pixel_gbuffer(N4, T4, E4), jnp.asarray(VIS4[:, None, :]))
-    p = jaxfur.preset("tiger").dry
-    w = jnp.asarray(np.random.default_rng(2).normal(size=(3, *gb.shape)))
-
-    def loss(params, vis, adjoint):
-        return jnp.sum(w * shade(_with_vis(gb, vis), params, LIGHTS, adjoint=adjoint))
-
-    g_jax, g_vis = jax.grad(loss, argnums=(0, 1))(p, gb.visibility, "jax")
-    g_hand = jax.grad(loss)(p, gb.visibility, "hand")
-    for name in jaxfur.FIELDS:
-        a, b = getattr(g_jax, name), getattr(g_hand, name)
-        np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12, err_msg=name)
-    g_vis = np.asarray(g_vis)
-    assert np.isfinite(g_vis).all()
-    pd = {k: float(getattr(p, k)) for k in jaxfur.FIELDS}
+def _reference_loss(w, vis, pd):
+    """sum(w * lambda) with lambda = sum_i V_i lambda_i of tests/reference.py, float64."""
+    total = 0.0
     for i, li in enumerate(LIGHTS):
         for j in range(4):
             term = shade_pixel(N4[j], T4[j], E4[j], (0.5, 0.3, 0.2), pd, [(li.direction, li.color)])
-            expect = float(np.dot(np.asarray(w)[:, 0, j], np.asarray(term)))
+            total += vis[i, j] * float(np.dot(w[:, 0, j], np.asarray(term)))
+    return total
+
+
+def test_gradients_against_the_float64_reference():
+    """Reverse mode through the hand adjoint (``adjoint="hand"``: the parameters by hand,
+    the visibility planes by JAX's own derivative of the one-pass kernel) against the
+    float64 reference: central differences in each parameter, and in a visibility plane
+    that light's term (linear), finite at V = 0. (JAX's own reverse mode: the fit tests.)"""
+    gb = _with_vis(pixel_gbuffer(N4, T4, E4), jnp.asarray(VIS4[:, None, :]))
+    p = jaxfur.preset("tiger").dry
+    w = np.random.default_rng(2).normal(size=(3, *gb.shape))
+
+    def loss(params, vis):
+        return jnp.sum(w * shade(_with_vis(gb, vis), params, LIGHTS, adjoint="hand"))
+
+    g_p, g_vis = jax.grad(loss, argnums=(0, 1))(p, gb.visibility)
+    pd = {k: float(getattr(p, k)) for k in jaxfur.FIELDS}
+    for name in jaxfur.FIELDS:
+        if not np.isfinite(pd[name]):
+            continue
+        h = 1e-6 * max(1.0, abs(pd[name]))
+        up, down = dict(pd, **{name: pd[name] + h}), dict(pd, **{name: pd[name] - h})
+        fd = (_reference_loss(w, VIS4, up) - _reference_loss(w, VIS4, down)) / (2 * h)
+        np.testing.assert_allclose(float(getattr(g_p, name)), fd, rtol=1e-6, atol=1e-8)
+    g_vis = np.asarray(g_vis)
+    assert np.isfinite(g_vis).all()
+    for i, li in enumerate(LIGHTS):
+        for j in range(4):
+            term = shade_pixel(N4[j], T4[j], E4[j], (0.5, 0.3, 0.2), pd, [(li.direction, li.color)])
+            expect = float(np.dot(w[:, 0, j], np.asarray(term)))
             np.testing.assert_allclose(g_vis[i, 0, j], expect, rtol=1e-12, atol=1e-15)
 
 

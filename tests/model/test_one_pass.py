@@ -124,6 +124,10 @@ def test_one_pixel_against_the_float64_reference():
     np.testing.assert_allclose(a, ref, rtol=1e-12, atol=1e-13)
 
 
+# its own compiled programs (jit of vmap, and of vmap of grad); the default suite checks
+# shade inside a user's jit and vmap (test_shading.py) and the derivative layout against
+# the value's (test_shading.py: test_value_and_derivative_layouts_agree)
+@pytest.mark.extensive
 def test_inside_user_jit_vmap_and_grad(sphere32):
     gb, lights = sphere32
     wd = jaxfur.preset("tiger")

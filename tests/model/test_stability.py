@@ -236,9 +236,10 @@ def _finite_and_energy_bounded(N, T, E, L, Ks, p, ni, D):
     assert _all_finite(g)
 
 
-# half the profile's examples (the --extensive variant below takes 1000)
+# 10 examples in the default suite (its time limit; the stiff cases above are the
+# default suite's exhaustive check), 1000 in the --extensive variant below
 test_property_finite_and_energy_bounded = settings(
-    max_examples=max(settings.default.max_examples // 2, 10)
+    max_examples=min(settings.default.max_examples, 10)
 )(given(**_property_inputs)(_finite_and_energy_bounded))
 test_property_finite_and_energy_bounded_many = pytest.mark.extensive(
     settings(max_examples=1000)(given(**_property_inputs)(_finite_and_energy_bounded))
