@@ -24,13 +24,20 @@ from jaxfur.model import Features
 from jaxfur.model._split import ShadingSplit, root_values
 from jaxfur.render import scene_gbuffer
 
+# each its own compiled programs; two behind --extensive (the suite's time): fits that
+# free the rho's (test_bounds.py, test_overlap.py's photo default) and the wetness
+# (test_fit.py) run through the split in the default suite
+_EXT = pytest.mark.extensive
 FREE_SETS = [
     (),
     ("dry.Kd", "wet.Kd"),
     ("dry.l", "wet.l", "dry.D", "dry.rt"),
-    ("dry.rho_reflect", "dry.rho_transmit", "dry.rho_surface", "dry.wmin", "dry.wmax"),
+    pytest.param(
+        ("dry.rho_reflect", "dry.rho_transmit", "dry.rho_surface", "dry.wmin", "dry.wmax"),
+        marks=_EXT,
+    ),
     ("dry.s", "dry.Kdskin", "wet.p", "I_1"),
-    ("fu", "dry.Ks"),
+    pytest.param(("fu", "dry.Ks"), marks=_EXT),
     ("dry.tint", "dry.shift", "wet.Ks"),
 ]
 
