@@ -4,8 +4,9 @@ The body shadows its own fur: a crease under the head, the belly between the leg
 G-buffer pass renders the mesh's depth as seen from each directional light (an
 orthographic view of its bounding sphere, ``light_view_proj``) into one atlas of
 ``SHADOW_MAP_SIZE``-square slots, and looks each pixel's surface point up in it
-(``cast_shadow``): a percentage-closer filter of 3 x 3 bilinear depth tests, one texel
-apart, gives the share of the light that passes, ``lit`` in [0, 1]. The point is moved off
+(``cast_shadow``): a percentage-closer filter, the mean of 3 x 3 bilinear depth tests one
+texel apart (``shadow_filter``: 16 texels, each tested once), gives the share of the light
+that passes, ``lit`` in [0, 1]. The point is moved off
 the surface along its normal first (``SHADOW_OFFSET_TEXELS`` texels) and each test has a
 depth bias (``SHADOW_DEPTH_BIAS``), so that a surface does not shadow itself.
 
@@ -34,16 +35,21 @@ SHADOW_FACING = 0.1  # N.L from which a cast shadow counts in full (0 at N.L <= 
 SHADOW_OFFSET_TEXELS = 1.5  # the normal offset of the looked-up point, in texels
 SHADOW_NEAR, SHADOW_FAR = 0.5, 3.5  # the depth range, in bounding radii from the light's eye
 SHADOW_EYE = 2.0  # the light's eye: this many bounding radii from the centre toward it
+# the slot's margin, a share of the bounding radius: 1 % is 5 texels of a 1024 slot, more
+# than the normal offset (1.5) and the filter's reach (2) together
+SHADOW_MARGIN = 0.01
 # the depth bias of one test: 2 texels' worth of depth (window depth spans the range)
 SHADOW_DEPTH_BIAS = 2 * (2.0 / SHADOW_MAP_SIZE) / (SHADOW_FAR - SHADOW_NEAR)
 
 
 def bounding_sphere(positions) -> tuple[np.ndarray, float]:
-    """Centre (of the bounding box) and radius of a mesh's vertices, float64."""
+    """Centre (of the bounding box) and radius of a mesh's vertices, float64, the radius
+    grown by ``SHADOW_MARGIN``: a surface point moved by the normal offset, and the 4 x 4
+    texels the filter reads around it, stay inside the light's slot."""
     p = np.asarray(positions, np.float64)
     c = (p.min(0) + p.max(0)) / 2
     r = float(np.sqrt(((p - c) ** 2).sum(1).max()))
-    return c, max(r, 1e-12) * 1.01  # a margin: nothing touches the slot's edge
+    return c, max(r, 1e-12) * (1 + SHADOW_MARGIN)
 
 
 def light_view_proj(center, radius: float, direction) -> np.ndarray:
@@ -76,29 +82,31 @@ def shadow_frames(positions, directions) -> tuple[np.ndarray, float]:
 
 def shadow_texel(x, y, slot, ref, *, atlas):
     """1 where the depth stored at texel ``(x, y)`` of light ``slot`` is not in front of
-    ``ref`` (less the bias), else 0; outside the slot 1 (nothing there casts)."""
+    ``ref`` (less the bias), else 0; coordinates clamped to the slot (its margin,
+    ``SHADOW_MARGIN``, keeps every surface point's texels inside)."""
     S = SHADOW_MAP_SIZE
-    inside = (x >= 0) & (y >= 0) & (x < S) & (y < S)
-    xi = jnp.clip(x, 0, S - 1) + slot * S
-    d = atlas[jnp.clip(y, 0, S - 1), xi]
-    lit = jnp.where(ref <= d + SHADOW_DEPTH_BIAS, 1.0, 0.0).astype(atlas.dtype)
-    return jnp.where(inside, lit, jnp.ones_like(lit))
+    d = atlas[jnp.clip(y, 0, S - 1), jnp.clip(x, 0, S - 1) + slot * S]
+    return jnp.where(ref <= d + SHADOW_DEPTH_BIAS, 1.0, 0.0).astype(atlas.dtype)
 
 
 def shadow_filter(st, slot, ref, *, atlas):
-    """The bilinear percentage-closer filter at texel coordinates ``st`` ``(2, ...)``
-    (texel ``k``'s centre at ``k + 1/2``): the four nearest tests, weighted bilinearly."""
+    """The percentage-closer filter at texel coordinates ``st`` ``(2, ...)`` (texel ``k``'s
+    centre at ``k + 1/2``): the mean of 3 x 3 bilinear depth tests one texel apart, as the
+    separable filter of the 4 x 4 texels around ``st`` with weights ``(1 - f, 1, 1, f) / 3``
+    along each axis (each texel tested once)."""
     g = (st[0] - 0.5, st[1] - 0.5)
     bx, by = jnp.floor(g[0]), jnp.floor(g[1])
     fx, fy = g[0] - bx, g[1] - by
-    x, y = bx.astype(jnp.int32), by.astype(jnp.int32)
-
-    def t(dx, dy):
-        return shadow_texel(x + dx, y + dy, slot, ref, atlas=atlas)
-
-    bottom = t(0, 0) + fx * (t(1, 0) - t(0, 0))  # GLSL mix(a, b, f) = a + f (b - a)
-    top = t(0, 1) + fx * (t(1, 1) - t(0, 1))
-    return bottom + fy * (top - bottom)
+    x, y = bx.astype(jnp.int32) - 1, by.astype(jnp.int32) - 1
+    wx = (1 - fx, 1.0, 1.0, fx)
+    wy = (1 - fy, 1.0, 1.0, fy)
+    lit = 0.0
+    for j in range(4):
+        row = 0.0
+        for k in range(4):
+            row = row + wx[k] * shadow_texel(x + k, y + j, slot, ref, atlas=atlas)
+        lit = lit + wy[j] * row
+    return lit / 9
 
 
 def cast_shadow(P, N, i, *, atlas, view_proj, L, offset):
@@ -114,9 +122,5 @@ def cast_shadow(P, N, i, *, atlas, view_proj, L, offset):
     S = SHADOW_MAP_SIZE
     s, t = (clip[0] * 0.5 + 0.5) * S, (clip[1] * 0.5 + 0.5) * S  # orthographic: w = 1
     ref = clip[2] * 0.5 + 0.5
-    lit = 0.0
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            lit = lit + shadow_filter((s + dx, t + dy), i, ref, atlas=atlas)
-    lit = lit / 9
+    lit = shadow_filter((s, t), i, ref, atlas=atlas)
     return jnp.where(facing > 0, 1 - facing * (1 - lit), jnp.ones_like(lit))
