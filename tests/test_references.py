@@ -217,3 +217,32 @@ def test_mitsuba_alignment_with_jaxfur_skin(tmp_path, request):
     assert res["pixels_over_1e-3"] == 0
     # at most 0.5 % of the interior excluded (the shadow terminator of the facets)
     assert res["pixels_in_cast_shadow"] <= 0.005 * res["pixels_compared"]
+
+
+@pytest.mark.extensive
+def test_cast_shadows_agree_with_mitsubas_ray_tests(tmp_path, request):
+    """The G-buffer's visibility (shadow maps) against Mitsuba's ray tests from the same
+    surface points on the reference dog (benchmarks/references/visibility_check.py), where
+    the skin faces each light in full: they disagree only along shadow edges."""
+    if not request.config.getoption("--extensive", default=False):
+        pytest.skip("Mitsuba render: only with --extensive")
+    if not _have_mitsuba():
+        pytest.skip("mitsuba is not installed (pip install '.[references]')")
+    if not os.environ.get("DRJIT_LIBLLVM_PATH"):
+        pytest.skip("DRJIT_LIBLLVM_PATH is not set (LLVM 19: benchmarks/references/README.md)")
+    import visibility_check as vc
+
+    out = str(tmp_path)
+    sm = sc.prepare_shape("dog", out)
+    sc.write_uniform_png(os.path.join(out, "albedo.png"), (0.3, 0.2, 0.1))
+    sc.write_black_png(os.path.join(out, "uniform_wetness.png"))
+    text = sc.scene_toml(sm.mesh_table, dict(sc.CAMERAS["dog"]), 160, 120, "albedo.png", 0.0, 0.15)
+    path = os.path.join(out, "dog.toml")
+    with open(path, "w") as fh:
+        fh.write(text)
+    res = vc.compare(jaxfur.load_scene(path))
+    for light in res["lights"]:
+        assert light["facing_pixels"] > 300
+        assert light["disagree"] <= 0.01  # measured 0.06-0.09 % at 320 x 240
+        assert abs(light["shadowed_gl"] - light["shadowed_mitsuba"]) <= 0.01
+    assert max(light["shadowed_gl"] for light in res["lights"]) > 0.005  # some shadow
