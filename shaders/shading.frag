@@ -155,6 +155,11 @@ void main() {
         float tint = 0.0;  // a white lobe
 #endif
         vec3 hair = psi_hair(fd, fs, psi_diffuse(P.Kd, sin_TL), albedo, spec, tint);  // (3.8)
+#ifdef SECOND_LOBE  // the second, white lobe of the unshifted tangent, outside f_dir (R32)
+        float one_minus_base2;
+        float base2 = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, one_minus_base2);
+        hair += vec3(fs * psi_specular(P.Ks2, P.p2, base2, one_minus_base2));
+#endif
 #ifdef HAIR_SHADOW
         float w_hair = aE * (1.0 - P.s * aL);  // (3.18)
 #else

@@ -66,7 +66,10 @@ def psi_hair(T, L, E, N, P, albedo, specular="mirror"):  # (3.1)-(3.8)
     fdir = (1 + K) / 2 * P["rho_reflect"] + (1 - K) / 2 * P["rho_transmit"]
     fsurf = 1 + P["rho_surface"] * (smoothstep(_dot(N, L), P["wmin"], P["wmax"]) - 1)
     t = P.get("tint", 0.0)  # jaxfur's extension: the lobe's colour (1 - t) + t albedo
-    return [fdir * fsurf * (diffuse * a + spec * ((1 - t) + t * a)) for a in albedo]
+    # jaxfur's extension (R32): a second, white lobe of the untilted T, outside f_dir
+    base2 = (-tl * te if specular == "mirror" else tl * te) + sTL * sTE
+    spec2 = P.get("Ks2", 0.0) * max(0.0, base2) ** P.get("p2", 80.0)
+    return [fdir * fsurf * (diffuse * a + spec * ((1 - t) + t * a)) + fsurf * spec2 for a in albedo]
 
 
 def shade_pixel(N, T, E, albedo, P, lights, skin=None, specular="mirror"):

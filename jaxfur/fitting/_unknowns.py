@@ -142,7 +142,9 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
         shadow ``rho_surface, wmin, wmax`` (Goldman's hair diffuse has no cosine; the surface
         shadow is what darkens the side away from the light), the hair albedo and the skin
         colour as RGB factors, and the wet-skin factor ``wet.Kdskin`` when ``Kdskin`` varies
-        with wetness, the specular tint ``tint`` (R29) and shift ``shift`` (R30), and the
+        with wetness, the specular tint ``tint`` (R29) and shift ``shift`` (R30), the second,
+        white lobe ``Ks2, p2`` (R32; ``Ks2`` starts at ``OFF_AT_ZERO``'s 0.05 where the
+        start parameters have none), and the
         intensities of the lights but the first (``fill_lights``: how strong a photograph's
         lights are relative to each other is seldom known, and the model's and a real coat's
         response to a light differ by the light's angle). One scale only, again: the
@@ -157,7 +159,7 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
     if target_kind == "render":
         return DEFAULT_FREE
     if target_kind == "photo":
-        out = ("l", "rb", "wet.Kd", "Ks", "p", "tint", "shift", "rho_transmit", "D")
+        out = ("l", "rb", "wet.Kd", "Ks", "p", "tint", "shift", "Ks2", "p2", "rho_transmit", "D")
         out += ("rho_surface", "wmin", "wmax", "albedo", "skin")
         out += ("wet.Kdskin",) if "Kdskin" in WET_FIELDS else ()
         return out + ("fill_lights",)
@@ -228,7 +230,11 @@ def _base_value(base: WetDry, key: Unknown) -> float:
 
 _INSIDE = 1e-3  # a start on a bound moves this far inside (relative to the interval): the
 # slope of sigmoid/exp vanishes at a bound, and a solver could never leave it
-_POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin"}
+_POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2"}
+# Free fields whose term is off at 0 (and a start of 0 would sit on the bound exp(u) never
+# leaves): a start of 0 starts here instead. Ks2 (R32): the second lobe at a tenth of a
+# typical fitted Ks.
+OFF_AT_ZERO = {"Ks2": 0.05}
 _INTERVALS = {"shift": (-1.0, 1.0)}  # FurParams' range; every other bounded field's is [0, 1]
 # The largest value a fit gives an unbounded field: just under the parameter files' limit
 # (scene/_params_file.FILE_LIMITS), which float32 rounding must not cross.
@@ -421,6 +427,8 @@ def start_values(keys, base: WetDry, fus=None, linear_start=None) -> dict:
             out[k] = 1.0 if linear_start is None else float(linear_start.get(k, 1.0))
         else:
             out[k] = _base_value(base, k)
+            if out[k] == 0 and k.field in OFF_AT_ZERO:
+                out[k] = OFF_AT_ZERO[k.field]
     return out
 
 

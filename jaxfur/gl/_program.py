@@ -109,6 +109,7 @@ def defines(f: Features) -> list[str]:
         "SPECULAR": f.specular,
         "TINT": f.specular and f.tint,
         "SHIFT": f.specular and f.shift,
+        "SECOND_LOBE": f.second_lobe,
         "DIRECTIONAL": f.directional,
         "SURFACE_SHADOW": f.surface_shadow,
         "HAIR_SHADOW": f.hair_shadow,

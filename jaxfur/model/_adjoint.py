@@ -15,6 +15,9 @@ one), (3.19) is, per channel ``k``,
 
     out_k = sum_i I_ik [ g_i Kd sin(T,L_i) albedo_k + g_i Ks lobe_i t_k + c_i Kdskin S_k ],
 
+plus, with the second, white lobe (R32), ``I_ik w_i f_surface_i Ks2 lobe2_i`` (``lobe2_i``
+of the untilted tangent, outside ``f_dir``),
+
 ``S`` the skin colour (the albedo without one, 3.16), ``lobe_i = max(0, base_i)^p``
 (3.2) and ``t_k = (1 - tint) + tint albedo_k`` the lobe's colour (R29). With the output
 cotangent ``u`` (``(3, h, w)``), the three per-pixel sums ``gd_i = sum_k u_k I_ik albedo_k``,
@@ -214,6 +217,14 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
         grad["Kd"] = grad["Kd"] + gd * g * sin_TL  # (3.1)
         grad["Kdskin"] = grad["Kdskin"] + gs * c  # (3.16)
         gw = G * (fd * fs)
+        X2 = 0.0  # d/d(w f_surface) of the second lobe's w f_surface Ks2 lobe2 . u (R32)
+        if f.second_lobe:  # white, of the untilted T, outside f_dir
+            base2 = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
+            lobe2, log_b2 = pow_and_log(*base2, P.p2)
+            X2 = gbs * (P.Ks2 * lobe2)
+            grad["Ks2"] = grad["Ks2"] + gbs * (w * fs) * lobe2
+            grad["p2"] = grad["p2"] + X2 * (w * fs) * log_b2  # d lobe2 / dp2 = lobe2 log(b)
+            gw = gw + X2 * fs
         gfd = G * w * fs
         if f.directional:  # (3.5)
             grad["rho_reflect"] = grad["rho_reflect"] + gfd * (1 + K) / 2
@@ -221,7 +232,7 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
         else:
             grad["rho_reflect"] = grad["rho_reflect"] + gfd
         if f.surface_shadow:  # (3.6): d f_surface = (sm - 1) d rho_surface + rho_surface d sm
-            gfs = G * w * fd
+            gfs = G * w * fd + X2 * w
             grad["rho_surface"] = grad["rho_surface"] + gfs * (sm - 1)
             grad["wmin"] = grad["wmin"] + gfs * P.rho_surface * dsm_da
             grad["wmax"] = grad["wmax"] + gfs * P.rho_surface * dsm_db

@@ -31,7 +31,7 @@ class Features:
     tangent_map, local_wetness, drying, wetness_map, drying_map, wet_dry, skin, mask,
     cast_shadow
         Which inputs it reads (see the comments of each field).
-    specular, tint, shift, directional, surface_shadow, hair_shadow, finite_ni
+    specular, tint, shift, second_lobe, directional, surface_shadow, hair_shadow, finite_ni
         Which terms it evaluates; off only where the term is exactly neutral.
     convention
         The specular sign, ``"mirror"`` or ``"goldman"`` (``FurParams.specular``).
@@ -50,6 +50,7 @@ class Features:
     specular: bool = True  # some Ks != 0: evaluate (3.2)
     tint: bool = True  # some tint != 0 (and a specular term): colour the lobe (R29)
     shift: bool = True  # some shift != 0 (and a specular term): tilt the lobe's tangent (R30)
+    second_lobe: bool = True  # some Ks2 != 0: the second, white lobe (R32)
     directional: bool = True  # rho_reflect != rho_transmit somewhere: evaluate K (3.4)
     surface_shadow: bool = True  # rho_surface != 0: evaluate (3.6)
     hair_shadow: bool = True  # s != 0: hair-on-hair shadow of (3.18)
@@ -98,6 +99,7 @@ class Features:
             specular=specular,
             tint=specular and not all_values("tint", lambda v: (v == 0).all()),
             shift=specular and not all_values("shift", lambda v: (v == 0).all()),
+            second_lobe=not all_values("Ks2", lambda v: (v == 0).all()),
             directional=differ("rho_reflect", "rho_transmit"),
             surface_shadow=not all_values("rho_surface", lambda v: (v == 0).all()),
             hair_shadow=not all_values("s", lambda v: (v == 0).all()),
@@ -112,6 +114,7 @@ class Features:
             specular=True,
             tint=True,
             shift=True,
+            second_lobe=True,
             directional=True,
             surface_shadow=True,
             hair_shadow=True,

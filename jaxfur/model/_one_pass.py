@@ -7,7 +7,8 @@
 so everything but the light colour, the albedo and the skin colour is one per-pixel scalar
 tree. ``pixel_weights`` evaluates it once per pixel into planes a light
 (``a = w_hair f_dir f_surface psi_diffuse``, ``b = w_hair f_dir f_surface psi_specular``,
-``c = w_skin``; with a specular tint, R29, ``a + tint b`` and ``(1 - tint) b``);
+``c = w_skin``; with a specular tint, R29, ``a + tint b`` and ``(1 - tint) b``; the second,
+white lobe, R32, joins ``b`` as ``w_hair f_surface psi_specular2``);
 ``channel_tail`` forms ``sum_i I_ic (a_i albedo_c + b_i + c_i skin_c)``.
 Without a separate skin colour ``skin_c = Kdskin albedo_c`` (3.16), so two planes a light
 suffice: ``d = a + Kdskin c`` and ``b``, and the tail is ``sum_i I_ic (d_i albedo_c + b_i)``.
@@ -35,20 +36,24 @@ from ._wetness import local_params
 
 def view_terms(f: Features, P, N, T, E):
     """What every light reads of the view: ``(sin_TE, T x E)``, then the specular lobe's
-    tangent ``T_s`` (R30; ``T`` without a shift) with its ``sin(T_s, E)`` and ``T_s.E``."""
+    tangent ``T_s`` (R30; ``T`` without a shift) with its ``sin(T_s, E)`` and ``T_s.E``,
+    then ``T.E`` (the second lobe's, R32)."""
     sin_TE, cTE = sin_between(T, E)
+    cos_TE = dot(T, E)
     if not (f.specular and f.shift):
-        return sin_TE, cTE, T, sin_TE, dot(T, E)
+        return sin_TE, cTE, T, sin_TE, cos_TE, cos_TE
     Ts = specular_tangent(T, N, P.shift)
-    return sin_TE, cTE, Ts, sin_between(Ts, E)[0], dot(Ts, E)
+    return sin_TE, cTE, Ts, sin_between(Ts, E)[0], dot(Ts, E), cos_TE
 
 
 def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
     """What one light contributes per pixel, for the direction ``L`` toward it (any
     length: normalised here): ``(sin_TL, alpha_f(L), f_dir, f_surface, psi_specular,
-    w_hair)``. ``view_terms`` is ``view_terms(...)``'s; terms ``f`` leaves out are their
-    neutral values. Shared by this module's planes and ``_shading``'s per-channel kernel."""
-    sin_TE, cTE, Ts, sin_TsE, cos_TsE = view_terms
+    w_hair, psi_specular2)``, the last the second, white lobe's (R32: of the unshifted
+    tangent, outside ``f_dir``). ``view_terms`` is ``view_terms(...)``'s; terms ``f``
+    leaves out are their neutral values. Shared by this module's planes and
+    ``_shading``'s per-channel kernel."""
+    sin_TE, cTE, Ts, sin_TsE, cos_TsE, cos_TE = view_terms
     L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
     sin_TL, cTL = sin_between(T, L)
     NL = dot(N, L)
@@ -66,8 +71,13 @@ def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
         spec = psi_specular(P.Ks, P.p, *base)
     else:
         spec = 0.0
+    if f.second_lobe:  # R32: the unshifted tangent's lobe, white
+        base2 = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
+        spec2 = psi_specular(P.Ks2, P.p2, *base2)
+    else:
+        spec2 = 0.0
     w_hair = aE * (1 - P.s * aL) if f.hair_shadow else aE  # alpha_f(E) [1 - s alpha_f(L)]
-    return sin_TL, aL, fd, fs, spec, w_hair
+    return sin_TL, aL, fd, fs, spec, w_hair, spec2
 
 
 def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
@@ -82,13 +92,15 @@ def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
     aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
     planes = []
     for i in range(f.n_lights):
-        sin_TL, aL, fd, fs, spec, w_hair = light_factors(
+        sin_TL, aL, fd, fs, spec, w_hair, spec2 = light_factors(
             f, P, N, T, vt, DA, aE, (dirs[i, 0], dirs[i, 1], dirs[i, 2])
         )
         g = w_hair * (fd * fs)  # (3.8) without the albedo
         a, b, c = g * psi_diffuse(P.Kd, sin_TL), g * spec, (1 - aE) * (1 - aL)  # c: (3.17)
         if f.tint:  # the lobe's coloured share joins the albedo's plane (R29)
             a, b = a + P.tint * b, (1 - P.tint) * b
+        if f.second_lobe:  # the second lobe is white, outside f_dir (R32)
+            b = b + w_hair * fs * spec2
         # without a skin colour psi_skin = Kdskin albedo (3.16): a + Kdskin c is one plane
         ws = (a, b, c) if f.skin else (a + P.Kdskin * c, b)
         if f.cast_shadow:  # light i's cast shadow scales its whole term (docs/model.md)

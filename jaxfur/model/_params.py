@@ -49,6 +49,8 @@ FIELDS = (
     "Kdskin",
     "tint",
     "shift",
+    "Ks2",
+    "p2",
 )
 
 # field -> (low, high, low inclusive, high inclusive, human description)
@@ -70,6 +72,8 @@ _RANGES: dict[str, tuple[float, float, bool, bool, str]] = {
     "Kdskin": (0.0, math.inf, True, False, "skin diffuse coefficient, >= 0"),
     "tint": (0.0, 1.0, True, True, "specular tint in [0, 1] (0: a white lobe)"),
     "shift": (-1.0, 1.0, True, True, "specular lobe shift in [-1, 1] (0: none)"),
+    "Ks2": (0.0, math.inf, True, False, "second (white) lobe's coefficient, >= 0 (0: none)"),
+    "p2": (0.0, math.inf, False, False, "second lobe's exponent, > 0"),
 }
 
 
@@ -125,6 +129,11 @@ class FurParams(eqx.Module):
         Tilt of the tangent the specular lobe sees, ``T_s = normalize(T + shift N)``: the
         cuticle's scales tilt the reflecting surface, which moves the highlight along the
         hair (jaxfur's extension, docs/model.md R30; 0, the default, is the thesis' lobe).
+    Ks2, p2
+        A second specular lobe, white and sharp, that ``f_dir`` leaves alone:
+        ``w_hair f_surface Ks2 max(0, base)^p2`` of the unshifted tangent, a light (the
+        strands' primary reflection beside the broad, coloured lobe; jaxfur's extension,
+        docs/model.md R32; ``Ks2 = 0``, the default, is the thesis' model).
     specular
         ``"mirror"`` or ``"goldman"`` (static).
 
@@ -150,6 +159,8 @@ class FurParams(eqx.Module):
     Kdskin: Scalar = _param(1.00)
     tint: Scalar = _param(0.0)  # coloured share of the specular lobe (R29)
     shift: Scalar = _param(0.0)  # tilt of the lobe's tangent toward N (R30)
+    Ks2: Scalar = _param(0.0)  # the second, white lobe's coefficient (R32)
+    p2: Scalar = _param(80.0)  # ... and its exponent
     specular: str = eqx.field(default="mirror", static=True)  # "mirror" | "goldman"
 
     def __check_init__(self):

@@ -114,7 +114,9 @@ def shade(
         raise ValueError(
             f"shade: features.n_lights = {features.n_lights} but {len(lights)} lights were given"
         )
-    if kernel == "native" and out_of_scope(gbuffer, params, adjoint) is not None:
+    if kernel == "native" and (
+        features.second_lobe or out_of_scope(gbuffer, params, adjoint) is not None
+    ):
         kernel = "jax"  # outside the native kernel's scope (_native.py): the same result
     if kernel == "native" and concrete(gbuffer, params, fu, lights):  # no trace: no callback
         return shade_now(features, gbuffer, params, lights, fu)
@@ -203,10 +205,12 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
 
     def light_terms(L):
         """The bracket of (3.19) for one light of unit intensity, ``(3, h, w)``."""
-        sin_TL, aL, fd, fs, spec, w_hair = light_factors(f, P, N, T, vt, DA, aE, L)
+        sin_TL, aL, fd, fs, spec, w_hair, spec2 = light_factors(f, P, N, T, vt, DA, aE, L)
         tint = P.tint if f.tint else None  # R29
         hair = psi_hair(fd, fs, psi_diffuse(P.Kd, sin_TL), alb, spec, tint)  # (3.8)
         w_skin = (1 - aE) * (1 - aL)  # [1 - alpha_f(E)] [1 - alpha_f(L)], (3.17)
+        if f.second_lobe:  # the second, white lobe outside f_dir (R32)
+            hair = hair + fs * spec2
         return w_hair * hair + w_skin * skin3
 
     out = jnp.zeros((3, *gb.shape), dt)

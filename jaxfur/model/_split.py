@@ -28,7 +28,8 @@ The outputs are the three colour terms of (3.19), each ``(3, h, w)``:
 
 - ``H = sum_i I_i psi_diffuse_i w_hair_i * albedo`` (hair diffuse),
 - ``Q = sum_i I_i w_skin_i * psi_skin`` (skin, 3.16-3.17),
-- ``S = sum_i I_i w_hair_i psi_specular_i`` (hair specular, colourless),
+- ``S = sum_i I_i w_hair_i psi_specular_i`` (hair specular, colourless; with the second,
+  white lobe of R32, plus ``sum_i I_i (w_hair_i / f_dir_i) psi_specular2_i``),
 
 so that ``H + Q + S`` is ``shade`` before its mask, and a fit can scale the albedo or the
 skin colour (both enter linearly) without re-evaluating anything. With a specular tint
@@ -195,7 +196,22 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
                 lambda w, ks, lo: w * (ks * lo),
                 cheap=True,
             )  # (3.2)
-    terms = {"H": "diff", "Q": "wskin", "S": "spec"}
+        if f.second_lobe:  # the second, white lobe of the unshifted T, outside f_dir (R32)
+            if f.specular and not f.shift:
+                base2 = "sb"  # the first lobe's base is T's
+            else:
+                base2 = "sb2"
+                node(
+                    "sb2",
+                    ("cosTL", "cosTE", "sinTL", "sinTE"),
+                    lambda a, b, c, d: specular_base(a, b, c, d, convention=f.convention),
+                )
+            node("lobe2", (base2, "P.p2"), lambda sb, p: safe_pow(sb[0], sb[1], p))
+            w2 = ("shadow", "fsurf") if f.surface_shadow else ("shadow",)
+            w2 += ("vis",) if f.cast_shadow else ()
+            node("w2", w2, lambda *a: math.prod(a), cheap=True)  # w_hair / f_dir
+            node("spec2", ("w2", "P.Ks2", "lobe2"), lambda w, k, lo: w * (k * lo), cheap=True)
+    terms = {"H": "diff", "Q": "wskin", "S": "spec", "S2": "spec2"}
     for out, term in terms.items():
         if term in g:  # sum_i I_i c_i x_i, channels first
             node("sum" + out, ("col", term), _light_sum, cheap=True, sums_lights=True)
@@ -203,11 +219,15 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
     node("skin3", (skin, "P.Kdskin"), lambda s, k: s * k, cheap=True)  # psi_skin (3.16)
     if f.tint and "sumS" in g:  # the lobe's colour (1 - t) + t albedo (R29)
         node("H", ("sumH", "sumS", "P.tint", "albedo"), lambda h, s, t, a: (h + t * s) * a, True)
-        node("S", ("sumS", "P.tint"), lambda s, t: (1 - t) * s, cheap=True)
+        node("S1", ("sumS", "P.tint"), lambda s, t: (1 - t) * s, cheap=True)
     else:
         node("H", ("sumH", "albedo"), lambda s, a: s * a, cheap=True)
         if "sumS" in g:
-            node("S", ("sumS",), lambda s: s, cheap=True)
+            node("S1", ("sumS",), lambda s: s, cheap=True)
+    # S: the white specular of both lobes (the second's, R32, untinted)
+    white = tuple(n for n in ("S1", "sumS2") if n in g)
+    if white:
+        node("S", white, lambda *a: sum(a[1:], a[0]), cheap=True)
     node("Q", ("sumQ", "skin3"), lambda s, k: s * k, cheap=True)
     return g
 

@@ -37,12 +37,14 @@ FILE_LIMITS = {
     "Ks": 1e3,
     "p": 1e6,
     "Kdskin": 1e3,
+    "Ks2": 1e3,
+    "p2": 1e6,
 }
 
 
 # Fields added after files were written: a file may leave them out (then the FurParams
 # default: the thesis' model).
-OPTIONAL_FIELDS = ("tint", "shift")  # docs/model.md R29, R30
+OPTIONAL_FIELDS = ("tint", "shift", "Ks2", "p2")  # docs/model.md R29, R30, R32
 
 
 def _numbers(v) -> np.ndarray | None:

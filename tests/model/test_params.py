@@ -28,6 +28,8 @@ SPEC_DRY = dict(
     Kdskin=1.0,
     tint=0.0,  # jaxfur's extension (docs/model.md R29): 0 is the thesis' white lobe
     shift=0.0,  # jaxfur's extension (R30): 0 is the thesis' lobe
+    Ks2=0.0,  # jaxfur's extension (R32): 0, no second lobe, is the thesis' model
+    p2=80.0,  # (its exponent: what a strand reference's sharp white lobe fits near)
 )
 SPEC_WET = dict(SPEC_DRY, l=2.448, rb=0.36, Kd=0.70, Ks=0.195, p=7.3)
 
