@@ -38,7 +38,7 @@ FREE_SETS = [
     ),
     ("dry.s", "dry.Kdskin", "wet.p", "I_1"),
     pytest.param(("fu", "dry.Ks"), marks=_EXT),
-    ("dry.tint", "dry.shift", "wet.Ks"),
+    ("dry.tint", "dry.shift", "wet.Ks", "dry.Ks2"),  # and the second lobe's own base
 ]
 
 
@@ -48,7 +48,8 @@ def test_prepare_then_finish_is_shade(sphere64, free):
     wetness map and a tangent map: every term of the model is on)."""
     gb, lights = sphere64.gbuffer, sphere64.lights
     wd = jaxfur.preset("dalmatian")
-    kw = {"tint": 0.4, "shift": -0.3}  # a coloured lobe (R29), a tilted one (R30)
+    # a coloured lobe (R29), a tilted one (R30), the second lobe (R32)
+    kw = {"tint": 0.4, "shift": -0.3, "Ks2": 0.3, "p2": 25.0}
     wd = WetDry(wd.dry.replace(**kw), wd.wet.replace(**kw))
     f = Features.of(gb, wd, len(lights)).general()
     dirs = jnp.stack([li.direction for li in lights])
@@ -93,11 +94,16 @@ def test_the_light_axis_holds_any_number_of_lights(sphere64, n_lights, cast):
         gb = dataclasses.replace(gb, visibility=jnp.asarray(vis))
     wd = jaxfur.preset("dalmatian")
     f = Features.of(gb, wd, len(lights)).general()
+    free = ("dry.p", "wet.Ks", f"I_{n_lights - 1}")
+    if cast:  # and the second lobe (R32) without a shift: it shares the first lobe's base
+        kw = {"Ks2": 0.4, "p2": 30.0}
+        wd = WetDry(wd.dry.replace(**kw), wd.wet.replace(**kw))
+        f = dataclasses.replace(f, shift=False)  # the dalmatian's shift is 0: exact
+        free += ("dry.p2",)
     dirs = jnp.stack([li.direction for li in lights])
     cols = jnp.stack([li.color for li in lights])
     roots = root_values(gb, dirs, cols, wd, fu=0.4)
     assert ("visibility" in roots) == cast == f.cast_shadow
-    free = ("dry.p", "wet.Ks", f"I_{n_lights - 1}")
     split = ShadingSplit.make(f, free, {"fu"}, roots)
     view = {k: v for k, v in roots.items() if k not in free and k != "fu"}
     fus = jnp.array([0.4])

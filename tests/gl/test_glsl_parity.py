@@ -96,7 +96,8 @@ def test_explicit_drying_map_and_skin():
         FurParams(D=1e3, ni=1.0),
         FurParams(D=1e-6, ni=1e6),
         FurParams(wmin=0.2, wmax=0.2),
-        FurParams(tint=0.7, shift=-0.4, Ks=0.8, p=40.0),
+        # the second, white lobe (R32) of the unshifted tangent beside a shifted first one
+        FurParams(tint=0.7, shift=-0.4, Ks=0.8, p=40.0, Ks2=0.5, p2=60.0),
     ],
     ids=[
         "goldman",
@@ -108,7 +109,7 @@ def test_explicit_drying_map_and_skin():
         "alpha_ge_1",
         "alpha_tiny",
         "wmin_eq_wmax",
-        "tint_and_shift",
+        "tint_shift_and_second_lobe",
     ],
 )
 def test_extreme_parameters_on_the_sphere(sphere32, params):

@@ -100,6 +100,8 @@ def test_matches_reference_float64(specular, N, T, E, L, data):
         Kdskin=draw(0, 1),
         tint=draw(0, 1),
         shift=draw(-0.6, 0.6),
+        Ks2=draw(0, 1),  # the second, white lobe (R32)
+        p2=draw(0.5, 100),
         specular=specular,
     ).astype(jnp.float64)
     alb, I = [0.6, 0.4, 0.2], [1.0, 0.8, 0.5]
