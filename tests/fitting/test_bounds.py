@@ -1,6 +1,8 @@
 """Bounds that keep the model valid (issue 11.3): the ordered fields by reparametrisation,
 unknowns on a bound reported, and a stopping rule that does not depend on the units."""
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -148,6 +150,26 @@ def test_the_lobe_terms_are_free_in_photo_fits_and_seen_from_zero():
     assert f.tint and f.shift and f.specular
     (_, lo_t, hi_t), (_, lo_s, hi_s) = bounds_plan(keys, WetDry.default())
     assert (lo_t, hi_t, lo_s, hi_s) == (0.0, 1.0, -1.0, 1.0)
+
+
+def test_the_second_lobe_is_free_in_photo_fits_and_starts_on():
+    """The photo free set holds the second lobe (R32); from a start without it (Ks2 = 0,
+    where exp's slope vanishes and p2 has no effect) Ks2 starts at OFF_AT_ZERO's value,
+    the program has the term, and both are positive unknowns."""
+    from jaxfur.fitting._program import _features
+    from jaxfur.fitting._unknowns import OFF_AT_ZERO, start_values
+
+    photo = default_free("photo")
+    assert {"Ks2", "p2"} <= set(photo) and not {"Ks2", "p2"} & set(default_free("render"))
+    keys = unknowns(("Ks2", "p2"))
+    base = WetDry.default()
+    assert float(base.dry.Ks2) == 0
+    start = start_values(keys, base)
+    assert [start[k] for k in keys] == [OFF_AT_ZERO["Ks2"], 80.0]
+    gb, _ = jaxfur.analytic_scene("sphere", 8)
+    assert _features(gb, base, 2, keys).second_lobe
+    assert not _features(gb, base, 2, unknowns(("Kd",))).second_lobe
+    assert [(lo, hi) for _, lo, hi in bounds_plan(keys, base)] == [(0.0, math.inf)] * 2
 
 
 @pytest.fixture(scope="module")
