@@ -1,4 +1,4 @@
-"""Parameter files written before a field existed still read (docs/model.md R29)."""
+"""Parameter files written before a field existed still read (docs/model.md R29, R30, R32)."""
 
 import json
 
@@ -34,3 +34,14 @@ def test_a_file_with_tint_keeps_it_and_checks_it(tmp_path):
 def test_other_fields_are_still_required(tmp_path):
     with pytest.raises(InputError, match="missing field.*Kdskin"):
         load_params(_file(tmp_path, drop=("Kdskin",)))
+
+
+def test_a_file_without_the_second_lobe_has_none(tmp_path):
+    """Files written before R32 (no Ks2, p2) read as the thesis' model; values are checked."""
+    wd = load_params(_file(tmp_path, drop=("Ks2", "p2")))
+    assert float(wd.dry.Ks2) == float(wd.wet.Ks2) == 0.0 and float(wd.dry.p2) == 80.0
+    assert float(load_params(_file(tmp_path, Ks2=0.3, p2=40.0)).wet.p2) == 40.0
+    with pytest.raises(InputError, match=r"Ks2.*>= 0"):
+        load_params(_file(tmp_path, Ks2=-0.1))
+    with pytest.raises(InputError, match="Ks2"):
+        load_params(_file(tmp_path, Ks2=1e4))  # over the files' limit
