@@ -17,6 +17,8 @@
  * the image written with streaming stores. With cast shadows (F_CAST_SHADOW) light i's
  * weights are multiplied by its visibility plane vis[i hw + p] before the channels, as
  * _one_pass.pixel_weights does (a shadowed light is computed too: NaN in, NaN out, as JAX).
+ * The second, white lobe (F_SECOND_LOBE, docs/model.md R32: of the unshifted tangent T,
+ * outside f_dir, untinted) joins the white specular weight b before that multiplication.
  * Rows of blocks are spread over POSIX threads; the GIL is released while they run. Kernel
  * clones for AVX-512 and AVX2 with a portable default are chosen at load time (gcc
  * target_clones) when JAXFUR_CLONES is defined.
@@ -86,13 +88,15 @@ enum {
     F_HAIR_SHADOW = 1 << 13,
     F_FINITE_NI = 1 << 14,
     F_CAST_SHADOW = 1 << 15,
-    F_GOLDMAN = 1 << 16, /* after the booleans: _native.py's _GOLDMAN_BIT */
+    F_SECOND_LOBE = 1 << 16,
+    F_GOLDMAN = 1 << 17, /* after the booleans: _native.py's _GOLDMAN_BIT */
 };
 
 /* FurParams fields in jaxfur.model.FIELDS order, then the wet values of WET_FIELDS
  * (l, rb, Kd, Ks, p, Kdskin), then fu. */
 enum { P_L, P_RB, P_RT, P_D, P_NI, P_KD, P_KS, P_P, P_RR, P_RTR, P_RS, P_WMIN, P_WMAX, P_S,
-       P_KDSKIN, P_TINT, P_SHIFT, N_FIELDS };
+       P_KDSKIN, P_TINT, P_SHIFT, P_KS2, P_P2, N_FIELDS };
+/* (P_KS2, P_P2: the second, white lobe, R32, F_SECOND_LOBE: second_lobe, second_weights) */
 enum { W_L = N_FIELDS, W_RB, W_KD, W_KS, W_P, W_KDSKIN, P_FU, N_PARAMS };
 
 static const float TABLE_X[5] = {JAXFUR_TABLE_X};
@@ -178,11 +182,13 @@ INLINE float map_wetness_(float fu, float m) {
 typedef struct {
     float N[3][BLOCK], T[3][BLOCK], cTE[3][BLOCK], Ts[3][BLOCK];
     float sin_TE[BLOCK], sin_TsE[BLOCK], cos_TsE[BLOCK], aE[BLOCK], DA[BLOCK];
+    float cos_TE[BLOCK]; /* T.E with the sign of cos_TsE: the second lobe's, with a shift */
     float Kd[BLOCK], Ks[BLOCK], p[BLOCK], Kdskin[BLOCK], EN[BLOCK];
     float acc[3][BLOCK];
     /* one light's planes, and the operands of the transcendentals */
     float cTL[3][BLOCK], sin_TL[BLOCK], NL[BLOCK], aL[BLOCK], base[BLOCK], om[BLOCK];
     float pw[BLOCK], t1[BLOCK], t2[BLOCK], ok[BLOCK];
+    float pw2[BLOCK], lg[BLOCK]; /* the second lobe's power (R32); pow_block_'s logarithm */
 } Scratch;
 
 /* _opacity.alpha_f over a block: -expm1(ni log1p(-alpha_h)), alpha_h = D A_h sin(V,T) / V.N
@@ -224,9 +230,13 @@ INLINE void alpha_block_(Scratch *S, const float *sin_VT, const float *VN, float
 
 /* _safe.safe_pow over a block: max(base, 0)^p with log1p(-(1 - base)) near 1; ok = base >
  * sqrt(tiny), near_one = base >= 1/2, written as float selects of one condition each (gcc
- * 12 does not vectorise selects of combined booleans) */
-INLINE void pow_block_(Scratch *S, const float *base, const float *sine2, const float *p,
-                       float *out, int n) {
+ * 12 does not vectorise selects of combined booleans). p: a plane, or NULL for the uniform
+ * p1 (a constant where inlined); lg: NULL, or a plane that receives the logarithm each
+ * power is exp(p lg) of, for a second power of the same base (pow_again_). Returns whether
+ * some pixel of the block has a lobe (base > sqrt(tiny)); where none has, lg is not
+ * written. */
+INLINE int pow_block_(Scratch *S, const float *base, const float *sine2, const float *p,
+                      float p1, float *out, float *lg, int n) {
     float *ls = S->t1, *ln = S->t2;
     int any_small = 0, any_near = 0; /* which logarithm some pixel of the block reads */
 #pragma omp simd reduction(| : any_small, any_near)
@@ -243,7 +253,7 @@ INLINE void pow_block_(Scratch *S, const float *base, const float *sine2, const 
      * most lie wholly off the highlight (base < 1/2) or outside the lobe (base <= 0). */
     if (!any_small && !any_near) { /* no lobe anywhere in the block: 0 */
         memset(out, 0, sizeof(float) * (size_t)n);
-        return;
+        return 0;
     }
     if (any_small) {
 #pragma omp simd
@@ -257,11 +267,37 @@ INLINE void pow_block_(Scratch *S, const float *base, const float *sine2, const 
             ln[j] = log1pf(-(b >= 0.5f ? om : 0.0f));
         }
     }
+    if (lg) { /* one loop each: a store on a condition would not vectorise */
+#pragma omp simd
+        for (int j = 0; j < n; j++) {
+            float b = base[j], g = b >= 0.5f ? ln[j] : ls[j];
+            float e = expf((p ? p[j] : p1) * g);
+            out[j] = b > SQRT_TINY ? e : 0.0f;
+            lg[j] = g;
+        }
+        return 1;
+    }
 #pragma omp simd
     for (int j = 0; j < n; j++) {
-        float b = base[j];
-        float e = expf(p[j] * (b >= 0.5f ? ln[j] : ls[j]));
+        float b = base[j], g = b >= 0.5f ? ln[j] : ls[j];
+        float e = expf((p ? p[j] : p1) * g);
         out[j] = b > SQRT_TINY ? e : 0.0f;
+    }
+    return 1;
+}
+
+/* safe_pow of the base pow_block_ saw, at the uniform exponent p1, from the logarithm it
+ * wrote into lg (`any`: its return value): the same values as pow_block_ of that base */
+INLINE void pow_again_(const float *base, const float *lg, int any, float p1, float *out,
+                       int n) {
+    if (!any) {
+        memset(out, 0, sizeof(float) * (size_t)n);
+        return;
+    }
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float e = expf(p1 * lg[j]);
+        out[j] = base[j] > SQRT_TINY ? e : 0.0f;
     }
 }
 
@@ -359,6 +395,24 @@ INLINE void stage_view(const Job *J, Scratch *S, Py_ssize_t i0, int n, const int
     alpha_block_(S, S->sin_TE, S->EN, S->aE, n, ni, inv_ni, finite_ni, fin); /* alpha_f(E) */
 }
 
+/* The second lobe's T.E with a shift (R32; without one it is cos_TsE), with cos_TsE's sign:
+ * E as stage_view normalises it (fallback N), after it, once a block. */
+INLINE void view_cos_TE_(const Job *J, Scratch *S, Py_ssize_t i0, int n) {
+    const Py_ssize_t hw = J->hw;
+    const float *vx = J->view + i0, *vy = vx + hw, *vz = vy + hw;
+    const float sg = (J->flags & F_GOLDMAN) ? 1.0f : -1.0f;
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float a0 = vx[j], a1 = vy[j], a2 = vz[j];
+        float n2 = a0 * a0 + a1 * a1 + a2 * a2;
+        int ok = n2 > EPS2;
+        float inv = ok ? 1.0f / sqrtf(ok ? n2 : 1.0f) : 0.0f;
+        float E0 = ok ? a0 * inv : S->N[0][j], E1 = ok ? a1 * inv : S->N[1][j];
+        float E2 = ok ? a2 * inv : S->N[2][j];
+        S->cos_TE[j] = sg * (S->T[0][j] * E0 + S->T[1][j] * E1 + S->T[2][j] * E2);
+    }
+}
+
 /* channel_tail's sum for one light over a block (3.16, 3.19), from the weights a, b, c of
  * pixel_weights: with a skin colour, else psi_skin = Kdskin albedo in one plane d = a +
  * Kdskin c. With a cast shadow (`cast`, a constant where inlined) the weights are first
@@ -395,6 +449,68 @@ INLINE void channel_sum_(const Job *J, Scratch *S, Py_ssize_t i0, int n, const f
         S->acc[1][j] = S->acc[1][j] + I1 * t1;
         S->acc[2][j] = S->acc[2][j] + I2 * t2;
     }
+}
+
+/* The second, white lobe's weight (R32), w_hair f_surface Ks2 lobe2 (no f_dir), added into
+ * b = pb after light_tail_'s weights and their tint (the lobe is white: none of it joins
+ * a), before the visibility and the channels; w_hair and f_surface evaluated as
+ * light_tail_ does (the same values). A loop of its own, not one more specialisation of
+ * light_tail_'s 48 (which doubled the build's time): without a second lobe nothing runs;
+ * with one, this costs a pass over the block. surface, hair_shadow: constants where
+ * inlined. */
+INLINE void second_weights_(const Job *J, Scratch *S, float *pb, int n, const int surface,
+                            const int hair_shadow) {
+    const float *P = J->P;
+    const float rs = P[P_RS], wmin = P[P_WMIN], wmax = P[P_WMAX], s = P[P_S];
+    const float ks2 = P[P_KS2];
+    const int width_ok = wmax - wmin > EPS2;
+    const float width_1 = width_ok ? wmax - wmin : 1.0f;
+    const uint32_t width_m = MASK(width_ok);
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float aE = S->aE[j], fs = 1.0f, w_hair = aE;
+        if (surface) /* f_surface (3.6) */
+            fs = 1.0f + rs * (smoothstep37_(S->NL[j], wmin, width_1, width_m) - 1.0f);
+        if (hair_shadow) w_hair = aE * (1.0f - s * S->aL[j]); /* (3.18) */
+        pb[j] = pb[j] + w_hair * fs * (ks2 * S->pw2[j]); /* psi_specular2 = Ks2 lobe2 */
+    }
+}
+
+CLONES static void second_weights(const Job *J, Scratch *S, float *pb, int n) {
+    const int surface = (J->flags & F_SURFACE) != 0;
+    const int hair_shadow = (J->flags & F_HAIR_SHADOW) != 0;
+    switch (surface | hair_shadow << 1) {
+    case 0: second_weights_(J, S, pb, n, 0, 0); break;
+    case 1: second_weights_(J, S, pb, n, 1, 0); break;
+    case 2: second_weights_(J, S, pb, n, 0, 1); break;
+    default: second_weights_(J, S, pb, n, 1, 1); break;
+    }
+}
+
+/* The second lobe's power over a block (R32): safe_pow of the unshifted T's base at p2.
+ * `own`: its own base, from T.E (cos_TE with a shift, else cos_TsE, T's then) and the
+ * light's T.L, sin(T,L) (a shift, or no first lobe); else the first lobe's base is T's and
+ * its logarithm in lg (`any`: pow_block_'s return) gives the power. */
+CLONES static void second_lobe(const Job *J, Scratch *S, const float *L, int n, int own,
+                               const float *cos_TE, int any) {
+    const float p2 = J->P[P_P2];
+    if (!own) {
+        pow_again_(S->base, S->lg, any, p2, S->pw2, n);
+        return;
+    }
+    const float L0 = L[0], L1 = L[1], L2 = L[2];
+#pragma omp simd
+    for (int j = 0; j < n; j++) { /* specular_base as stage_light's (the same values) */
+        float T0 = S->T[0][j], T1 = S->T[1][j], T2 = S->T[2][j];
+        float cos_TL = T0 * L0 + T1 * L1 + T2 * L2, cE = cos_TE[j];
+        float sin_TL = S->sin_TL[j], sin_TE = S->sin_TE[j];
+        float tt = cos_TL * cE, ss = sin_TL * sin_TE;
+        float base = tt + ss;
+        float sine = sin_TL * cE - cos_TL * sin_TE;
+        S->base[j] = min_(base, 1.0f);
+        S->om[j] = sine * sine;
+    }
+    pow_block_(S, S->base, S->om, NULL, p2, S->pw2, NULL, n);
 }
 
 /* The tail of stage_light: K_dihedral, f_dir, f_surface, psi_specular, the weights of
@@ -439,6 +555,7 @@ INLINE void light_tail_(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
         }
         pa[j] = a, pb[j] = b, pc[j] = c;
     }
+    if (J->flags & F_SECOND_LOBE) second_weights(J, S, pb, n); /* R32, into b */
     if (V)
         channel_sum_(J, S, i0, n, I, pa, pb, pc, V, skin, 1);
     else
@@ -465,7 +582,8 @@ CLONES static void light_tail(const Job *J, Scratch *S, Py_ssize_t i0, int n, co
  * NULL): light_factors, the planes of pixel_weights and channel_tail's sum (3.16-3.19),
  * in loops split around the transcendentals (alpha_block_, pow_block_; one loop before
  * them was 6 % slower: more values live at once). specular, fin, shift: constants where
- * inlined. */
+ * inlined. The second lobe (R32, F_SECOND_LOBE): second_lobe, then second_weights in
+ * light_tail_. */
 INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const float *L,
                         const float *I, const float *V, const int specular, const int fin,
                         const int shift) {
@@ -493,6 +611,7 @@ INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
         S->cTL[0][j] = c0, S->cTL[1][j] = c1, S->cTL[2][j] = c2;
     }
     alpha_block_(S, S->sin_TL, S->NL, S->aL, n, ni, inv_ni, finite_ni, fin); /* alpha_f(L) */
+    const int second = (fl & F_SECOND_LOBE) != 0;
     if (specular) { /* specular_base (3.2); the lobe sees T_s (R30) */
 #pragma omp simd
         for (int j = 0; j < n; j++) {
@@ -515,8 +634,13 @@ INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
             S->base[j] = base;
             S->om[j] = sine * sine; /* 1 - base from it in pow_block_, where it is read */
         }
-        pow_block_(S, S->base, S->om, S->p, S->pw, n); /* safe_pow */
     }
+    int any = 0; /* some pixel of the block in T_s's lobe (pow_block_) */
+    if (specular) /* safe_pow; without a shift a second lobe reuses its logarithm */
+        any = pow_block_(S, S->base, S->om, S->p, 0.0f, S->pw, second && !shift ? S->lg : NULL,
+                         n);
+    if (second) /* R32: T's lobe (without a shift T_s = T: the first lobe's base serves) */
+        second_lobe(J, S, L, n, shift || !specular, shift ? S->cos_TE : S->cos_TsE, any);
     light_tail(J, S, i0, n, I, V,
                specular | tint << 1 | skin << 2 | surface << 3 | directional << 4 |
                    hair_shadow << 5);
@@ -546,6 +670,7 @@ CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, 
     const int local = (fl & F_WET_DRY) && (fl & F_LOCAL_WETNESS);
     const int vkey = fin | ((fl & F_TANGENT_MAP) ? 2 : 0) | (shift << 2) | (local << 3);
     const int lkey = spec | (fin << 1) | (shift << 2);
+    const int second_shift = shift && (fl & F_SECOND_LOBE); /* R32: T's own T.E */
     const int cast = (fl & F_CAST_SHADOW) && J->vis;
     for (Py_ssize_t i0 = start; i0 < stop; i0 += BLOCK) {
         int n = (int)((stop - i0) < BLOCK ? (stop - i0) : BLOCK);
@@ -566,6 +691,7 @@ CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, 
 #define SV4(k) SV(k) SV(k + 1) SV(k + 2) SV(k + 3)
             SV4(0) SV4(4) SV4(8) SV4(12)
         }
+        if (second_shift) view_cos_TE_(J, &S, i0, n);
         for (int k = 0; k < J->n_lights; k++) {
             const float *L = Lu + 3 * k, *I = J->colors + 3 * k;
             const float *V = cast ? J->vis + (Py_ssize_t)k * hw + i0 : NULL;
@@ -708,7 +834,7 @@ static PyObject *py_shade(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "_native_ext.shade: hw and n_lights must be >= 0");
         return NULL;
     }
-    /* params: the 24 float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
+    /* params: the N_PARAMS (26) float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
     static const char *names[NBUF] = {"out", "normal", "tangent", "view", "albedo", "skin",
                                       "tangent_map", "wetness", "drying", "visibility",
                                       "mask", "dirs", "colors", "params"};

@@ -8,12 +8,13 @@ there (``setup.py``: an optional extension; without one the install warns and go
 Scope: a float32 G-buffer, and parameters whose fields are scalars (0-d): a ``FurParams``,
 or a ``WetDry`` with a global ``fu``, with or without wetness/drying maps, tangent map,
 skin, mask and cast shadows (``GBuffer.visibility``: light i's weights times its plane, as
-``_one_pass.pixel_weights``), any number of lights, every ``Features`` flag and both
-specular conventions, on arrays that live on the CPU. Everything else (per-pixel
-parameter maps, float64, bfloat16/float16, arrays on an accelerator or sharded over
-several devices, ``adjoint="hand"``) runs the JAX kernel, as does every call where the
-extension is not built (``native_available()`` says whether it is). The value matches the
-JAX float32 kernel to float32 rounding (the transcendentals are glibc's, not XLA's).
+``_one_pass.pixel_weights``), any number of lights, every ``Features`` flag (the second,
+white lobe of docs/model.md R32 included) and both specular conventions, on arrays that
+live on the CPU. Everything else (per-pixel parameter maps, float64, bfloat16/float16,
+arrays on an accelerator or sharded over several devices, ``adjoint="hand"``) runs the JAX
+kernel, as does every call where the extension is not built (``native_available()`` says
+whether it is). The value matches the JAX float32 kernel to float32 rounding (the
+transcendentals are glibc's, not XLA's).
 
 Inside a user's ``jit``/``vmap``/``grad``: the kernel is a ``jax.pure_callback`` inside a
 ``jax.custom_jvp`` whose tangent rule is JAX's own derivative of the JAX kernel (so
@@ -56,6 +57,7 @@ _FLAG_BITS = (
     "hair_shadow",
     "finite_ni",
     "cast_shadow",
+    "second_lobe",
 )
 _GOLDMAN_BIT = 1 << len(_FLAG_BITS)  # after the booleans (F_GOLDMAN)
 _N_PARAMS = len(FIELDS) + len(WET_FIELDS) + 1  # FIELDS, the wet WET_FIELDS, fu
@@ -166,8 +168,8 @@ def flags_of(f: Features) -> int:
 
 
 def _param_values(params, fu) -> list:
-    """The kernel's 24 parameter values, in its order: FIELDS, the wet values of
-    WET_FIELDS, fu."""
+    """The kernel's parameter values, in its order: FIELDS, the wet values of WET_FIELDS,
+    fu."""
     dry = params.dry if isinstance(params, WetDry) else params
     wet = params.wet if isinstance(params, WetDry) else params
     return [getattr(dry, n) for n in FIELDS] + [getattr(wet, n) for n in WET_FIELDS] + [fu]

@@ -114,9 +114,7 @@ def shade(
         raise ValueError(
             f"shade: features.n_lights = {features.n_lights} but {len(lights)} lights were given"
         )
-    if kernel == "native" and (
-        features.second_lobe or out_of_scope(gbuffer, params, adjoint) is not None
-    ):
+    if kernel == "native" and out_of_scope(gbuffer, params, adjoint) is not None:
         kernel = "jax"  # outside the native kernel's scope (_native.py): the same result
     if kernel == "native" and concrete(gbuffer, params, fu, lights):  # no trace: no callback
         return shade_now(features, gbuffer, params, lights, fu)

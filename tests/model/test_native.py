@@ -9,6 +9,9 @@ Promises checked here:
 - cast shadows (GBuffer.visibility): light i's whole term times its plane, as the JAX
   kernel computes it (PROMISE_JAX) and as the float64 reference a light at a time does;
   a light shadowed everywhere is, to the bit, a light not there;
+- the second, white lobe (R32: of the unshifted tangent, outside f_dir, untinted), with
+  and without a shift, a first lobe, a skin plane and cast shadows: the float64 reference
+  (REF_BOUND) and the JAX float32 kernel (PROMISE_JAX);
 - outside its scope, and where the extension is not built, ``kernel="native"`` gives the
   JAX kernel's image exactly;
 - inside ``jit``/``vmap``/``grad``: the same values as the eager call, a batch per
@@ -423,6 +426,73 @@ def test_visibility_argument_is_checked():
     assert (call(None, flags & ~(1 << _native._FLAG_BITS.index("cast_shadow"))) == lit).all()
 
 
+# -- the second, white lobe (R32): the unshifted T's lobe, outside f_dir, untinted ---------
+
+# f_dir far from 1 (rho_transmit 0.02), f_surface below 1 on most pixels (N.L in [0.4,
+# 0.95]), a tint, a hair shadow: a lobe multiplied by f_dir, tinted, left without f_surface
+# or w_hair, at p instead of p2, or of the shifted tangent misses the reference by 3e-2 or
+# more in every case it touches (measured on kernels mutated so)
+_LOBE2 = dict(Ks2=0.3, p2=30.0, tint=0.5, wmin=0.4, wmax=0.95, Kdskin=0.7)
+# name: (skin plane, visibility planes, params); with a first lobe and no shift the kernel
+# takes the second's power from the first's logarithm, otherwise from a base of its own.
+# Measured: <= 1.9e-7 against tests/reference.py (values up to ~1.1; 5.1e-7 over every
+# combination of shift, skin, Ks, tint, f_surface, s and convention)
+SECOND_LOBE_CASES = {
+    "no_shift": (False, False, FurParams(Ks=0.4, **_LOBE2)),
+    "shift_goldman": (False, False, FurParams(Ks=0.4, shift=0.3, specular="goldman", **_LOBE2)),
+    "no_shift_skin_goldman": (True, False, FurParams(Ks=0.4, specular="goldman", **_LOBE2)),
+    "shift_skin": (True, False, FurParams(Ks=0.4, shift=-0.3, **_LOBE2)),
+    "no_first_lobe": (False, False, FurParams(Ks=0.0, **_LOBE2)),
+    "shift_skin_cast_shadows": (True, True, FurParams(Ks=0.4, shift=0.3, **_LOBE2)),
+}
+
+
+@pytest.mark.parametrize("name", SECOND_LOBE_CASES)
+def test_second_lobe_matches_the_float64_reference(name):
+    """40 masked pixels, 3 lights; with cast shadows sum_i V_i lambda_i (the reference a
+    light at a time)."""
+    skin, cast, params = SECOND_LOBE_CASES[name]
+    px = _pixels(40, seed=21 + len(name), skin=skin, mask=True)
+    extra = {k: px[k] for k in ("skin", "mask") if k in px}
+    gb = pixel_gbuffer(px["N"], px["T"], px["E"], albedo=px["albedo"], dtype=jnp.float32, **extra)
+    lights = LIGHTS3
+    if cast:
+        v = _random_visibility(3, (40,), seed=9)
+        gb = dataclasses.replace(gb, visibility=jnp.asarray(v[:, None, :], jnp.float32))
+        want = sum(v[i] * _reference(px, params, lights[i : i + 1], 0.0, False) for i in range(3))
+    else:
+        want = _reference(px, params, lights, 0.0, False)
+    f = Features.of(gb, params, len(lights))
+    assert f.second_lobe and (f.specular, f.shift) == (params.Ks != 0, params.shift != 0)
+    assert (f.skin, f.cast_shadow, f.tint) == (skin, cast, params.Ks != 0)
+    assert _native.out_of_scope(gb, params) is None
+    nat = shade(gb, params, lights, kernel="native")
+    e = _err(nat, want)
+    assert e <= REF_BOUND and e <= REF_REGRESSION, e
+    # the lobe is there (the agreement is not that of two images without it)
+    assert _err(nat, shade(gb, params.replace(Ks2=0.0), lights, kernel="native")) > 0.1
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.25])
+def test_second_lobe_matches_jax_float32(sphere32, sphere_programs, shift):
+    """The sphere (wetness map, tangent map, mask), tiger wet and dry with a second lobe,
+    against the JAX float32 kernel's general program (the presets' test: no program of its
+    own). Measured: 1.0e-7."""
+    gb, lights = sphere32
+    kw = {"Ks2": 0.3, "p2": 30.0, "tint": 0.3, "shift": shift}
+    p = jaxfur.preset("tiger")
+    p = WetDry(p.dry.replace(**kw), p.wet.replace(**kw)).astype(jnp.float32)
+    f = Features.of(gb, p, len(lights))
+    assert f.second_lobe and f.shift == (shift != 0)
+    nat = shade(gb, p, lights, fu=0.5, kernel="native")  # its own specialised flags
+    j32 = shade(gb, p, lights, fu=0.5, features=sphere_programs)
+    e = _err(nat, j32)
+    assert e <= PROMISE_JAX and e <= REGRESSION_JAX, e
+    no_lobe = WetDry(p.dry.replace(Ks2=0.0), p.wet.replace(Ks2=0.0))
+    no_lobe = shade(gb, no_lobe, lights, fu=0.5, kernel="native")
+    assert _err(nat, no_lobe) > 0.05
+
+
 # -- the stiff cases: finite, and the JAX float32 kernel's own bound against float64 -------
 
 
@@ -540,7 +610,9 @@ def test_flag_bits_cover_every_feature():
 
     bools = {f.name for f in dataclasses.fields(Features) if f.type in ("bool", bool)}
     assert bools == set(_native._FLAG_BITS)
-    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 24
+    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 26
+    assert _native._FLAG_BITS[-1] == "second_lobe"  # F_SECOND_LOBE, then F_GOLDMAN
+    assert _native._GOLDMAN_BIT == 1 << 17
 
 
 # -- inside jit / vmap / grad ----------------------------------------------------------------
