@@ -104,7 +104,7 @@ class ForwardRenderer(_SceneRenderer):
     def _build(self) -> None:
         ctx, sc = self.ctx, self.scene
         mesh, wetness, drying = sc.mesh, sc.wetness_map, sc.drying_map
-        shadows = sc.cast_shadows
+        shadows = sc.cast_shadows and len(sc.lights) > 0  # (no lights: nothing to shadow)
         flags = surface_flags(mesh, wetness, sc.tangent_map, drying, sc.two_sided, sc.skin, shadows)
         vert, frag = forward_sources(
             self.program_features,
@@ -156,7 +156,8 @@ class ForwardRenderer(_SceneRenderer):
             self.atlas.bind(self.prog, len(self.maps))
         view_proj = self.camera.view_proj().T.astype("f4").tobytes()
         self.prog["view_proj"].write(view_proj)
-        self.prog["eye"].value = tuple(float(x) for x in self.camera.eye)
+        if "eye" in self.prog:  # (without lights the shader reads no view vector)
+            self.prog["eye"].value = tuple(float(x) for x in self.camera.eye)
         self.fbo.use()
         clear_targets(self.fbo, self.clearing.update(self.camera))
         ctx.enable(ctx.DEPTH_TEST)

@@ -170,7 +170,8 @@ class GBufferPass:
         ctx=None,
     ):
         self.ctx = ctx or gl_context()
-        self.shadow_lights = None if shadow_lights is None else tuple(shadow_lights)
+        # no lights: nothing to shadow (and no N_SHADOWS = 0 arrays in the shaders)
+        self.shadow_lights = tuple(shadow_lights) if shadow_lights else None
         if self.shadow_lights is not None:
             check_shadow_lights(len(self.shadow_lights))
         self.atlas = None

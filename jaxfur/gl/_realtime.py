@@ -38,7 +38,9 @@ def _features(scene: Scene, drying: bool) -> Features:
         tangent_map=z3 if scene.tangent_map is not None else None,
         drying=z1 if scene.drying_map is not None else None,
         skin=z3 if scene.skin is not None else None,
-        visibility=jnp.ones((len(scene.lights), 1, 1)) if scene.cast_shadows else None,
+        visibility=(
+            jnp.ones((len(scene.lights), 1, 1)) if scene.cast_shadows and scene.lights else None
+        ),
     )
     return Features.of(stand_in, scene.fur, len(scene.lights), drying)
 

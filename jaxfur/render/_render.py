@@ -82,7 +82,7 @@ def placeholder_gbuffer(scene: Scene, ssaa: int = 1) -> GBuffer:
         skin=None if scene.skin is None else plane(3),
         visibility=(
             to_device(np.ones((len(scene.lights), h, w), np.float32))
-            if scene.cast_shadows
+            if scene.cast_shadows and scene.lights
             else None
         ),
     )
