@@ -197,3 +197,15 @@ def test_scene_key_and_its_limits(tmp_path):
         load_scene(str(path))
     path.write_text("[mesh]\ncast_shadows = true\n")
     assert load_scene(str(path), bake=False).cast_shadows
+
+
+def test_no_lights_nothing_to_shadow(box_scene):
+    """Cast shadows with no lights: no shadow maps (no zero-length arrays in the shaders),
+    black in every path."""
+    sc = dataclasses.replace(box_scene, lights=())
+    with RealtimeRenderer(sc) as rr:
+        rr.draw()
+        assert rr.gpass.read().visibility is None and not rr.read_samples().any()
+    with ForwardRenderer(sc) as fr:
+        fr.draw()
+        assert not fr.read_samples().any()
