@@ -118,7 +118,8 @@ def check_alignment(sm: sc.ShapeMesh, out: str, w: int, h: int) -> dict:
     mask = np.asarray(gb.mask)
     expect = np.zeros((3, h, w))
     for light in scene.lights:
-        one = dataclasses.replace(scene, fur=fur, lights=(light,))
+        # (cast shadows off: the shadowed pixels are left out below, as jaxfur casts none then)
+        one = dataclasses.replace(scene, fur=fur, lights=(light,), cast_shadows=False)
         S = np.asarray(jaxfur.render_scene(one, fu=0.0), np.float64)
         L = np.array(light.direction, np.float64)  # a copy: the Light's may be read-only
         L /= np.linalg.norm(L)
