@@ -301,13 +301,15 @@ def test_ctrl_c_while_the_pass_compiles_ahead(tmp_path):
         env=env,
         text=True,
     )
-    marks, err = {"tracing the pass", "joining"}, []
+    # the main thread waits for the pass (outside JAX) once it traces: in compile_all, or
+    # before it where the robust loss's scale needs the first residual (a photo's Huber)
+    marks, err = {"tracing the pass"}, []
     while marks:
         line = p.stderr.readline()
-        assert line, "".join(err)  # the child ended before both
+        assert line, "".join(err)  # the child ended before it
         err.append(line)
         marks -= {m for m in marks if m in line}
-    time.sleep(0.5)  # the main thread waits for the pass, outside JAX
+    time.sleep(1.0)
     t0 = time.perf_counter()
     p.send_signal(signal.SIGINT)
     _, rest = p.communicate(timeout=120)
