@@ -14,6 +14,20 @@ from jaxtyping import Array, Bool, Float
 
 from ._concrete import as_float, concrete
 
+# The G-buffer's float planes, in field order (the C kernel takes them in this order; the
+# fit's split names its roots by them); the mask is the one bool plane.
+FLOAT_PLANES = (
+    "normal",
+    "tangent",
+    "view",
+    "albedo",
+    "skin",
+    "tangent_map",
+    "wetness",
+    "drying",
+    "visibility",
+)
+
 
 def _check(name: str, x, shape: tuple[int, ...]) -> None:
     if x is None:
@@ -82,17 +96,7 @@ class GBuffer(eqx.Module):
                 f"GBuffer.visibility has shape {tuple(vis.shape)}; expected (n_lights, {hw[0]}, "
                 f"{hw[1]})"
             )
-        for name in (
-            "normal",
-            "tangent",
-            "view",
-            "albedo",
-            "skin",
-            "tangent_map",
-            "wetness",
-            "drying",
-            "visibility",
-        ):
+        for name in FLOAT_PLANES:
             x = getattr(self, name)
             if x is not None and not jnp.issubdtype(x.dtype, jnp.floating):
                 raise ValueError(f"GBuffer.{name} has dtype {x.dtype}; expected a floating dtype")

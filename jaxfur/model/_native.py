@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._features import Features
+from ._gbuffer import FLOAT_PLANES
 from ._params import FIELDS, WET_FIELDS, WetDry
 
 # Bits of the C kernel's flags (csrc/jaxfur_native.c, enum F_*), in this order.
@@ -62,17 +63,7 @@ _FLAG_BITS = (
 _GOLDMAN_BIT = 1 << len(_FLAG_BITS)  # after the booleans (F_GOLDMAN)
 _N_PARAMS = len(FIELDS) + len(WET_FIELDS) + 1  # FIELDS, the wet WET_FIELDS, fu
 # The float32 planes, in the C kernel's argument order (visibility: (n_lights, h, w))
-_PLANES = (
-    "normal",
-    "tangent",
-    "view",
-    "albedo",
-    "skin",
-    "tangent_map",
-    "wetness",
-    "drying",
-    "visibility",
-)
+_PLANES = FLOAT_PLANES
 
 _ext = None
 _loaded = False

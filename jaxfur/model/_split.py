@@ -55,6 +55,7 @@ import numpy as np
 
 from ._concrete import concrete, to_device
 from ._features import Features
+from ._gbuffer import FLOAT_PLANES
 from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, specular_base
 from ._opacity import A_h, alpha_f
 from ._params import FIELDS, WET_FIELDS
@@ -65,17 +66,7 @@ from ._wetness import local_wetness
 OUTPUTS = ("H", "Q", "S")
 # the nodes that make the light axis (of the lights' roots, and the cast shadows' planes)
 _LIGHT_ORIGINS = ("L", "col", "vis")
-GBUFFER_ROOTS = (
-    "normal",
-    "tangent",
-    "view",
-    "albedo",
-    "skin",
-    "tangent_map",
-    "wetness",
-    "drying",
-    "visibility",
-)
+GBUFFER_ROOTS = FLOAT_PLANES  # the G-buffer planes a caller provides
 
 
 @dataclasses.dataclass(frozen=True)
