@@ -53,34 +53,18 @@ def _floats(text: str) -> list[float]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--reference", required=True, help="reference NAME.npy (linear)")
-    p.add_argument("--scene", required=True, help="its jaxfur scene NAME.toml")
-    p.add_argument("--params", required=True, help="params.json of a fit")
+    score_fit.add_fit_arguments(p)
     p.add_argument("--p2", default="20,40,80,160", help="lobe exponents to try")
     p.add_argument("--k", default="0.05,0.1,0.2,0.3,0.5", help="lobe strengths to try")
-    p.add_argument("--json", help="write the scores here")
     a = p.parse_args(argv)
 
-    import jaxfur
-
-    scene = jaxfur.load_scene(a.scene)
-    gb = jaxfur.scene_gbuffer(scene)
-    mask, normal = np.asarray(gb.mask, bool), np.asarray(gb.normal, np.float64)
-    ref = np.load(a.reference).astype(np.float64)
-    with open(a.params) as fh:
-        params = json.load(fh)
-    fit = score_fit.fitted_render(a.scene, a.params, None).astype(np.float64)
-
-    def scores(img):
-        s = score_fit.score(ref, img, mask, normal, scene.lights)
-        return {k: {"dE_blurred": s[k]["dE_blurred"], "dE": s[k]["dE"]} for k in REGIONS}
-
-    res = {"fit": scores(fit), "best": None}
+    fit = score_fit.load_fit(a.reference, a.scene, a.params)
+    res = {"fit": score_fit.brief(fit, fit["fit"], REGIONS), "best": None}
     best = res["fit"]["all"]["dE_blurred"]
     for p2 in _floats(a.p2):
-        lobe = lobe_render(a.scene, params, p2)
+        lobe = lobe_render(a.scene, fit["params"], p2)
         for k in _floats(a.k):
-            s = scores(fit + k * lobe)
+            s = score_fit.brief(fit, fit["fit"] + k * lobe, REGIONS)
             if s["all"]["dE_blurred"] < best:
                 best, res["best"] = s["all"]["dE_blurred"], {"p2": p2, "k": k, **s}
     score_fit.report(res, a.json)

@@ -77,6 +77,42 @@ def fitted_render(scene_path: str, params_path: str, fu: float | None) -> np.nda
     return np.asarray(jaxfur.render_scene(scene, fu=fu))
 
 
+def add_fit_arguments(p: argparse.ArgumentParser) -> None:
+    """``--reference``, ``--scene``, ``--params`` and ``--json``: what the "what a term
+    would buy" scripts read (``shadow_potential.py``, ``lobe_potential.py``)."""
+    p.add_argument("--reference", required=True, help="reference NAME.npy (linear)")
+    p.add_argument("--scene", required=True, help="its jaxfur scene NAME.toml")
+    p.add_argument("--params", required=True, help="params.json of a fit")
+    p.add_argument("--json", help="write the scores here")
+
+
+def load_fit(reference: str, scene_path: str, params_path: str) -> dict:
+    """A fit against a reference: the ``scene``, its G-buffer's ``mask`` and ``normal``, the
+    reference ``ref``, the fit's ``params`` (the parsed ``params.json``) and its render
+    ``fit`` (float64)."""
+    import jaxfur
+
+    scene = jaxfur.load_scene(scene_path)
+    gb = jaxfur.scene_gbuffer(scene)
+    with open(params_path) as fh:
+        params = json.load(fh)
+    return {
+        "scene": scene,
+        "mask": np.asarray(gb.mask, bool),
+        "normal": np.asarray(gb.normal, np.float64),
+        "ref": np.load(reference).astype(np.float64),
+        "params": params,
+        "fit": fitted_render(scene_path, params_path, None).astype(np.float64),
+    }
+
+
+def brief(fit: dict, img, regions) -> dict:
+    """``score`` of ``img`` against ``load_fit``'s reference, blurred and per-pixel ΔE of
+    each of ``regions``."""
+    s = score(fit["ref"], img, fit["mask"], fit["normal"], fit["scene"].lights)
+    return {k: {"dE_blurred": s[k]["dE_blurred"], "dE": s[k]["dE"]} for k in regions}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--reference", required=True, help="reference NAME.npy (linear)")

@@ -86,22 +86,12 @@ def per_light(scene_path: str, params: dict, n_lights: int) -> list[np.ndarray]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--reference", required=True, help="reference NAME.npy (linear)")
-    p.add_argument("--scene", required=True, help="its jaxfur scene NAME.toml")
-    p.add_argument("--params", required=True, help="params.json of a fit")
-    p.add_argument("--json", help="write the scores here")
+    score_fit.add_fit_arguments(p)
     a = p.parse_args(argv)
 
-    import jaxfur
-
-    scene = jaxfur.load_scene(a.scene)
-    gb = jaxfur.scene_gbuffer(scene)
-    mask, normal = np.asarray(gb.mask, bool), np.asarray(gb.normal, np.float64)
-    ref = np.load(a.reference).astype(np.float64)
-    with open(a.params) as fh:
-        params = json.load(fh)
-    parts = per_light(a.scene, params, len(scene.lights))
-    full = score_fit.fitted_render(a.scene, a.params, None).astype(np.float64)
+    fit = score_fit.load_fit(a.reference, a.scene, a.params)
+    scene, mask, normal, full = fit["scene"], fit["mask"], fit["normal"], fit["fit"]
+    parts = per_light(a.scene, fit["params"], len(scene.lights))
     n = normal / np.maximum(np.linalg.norm(normal, axis=0, keepdims=True), 1e-12)
     vis = visibility(scene)
     shadowed = np.zeros_like(full)
@@ -117,8 +107,7 @@ def main(argv=None) -> int:
         "cast_shadow_fraction": cast,  # of the object's pixels, per light
     }
     for name, img in (("fit", full), ("fit_with_cast_shadows", shadowed)):
-        s = score_fit.score(ref, img, mask, normal, scene.lights)
-        res[name] = {k: {"dE_blurred": s[k]["dE_blurred"], "dE": s[k]["dE"]} for k in REGIONS}
+        res[name] = score_fit.brief(fit, img, REGIONS)
     score_fit.report(res, a.json)
     return 0
 
