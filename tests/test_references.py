@@ -197,8 +197,8 @@ def _have_mitsuba():
     return True
 
 
-@pytest.mark.extensive
-def test_mitsuba_alignment_with_jaxfur_skin(tmp_path, request):
+def _need_mitsuba(request) -> None:
+    """Skip a Mitsuba render unless --extensive, Mitsuba and its LLVM are there."""
     if not request.config.getoption("--extensive", default=False):
         pytest.skip("Mitsuba render: only with --extensive")
     if not _have_mitsuba():
@@ -207,6 +207,11 @@ def test_mitsuba_alignment_with_jaxfur_skin(tmp_path, request):
         # Dr.Jit's LLVM backend aborts the whole process on Debian's LLVM 15 (MITSUBA.md):
         # an xdist worker crashes instead of the test failing
         pytest.skip("DRJIT_LIBLLVM_PATH is not set (LLVM 19: benchmarks/references/README.md)")
+
+
+@pytest.mark.extensive
+def test_mitsuba_alignment_with_jaxfur_skin(tmp_path, request):
+    _need_mitsuba(request)
     import make_references as mk
 
     sm = sc.prepare_shape("sphere", str(tmp_path))
@@ -224,12 +229,7 @@ def test_cast_shadows_agree_with_mitsubas_ray_tests(tmp_path, request):
     """The G-buffer's visibility (shadow maps) against Mitsuba's ray tests from the same
     surface points on the reference dog (benchmarks/references/visibility_check.py), where
     the skin faces each light in full: they disagree only along shadow edges."""
-    if not request.config.getoption("--extensive", default=False):
-        pytest.skip("Mitsuba render: only with --extensive")
-    if not _have_mitsuba():
-        pytest.skip("mitsuba is not installed (pip install '.[references]')")
-    if not os.environ.get("DRJIT_LIBLLVM_PATH"):
-        pytest.skip("DRJIT_LIBLLVM_PATH is not set (LLVM 19: benchmarks/references/README.md)")
+    _need_mitsuba(request)
     import visibility_check as vc
 
     out = str(tmp_path)
