@@ -246,3 +246,36 @@ def test_cast_shadows_agree_with_mitsubas_ray_tests(tmp_path, request):
         assert light["disagree"] <= 0.01  # measured 0.06-0.09 % at 320 x 240
         assert abs(light["shadowed_gl"] - light["shadowed_mitsuba"]) <= 0.01
     assert max(light["shadowed_gl"] for light in res["lights"]) > 0.005  # some shadow
+
+
+def _cie_L(Y):
+    """CIE L* of a relative luminance (the hand formula, not jaxfur's)."""
+    return 116 * Y ** (1 / 3) - 16 if Y > (6 / 29) ** 3 else Y * (29 / 3) ** 3
+
+
+def test_score_against_a_twin_is_zero_for_itself_and_the_hand_delta_for_a_grey_step():
+    """``score_fit.score``'s twin columns: a grey disc (lit head-on) against itself scores
+    0, against a uniformly brighter grey twin ``|ΔL*|`` by the CIE formula per pixel and
+    blurred (a uniform image is its own blur within the mask); a twin of another shape is
+    an error naming it."""
+    import score_fit
+
+    h = w = 24
+    yy, xx = np.mgrid[:h, :w]
+    mask = (yy - 11.5) ** 2 + (xx - 11.5) ** 2 < 10**2
+    normal = np.zeros((3, h, w))
+    normal[2] = 1.0
+    lights = (jaxfur.Light(direction=jnp.array([0.0, 0.0, 1.0])),)
+    ref = np.where(mask, 0.18, 0.0)[None].repeat(3, 0)
+    twin = np.where(mask, 0.25, 0.0)[None].repeat(3, 0)
+    same = score_fit.score(ref, ref, mask, normal, lights, twin=ref)
+    other = score_fit.score(ref, ref, mask, normal, lights, twin=twin)
+    # grey: a* = b* = 0 and Y = the grey, to the rounding of the sRGB matrix's rows against
+    # the D65 white (~1e-7)
+    want = _cie_L(0.25) - _cie_L(0.18)
+    for name in ("all", "lit", "silhouette"):
+        assert same[name]["twin"] == 0.0 and same[name]["twin_blurred"] == 0.0
+        assert other[name]["twin"] == pytest.approx(want, rel=1e-6)
+        assert other[name]["twin_blurred"] == pytest.approx(want, rel=1e-6)
+    with pytest.raises(ValueError, match="twin: shape"):
+        score_fit.score(ref, ref, mask, normal, lights, twin=twin[:, :-1])

@@ -1,7 +1,8 @@
 """Fit quality against the strand references: the README's table (issue 11's done-when).
 
     python benchmarks/references/fit_table.py --refs REFS_DIR --out FITS_DIR \
-        [--only sphere_dense,dog_dense] [--json table.json] [-- EXTRA jaxfur fit ARGS]
+        [--only sphere_dense,dog_dense] [--twins TWINS_DIR] [--rescore] [--json table.json]
+        [-- EXTRA jaxfur fit ARGS]
 
 For every ``[[fit]]`` of ``REFS_DIR/manifest.toml`` (``make_references.py``): the default
 ``jaxfur fit`` command (no hand-picked free set, every target with its own scene file, so
@@ -10,6 +11,11 @@ the wet strands' flatter lie is the wet view's), timed as a whole command; then
 and after a σ = 3 px blur, beside the reference's own texture and noise floors), and the
 physical direction of the fitted dry → wet change: ``Kd`` lower, hair area ``l (rb + rt)
 / 2`` higher, the wet skin darker (``Kdskin`` wet < dry). Prints a Markdown table.
+
+``--twins``: the same references made again with another ``--seed`` (other strands and
+samples); each target is then scored beside its twin too (``score_fit --twin``: what an
+image exactly as right as the reference scores, per region). ``--rescore``: score the fit
+folders already in ``FITS_DIR`` again, without fitting (no wall times).
 """
 
 from __future__ import annotations
@@ -53,7 +59,13 @@ def run_fit(refs: str, fit: dict, out: str, extra: list[str]) -> dict:
     return {"command": " ".join(cmd), "wall_seconds": wall, "report": report}
 
 
-def score_targets(refs: str, fit: dict, out: str) -> list[dict]:
+def existing_fit(out: str) -> dict:
+    """A fit folder's ``report.json``, as ``run_fit`` returns it (no wall time)."""
+    with open(os.path.join(out, "report.json")) as fh:
+        return {"command": None, "wall_seconds": None, "report": json.load(fh)}
+
+
+def score_targets(refs: str, fit: dict, out: str, twins: str | None = None) -> list[dict]:
     sys.path.insert(0, HERE)
     import score_fit
 
@@ -65,6 +77,11 @@ def score_targets(refs: str, fit: dict, out: str) -> list[dict]:
         args = ["--reference", os.path.join(refs, image)]
         args += ["--scene", os.path.join(refs, name + ".toml")]
         args += ["--params", os.path.join(out, "params.json"), "--json", path]
+        if twins is not None:
+            twin = os.path.join(twins, image)
+            if not os.path.exists(twin):
+                raise SystemExit(f"--twins {twins}: no {image} (make it with make_references.py)")
+            args += ["--twin", twin]
         with contextlib.redirect_stdout(io.StringIO()):  # score_fit prints its JSON
             score_fit.main(args)
         with open(path) as fh:
@@ -89,28 +106,40 @@ def physical_direction(params: dict) -> dict:
     }
 
 
+def _num(v) -> str:
+    return "" if v is None else f"{v:.2f}"
+
+
 def markdown(results: list[dict]) -> str:
-    lines = [
-        "| reference | region | ΔE blurred | ΔE per pixel | texture floor | noise floor, blurred |",
-        "|---|---|---:|---:|---:|---:|",
-    ]
+    twins = any("twin" in row[reg] for res in results for row in res["scores"] for reg in REGIONS)
+    head = (
+        "| reference | region | ΔE blurred | ΔE per pixel | texture floor | noise floor, blurred |"
+    )
+    rule = "|---|---|---:|---:|---:|---:|"
+    if twins:
+        head += " twin, blurred | twin, per pixel |"
+        rule += "---:|---:|"
+    lines = [head, rule]
     for res in results:
         for row in res["scores"]:
             for reg in REGIONS:
                 r = row[reg]
-                noise = r.get("noise_floor_blurred")
-                lines.append(
+                line = (
                     f"| {row['reference']} | {reg} | {r['dE_blurred']:.2f} | {r['dE']:.2f} | "
-                    f"{r['texture_floor']:.2f} | {'' if noise is None else f'{noise:.2f}'} |"
+                    f"{r['texture_floor']:.2f} | {_num(r.get('noise_floor_blurred'))} |"
                 )
+                if twins:
+                    line += f" {_num(r.get('twin_blurred'))} | {_num(r.get('twin'))} |"
+                lines.append(line)
     lines += ["", "| fit | wall (s) | steps | converged | on a bound | Kd ↓ | area ↑ | skin ↓ |"]
     lines.append("|---|---:|---:|---|---|---|---|---|")
     for res in results:
         rep, ph = res["fit"]["report"], res["physical"]
         bounds = ", ".join(f"{k} ({v})" for k, v in rep.get("on_bounds", {}).items()) or "none"
         yes = {True: "yes", False: "**no**"}
+        wall = res["fit"]["wall_seconds"]
         lines.append(
-            f"| {res['name']} | {res['fit']['wall_seconds']:.1f} | {rep['steps']} | "
+            f"| {res['name']} | {'—' if wall is None else f'{wall:.1f}'} | {rep['steps']} | "
             f"{rep['converged']} | {bounds} | {yes[ph['Kd_lower']]} | "
             f"{yes[ph['area_higher']]} | {yes[ph['skin_darker']]} |"
         )
@@ -125,8 +154,12 @@ def main(argv=None) -> int:
     p.add_argument("--refs", required=True, help="a make_references.py folder (manifest.toml)")
     p.add_argument("--out", required=True, help="folder for one fit folder per [[fit]]")
     p.add_argument("--only", help="comma-separated fit names (default: every [[fit]])")
+    p.add_argument("--twins", help="the references made again with another --seed")
+    p.add_argument("--rescore", action="store_true", help="score the fits in --out again")
     p.add_argument("--json", help="write every number here")
     a = p.parse_args(argv)
+    if a.rescore and extra:
+        p.error("--rescore fits nothing: no jaxfur fit arguments after --")
     with open(os.path.join(a.refs, "manifest.toml"), "rb") as fh:
         fits = tomllib.load(fh)["fit"]
     if a.only:
@@ -134,8 +167,8 @@ def main(argv=None) -> int:
     results = []
     for fit in fits:
         out = os.path.join(a.out, fit["name"])
-        res = run_fit(a.refs, fit, out, extra)
-        scores = score_targets(a.refs, fit, out)
+        res = existing_fit(out) if a.rescore else run_fit(a.refs, fit, out, extra)
+        scores = score_targets(a.refs, fit, out, a.twins)
         results.append(
             {
                 "name": fit["name"],

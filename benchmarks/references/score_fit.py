@@ -1,7 +1,8 @@
 """Fit quality against a strand reference: CIE ΔE*ab per pixel and after a blur, per region.
 
     python benchmarks/references/score_fit.py --reference DIR/NAME.npy --scene DIR/NAME.toml
-        (--fitted FIT.npy | --params FITDIR/params.json) [--fu F] [--json OUT]
+        (--fitted FIT.npy | --params FITDIR/params.json) [--fu F] [--twin TWIN.npy]
+        [--json OUT]
 
 The fitted image is ``--fitted`` (linear (3, h, w)), or jaxfur's render of the scene with
 the fit's ``params.json`` (read by ``jaxfur.load_fit_params``, as ``jaxfur render
@@ -20,6 +21,15 @@ within the mask (the black background never bleeds in). Floors: ``noise`` is ΔE
 reference and the reference plus its Monte Carlo error estimate (``NAME.noise.npy``, half
 the difference of the even and odd render passes); ``texture`` is ΔE between the reference
 and its own blur: what a perfectly smooth image would score per pixel at best.
+
+``twin`` (with ``--twin``): ΔE, per pixel and blurred, between the reference and its twin,
+the same coat made again with other strands and samples (``make_references.py --seed 2``),
+in the reference's own regions: what an image exactly as right as the reference scores.
+The blur averages the strands out only at scales under its σ; what the twin keeps after it
+is the coat's larger-scale structure (wet clumps, glints) that no two realisations share,
+and, in the highlights (chosen as the reference's brightest pixels), the bias of choosing
+them. If the two differ by independent, equal errors, the coat's expected image would score
+about ``1/√2`` of the twin (for Gaussian errors, E|t₁| = E|t₁ − t₂|/√2).
 """
 
 from __future__ import annotations
@@ -32,8 +42,9 @@ import sys
 import numpy as np
 
 
-def score(reference, fitted, mask, normal, lights, noise=None) -> dict:
-    """Mean ΔE per region, per pixel and blurred, plus the reference's floors."""
+def score(reference, fitted, mask, normal, lights, noise=None, twin=None) -> dict:
+    """Mean ΔE per region, per pixel and blurred, plus the reference's floors (and the
+    twin's ΔE, given ``twin``: another realisation of the reference, module doc)."""
     from jaxfur.fitting._regions import blur_within, delta_e, regions
 
     reference = np.asarray(reference, np.float64)
@@ -50,6 +61,14 @@ def score(reference, fitted, mask, normal, lights, noise=None) -> dict:
         if noise is None
         else delta_e(blur_ref, blur_within(reference + np.asarray(noise), mask))
     )
+    if twin is not None:
+        twin = np.asarray(twin, np.float64)
+        if twin.shape != reference.shape:
+            raise ValueError(
+                f"twin: shape {twin.shape}, expected the reference's {reference.shape}"
+            )
+        twin_de = delta_e(reference, twin)
+        twin_blur = np.where(mask, delta_e(blur_ref, blur_within(twin, mask)), 0.0)
     out = {}
     for name, r in reg.items():
         row = {
@@ -61,6 +80,9 @@ def score(reference, fitted, mask, normal, lights, noise=None) -> dict:
         if noise_de is not None and r.any():
             row["noise_floor"] = float(noise_de[r].mean())
             row["noise_floor_blurred"] = float(noise_blur[r].mean())
+        if twin is not None and r.any():
+            row["twin"] = float(twin_de[r].mean())
+            row["twin_blurred"] = float(twin_blur[r].mean())
         out[name] = row
     lum = np.einsum("chw,c->hw", reference, [0.2126, 0.7152, 0.0722])
     out["light_outside_mask"] = float(lum[~mask].sum() / max(lum.sum(), 1e-30))
@@ -121,6 +143,7 @@ def main(argv=None) -> int:
     g.add_argument("--fitted", help="fitted linear image (3, h, w) .npy")
     g.add_argument("--params", help="params.json of a fit")
     p.add_argument("--fu", type=float, help="wetness to render the fit at (default: scene's)")
+    p.add_argument("--twin", help="the reference made again with another seed (NAME.npy)")
     p.add_argument("--json", help="write the scores here")
     p.add_argument("--save-fitted", help="write the fitted render here (.npy)")
     a = p.parse_args(argv)
@@ -137,8 +160,11 @@ def main(argv=None) -> int:
         jaxfur.save_npy(a.save_fitted, fitted)
     noise_path = a.reference[: -len(".npy")] + ".noise.npy"
     noise = np.load(noise_path) if os.path.exists(noise_path) else None
-    res = score(ref, fitted, np.asarray(gb.mask), np.asarray(gb.normal), scene.lights, noise)
+    twin = None if a.twin is None else np.load(a.twin).astype(np.float64)
+    res = score(ref, fitted, np.asarray(gb.mask), np.asarray(gb.normal), scene.lights, noise, twin)
     res["reference"], res["scene"] = a.reference, a.scene
+    if a.twin:
+        res["twin"] = a.twin
     res["fitted"] = a.fitted or a.params
     report(res, a.json)
     return 0
