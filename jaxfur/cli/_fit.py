@@ -609,12 +609,11 @@ def fit_command(args) -> int:
         report["regions"] = diagnostics(folder, res, view, light_sets, images, masks)
         write_fit(folder, None, res, report, factors)
         loss_plot(res.history, folder.file("loss.png"), title=f"{args.solver}")
-    passes = res.options.get("texture_passes")
-    passes = passes if isinstance(passes, list) else None  # a str: the second did not run
+    passes = res.options.get("texture_passes") or []
     solves = (
         f" in two solves ({'+'.join(str(p['steps']) for p in passes)}: the second sees through "
         f"a texture of {res.options['texture_sigma']:g} px, --texture-sigma)"
-        if passes
+        if len(passes) == 2
         else ""
     )
     print(

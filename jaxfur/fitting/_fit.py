@@ -187,7 +187,10 @@ def fit(
     progress
         ``progress(step, max_steps, losses, n_done)`` after every step of the finest level:
         ``losses`` a ``(1,)`` array (the loss), ``n_done`` 1 once the fit has stopped, else
-        0 (``fit_batch`` calls it alike, one loss per fit).
+        0 (``fit_batch`` calls it alike, one loss per fit). With the texture's two solves
+        (``texture_sigma``) one count runs through both: the first counts to at most
+        ``2 max_steps``, the second goes on from the first's last step, to at most its
+        steps plus ``max_steps``; ``n_done`` is 1 at the end of each solve.
     fit_fu
         ``fit_fu[i]`` makes target ``i``'s wetness an unknown (from ``fus[i]``, in (0, 1)).
     space
@@ -225,33 +228,64 @@ def fit(
     if int(pyramid) != pyramid or pyramid < 1:
         raise ValueError(f"pyramid = {pyramid!r}: expected a number of levels >= 1")
     loss, sigma = photo_defaults(loss, texture_sigma, space, target_kind)
-    kw = dict(solver=solver, max_steps=max_steps, mask=mask, progress=progress, fit_fu=fit_fu)
+    kw = dict(solver=solver, max_steps=max_steps, mask=mask, fit_fu=fit_fu)
     kw.update(space=space, loss=loss, robust_scale=robust_scale, blur=blur, pyramid=pyramid)
     kw.update(target_kind=target_kind)
-    first = _fit(gbuffer, lights, targets, fus, start, free, **kw)
+    first = _fit(
+        gbuffer,
+        lights,
+        targets,
+        fus,
+        start,
+        free,
+        **kw,
+        progress=_counted(progress, 0, 2 if sigma else 1),
+    )
     if sigma == 0:
         return first
     # the texture's part of the Jensen gap given back to the targets, then solved again
     # (_texture): the same shapes and options, so the same compiled programs
     corrected, note = second_targets(gbuffer, lights, targets, fus, mask, fit_fu, first, sigma)
     if corrected is None:  # nothing to correct by, or no texture: the first solve stands
-        return dataclasses.replace(
-            first, options={**first.options, "texture_sigma": sigma, "texture_passes": note}
-        )
+        options = {**first.options, "texture_sigma": sigma, "texture_passes": [_pass(first)]}
+        return dataclasses.replace(first, options={**options, "texture_note": note})
     # from the start again: resumed where the first ended, the second stays in its basin
     # (the dense sphere: blurred 3.05 / 4.92 against 3.00 / 4.81 from the start)
-    second = _fit(gbuffer, lights, corrected, fus, start, free, **kw)
+    second = _fit(
+        gbuffer,
+        lights,
+        corrected,
+        fus,
+        start,
+        free,
+        **kw,
+        progress=_counted(progress, first.steps, 1),
+    )
     return _joined(first, second, sigma)
+
+
+def _counted(progress, offset: int, solves: int):
+    """``progress`` with its steps counted on from ``offset`` and its most steps ``solves``
+    times the solve's plus ``offset`` (the texture's two solves show one count)."""
+    if progress is None or (offset == 0 and solves == 1):
+        return progress
+
+    def counted(step, n, losses, done):
+        progress(offset + step, offset + solves * n, losses, done)
+
+    return counted
+
+
+def _pass(r: FitResult) -> dict:
+    """One solve of the texture's, as ``options["texture_passes"]`` lists it."""
+    return {"steps": r.steps, "loss": r.loss, "converged": r.converged, "levels": r.levels}
 
 
 def _joined(first: FitResult, second: FitResult, sigma: float) -> FitResult:
     """The second pass's result, with the first's steps and times added and both passes
     in ``options["texture_passes"]``."""
     offset = first.history[-1][0] if first.history else 0.0
-    passes = [
-        {"steps": r.steps, "loss": r.loss, "converged": r.converged, "levels": r.levels}
-        for r in (first, second)
-    ]
+    passes = [_pass(first), _pass(second)]
     return dataclasses.replace(
         second,
         steps=first.steps + second.steps,

@@ -87,14 +87,23 @@ def test_a_fit_sees_through_a_texture(tiger_fit_problem):
     tex = np.asarray(targets) * (1 + 0.5 * _checker(h, w))[None, None]
     kw = dict(free=("albedo",), space="lab", loss="l2")
     plain = fit(gb, sc.lights, tex, [0.0, 1.0], truth, texture_sigma=0.0, **kw)
-    seen = fit(gb, sc.lights, tex, [0.0, 1.0], truth, texture_sigma=3.0, **kw)
+    counts = []
+    seen = fit(
+        gb, sc.lights, tex, [0.0, 1.0], truth, texture_sigma=3.0, **kw,
+        progress=lambda i, n, losses, done: counts.append((i, n)),
+    )  # fmt: skip
+    # one count through both solves: up by one a step, to the whole fit's steps
+    assert [i for i, _ in counts] == list(range(1, seen.steps + 1)), counts
+    assert all(i <= n for i, n in counts)
     assert np.all(np.asarray(plain.factors["albedo"]) < 0.92), plain.factors
     assert np.abs(np.asarray(seen.factors["albedo"]) - 1).max() < 0.015, seen.factors
     assert seen.options["texture_sigma"] == 3.0 and len(seen.options["texture_passes"]) == 2
     assert seen.steps == sum(p["steps"] for p in seen.options["texture_passes"])
     # the renders themselves hold no texture: one solve, and the report says why
     once = fit(gb, sc.lights, np.asarray(targets), [0.0, 1.0], truth, texture_sigma=3.0, **kw)
-    assert "no texture" in once.options["texture_passes"], once.options
+    assert len(once.options["texture_passes"]) == 1, once.options
+    assert once.options["texture_passes"][0]["steps"] == once.steps
+    assert "no texture" in once.options["texture_note"], once.options
 
 
 @pytest.mark.extensive
@@ -111,4 +120,29 @@ def test_a_first_solve_that_renders_no_finite_image_stands(tiger_fit_problem, mo
     monkeypatch.setattr(texture_module, "fitted_images", not_finite)
     kw = dict(free=("albedo",), space="lab", loss="l2")
     res = fit(gb, sc.lights, np.asarray(targets), [0.0, 1.0], truth, texture_sigma=3.0, **kw)
-    assert "not finite" in res.options["texture_passes"] and res.converged
+    assert "not finite" in res.options["texture_note"] and res.converged
+    assert [p["steps"] for p in res.options["texture_passes"]] == [res.steps]
+
+
+def test_the_two_solves_show_one_count():
+    """``_counted``: the first of two solves counts to at most twice its steps, the second
+    goes on from the first's last step; one solve's progress is passed as it is."""
+    from jaxfur.fitting._fit import _counted
+
+    calls = []
+
+    def record(*a):
+        calls.append(a)
+
+    first, second = _counted(record, 0, 2), _counted(record, 14, 1)
+    first(1, 100, [0.5], 0)
+    first(14, 100, [0.25], 1)
+    second(1, 100, [0.2], 0)
+    second(13, 100, [0.1], 1)
+    assert calls == [
+        (1, 200, [0.5], 0),
+        (14, 200, [0.25], 1),
+        (15, 114, [0.2], 0),
+        (27, 114, [0.1], 1),
+    ]
+    assert _counted(record, 0, 1) is record and _counted(None, 14, 1) is None
