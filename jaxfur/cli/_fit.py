@@ -128,6 +128,15 @@ def _losses(p) -> None:
         help="compare images blurred by a Gaussian of SIGMA pixels (default 0: none)",
     )
     p.add_argument(
+        "--pool",
+        type=int,
+        choices=(1, 2, 4, 8),
+        metavar="K",
+        help="compare the mean residual of K x K pixel blocks (1, 2, 4 or 8) instead of single "
+        "pixels: a strand texture averages out, and a step costs the same (not with --blur); "
+        "default: 8 for --target-kind photo without --blur, else 1",
+    )
+    p.add_argument(
         "--texture-sigma",
         type=float,
         metavar="SIGMA",
@@ -502,6 +511,8 @@ def fit_command(args) -> int:
                 f"{flag} {v}: expected a value > 0 (--blur and --texture-sigma >= 0, "
                 "--pyramid 1 to 8)"
             )
+    if args.pool is not None and args.pool > 1 and args.blur > 0:
+        raise UsageError(f"--pool {args.pool} with --blur {args.blur}: choose one way to average")
     space = loss_space(args.space, args.target_kind)
     if args.texture_sigma is not None and args.texture_sigma > 0 and space != "lab":
         raise UsageError(
@@ -551,6 +562,7 @@ def fit_command(args) -> int:
         loss=args.loss,
         robust_scale=args.robust_scale,
         blur=args.blur,
+        pool=args.pool,
         texture_sigma=args.texture_sigma,
         target_kind=args.target_kind,
     )

@@ -22,6 +22,7 @@ from ..model._params import WetDry
 from ..scene._factors import factor_gbuffer
 from ._kept import keeping
 from ._lm import FTOL, PHOTO_FTOL, Settings
+from ._losses import default_pool
 from ._problem import FitProblem
 from ._residuals import SPACES, image_residual, stack_views  # noqa: F401  (re-exported)
 from ._result import FitResult, outcome, result_factors
@@ -88,6 +89,7 @@ def compile_fit(
     loss: str | None = None,
     robust_scale: float | None = None,
     blur: float = 0.0,
+    pool: int | None = None,
     texture_sigma: float | None = None,
     target_kind: str = "render",
 ) -> None:
@@ -101,7 +103,7 @@ def compile_fit(
     Arguments
     ---------
     gbuffer, lights, targets, fus, start, free, solver, mask, fit_fu, space, loss,
-    robust_scale, blur, texture_sigma, target_kind
+    robust_scale, blur, pool, texture_sigma, target_kind
         As ``fit``'s (``texture_sigma``'s two passes share one set of programs), of the
         same shapes, maps and values where they are not data (the
         lights, wetness, start and options: a program is shared only where it is the same
@@ -114,6 +116,7 @@ def compile_fit(
     if not keeping():
         return
     loss, _ = photo_defaults(loss, texture_sigma, space, target_kind)
+    pool = default_pool(pool, blur, target_kind)
     _, _, problem = _problem_of(
         gbuffer,
         lights,
@@ -129,6 +132,7 @@ def compile_fit(
         loss=loss,
         robust_scale=robust_scale,
         blur=blur,
+        pool=pool,
     )
     problem.program.compile_everything_ahead(problem.fus, problem.targets, problem.masks)
 
@@ -150,6 +154,7 @@ def fit(
     loss: str | None = None,
     robust_scale: float | None = None,
     blur: float = 0.0,
+    pool: int | None = None,
     texture_sigma: float | None = None,
     pyramid: int = 1,
     target_kind: str = "render",
@@ -188,9 +193,9 @@ def fit(
         ``progress(step, max_steps, losses, n_done)`` after every step of the finest level:
         ``losses`` a ``(1,)`` array (the loss), ``n_done`` 1 once the fit has stopped, else
         0 (``fit_batch`` calls it alike, one loss per fit). With the texture's two solves
-        (``texture_sigma``) one count runs through both: the first counts to at most
-        ``2 max_steps``, the second goes on from the first's last step, to at most its
-        steps plus ``max_steps``; ``n_done`` is 1 at the end of each solve.
+        (``texture_sigma``) one count runs through both: the second goes on from the
+        first's last step, to at most its steps plus ``max_steps``; ``n_done`` is 1 at the
+        end of each solve.
     fit_fu
         ``fit_fu[i]`` makes target ``i``'s wetness an unknown (from ``fus[i]``, in (0, 1)).
     space
@@ -205,6 +210,10 @@ def fit(
         (``_losses.robust_scale``).
     blur
         The sigma in pixels of a Gaussian applied to the masked residual.
+    pool
+        The side (1, 2, 4 or 8 pixels) of the square blocks whose mean residual the loss
+        compares, instead of single pixels (``_losses.pooled``; not with ``blur``); default
+        (``None``) ``PHOTO_POOL_PX`` (8) for ``target_kind="photo"`` without ``blur``, else 1.
     texture_sigma
         With ``space="lab"``: the scale in pixels of a texture the targets hold and the
         model does not draw (strands, glints). Compared pixel by pixel in CIELAB such a
@@ -228,8 +237,10 @@ def fit(
     if int(pyramid) != pyramid or pyramid < 1:
         raise ValueError(f"pyramid = {pyramid!r}: expected a number of levels >= 1")
     loss, sigma = photo_defaults(loss, texture_sigma, space, target_kind)
+    pool = default_pool(pool, blur, target_kind)
     kw = dict(solver=solver, max_steps=max_steps, mask=mask, fit_fu=fit_fu)
-    kw.update(space=space, loss=loss, robust_scale=robust_scale, blur=blur, pyramid=pyramid)
+    kw.update(space=space, loss=loss, robust_scale=robust_scale, blur=blur, pool=pool)
+    kw.update(pyramid=pyramid)
     kw.update(target_kind=target_kind)
     first = _fit(
         gbuffer,
@@ -239,7 +250,7 @@ def fit(
         start,
         free,
         **kw,
-        progress=_counted(progress, 0, 2 if sigma else 1),
+        progress=progress,
     )
     if sigma == 0:
         return first
@@ -259,19 +270,19 @@ def fit(
         start,
         free,
         **kw,
-        progress=_counted(progress, first.steps, 1),
+        progress=_counted(progress, first.steps),
     )
     return _joined(first, second, sigma)
 
 
-def _counted(progress, offset: int, solves: int):
-    """``progress`` with its steps counted on from ``offset`` and its most steps ``solves``
-    times the solve's plus ``offset`` (the texture's two solves show one count)."""
-    if progress is None or (offset == 0 and solves == 1):
+def _counted(progress, offset: int):
+    """``progress`` with its steps, and the most steps, counted on from ``offset`` (the
+    texture's second solve goes on from the first's last step)."""
+    if progress is None or offset == 0:
         return progress
 
     def counted(step, n, losses, done):
-        progress(offset + step, offset + solves * n, losses, done)
+        progress(offset + step, offset + n, losses, done)
 
     return counted
 
@@ -299,7 +310,7 @@ def _joined(first: FitResult, second: FitResult, sigma: float) -> FitResult:
 
 def _fit(
     gbuffer, lights, targets, fus, start, free, *, solver, max_steps, mask, progress, fit_fu,
-    space, loss, robust_scale, blur, pyramid, target_kind,
+    space, loss, robust_scale, blur, pool, pyramid, target_kind,
 ) -> FitResult:  # fmt: skip
     """One solve of ``fit`` (no texture pass)."""
     opt, lm, problem = _problem_of(
@@ -317,6 +328,7 @@ def _fit(
         loss=loss,
         robust_scale=robust_scale,
         blur=blur,
+        pool=pool,
     )
     levels = problem.pyramid(pyramid)
     compile_s = prepare_s = run_s = 0.0
@@ -380,6 +392,7 @@ def _fit(
         loss=p.options.loss,
         robust_scale=p.scale,
         blur=blur,
+        pool=pool,
         texture_sigma=0.0,
         pyramid=len(levels),
         target_kind=target_kind,

@@ -9,6 +9,8 @@
 - Blurred residuals: a Gaussian of ``sigma`` pixels applied to the masked residual and
   normalised by the blurred mask (normalised convolution: the silhouette is not darkened by
   the zeros outside it), ``B(m r) / B(m)``; linear, so the Jacobian is blurred alike.
+- Pooled residuals: the mean residual of square blocks of pixels, within the fit's tiles
+  (``pooled``); the photo default (``default_pool``).
 - Pyramids: 2x2 box pooling of the G-buffer (vectors averaged, renormalised by the shader;
   a pooled pixel is covered only if all four are) and of the targets, coarse to fine.
 """
@@ -262,3 +264,60 @@ def pyramid_levels(h: int, w: int, levels: int, min_side: int = 16) -> int:
     while n < levels and min(h, w) >> n >= min_side:
         n += 1
     return n
+
+
+POOLS = (1, 2, 4, 8)  # the block sides a pooled residual may have: divisors of the fit's tile
+# A photo fit's residual: 8 x 8 blocks (README, *Fitting*: on the ten strand references the
+# mean blurred ΔE 2.52 -> 2.45 and the highlights' 7.74 -> 6.63, per pixel 5.61 -> 5.68)
+PHOTO_POOL_PX = 8
+
+
+def default_pool(pool, blur: float, target_kind: str) -> int:
+    """A fit's ``pool``, ``None`` giving the target kind's default: ``PHOTO_POOL_PX`` for a
+    ``photo`` without a blurred residual, else 1; a given one is checked (``POOLS``, not
+    with ``blur``)."""
+    if pool is None:
+        return PHOTO_POOL_PX if target_kind == "photo" and not blur > 0 else 1
+    if isinstance(pool, bool) or pool not in POOLS:
+        raise ValueError(f"pool = {pool!r}: expected a block side of {', '.join(map(str, POOLS))}")
+    if pool > 1 and blur > 0:
+        raise ValueError(f"pool = {pool} with blur = {blur}: choose one way to average")
+    return int(pool)
+
+
+def pooled(r, m, k: int):
+    """The residual of ``k x k`` blocks, spread back over their pixels: each pixel holds
+    ``sum_b(m r) / (k sqrt(sum_b m))`` of its block ``b`` (0 where the mask misses the
+    block), so that the block's ``k²`` squares sum to ``(sum_b m r)² / sum_b m``: the
+    squared mean residual, weighted by the pixels it is the mean of, as ``k²`` pixels of a
+    uniform residual weigh. A robust loss of these values is the same loss of the block's
+    value with its scale times ``k`` (``k² rho_delta(x / k) = rho_{k delta}(x)`` for Huber;
+    the default scale, from the residuals' spread, takes that factor with it). Linear in
+    ``r``: the Jacobian is pooled alike. The strands and glints of a photograph average out
+    within a block, as in ``blur`` (the metric's blur, ``_regions``), where the pixels
+    stay independent of their neighbours outside it: no halo rows, and the pass still skips
+    the blocks no mask covers.
+
+    Arguments
+    ---------
+    r
+        ``(..., rows, w)`` masked residuals, ``rows`` and ``w`` multiples of ``k``.
+    m
+        The mask, broadcasting against ``r``.
+    k
+        The block's side (``POOLS``).
+
+    Returns
+    -------
+    ``r``'s shape.
+    """
+    *lead, rows, w = r.shape
+    mm = jnp.broadcast_to(m, r.shape)
+
+    def sums(x):
+        return jnp.sum(jnp.reshape(x, (*lead, rows // k, k, w // k, k)), axis=(-3, -1))
+
+    num, den = sums(mm * r), sums(mm)
+    ok = den > 0
+    block = jnp.where(ok, num / (k * jnp.sqrt(jnp.where(ok, den, 1.0))), 0.0)
+    return jnp.repeat(jnp.repeat(block, k, axis=-2), k, axis=-1)

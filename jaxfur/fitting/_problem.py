@@ -34,7 +34,7 @@ from ..model._concrete import to_device
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
 from ._checks import batch_sharding, check_data, check_lights
-from ._losses import check_loss, pool_gbuffer, pool_images, pool_masks, pyramid_levels
+from ._losses import POOLS, check_loss, pool_gbuffer, pool_images, pool_masks, pyramid_levels
 from ._losses import robust_scale as _robust_scale
 from ._program import Options, Program
 from ._residuals import SPACES, loss_space
@@ -133,6 +133,7 @@ class FitProblem:
         loss: str = "l2",
         robust_scale: float | None = None,
         blur: float = 0.0,
+        pool: int = 1,
         target_kind: str = "render",
         project_linear: bool = False,
     ) -> FitProblem:
@@ -161,6 +162,9 @@ class FitProblem:
             The loss: ``linear`` or ``lab`` (default ``lab`` for ``target_kind="photo"``),
             ``l2``, ``huber`` or ``cauchy`` with its scale (default: from the start's
             residuals), a Gaussian blur of ``blur`` pixels of the masked residual.
+        pool
+            The residual of ``pool x pool`` blocks instead of single pixels
+            (``_losses.pooled``): one of ``POOLS``, not with ``blur``.
         target_kind
             ``render`` or ``photo``: the default free set and loss space.
         project_linear
@@ -179,6 +183,12 @@ class FitProblem:
             raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
         if not (blur >= 0 and math.isfinite(blur)):
             raise ValueError(f"blur = {blur!r}: expected a sigma >= 0 in pixels")
+        if isinstance(pool, bool) or pool not in POOLS:
+            raise ValueError(
+                f"pool = {pool!r}: expected a block side of {', '.join(map(str, POOLS))}"
+            )
+        if pool > 1 and blur > 0:
+            raise ValueError(f"pool = {pool} with blur = {blur}: choose one way to average")
         targets, fus, m, fit_fu, per_view = check_data(gbuffer, targets, fus, mask, fit_fu)
         n = targets.shape[0]
         lights = check_lights(lights, n, per_view)
@@ -189,7 +199,7 @@ class FitProblem:
         if not moved:  # nothing but linear unknowns: solve them as ordinary ones
             moved, projected = keys, []
         plan = bounds_plan(moved, start)
-        opts = Options(space, loss, float(blur))
+        opts = Options(space, loss, float(blur), int(pool))
         program = Program(gbuffer, lights, n, start, moved, projected, plan, fit_fu, opts)
         nat = start_values(keys, start, fus)
         return cls(
@@ -315,8 +325,17 @@ class FitProblem:
 
     @property
     def n_eff(self) -> int:
-        """The residuals that see the unknowns: 3 channels of every masked pixel."""
-        return int(3 * float(self.masks.sum()))
+        """The residuals that see the unknowns: 3 channels of every masked pixel, or of
+        every block a mask touches with a pooled residual."""
+        k = self.options.pool
+        m = np.asarray(self.masks) > 0
+        if k > 1:
+            h, w = m.shape[-2:]
+            m = np.pad(m, [(0, 0)] * (m.ndim - 2) + [(0, -h % k), (0, -w % k)])
+            m = m.reshape(*m.shape[:-2], m.shape[-2] // k, k, m.shape[-1] // k, k).any(
+                axis=(-3, -1)
+            )
+        return int(3 * m.sum())
 
     @cached_property
     def u0(self) -> dict:

@@ -48,7 +48,7 @@ from ..model._features import Features
 from ..model._split import GBUFFER_ROOTS, ShadingSplit, root_values
 from ._compact import permute_tiles, tile_order, unpermute_tiles
 from ._kept import arg_types, compile_ahead, compile_program, keeping, kept_value
-from ._losses import blur_rows_cols, gaussian_kernel, halo, rho, weight
+from ._losses import blur_rows_cols, gaussian_kernel, halo, pooled, rho, weight
 from ._unknowns import CHANNELS, LINEAR, Unknown, natural
 
 TILE = 8  # sandwich tiles are TILE x TILE pixels (all targets and channels together)
@@ -72,11 +72,15 @@ class Options:
         ``l2``, ``huber`` or ``cauchy``.
     blur
         Sigma in pixels of the blurred residual (0: none).
+    pool
+        Side in pixels of the square blocks whose mean the residual is (1: none;
+        ``_losses.pooled``).
     """
 
     space: str = "linear"  # "linear" | "lab"
     loss: str = "l2"  # "l2" | "huber" | "cauchy"
     blur: float = 0.0  # sigma in pixels of the blurred residual; 0: none
+    pool: int = 1  # side of the residual's blocks (a divisor of TILE); 1: per pixel
 
 
 def block_rows(h: int, w: int, per_pixel: int = 1, halo_rows: int = 0) -> int:
@@ -444,6 +448,8 @@ class Program:
             den = blur_rows_cols(mm, self.kernel, valid_rows=True)
             inner = mm[..., self.halo : self.halo + self.R, :]
             r = jnp.where(inner > 0, num / jnp.where(den > 0, den, 1), 0) * inner
+        if self.opts.pool > 1:  # block means, within whole tiles (the layout keeps them)
+            r = pooled(r, mm, self.opts.pool)
         return r
 
     # -- one pass: the normal equations ----------------------------------------------------

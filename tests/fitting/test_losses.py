@@ -12,7 +12,15 @@ import pytest
 
 import jaxfur
 from jaxfur.fitting import fit, stack_views
-from jaxfur.fitting._losses import pool_gbuffer, pool_masks, rho, weight
+from jaxfur.fitting._losses import (
+    PHOTO_POOL_PX,
+    default_pool,
+    pool_gbuffer,
+    pool_masks,
+    pooled,
+    rho,
+    weight,
+)
 
 KDKSP = ("Kd", "Ks", "p")
 
@@ -67,6 +75,53 @@ def test_a_robust_loss_sees_through_outliers(problem):
     assert hub.converged, hub.message
     assert _err(hub, truth) < 0.02 and _err(l2, truth) > 5 * _err(hub, truth)
     assert hub.options["loss"] == "huber" and hub.options["robust_scale"] > 0
+
+
+def test_a_pooled_residual_is_the_block_mean_weighted_by_its_pixels():
+    """``pooled``: over each 4 x 4 block the squares sum to ``(sum m r)² / sum m`` (hand
+    formula, float64), a block the mask misses is 0, and Huber of the spread values is
+    Huber of the block's value with its scale times 4."""
+    rng = np.random.default_rng(3)
+    r = rng.normal(size=(2, 3, 8, 12))
+    m = (rng.random((2, 1, 8, 12)) < 0.7).astype(np.float64)
+    m[0, :, :4, :4] = 0  # a block no pixel of the mask is in
+    p = np.asarray(pooled(jnp.asarray(r * m), jnp.asarray(m), 4))
+    d = 0.3
+    for y in range(0, 8, 4):
+        for x in range(0, 12, 4):
+            blk = (slice(None), slice(None), slice(y, y + 4), slice(x, x + 4))
+            num = (r * m)[blk].sum(axis=(-2, -1))  # (2, 3)
+            den = np.broadcast_to(m[blk], r[blk].shape).sum(axis=(-2, -1))
+            want = np.where(den > 0, num**2 / np.where(den > 0, den, 1), 0.0)
+            got = (p[blk] ** 2).sum(axis=(-2, -1))
+            assert np.allclose(got, want, rtol=1e-12, atol=1e-300)
+            value = np.where(den > 0, num / np.sqrt(np.where(den > 0, den, 1)), 0.0)
+            spread = np.asarray(rho(jnp.asarray(p[blk]), d, "huber")).sum(axis=(-2, -1))
+            block = np.asarray(rho(jnp.asarray(value), 4 * d, "huber"))
+            assert np.allclose(spread, block, rtol=1e-12)
+    assert not p[0, :, :4, :4].any()
+
+
+def test_the_pool_a_fit_takes_by_default():
+    """8 x 8 for a photo without a blur, else per pixel; a given one is checked."""
+    assert PHOTO_POOL_PX == 8
+    assert default_pool(None, 0.0, "photo") == 8 and default_pool(None, 2.0, "photo") == 1
+    assert default_pool(None, 0.0, "render") == 1 and default_pool(2, 0.0, "render") == 2
+    for bad in (3, 16, 0, True, 2.5):
+        with pytest.raises(ValueError, match="pool = .*expected a block side of 1, 2, 4, 8"):
+            default_pool(bad, 0.0, "photo")
+    with pytest.raises(ValueError, match="pool = 4 with blur = 1.5: choose one"):
+        default_pool(4, 1.5, "photo")
+
+
+@pytest.mark.extensive
+def test_a_pooled_residual_finds_the_same_answer(problem):
+    """On exact renders a pooled residual (4 x 4 blocks) recovers the truth as the
+    per-pixel one does (the default suite: its normal equations against the explicit
+    Jacobian, test_normal_equations.py)."""
+    sc, gb, truth, targets, start = problem
+    res = fit(gb, sc.lights, targets, [0.0, 1.0], start, free=KDKSP, pool=4)
+    assert res.converged and _err(res, truth) < 1e-3 and res.options["pool"] == 4
 
 
 @pytest.mark.extensive

@@ -110,6 +110,21 @@ def _explicit_gram(flat, v0, masks, opts, delta):
                 * (masks[:, None] > 0)
             )
         cols = out
+    if opts.pool > 1:  # each k x k block's masked mean times sqrt(its pixels), spread / k
+        k, out = opts.pool, []
+        for c in cols:
+            pooled = np.zeros_like(c)
+            for t in range(c.shape[0]):
+                m = masks[t] > 0
+                for y in range(0, c.shape[-2], k):
+                    for x in range(0, c.shape[-1], k):
+                        cover = m[y : y + k, x : x + k]
+                        if cover.any():
+                            mean = c[t, :, y : y + k, x : x + k][:, cover].mean(axis=1)
+                            value = mean * np.sqrt(cover.sum()) / k
+                            pooled[t, :, y : y + k, x : x + k] = value[:, None, None]
+            out.append(pooled)
+        cols = out
     r = cols[-1]
     if opts.loss == "huber":
         w = np.where(np.abs(r) <= delta, 1.0, delta / np.maximum(np.abs(r), 1e-300))
@@ -264,6 +279,26 @@ def test_every_kind_of_node_robust_blurred_several_blocks(sphere16, monkeypatch,
                                                     delta=0.02)  # fmt: skip
     assert prog.nb == 2 and prog.halo == 5
     _check(out, G_ref, f_ref, prog, r_old, cols, d, loss="huber")
+
+
+def test_pooled_residual_robust_in_lab_with_tiles_moved(sphere16, monkeypatch):
+    """A pooled residual (``Options.pool``: 4 x 4 blocks) in CIELAB with Huber weights,
+    blocks the narrowed mask covers in part, and the covered tiles moved to the front (the
+    pooling stays inside whole tiles): the normal equations, loss, residual, reduction and
+    tile sums equal the explicit float64 Jacobian's, pooled block by block in NumPy."""
+    monkeypatch.setattr(_program, "BLOCK_PIXELS", 8 * 16)  # blocks of one row of tiles
+    gb, lights = sphere16
+    keep = np.ones((16, 16))
+    keep[:8, 8:] = 0  # tile 1 left out: tiles 2 and 3 move up
+    opts = Options(space="lab", loss="huber", pool=4)
+    prog, out, G_ref, f_ref, cols, old, d = _case(
+        gb, lights, ("dry.l", "wet.Ks"), fus=(0.3, 0.8), opts=opts, keep=keep, delta=0.01
+    )
+    assert list(np.asarray(old[1]["perm"]))[:3] == [0, 2, 3]
+    # the references' blocks: constant over each 4 x 4, and some partly masked
+    r = cols[-1]
+    assert np.allclose(r[..., ::4, ::4].repeat(4, -2).repeat(4, -1), r)
+    _check(out, G_ref, f_ref, prog, old, cols, d, loss="huber")
 
 
 def test_one_jvp_each_in_the_default_suite(sphere16, monkeypatch):

@@ -67,6 +67,21 @@ def test_the_residual_count_and_the_data_of_another_fit(ks_problem):
         problem.with_data(dataclasses.replace(gb, wetness=None), targets, [0.0, 1.0])
 
 
+def test_a_pooled_residual_counts_the_blocks_it_touches(ks_problem):
+    """With 8 x 8 blocks the standard errors count three channels of every block some mask
+    pixel is in (counted here block by block), not of every pixel."""
+    sc, gb, targets, truth, problem = ks_problem
+    pooled = dataclasses.replace(problem, options=dataclasses.replace(problem.options, pool=8))
+    m = np.asarray(problem.masks) > 0
+    blocks = sum(
+        bool(m[t, y : y + 8, x : x + 8].any())
+        for t in range(m.shape[0])
+        for y in range(0, m.shape[1], 8)
+        for x in range(0, m.shape[2], 8)
+    )
+    assert 0 < blocks < m.sum() and pooled.n_eff == 3 * blocks
+
+
 @pytest.mark.parametrize("n_lights, want", [(None, []), (1, []), (3, [1, 2])])
 def test_fill_lights_are_every_light_but_the_first(n_lights, want):
     """The first light's intensity is the scale the albedo and skin factors carry (with

@@ -125,8 +125,8 @@ def test_a_first_solve_that_renders_no_finite_image_stands(tiger_fit_problem, mo
 
 
 def test_the_two_solves_show_one_count():
-    """``_counted``: the first of two solves counts to at most twice its steps, the second
-    goes on from the first's last step; one solve's progress is passed as it is."""
+    """``_counted``: the second solve's steps, and its most steps, go on from the first's
+    last step; the first's progress is passed as it is."""
     from jaxfur.fitting._fit import _counted
 
     calls = []
@@ -134,15 +134,8 @@ def test_the_two_solves_show_one_count():
     def record(*a):
         calls.append(a)
 
-    first, second = _counted(record, 0, 2), _counted(record, 14, 1)
-    first(1, 100, [0.5], 0)
-    first(14, 100, [0.25], 1)
+    second = _counted(record, 14)
     second(1, 100, [0.2], 0)
     second(13, 100, [0.1], 1)
-    assert calls == [
-        (1, 200, [0.5], 0),
-        (14, 200, [0.25], 1),
-        (15, 114, [0.2], 0),
-        (27, 114, [0.1], 1),
-    ]
-    assert _counted(record, 0, 1) is record and _counted(None, 14, 1) is None
+    assert calls == [(15, 114, [0.2], 0), (27, 114, [0.1], 1)]
+    assert _counted(record, 0) is record and _counted(None, 14) is None
