@@ -18,7 +18,8 @@
  * weights are multiplied by its visibility plane vis[i hw + p] before the channels, as
  * _one_pass.pixel_weights does (a shadowed light is computed too: NaN in, NaN out, as JAX).
  * The second, white lobe (F_SECOND_LOBE, docs/model.md R32: of the unshifted tangent T,
- * outside f_dir, untinted) joins the white specular weight b before that multiplication.
+ * outside f_dir, untinted) joins the white specular weight b before that multiplication;
+ * its Ks2 and p2 vary with wetness like Ks and p (R33: per pixel, second_params_).
  * Rows of blocks are spread over POSIX threads; the GIL is released while they run. Kernel
  * clones for AVX-512 and AVX2 with a portable default are chosen at load time (gcc
  * target_clones) when JAXFUR_CLONES is defined.
@@ -93,11 +94,12 @@ enum {
 };
 
 /* FurParams fields in jaxfur.model.FIELDS order, then the wet values of WET_FIELDS
- * (l, rb, Kd, Ks, p, Kdskin), then fu. */
+ * (l, rb, Kd, Ks, p, Kdskin, Ks2, p2), then fu. */
 enum { P_L, P_RB, P_RT, P_D, P_NI, P_KD, P_KS, P_P, P_RR, P_RTR, P_RS, P_WMIN, P_WMAX, P_S,
        P_KDSKIN, P_TINT, P_SHIFT, P_KS2, P_P2, N_FIELDS };
-/* (P_KS2, P_P2: the second, white lobe, R32, F_SECOND_LOBE: second_lobe, second_weights) */
-enum { W_L = N_FIELDS, W_RB, W_KD, W_KS, W_P, W_KDSKIN, P_FU, N_PARAMS };
+/* (P_KS2, P_P2: the second, white lobe, R32, F_SECOND_LOBE: second_lobe, second_weights;
+ * with their wet values W_KS2, W_P2 (R33) per pixel in Scratch.Ks2, p2: second_params_) */
+enum { W_L = N_FIELDS, W_RB, W_KD, W_KS, W_P, W_KDSKIN, W_KS2, W_P2, P_FU, N_PARAMS };
 
 static const float TABLE_X[5] = {JAXFUR_TABLE_X};
 static const float TABLE_Y[5] = {JAXFUR_TABLE_Y};
@@ -189,6 +191,8 @@ typedef struct {
     float cTL[3][BLOCK], sin_TL[BLOCK], NL[BLOCK], aL[BLOCK], base[BLOCK], om[BLOCK];
     float pw[BLOCK], t1[BLOCK], t2[BLOCK], ok[BLOCK];
     float pw2[BLOCK], lg[BLOCK]; /* the second lobe's power (R32); pow_block_'s logarithm */
+    float Ks2[BLOCK], p2[BLOCK]; /* the second lobe's local parameters (R33): second_params_ */
+    float fw[BLOCK]; /* the local wetness (stage_view, written only with local wetness) */
 } Scratch;
 
 /* _opacity.alpha_f over a block: -expm1(ni log1p(-alpha_h)), alpha_h = D A_h sin(V,T) / V.N
@@ -286,9 +290,9 @@ INLINE int pow_block_(Scratch *S, const float *base, const float *sine2, const f
     return 1;
 }
 
-/* safe_pow of the base pow_block_ saw, at the uniform exponent p1, from the logarithm it
- * wrote into lg (`any`: its return value): the same values as pow_block_ of that base */
-INLINE void pow_again_(const float *base, const float *lg, int any, float p1, float *out,
+/* safe_pow of the base pow_block_ saw, at the exponent plane p, from the logarithm it wrote
+ * into lg (`any`: its return value): the same values as pow_block_ of that base */
+INLINE void pow_again_(const float *base, const float *lg, int any, const float *p, float *out,
                        int n) {
     if (!any) {
         memset(out, 0, sizeof(float) * (size_t)n);
@@ -296,7 +300,7 @@ INLINE void pow_again_(const float *base, const float *lg, int any, float p1, fl
     }
 #pragma omp simd
     for (int j = 0; j < n; j++) {
-        float e = expf(p1 * lg[j]);
+        float e = expf(p[j] * lg[j]);
         out[j] = base[j] > SQRT_TINY ? e : 0.0f;
     }
 }
@@ -357,6 +361,7 @@ INLINE void stage_view(const Job *J, Scratch *S, Py_ssize_t i0, int n, const int
             float mw = wm[j], md = dm[j]; /* loaded always: a select, not a branch */
             float m = usel_(w1_m, mw, usel_(w2_m, md, 1.0f - mw));
             f = usel_(local_m, map_wetness_(fu, m), fu);
+            S->fw[j] = f; /* for second_params_ (R33) */
         }
         float l = P[P_L], rb = P[P_RB], Kd = P[P_KD], Ks = P[P_KS], p = P[P_P];
         float Kdskin = P[P_KDSKIN];
@@ -413,6 +418,25 @@ INLINE void view_cos_TE_(const Job *J, Scratch *S, Py_ssize_t i0, int n) {
     }
 }
 
+/* local_params for the second lobe (R33): Ks2 and p2 of (3.20), as stage_view mixes Ks and
+ * p, at its wetness (fu, or with local wetness the plane S->fw it wrote), into S->Ks2,
+ * S->p2, once a block with F_SECOND_LOBE. A loop of its own, not one more term of
+ * stage_view's specialisations: a scene without a second lobe runs them as before (one
+ * store more with local wetness: no measurable cost; recomputing the local wetness here
+ * instead cost 6 % of a second-lobe scene at 1024^2). local: a constant where inlined. */
+INLINE void second_params_(const Job *J, Scratch *S, int n, const int local) {
+    const float *P = J->P;
+    const float fu = P[P_FU], ks2 = P[P_KS2], p2 = P[P_P2];
+    const float ks2_w = P[W_KS2], p2_w = P[W_P2];
+    const uint32_t wd_m = MASK((J->flags & F_WET_DRY) != 0);
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float f = local ? S->fw[j] : fu;
+        S->Ks2[j] = usel_(wd_m, ks2 + f * (ks2_w - ks2), ks2);
+        S->p2[j] = usel_(wd_m, p2 + f * (p2_w - p2), p2);
+    }
+}
+
 /* channel_tail's sum for one light over a block (3.16, 3.19), from the weights a, b, c of
  * pixel_weights: with a skin colour, else psi_skin = Kdskin albedo in one plane d = a +
  * Kdskin c. With a cast shadow (`cast`, a constant where inlined) the weights are first
@@ -462,7 +486,6 @@ INLINE void second_weights_(const Job *J, Scratch *S, float *pb, int n, const in
                             const int hair_shadow) {
     const float *P = J->P;
     const float rs = P[P_RS], wmin = P[P_WMIN], wmax = P[P_WMAX], s = P[P_S];
-    const float ks2 = P[P_KS2];
     const int width_ok = wmax - wmin > EPS2;
     const float width_1 = width_ok ? wmax - wmin : 1.0f;
     const uint32_t width_m = MASK(width_ok);
@@ -472,7 +495,7 @@ INLINE void second_weights_(const Job *J, Scratch *S, float *pb, int n, const in
         if (surface) /* f_surface (3.6) */
             fs = 1.0f + rs * (smoothstep37_(S->NL[j], wmin, width_1, width_m) - 1.0f);
         if (hair_shadow) w_hair = aE * (1.0f - s * S->aL[j]); /* (3.18) */
-        pb[j] = pb[j] + w_hair * fs * (ks2 * S->pw2[j]); /* psi_specular2 = Ks2 lobe2 */
+        pb[j] = pb[j] + w_hair * fs * (S->Ks2[j] * S->pw2[j]); /* psi_specular2 = Ks2 lobe2 */
     }
 }
 
@@ -487,15 +510,15 @@ CLONES static void second_weights(const Job *J, Scratch *S, float *pb, int n) {
     }
 }
 
-/* The second lobe's power over a block (R32): safe_pow of the unshifted T's base at p2.
+/* The second lobe's power over a block (R32): safe_pow of the unshifted T's base at the
+ * local p2 (S->p2, R33).
  * `own`: its own base, from T.E (cos_TE with a shift, else cos_TsE, T's then) and the
  * light's T.L, sin(T,L) (a shift, or no first lobe); else the first lobe's base is T's and
  * its logarithm in lg (`any`: pow_block_'s return) gives the power. */
-CLONES static void second_lobe(const Job *J, Scratch *S, const float *L, int n, int own,
-                               const float *cos_TE, int any) {
-    const float p2 = J->P[P_P2];
+CLONES static void second_lobe(Scratch *S, const float *L, int n, int own, const float *cos_TE,
+                               int any) {
     if (!own) {
-        pow_again_(S->base, S->lg, any, p2, S->pw2, n);
+        pow_again_(S->base, S->lg, any, S->p2, S->pw2, n);
         return;
     }
     const float L0 = L[0], L1 = L[1], L2 = L[2];
@@ -510,7 +533,7 @@ CLONES static void second_lobe(const Job *J, Scratch *S, const float *L, int n, 
         S->base[j] = min_(base, 1.0f);
         S->om[j] = sine * sine;
     }
-    pow_block_(S, S->base, S->om, NULL, p2, S->pw2, NULL, n);
+    pow_block_(S, S->base, S->om, S->p2, 0.0f, S->pw2, NULL, n);
 }
 
 /* The tail of stage_light: K_dihedral, f_dir, f_surface, psi_specular, the weights of
@@ -640,7 +663,7 @@ INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
         any = pow_block_(S, S->base, S->om, S->p, 0.0f, S->pw, second && !shift ? S->lg : NULL,
                          n);
     if (second) /* R32: T's lobe (without a shift T_s = T: the first lobe's base serves) */
-        second_lobe(J, S, L, n, shift || !specular, shift ? S->cos_TE : S->cos_TsE, any);
+        second_lobe(S, L, n, shift || !specular, shift ? S->cos_TE : S->cos_TsE, any);
     light_tail(J, S, i0, n, I, V,
                specular | tint << 1 | skin << 2 | surface << 3 | directional << 4 |
                    hair_shadow << 5);
@@ -670,7 +693,8 @@ CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, 
     const int local = (fl & F_WET_DRY) && (fl & F_LOCAL_WETNESS);
     const int vkey = fin | ((fl & F_TANGENT_MAP) ? 2 : 0) | (shift << 2) | (local << 3);
     const int lkey = spec | (fin << 1) | (shift << 2);
-    const int second_shift = shift && (fl & F_SECOND_LOBE); /* R32: T's own T.E */
+    const int second = (fl & F_SECOND_LOBE) != 0;
+    const int second_shift = shift && second; /* R32: T's own T.E */
     const int cast = (fl & F_CAST_SHADOW) && J->vis;
     for (Py_ssize_t i0 = start; i0 < stop; i0 += BLOCK) {
         int n = (int)((stop - i0) < BLOCK ? (stop - i0) : BLOCK);
@@ -692,6 +716,12 @@ CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, 
             SV4(0) SV4(4) SV4(8) SV4(12)
         }
         if (second_shift) view_cos_TE_(J, &S, i0, n);
+        if (second) { /* R33: the second lobe's Ks2, p2 per pixel */
+            if (local)
+                second_params_(J, &S, n, 1);
+            else
+                second_params_(J, &S, n, 0);
+        }
         for (int k = 0; k < J->n_lights; k++) {
             const float *L = Lu + 3 * k, *I = J->colors + 3 * k;
             const float *V = cast ? J->vis + (Py_ssize_t)k * hw + i0 : NULL;
@@ -834,7 +864,7 @@ static PyObject *py_shade(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "_native_ext.shade: hw and n_lights must be >= 0");
         return NULL;
     }
-    /* params: the N_PARAMS (26) float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
+    /* params: the N_PARAMS (28) float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
     static const char *names[NBUF] = {"out", "normal", "tangent", "view", "albedo", "skin",
                                       "tangent_map", "wetness", "drying", "visibility",
                                       "mask", "dirs", "colors", "params"};

@@ -5,7 +5,8 @@ Written from SPEC.md directly, in the SPEC's own forms (the naive power for 3.15
 ``L.E - (T.L)(T.E)`` form of 3.4), without any of the library's guards, so that it agrees
 with the library only if both follow the equations. Valid at non-degenerate inputs.
 Revision 2: the default lobe is the mirror cone, the drying map is read like a wetness map,
-and ``Kdskin`` is interpolated with the other wet fields (jaxfur's extension). ``tint``
+and ``Kdskin`` is interpolated with the other wet fields (jaxfur's extension), as are the
+second lobe's ``Ks2`` and ``p2`` (R33). ``tint``
 (jaxfur's extension, docs/model.md R29) colours the specular lobe ``(1 - tint) + tint
 albedo``, ``shift`` (R30) tilts the lobe's tangent, ``normalize(T + shift N)``; absent
 means 0.
@@ -13,8 +14,9 @@ means 0.
 
 import math
 
-# the fields the wetness function (3.20) interpolates: thesis 3.2.1's five, and Kdskin
-WET = ("l", "rb", "Kd", "Ks", "p", "Kdskin")
+# the fields the wetness function (3.20) interpolates: thesis 3.2.1's five, Kdskin and the
+# second lobe's Ks2 and p2 (jaxfur's extensions; docs/model.md R33)
+WET = ("l", "rb", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2")
 
 
 def _dot(a, b):

@@ -26,11 +26,21 @@ from ._concrete import concrete
 Scalar = Float[Array, "*#hw"]
 
 # Parameters the wetness function (3.20) varies; all others are shared by dry and wet. The
-# first five are thesis 3.2.1's; Kdskin (wet skin may darken) is jaxfur's extension,
-# wet = dry by default (docs/model.md R28).
-WET_FIELDS = ("l", "rb", "Kd", "Ks", "p", "Kdskin")
+# first five are thesis 3.2.1's; Kdskin (wet skin may darken) and the second lobe's Ks2 and
+# p2 (a wet cuticle reflects sharper) are jaxfur's extensions, wet = dry by default
+# (docs/model.md R28, R33).
+WET_FIELDS = ("l", "rb", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2")
 # SPEC 1 / Table 4.2: wet = dry x ratio (l +2 %, rb +20 %, Kd -30 %, Ks +30 %, p -27 %).
-WET_RATIOS = {"l": 1.02, "rb": 1.20, "Kd": 0.70, "Ks": 1.30, "p": 0.73, "Kdskin": 1.0}
+WET_RATIOS = {
+    "l": 1.02,
+    "rb": 1.20,
+    "Kd": 0.70,
+    "Ks": 1.30,
+    "p": 0.73,
+    "Kdskin": 1.0,
+    "Ks2": 1.0,
+    "p2": 1.0,
+}
 FIELDS = (
     "l",
     "rb",
@@ -253,7 +263,8 @@ def check_fu(fu, where: str = "fu"):
 class WetDry(eqx.Module):
     """Dry and fully-wet parameter sets; ``at(fu)`` is the wetness function (3.20).
 
-    Only ``WET_FIELDS`` (``l, rb, Kd, Ks, p`` and ``Kdskin``) vary with wetness; every other
+    Only ``WET_FIELDS`` (``l, rb, Kd, Ks, p``, ``Kdskin`` and the second lobe's ``Ks2, p2``:
+    docs/model.md R28, R33) vary with wetness; every other
     field is shared (the SPEC ties them), so ``wet`` must agree with ``dry`` on those.
 
     Arguments

@@ -20,7 +20,7 @@ import numpy as np
 from ..io._errors import InputError
 from ..io._input import read_json
 from ..io._keys import show
-from ..model._params import FIELDS, WetDry
+from ..model._params import FIELDS, WET_FIELDS, WetDry
 from ._factors import ColourFactors
 
 # the "factors" object: key -> its number of values (None: one per scene light, >= 1)
@@ -149,6 +149,13 @@ def load_fit_params(path, what: str = "") -> tuple[WetDry, ColourFactors | None]
         )
     _check_set(d["dry"], f"{name}: dry")
     _check_set(d["wet"], f"{name}: wet")
+    for f in OPTIONAL_FIELDS:  # a wet field given on one side only would default on the other
+        if f in WET_FIELDS and (f in d["dry"]) != (f in d["wet"]):
+            given, missing = ("dry", "wet") if f in d["dry"] else ("wet", "dry")
+            raise InputError(
+                f"{name}: {given}.{f} is given but {missing}.{f} is not; {f} varies with "
+                "wetness (docs/model.md R33): give it on both sides, or on neither (its default)"
+            )
     factors = None
     if "factors" in d:
         factors = ColourFactors(**_check_factors(d["factors"], f"{name}: factors"), source=name)

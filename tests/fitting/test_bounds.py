@@ -155,21 +155,22 @@ def test_the_lobe_terms_are_free_in_photo_fits_and_seen_from_zero():
 def test_the_second_lobe_is_free_in_photo_fits_and_starts_on():
     """The photo free set holds the second lobe (R32); from a start without it (Ks2 = 0,
     where exp's slope vanishes and p2 has no effect) Ks2 starts at OFF_AT_ZERO's value,
-    the program has the term, and both are positive unknowns."""
+    the program has the term, and both are positive unknowns, dry and wet (R33)."""
     from jaxfur.fitting._program import _features
     from jaxfur.fitting._unknowns import OFF_AT_ZERO, start_values
 
     photo = default_free("photo")
     assert {"Ks2", "p2"} <= set(photo) and not {"Ks2", "p2"} & set(default_free("render"))
     keys = unknowns(("Ks2", "p2"))
+    assert [k.name for k in keys] == ["dry.Ks2", "wet.Ks2", "dry.p2", "wet.p2"]
     base = WetDry.default()
-    assert float(base.dry.Ks2) == 0
+    assert float(base.dry.Ks2) == float(base.wet.Ks2) == 0
     start = start_values(keys, base)
-    assert [start[k] for k in keys] == [OFF_AT_ZERO["Ks2"], 80.0]
+    assert [start[k] for k in keys] == [OFF_AT_ZERO["Ks2"]] * 2 + [80.0] * 2
     gb, _ = jaxfur.analytic_scene("sphere", 8)
     assert _features(gb, base, 2, keys).second_lobe
     assert not _features(gb, base, 2, unknowns(("Kd",))).second_lobe
-    assert [(lo, hi) for _, lo, hi in bounds_plan(keys, base)] == [(0.0, math.inf)] * 2
+    assert [(lo, hi) for _, lo, hi in bounds_plan(keys, base)] == [(0.0, math.inf)] * 4
 
 
 @pytest.fixture(scope="module")

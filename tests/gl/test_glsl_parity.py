@@ -68,6 +68,18 @@ def test_wetness_and_drying_maps(drying):
     check(_parity(gb, WetDry.default(), lights, fu=0.6, drying=drying))
 
 
+def test_a_second_lobe_that_varies_with_wetness():
+    """R33: the second lobe's Ks2 and p2 interpolated per pixel by the wetness map, off dry
+    and on wet: the GLSL twin's wet fields (the generated WET_FIELDS) against JAX."""
+    gb, lights = jaxfur.analytic_scene("patch", 24, wetness="height", tangent_map=True)
+    base = WetDry.default()
+    wd = WetDry(base.dry.replace(Ks2=0.0, p2=20.0), base.wet.replace(Ks2=0.8, p2=60.0))
+    check(_parity(gb, wd, lights, fu=0.6))
+    # the lobe is in both images (the parity is not that of two images without it)
+    plain = np.asarray(jaxfur.shade(gb, base, lights, fu=0.6))
+    assert np.abs(np.asarray(jaxfur.shade(gb, wd, lights, fu=0.6)) - plain).max() > 1e-2
+
+
 def test_explicit_drying_map_and_skin():
     gb, lights = jaxfur.analytic_scene("sphere", 32, wetness="height")
     rng = np.random.default_rng(1)

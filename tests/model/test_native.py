@@ -11,7 +11,8 @@ Promises checked here:
   a light shadowed everywhere is, to the bit, a light not there;
 - the second, white lobe (R32: of the unshifted tangent, outside f_dir, untinted), with
   and without a shift, a first lobe, a skin plane and cast shadows: the float64 reference
-  (REF_BOUND) and the JAX float32 kernel (PROMISE_JAX);
+  (REF_BOUND) and the JAX float32 kernel (PROMISE_JAX); its Ks2 and p2 vary with wetness
+  (R33), at fu and at a wetness map's local wetness, from no lobe dry too;
 - outside its scope, and where the extension is not built, ``kernel="native"`` gives the
   JAX kernel's image exactly;
 - inside ``jit``/``vmap``/``grad``: the same values as the eager call, a batch per
@@ -493,6 +494,74 @@ def test_second_lobe_matches_jax_float32(sphere32, sphere_programs, shift):
     assert _err(nat, no_lobe) > 0.05
 
 
+# -- the second lobe's wetness (R33): Ks2 and p2 interpolated per pixel like Ks and p ------
+
+# dry -> wet: Ks2 0.3 -> 0.6 and p2 30 -> 70, or from no lobe dry (Ks2 0 -> 0.6: the lobe
+# must still be computed, Features.second_lobe reads both sets); the other wet fields by the
+# SPEC ratios
+_WET_LOBE2 = dict(Ks2=0.3, p2=30.0, wet={"Ks2": 0.6, "p2": 70.0})
+_WET_LOBE2_FROM_0 = dict(Ks2=0.0, p2=30.0, wet={"Ks2": 0.6, "p2": 70.0})
+# name: (wetness map on the pixels, params), at fu 0.5; with a first lobe and no shift the
+# kernel takes the second's power from the first's logarithm (pow_again_), otherwise from
+# a base of its own (pow_block_)
+SECOND_LOBE_WET_CASES = {
+    "global_fu": (False, WetDry.from_dry(tint=0.5, wmin=0.4, wmax=0.95, **_WET_LOBE2)),
+    "global_fu_shift": (False, WetDry.from_dry(shift=0.3, **_WET_LOBE2)),
+    "wetness_map": (True, WetDry.from_dry(specular="goldman", **_WET_LOBE2)),
+    "dry_zero_wetness_map": (True, WetDry.from_dry(tint=0.5, **_WET_LOBE2_FROM_0)),
+    "dry_zero_no_first_lobe": (False, WetDry.from_dry(Ks=0.0, **_WET_LOBE2_FROM_0)),
+}
+
+
+def _lobe2_as_dry(p):
+    """``p`` with the wet Ks2 and p2 the dry ones (the kernel before R33)."""
+    return WetDry(p.dry, p.wet.replace(Ks2=p.dry.Ks2, p2=p.dry.p2))
+
+
+@pytest.mark.parametrize("name", SECOND_LOBE_WET_CASES)
+def test_second_lobe_wetness_matches_the_float64_reference(name):
+    """40 masked pixels, 3 lights, fu 0.5: tests/reference.py at the pixel's wetness (fu,
+    or the local wetness of its wetness-map value), which interpolates Ks2 and p2 with the
+    other WET fields. Measured: 1.1e-7 to 2.1e-7 (the JAX float32 kernel: 1.1e-7 to
+    1.9e-7; values up to ~1.0); the image with the dry Ks2 and p2 at every pixel is 4.2e-2
+    or more away in every case."""
+    wet, params = SECOND_LOBE_WET_CASES[name]
+    px = _pixels(40, seed=31 + len(name), mask=True, wetness=wet)
+    extra = {k: px[k] for k in ("wetness", "mask") if k in px}
+    gb = pixel_gbuffer(px["N"], px["T"], px["E"], albedo=px["albedo"], dtype=jnp.float32, **extra)
+    f = Features.of(gb, params, len(LIGHTS3))
+    assert f.second_lobe and f.wet_dry and f.local_wetness == wet
+    assert (f.specular, f.shift) == (float(params.dry.Ks) != 0, float(params.dry.shift) != 0)
+    assert _native.out_of_scope(gb, params) is None
+    nat = shade(gb, params, LIGHTS3, fu=0.5, kernel="native")
+    e = _err(nat, _reference(px, params, LIGHTS3, 0.5, False))
+    assert e <= REF_BOUND and e <= REF_REGRESSION, e
+    # the wet Ks2 and p2 matter here (the agreement is not that of the dry lobe's image)
+    as_dry = shade(gb, _lobe2_as_dry(params), LIGHTS3, fu=0.5, kernel="native")
+    assert _err(nat, as_dry) > 1e-2
+
+
+@pytest.mark.parametrize(("ks2_dry", "shift"), [(0.3, 0.0), (0.0, 0.25)])
+def test_second_lobe_wetness_map_matches_jax_float32(sphere32, sphere_programs, ks2_dry, shift):
+    """The sphere (its wetness map: a local wetness per pixel, tangent map, mask), tiger
+    with a second lobe of dry Ks2 ``ks2_dry`` (0: none dry) and p2 30, wet Ks2 0.6 and p2
+    70, at fu 0.5, against the JAX float32 kernel's general program. Measured: 1.2e-7 and
+    8.9e-8; the image with the dry Ks2 and p2 at every pixel is 6.7e-2 or more away."""
+    gb, lights = sphere32
+    t = jaxfur.preset("tiger")
+    kw = {"tint": 0.3, "shift": shift, "p2": 30.0}
+    p = WetDry(t.dry.replace(Ks2=ks2_dry, **kw), t.wet.replace(Ks2=0.6, **kw | {"p2": 70.0}))
+    p = p.astype(jnp.float32)
+    f = Features.of(gb, p, len(lights))
+    assert f.second_lobe and f.local_wetness and f.wetness_map and f.shift == (shift != 0)
+    nat = shade(gb, p, lights, fu=0.5, kernel="native")  # its own specialised flags
+    j32 = shade(gb, p, lights, fu=0.5, features=sphere_programs)
+    e = _err(nat, j32)
+    assert e <= PROMISE_JAX and e <= REGRESSION_JAX, e
+    as_dry = shade(gb, _lobe2_as_dry(p), lights, fu=0.5, kernel="native")
+    assert _err(nat, as_dry) > 5e-2
+
+
 # -- the stiff cases: finite, and the JAX float32 kernel's own bound against float64 -------
 
 
@@ -610,7 +679,7 @@ def test_flag_bits_cover_every_feature():
 
     bools = {f.name for f in dataclasses.fields(Features) if f.type in ("bool", bool)}
     assert bools == set(_native._FLAG_BITS)
-    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 26
+    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 28
     assert _native._FLAG_BITS[-1] == "second_lobe"  # F_SECOND_LOBE, then F_GOLDMAN
     assert _native._GOLDMAN_BIT == 1 << 17
 

@@ -185,6 +185,33 @@ def test_wetness_map_pixels_follow_local_wetness():
         np.testing.assert_allclose(out_d[:, 0, i], ref, rtol=1e-10)
 
 
+@pytest.mark.parametrize("dry_ks2", [0.3, 0.0])
+def test_the_second_lobe_follows_the_wetness_function(dry_ks2):
+    """R33: ``Ks2`` and ``p2`` are wet fields. Three pixels of a wetness map at fu = 0.75
+    (local wetness 0.5, 0.75 and 0, SPEC 5.2) against the independent float64 reference at
+    those wetnesses (its own 3.20); a lobe that is off dry and on wet is still drawn."""
+    k = 3
+    N, T, E = [[0, 0, 1]] * k, [[1, 0, 0.3]] * k, [[0.1, 0.4, 1]] * k
+    gb = pixel_gbuffer(N, T, E, wetness=[150 / 255, 0.0, 1.0])
+    base = WetDry.default()
+    wd = WetDry(base.dry.replace(Ks2=dry_ks2, p2=30.0), base.wet.replace(Ks2=0.7, p2=90.0)).astype(
+        jnp.float64
+    )
+    # the light on the mirror cone of E about T (the lobe's peak): L = E - 2 (E.T) T
+    Eu, Tu = np.asarray(unit(E[0])), np.asarray(unit(T[0]))
+    L, I = tuple(Eu - 2 * np.dot(Eu, Tu) * Tu), (1.0, 0.9, 0.8)
+    out = np.asarray(shade(gb, wd, [Light(L, I)], fu=0.75))
+    alb = [0.5, 0.3, 0.2]  # pixel_gbuffer's default albedo
+    for i, local in enumerate([0.5, 0.75, 0.0]):
+        P = interpolate(_pdict(wd.dry), _pdict(wd.wet), local)
+        ref = shade_pixel(N[i], T[i], E[i], alb, P, [(L, I)])
+        np.testing.assert_allclose(out[:, 0, i], ref, rtol=1e-9, atol=1e-12)
+    # the wet lobe is in the image: the same without it differs where the pixel is wet
+    no_wet = WetDry(wd.dry, wd.wet.replace(Ks2=dry_ks2))
+    other = np.asarray(shade(gb, no_wet, [Light(L, I)], fu=0.75))
+    assert np.abs(other[:, 0, :2] - out[:, 0, :2]).max() > 1e-3
+
+
 def test_wet_fur_is_darker_and_shinier_at_full_wetness(sphere64):
     """Thesis 3.2.1: diffuse falls (Kd -30 %), specular rises; in the default scene the
     summed radiance over the sphere falls."""

@@ -1,4 +1,5 @@
-"""Parameter files written before a field existed still read (docs/model.md R29, R30, R32)."""
+"""Parameter files written before a field existed still read (docs/model.md R29, R30, R32);
+the second lobe per side (R33)."""
 
 import json
 
@@ -45,3 +46,20 @@ def test_a_file_without_the_second_lobe_has_none(tmp_path):
         load_params(_file(tmp_path, Ks2=-0.1))
     with pytest.raises(InputError, match="Ks2"):
         load_params(_file(tmp_path, Ks2=1e4))  # over the files' limit
+
+
+def test_the_second_lobe_varies_with_wetness_in_files(tmp_path):
+    """R33: a file gives the second lobe per side (a wetter, sharper wet lobe reads back);
+    given on one side only it is an error naming both, not a lobe silently off on the
+    other."""
+    d = WetDry.default().to_dict()
+    d["dry"].update(Ks2=0.2, p2=30.0)
+    d["wet"].update(Ks2=0.5, p2=70.0)
+    path = tmp_path / "w.json"
+    path.write_text(json.dumps(d))
+    wd = load_params(path)
+    assert (float(wd.dry.Ks2), float(wd.wet.Ks2), float(wd.wet.p2)) == (0.2, 0.5, 70.0)
+    del d["wet"]["Ks2"]
+    path.write_text(json.dumps(d))
+    with pytest.raises(InputError, match=r"dry.Ks2 is given but wet.Ks2 is not.*R33"):
+        load_params(path)
