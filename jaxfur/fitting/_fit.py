@@ -242,16 +242,7 @@ def fit(
     kw.update(space=space, loss=loss, robust_scale=robust_scale, blur=blur, pool=pool)
     kw.update(pyramid=pyramid)
     kw.update(target_kind=target_kind)
-    first = _fit(
-        gbuffer,
-        lights,
-        targets,
-        fus,
-        start,
-        free,
-        **kw,
-        progress=progress,
-    )
+    first = _fit(gbuffer, lights, targets, fus, start, free, progress=progress, **kw)
     if sigma == 0:
         return first
     # the texture's part of the Jensen gap given back to the targets, then solved again
@@ -262,16 +253,8 @@ def fit(
         return dataclasses.replace(first, options={**options, "texture_note": note})
     # from the start again: resumed where the first ended, the second stays in its basin
     # (the dense sphere: blurred 3.05 / 4.92 against 3.00 / 4.81 from the start)
-    second = _fit(
-        gbuffer,
-        lights,
-        corrected,
-        fus,
-        start,
-        free,
-        **kw,
-        progress=_counted(progress, first.steps),
-    )
+    counted = _counted(progress, first.steps)  # one count through both solves
+    second = _fit(gbuffer, lights, corrected, fus, start, free, progress=counted, **kw)
     return _joined(first, second, sigma)
 
 
