@@ -243,8 +243,10 @@ def fit(
     kw.update(pyramid=pyramid)
     kw.update(target_kind=target_kind)
     first = _fit(gbuffer, lights, targets, fus, start, free, progress=progress, **kw)
-    if sigma == 0:
-        return first
+    if sigma == 0:  # one solve, asked for
+        return dataclasses.replace(
+            first, options={**first.options, "texture_passes": [_pass(first)]}
+        )
     # the texture's part of the Jensen gap given back to the targets, then solved again
     # (_texture): the same shapes and options, so the same compiled programs
     corrected, note = second_targets(gbuffer, lights, targets, fus, mask, fit_fu, first, sigma)
