@@ -255,7 +255,9 @@ def fit(
         return dataclasses.replace(first, options={**options, "texture_note": note})
     # from the start again: resumed where the first ended, the second stays in its basin
     # (the dense sphere: blurred 3.05 / 4.92 against 3.00 / 4.81 from the start)
-    counted = _counted(progress, first.steps)  # one count through both solves
+    # one count through both solves: the bar shows the finest level's steps (a pyramid's
+    # coarser ones are not counted)
+    counted = _counted(progress, first.levels[-1]["steps"] if first.levels else first.steps)
     second = _fit(gbuffer, lights, corrected, fus, start, free, progress=counted, **kw)
     return _joined(first, second, sigma)
 
