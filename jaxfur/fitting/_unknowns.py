@@ -143,9 +143,9 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
         shadow is what darkens the side away from the light), the hair albedo and the skin
         colour as RGB factors, and the wet-skin factor ``wet.Kdskin`` when ``Kdskin`` varies
         with wetness, the specular tint ``tint`` (R29) and shift ``shift`` (R30), the second,
-        white lobe ``Ks2, p2`` (R32; ``Ks2`` starts at ``OFF_AT_ZERO``'s 0.05 where the
-        start parameters have none), and the
-        intensities of the lights but the first (``fill_lights``: how strong a photograph's
+        white lobe ``Ks2, p2``, dry and wet (R32, R33; ``Ks2`` starts at ``OFF_AT_ZERO``'s
+        0.05 where the start parameters have none), and the intensities of the lights but
+        the first (``fill_lights``: how strong a photograph's
         lights are relative to each other is seldom known, and the model's and a real coat's
         response to a light differ by the light's angle). One scale only, again: the
         albedo factor takes the diffuse scale, so ``Kd`` is free only wet (``wet.Kd``: the
