@@ -34,7 +34,7 @@ from ..model._concrete import to_device
 from ..model._gbuffer import GBuffer
 from ..model._params import WetDry
 from ._checks import batch_sharding, check_data, check_lights
-from ._losses import POOLS, check_loss, pool_gbuffer, pool_images, pool_masks, pyramid_levels
+from ._losses import check_loss, default_pool, pool_gbuffer, pool_images, pool_masks, pyramid_levels
 from ._losses import robust_scale as _robust_scale
 from ._program import Options, Program
 from ._residuals import SPACES, loss_space
@@ -133,7 +133,7 @@ class FitProblem:
         loss: str = "l2",
         robust_scale: float | None = None,
         blur: float = 0.0,
-        pool: int = 1,
+        pool: int | None = 1,
         target_kind: str = "render",
         project_linear: bool = False,
     ) -> FitProblem:
@@ -164,7 +164,8 @@ class FitProblem:
             residuals), a Gaussian blur of ``blur`` pixels of the masked residual.
         pool
             The residual of ``pool x pool`` blocks instead of single pixels
-            (``_losses.pooled``): one of ``POOLS``, not with ``blur``.
+            (``_losses.pooled``): one of ``POOLS``, not with ``blur``; ``None``: the target
+            kind's default (``default_pool``).
         target_kind
             ``render`` or ``photo``: the default free set and loss space.
         project_linear
@@ -183,12 +184,7 @@ class FitProblem:
             raise ValueError(f"unknown loss space {space!r}; choose from {', '.join(SPACES)}")
         if not (blur >= 0 and math.isfinite(blur)):
             raise ValueError(f"blur = {blur!r}: expected a sigma >= 0 in pixels")
-        if isinstance(pool, bool) or pool not in POOLS:
-            raise ValueError(
-                f"pool = {pool!r}: expected a block side of {', '.join(map(str, POOLS))}"
-            )
-        if pool > 1 and blur > 0:
-            raise ValueError(f"pool = {pool} with blur = {blur}: choose one way to average")
+        pool = default_pool(pool, blur, target_kind)  # checked (fit resolves the default)
         targets, fus, m, fit_fu, per_view = check_data(gbuffer, targets, fus, mask, fit_fu)
         n = targets.shape[0]
         lights = check_lights(lights, n, per_view)
