@@ -93,6 +93,7 @@ _HEAVY_FIRST = (  # the files' default-suite seconds (--durations=0, summed), la
     "tests/model/test_features.py",  # ~9
     "tests/render/test_builtin_maps.py",  # ~9
     "tests/fitting/test_problem.py",  # ~8
+    "tests/fitting/test_normal_equations.py",  # ~8 (the pooled residual's, this stop)
     "tests/cli/test_bad_input.py",  # ~8
     "tests/cli/test_fit_factors.py",  # ~8
     "tests/fitting/test_bounds.py",  # ~8
