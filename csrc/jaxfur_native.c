@@ -184,7 +184,8 @@ INLINE float map_wetness_(float fu, float m) {
 typedef struct {
     float N[3][BLOCK], T[3][BLOCK], cTE[3][BLOCK], Ts[3][BLOCK];
     float sin_TE[BLOCK], sin_TsE[BLOCK], cos_TsE[BLOCK], aE[BLOCK], DA[BLOCK];
-    float cos_TE[BLOCK]; /* T.E with the sign of cos_TsE: the second lobe's, with a shift */
+    float cos_TE[BLOCK]; /* T.E with the sign of cos_TsE: the second lobe's, with a shift
+                          * (stage_view writes it in its shifted specialisations) */
     float Kd[BLOCK], Ks[BLOCK], p[BLOCK], Kdskin[BLOCK], EN[BLOCK];
     float acc[3][BLOCK];
     /* one light's planes, and the operands of the transcendentals */
@@ -384,6 +385,8 @@ INLINE void stage_view(const Job *J, Scratch *S, Py_ssize_t i0, int n, const int
             S0 = ok ? a0 * inv : T0, S1 = ok ? a1 * inv : T1, S2 = ok ? a2 * inv : T2;
             float d0 = S1 * E2 - S2 * E1, d1 = S2 * E0 - S0 * E2, d2 = S0 * E1 - S1 * E0;
             sin_TsE = safe_sqrt_(d0 * d0 + d1 * d1 + d2 * d2);
+            /* the unshifted T.E, with cos_TsE's sign: the second lobe's (R32) */
+            S->cos_TE[j] = sg * (T0 * E0 + T1 * E1 + T2 * E2);
         }
         float DA = P[P_D] * (l * (rb + P[P_RT]) / 2.0f); /* D A_h (3.9) */
         float EN = E0 * N0 + E1 * N1 + E2 * N2;
@@ -398,24 +401,6 @@ INLINE void stage_view(const Job *J, Scratch *S, Py_ssize_t i0, int n, const int
         S->acc[0][j] = 0.0f, S->acc[1][j] = 0.0f, S->acc[2][j] = 0.0f;
     }
     alpha_block_(S, S->sin_TE, S->EN, S->aE, n, ni, inv_ni, finite_ni, fin); /* alpha_f(E) */
-}
-
-/* The second lobe's T.E with a shift (R32; without one it is cos_TsE), with cos_TsE's sign:
- * E as stage_view normalises it (fallback N), after it, once a block. */
-INLINE void view_cos_TE_(const Job *J, Scratch *S, Py_ssize_t i0, int n) {
-    const Py_ssize_t hw = J->hw;
-    const float *vx = J->view + i0, *vy = vx + hw, *vz = vy + hw;
-    const float sg = (J->flags & F_GOLDMAN) ? 1.0f : -1.0f;
-#pragma omp simd
-    for (int j = 0; j < n; j++) {
-        float a0 = vx[j], a1 = vy[j], a2 = vz[j];
-        float n2 = a0 * a0 + a1 * a1 + a2 * a2;
-        int ok = n2 > EPS2;
-        float inv = ok ? 1.0f / sqrtf(ok ? n2 : 1.0f) : 0.0f;
-        float E0 = ok ? a0 * inv : S->N[0][j], E1 = ok ? a1 * inv : S->N[1][j];
-        float E2 = ok ? a2 * inv : S->N[2][j];
-        S->cos_TE[j] = sg * (S->T[0][j] * E0 + S->T[1][j] * E1 + S->T[2][j] * E2);
-    }
 }
 
 /* local_params for the second lobe (R33): Ks2 and p2 of (3.20), as stage_view mixes Ks and
@@ -694,7 +679,6 @@ CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, 
     const int vkey = fin | ((fl & F_TANGENT_MAP) ? 2 : 0) | (shift << 2) | (local << 3);
     const int lkey = spec | (fin << 1) | (shift << 2);
     const int second = (fl & F_SECOND_LOBE) != 0;
-    const int second_shift = shift && second; /* R32: T's own T.E */
     const int cast = (fl & F_CAST_SHADOW) && J->vis;
     for (Py_ssize_t i0 = start; i0 < stop; i0 += BLOCK) {
         int n = (int)((stop - i0) < BLOCK ? (stop - i0) : BLOCK);
@@ -715,7 +699,6 @@ CLONES static void shade_range(const Job *J, const float *Lu, Py_ssize_t start, 
 #define SV4(k) SV(k) SV(k + 1) SV(k + 2) SV(k + 3)
             SV4(0) SV4(4) SV4(8) SV4(12)
         }
-        if (second_shift) view_cos_TE_(J, &S, i0, n);
         if (second) { /* R33: the second lobe's Ks2, p2 per pixel */
             if (local)
                 second_params_(J, &S, n, 1);
