@@ -257,7 +257,7 @@ def fit(
     # (the dense sphere: blurred 3.05 / 4.92 against 3.00 / 4.81 from the start)
     # one count through both solves: the bar shows the finest level's steps (a pyramid's
     # coarser ones are not counted)
-    counted = _counted(progress, first.levels[-1]["steps"] if first.levels else first.steps)
+    counted = _counted(progress, first.levels[-1]["steps"])
     second = _fit(gbuffer, lights, corrected, fus, start, free, progress=counted, **kw)
     return _joined(first, second, sigma)
 
