@@ -152,6 +152,14 @@ def _losses(p) -> None:
         metavar="LEVELS",
         help="fit coarse to fine over LEVELS halvings of the image (default 1: full size only)",
     )
+    p.add_argument(
+        "--prior",
+        choices=("thesis", "none"),
+        help="a prior on the wet / dry ratios of l, rb, Kd: the thesis' (Table 4.2), "
+        "which gives a ratio the images do not determine its measured value and moves one they "
+        "determine by little; default: thesis for --target-kind photo with --solver lm, else "
+        "none (only with --solver lm)",
+    )
 
 
 def _common(p) -> None:
@@ -513,6 +521,8 @@ def fit_command(args) -> int:
             )
     if args.pool is not None and args.pool > 1 and args.blur > 0:
         raise UsageError(f"--pool {args.pool} with --blur {args.blur}: choose one way to average")
+    if args.prior == "thesis" and args.solver != "lm":
+        raise UsageError(f"--prior thesis with --solver {args.solver}: only --solver lm has one")
     space = loss_space(args.space, args.target_kind)
     if args.texture_sigma is not None and args.texture_sigma > 0 and space != "lab":
         raise UsageError(
@@ -595,6 +605,7 @@ def fit_command(args) -> int:
             max_steps=args.max_steps,
             progress=progress,
             pyramid=args.pyramid,
+            prior=args.prior,
             **options,
         )
     if res.steps < args.max_steps:

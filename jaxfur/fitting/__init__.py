@@ -16,6 +16,7 @@ from ._fit import compile_fit as compile_fit
 from ._fit import fit as fit
 from ._kept import keeping_programs as keeping_programs
 from ._lm import SOLVERS as SOLVERS
+from ._prior import Prior as Prior
 from ._problem import FitProblem as FitProblem
 from ._residuals import SPACES as SPACES
 from ._residuals import image_residual as image_residual

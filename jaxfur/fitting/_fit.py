@@ -23,6 +23,7 @@ from ..scene._factors import factor_gbuffer
 from ._kept import keeping
 from ._lm import FTOL, PHOTO_FTOL, Settings
 from ._losses import default_pool
+from ._prior import PriorTerm, prior_of
 from ._problem import FitProblem
 from ._residuals import SPACES, image_residual, stack_views  # noqa: F401  (re-exported)
 from ._result import FitResult, outcome, result_factors
@@ -158,6 +159,7 @@ def fit(
     texture_sigma: float | None = None,
     pyramid: int = 1,
     target_kind: str = "render",
+    prior=None,
 ) -> FitResult:
     """Fit ``free`` unknowns to ``targets`` (linear images at wetness ``fus``).
 
@@ -228,6 +230,11 @@ def fit(
     target_kind
         ``render`` (a render of this model) or ``photo`` (anything else: frees the surface
         shadow, the albedo and skin colours and the wet-skin factor too).
+    prior
+        A prior on the wet / dry ratios (``_prior``): ``"thesis"`` (Table 4.2's ratios,
+        ``Prior.thesis``), ``"none"`` or a ``Prior``; default (``None``) the thesis' for
+        ``target_kind="photo"`` with ``solver="lm"``, else none. Only with ``solver="lm"``.
+        ``options["prior"]`` reports it, the fitted ratios and its share of the loss.
 
     Returns
     -------
@@ -238,7 +245,8 @@ def fit(
         raise ValueError(f"pyramid = {pyramid!r}: expected a number of levels >= 1")
     loss, sigma = photo_defaults(loss, texture_sigma, space, target_kind)
     pool = default_pool(pool, blur, target_kind)
-    kw = dict(solver=solver, max_steps=max_steps, mask=mask, fit_fu=fit_fu)
+    prior = prior_of(prior, target_kind, solver)
+    kw = dict(solver=solver, max_steps=max_steps, mask=mask, fit_fu=fit_fu, prior=prior)
     kw.update(space=space, loss=loss, robust_scale=robust_scale, blur=blur, pool=pool)
     kw.update(pyramid=pyramid)
     kw.update(target_kind=target_kind)
@@ -297,7 +305,7 @@ def _joined(first: FitResult, second: FitResult, sigma: float) -> FitResult:
 
 def _fit(
     gbuffer, lights, targets, fus, start, free, *, solver, max_steps, mask, progress, fit_fu,
-    space, loss, robust_scale, blur, pool, pyramid, target_kind,
+    space, loss, robust_scale, blur, pool, pyramid, target_kind, prior,
 ) -> FitResult:  # fmt: skip
     """One solve of ``fit`` (no texture pass)."""
     opt, lm, problem = _problem_of(
@@ -321,7 +329,7 @@ def _fit(
     compile_s = prepare_s = run_s = 0.0
     history, report_levels, total_steps = [], [], 0
     nat = dict(problem.start_point)
-    G = meat = None
+    G = meat = prior_run = None
     for level, p in enumerate(reversed(levels)):
         finest = level == len(levels) - 1
         p = p.at(nat)
@@ -329,8 +337,10 @@ def _fit(
         before = sum(p.program.waited.values())  # the waits, not compiles alongside
         prog_bar = progress if finest else None
         if lm is not None:
-            run = run_lm(lm, p, max_steps=max_steps, progress=prog_bar)
+            term = PriorTerm(prior, p.program.keys_nl, p.plan, p.start) if prior else None
+            run = run_lm(lm, p, max_steps=max_steps, progress=prog_bar, prior=term)
             y, lin_y, ok, steps = run.y, run.lin, run.converged, run.steps
+            prior_run = run.prior
             G, meat = run.gram, run.meat
             hist, c_s, r_s = run.history, run.compile_s, run.run_s
             message = outcome(ok, run.finite, "the start is not finite")
@@ -385,6 +395,7 @@ def _fit(
         target_kind=target_kind,
         solver=str(solver),
         free=list(p.free),
+        prior=None if prior is None else {"fields": prior.describe(), **(prior_run or {})},
     )
     return p.result(
         y,

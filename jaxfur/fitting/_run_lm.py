@@ -15,6 +15,7 @@ import numpy as np
 
 from ..model._concrete import to_device
 from . import _lm
+from ._prior import prior_weight
 from ._projection import solve_linear
 
 # the one progress callback of every driver (fit, fit_batch, run_steps, run_lm):
@@ -40,6 +41,7 @@ class LMRun:
     f: float  # the loss sum rho(r) at the accepted point
     r: object  # the accepted residual (padded)
     finite: bool = True
+    prior: dict | None = None  # the prior's fitted ratios and its share of the loss
 
 
 def _reduce(G, k: int, m: int, active):
@@ -57,7 +59,9 @@ def _reduce(G, k: int, m: int, active):
     return A - B @ np.linalg.solve(C, B.T)
 
 
-def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None) -> LMRun:
+def run_lm(
+    solver, problem, *, max_steps: int, progress: Progress | None = None, prior=None
+) -> LMRun:
     """Our Levenberg-Marquardt on a ``FitProblem``'s programs: one pass over the pixels
     per step gives ``JᵀWJ``, ``JᵀWr``, the loss and the exact reduction, and the update
     (``_lm.update``) runs on the host in float64 (k x k: no program to compile); with
@@ -75,6 +79,10 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
     progress
         ``progress(step, max_steps, losses, n_done)`` after every step (``losses``: a
         ``(1,)`` array; ``n_done``: 1 once stopped).
+    prior
+        A ``_prior.PriorTerm`` (or ``None``): its normal equations are added on the host,
+        weighted by the images' loss per effective residual at the accepted point
+        (``_prior``); the history and ``LMRun.f`` are the images' loss alone.
 
     Returns
     -------
@@ -104,6 +112,7 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
     t0 = time.perf_counter()
     r_acc, lin_acc, at_acc = r0, lin, None
     history, steps, converged, finite = [], 0, False, True
+    f_img = None  # the images' loss at the accepted point (the prior's weight reads it)
     while True:
         y_eval = as_dict(st["y_eval"])
         lin_try = lin_acc
@@ -119,10 +128,18 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
         if vp:
             active = np.array([float(lin_try[kk]) > 0 for kk in program.keys_lin], np.float64)
             G = _reduce(G, k, m, active)
+        f_eval = float(f)
+        if prior:  # one weight for both ends of the step: the accepted point's
+            c = prior_weight(f_eval if f_img is None else f_img, problem.n_eff)
+            Gp, fp = prior.gram(st["y_eval"])
+            fp_acc = fp if f_img is None else prior.half_square(st["y"])
+            G = G + c * Gp
+            f, actual = f + c * fp, actual + c * (fp_acc - fp)
         st, accept, term = _lm.update(st, G, f, actual, noise, cfg, eps, np)
         if accept:  # the point becomes y_eval itself, with lin_try
             r_acc, lin_acc, at_acc = out["r"], lin_try, out
-        loss = 2 * float(st["f"]) / n
+            f_img = f_eval if np.isfinite(f_eval) else f_img
+        loss = 2 * float(st["f"] if f_img is None else f_img) / n
         if not history:
             history.append((0.0, loss))
         else:
@@ -142,6 +159,14 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
     # the full normal equations (with the linear unknowns) and the sandwich's tile sums at
     # the solution: those of its own pass (G, meat and f do not depend on r_old)
     final = at_acc
+    prior_out = None
+    if prior and f_img is not None:
+        fp = prior.half_square(st["y"]) * prior_weight(f_img, problem.n_eff)
+        prior_out = {
+            "ratios": prior.ratios(st["y"]),
+            "loss": 2 * fp / n,  # in the units of the images' loss (history, FitResult.loss)
+            "share": fp / f_img if f_img > 0 else None,  # of the images' loss
+        }
     return LMRun(
         {kk: np.float64(v) for kk, v in zip(keys, st["y"])},
         {kk: np.float64(v) for kk, v in jax.device_get(lin_acc).items()},
@@ -155,4 +180,5 @@ def run_lm(solver, problem, *, max_steps: int, progress: Progress | None = None)
         float(final["f"]),
         r_acc,
         finite,
+        prior_out,
     )

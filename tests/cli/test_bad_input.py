@@ -543,6 +543,8 @@ def test_option_values(files, capsys, args, needle):
         (["--texture-sigma", "3", "--target-kind", "render"], "(the loss space is linear)"),
         (["--pool", "3"], "argument --pool: invalid choice: 3 (choose from 1, 2, 4, 8)"),
         (["--pool", "8", "--blur", "2"], "--pool 8 with --blur 2.0: choose one way to average"),
+        (["--prior", "flat"], "argument --prior: invalid choice: 'flat'"),
+        (["--prior", "thesis", "--solver", "bfgs"], "--prior thesis with --solver bfgs: only"),
     ],
 )
 def test_fit_option_values(files, capsys, args, needle):

@@ -72,6 +72,11 @@ def test_fit_command_writes_outputs_and_failure_report(tmp_path, setup, capsys, 
     assert "fit [lm] [" in err and "/100 loss" in err  # a progress bar per step, of max_steps
     report = json.loads((tmp_path / "ok" / "report.json").read_text())
     assert report["converged"] and report["parameter_error"]["wet.Ks"]["rel_error"] < 1e-3
+    # a photo fit by our LM has the thesis' prior on the ratios; those of the free fields
+    # are reported, and its share of the loss (a render of the model: the images win)
+    prior = report["options"]["prior"]
+    assert set(prior["fields"]) == {"l", "rb", "Kd"}
+    assert set(prior["ratios"]) == {"Kd"} and 0 <= prior["loss"] < 1e-3, prior
     assert (tmp_path / "ok" / "params.json").exists() and (tmp_path / "ok" / "loss.png").exists()
     kept = sorted(p.name for p in programs.iterdir())
     assert len(kept) >= 2  # prepare and the pass, kept for the next fit of this kind
