@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model._params import WET_RATIOS
+from ..model._params import WET_FIELDS, WET_RATIOS
 from ._unknowns import Unknown, natural
 
 PRIORS = ("thesis", "none")
@@ -71,6 +71,18 @@ class Prior:
     fields: tuple
     ratios: tuple
     sigmas: tuple
+
+    def __post_init__(self):
+        if not len(self.fields) == len(self.ratios) == len(self.sigmas):
+            raise ValueError(
+                f"Prior: {len(self.fields)} fields, {len(self.ratios)} ratios and "
+                f"{len(self.sigmas)} sigmas: expected one of each per field"
+            )
+        for f, r, s in zip(self.fields, self.ratios, self.sigmas):
+            if f not in WET_FIELDS:
+                raise ValueError(f"Prior: field {f!r} does not vary with wetness {WET_FIELDS}")
+            if not (0 < r < math.inf and 0 < s < math.inf):
+                raise ValueError(f"Prior: {f} ratio {r!r}, sigma {s!r}: expected finite and > 0")
 
     @staticmethod
     def thesis() -> Prior:
@@ -150,9 +162,11 @@ class PriorTerm:
                 if (f, side) not in moved:
                     self.fixed[(f, side)] = float(getattr(getattr(start, side), f))
 
-        # the unknowns the ratios read: each field's own sides (its bounds come from the
-        # fields evaluated before it, ``rt`` and ``l`` read ``rb``: all among these or fixed)
+        # the unknowns the ratios read: each field's own sides, and the radius's for the
+        # length (``l = rb (1 + exp(u))``: the one bound of a wet field read from another
+        # wet field; ``rb``'s own come from fixed values, ``unknowns.bounds_plan``)
         fields = {f for f, _, _ in self.rows}
+        fields |= {"rb"} if "l" in fields else set()
         self.columns = [j for j, k in enumerate(self.keys) if k.is_param and k.field in fields]
 
     def __bool__(self) -> bool:

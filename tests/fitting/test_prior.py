@@ -63,6 +63,37 @@ def test_the_jacobian_reads_every_unknown_a_ratio_depends_on():
     np.testing.assert_allclose(G[:-1, :-1], J.T @ J, rtol=1e-6, atol=1e-9)
 
 
+def test_a_prior_on_the_length_alone_reads_the_radius_too():
+    """``l = rb (1 + exp(u))``: the length's ratio moves with the radius's unknowns."""
+    start = jaxfur.preset("tiger")
+    keys = [P(f, s) for f in ("l", "rb") for s in ("dry", "wet")]
+    plan = bounds_plan(keys, start)
+    u0 = unconstrained({k: float(getattr(getattr(start, k.side), k.field)) for k in keys}, plan)
+    u = np.array([u0[k] for k in keys])
+    term = PriorTerm(Prior(("l",), (1.02,), (0.05,)), keys, plan, start)
+    h = 1e-5
+    J = np.stack(
+        [(term.residual(u + h * e) - term.residual(u - h * e)) / (2 * h) for e in np.eye(4)],
+        axis=1,
+    )
+    assert np.abs(J[:, 2:]).max() > 1  # the radius's columns are not zero ...
+    np.testing.assert_allclose(term.gram(u)[0][:-1, :-1], J.T @ J, rtol=1e-6)  # ... and read
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        ((("D",), (1.0,), (0.1,)), "does not vary with wetness"),
+        ((("Kd",), (0.0,), (0.1,)), "expected finite and > 0"),
+        ((("Kd",), (0.7,), (math.inf,)), "expected finite and > 0"),
+        ((("Kd", "l"), (0.7,), (0.1,)), "one of each per field"),
+    ],
+)
+def test_a_bad_prior_is_refused(args, match):
+    with pytest.raises(ValueError, match=match):
+        Prior(*args)
+
+
 def test_the_thesis_prior():
     """Table 4.2's ratios of the length, the radius and the diffuse (SPEC 1)."""
     p = Prior.thesis()
