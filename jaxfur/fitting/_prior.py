@@ -187,11 +187,6 @@ class PriorTerm:
         q = self.ratios(u)
         return np.array([(math.log(q[f]) - lr) / s for f, lr, s in self.rows])
 
-    def half_square(self, u) -> float:
-        """``½ |r|²`` at ``u``."""
-        r = self.residual(u)
-        return 0.5 * float(r @ r)
-
     def gram(self, u) -> tuple[np.ndarray, float]:
         """``([J r]ᵀ [J r], ½ |r|²)`` at ``u``: ``(k + 1, k + 1)`` as the pass's ``G``."""
         u = np.asarray(u, np.float64)

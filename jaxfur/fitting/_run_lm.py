@@ -113,6 +113,8 @@ def run_lm(
     r_acc, lin_acc, at_acc = r0, lin, None
     history, steps, converged, finite = [], 0, False, True
     f_img = None  # the images' loss at the accepted point (the prior's weight reads it)
+    fp_acc = None  # the prior's ½|r|² there
+    n_eff = problem.n_eff  # a reduction over the masks: once, not every step
     while True:
         y_eval = as_dict(st["y_eval"])
         lin_try = lin_acc
@@ -130,15 +132,15 @@ def run_lm(
             G = _reduce(G, k, m, active)
         f_eval = float(f)
         if prior:  # one weight for both ends of the step: the accepted point's
-            c = prior_weight(f_eval if f_img is None else f_img, problem.n_eff)
+            c = prior_weight(f_eval if f_img is None else f_img, n_eff)
             Gp, fp = prior.gram(st["y_eval"])
-            fp_acc = fp if f_img is None else prior.half_square(st["y"])
             G = G + c * Gp
-            f, actual = f + c * fp, actual + c * (fp_acc - fp)
+            f, actual = f + c * fp, actual + c * ((fp if fp_acc is None else fp_acc) - fp)
         st, accept, term = _lm.update(st, G, f, actual, noise, cfg, eps, np)
         if accept:  # the point becomes y_eval itself, with lin_try
             r_acc, lin_acc, at_acc = out["r"], lin_try, out
             f_img = f_eval if np.isfinite(f_eval) else f_img
+            fp_acc = fp if prior else None
         loss = 2 * float(st["f"] if f_img is None else f_img) / n
         if not history:
             history.append((0.0, loss))
@@ -161,7 +163,7 @@ def run_lm(
     final = at_acc
     prior_out = None
     if prior and f_img is not None:
-        fp = prior.half_square(st["y"]) * prior_weight(f_img, problem.n_eff)
+        fp = fp_acc * prior_weight(f_img, n_eff)
         prior_out = {
             "ratios": prior.ratios(st["y"]),
             "loss": 2 * fp / n,  # in the units of the images' loss (history, FitResult.loss)
