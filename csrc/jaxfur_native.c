@@ -19,7 +19,8 @@
  * _one_pass.pixel_weights does (a shadowed light is computed too: NaN in, NaN out, as JAX).
  * The second, white lobe (F_SECOND_LOBE, docs/model.md R32: of the unshifted tangent T,
  * outside f_dir, untinted) joins the white specular weight b before that multiplication;
- * its Ks2 and p2 vary with wetness like Ks and p (R33: per pixel, second_params_).
+ * its Ks2 and p2 vary with wetness like Ks and p (R33: per pixel, second_params_), and with
+ * F_FACET its power is weighted by the facet factor ((1 + n.N)/2)^q2 (R34: facet_weights).
  * Rows of blocks are spread over POSIX threads; the GIL is released while they run. Kernel
  * clones for AVX-512 and AVX2 with a portable default are chosen at load time (gcc
  * target_clones) when JAXFUR_CLONES is defined.
@@ -90,16 +91,19 @@ enum {
     F_FINITE_NI = 1 << 14,
     F_CAST_SHADOW = 1 << 15,
     F_SECOND_LOBE = 1 << 16,
-    F_GOLDMAN = 1 << 17, /* after the booleans: _native.py's _GOLDMAN_BIT */
+    F_FACET = 1 << 17, /* the second lobe's facet factor (R34), only with F_SECOND_LOBE */
+    F_GOLDMAN = 1 << 18, /* after the booleans: _native.py's _GOLDMAN_BIT */
 };
 
 /* FurParams fields in jaxfur.model.FIELDS order, then the wet values of WET_FIELDS
- * (l, rb, Kd, Ks, p, Kdskin, Ks2, p2), then fu. */
+ * (l, rb, Kd, Ks, p, Kdskin, Ks2, p2, q2), then fu. */
 enum { P_L, P_RB, P_RT, P_D, P_NI, P_KD, P_KS, P_P, P_RR, P_RTR, P_RS, P_WMIN, P_WMAX, P_S,
-       P_KDSKIN, P_TINT, P_SHIFT, P_KS2, P_P2, N_FIELDS };
+       P_KDSKIN, P_TINT, P_SHIFT, P_KS2, P_P2, P_Q2, N_FIELDS };
+/* (P_Q2, W_Q2: the second lobe's facet exponent, R34, F_FACET: facet_weights; per pixel
+ * in Scratch.q2: second_params_) */
 /* (P_KS2, P_P2: the second, white lobe, R32, F_SECOND_LOBE: second_lobe, second_weights;
  * with their wet values W_KS2, W_P2 (R33) per pixel in Scratch.Ks2, p2: second_params_) */
-enum { W_L = N_FIELDS, W_RB, W_KD, W_KS, W_P, W_KDSKIN, W_KS2, W_P2, P_FU, N_PARAMS };
+enum { W_L = N_FIELDS, W_RB, W_KD, W_KS, W_P, W_KDSKIN, W_KS2, W_P2, W_Q2, P_FU, N_PARAMS };
 
 static const float TABLE_X[5] = {JAXFUR_TABLE_X};
 static const float TABLE_Y[5] = {JAXFUR_TABLE_Y};
@@ -193,6 +197,8 @@ typedef struct {
     float pw[BLOCK], t1[BLOCK], t2[BLOCK], ok[BLOCK];
     float pw2[BLOCK], lg[BLOCK]; /* the second lobe's power (R32); pow_block_'s logarithm */
     float Ks2[BLOCK], p2[BLOCK]; /* the second lobe's local parameters (R33): second_params_ */
+    float q2[BLOCK];             /* ... and its facet exponent (R34), with F_FACET */
+    float E[3][BLOCK];           /* the unit view vector (stage_view; the facet's, R34) */
     float fw[BLOCK]; /* the local wetness (stage_view, written only with local wetness) */
 } Scratch;
 
@@ -393,6 +399,7 @@ INLINE void stage_view(const Job *J, Scratch *S, Py_ssize_t i0, int n, const int
         S->EN[j] = EN;
         S->N[0][j] = N0, S->N[1][j] = N1, S->N[2][j] = N2;
         S->T[0][j] = T0, S->T[1][j] = T1, S->T[2][j] = T2;
+        S->E[0][j] = E0, S->E[1][j] = E1, S->E[2][j] = E2;
         S->Ts[0][j] = S0, S->Ts[1][j] = S1, S->Ts[2][j] = S2;
         S->cTE[0][j] = c0, S->cTE[1][j] = c1, S->cTE[2][j] = c2;
         S->sin_TE[j] = sin_TE, S->sin_TsE[j] = sin_TsE;
@@ -412,13 +419,51 @@ INLINE void stage_view(const Job *J, Scratch *S, Py_ssize_t i0, int n, const int
 INLINE void second_params_(const Job *J, Scratch *S, int n, const int local) {
     const float *P = J->P;
     const float fu = P[P_FU], ks2 = P[P_KS2], p2 = P[P_P2];
-    const float ks2_w = P[W_KS2], p2_w = P[W_P2];
+    const float ks2_w = P[W_KS2], p2_w = P[W_P2], q2 = P[P_Q2], q2_w = P[W_Q2];
     const uint32_t wd_m = MASK((J->flags & F_WET_DRY) != 0);
 #pragma omp simd
     for (int j = 0; j < n; j++) {
         float f = local ? S->fw[j] : fu;
         S->Ks2[j] = usel_(wd_m, ks2 + f * (ks2_w - ks2), ks2);
         S->p2[j] = usel_(wd_m, p2 + f * (p2_w - p2), p2);
+        S->q2[j] = usel_(wd_m, q2 + f * (q2_w - q2), q2); /* R34 (read with F_FACET only) */
+    }
+}
+
+/* The second lobe's facet factor (R34) over a block, into its power S->pw2: times
+ * _hair.facet_factor(facet_cosine(L, E, T, N), q2) = ((1 + c)/2)^q2, c = n.N of the
+ * facet n = normalize(H - (H.T) T), H = normalize(L + E) (both normalisations falling back
+ * to N), safe_pow with 1 - base = (1 - c)/2: the logarithm log1p(-(1 - c)/2) from base
+ * 1/2 on, else log(base); 0 where base <= sqrt(tiny). */
+CLONES static void facet_weights(Scratch *S, const float *L, int n) {
+    const float L0 = L[0], L1 = L[1], L2 = L[2];
+    float *b_ = S->t1, *g_ = S->t2;
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float N0 = S->N[0][j], N1 = S->N[1][j], N2 = S->N[2][j];
+        float T0 = S->T[0][j], T1 = S->T[1][j], T2 = S->T[2][j];
+        float h0 = L0 + S->E[0][j], h1 = L1 + S->E[1][j], h2 = L2 + S->E[2][j];
+        float n2 = h0 * h0 + h1 * h1 + h2 * h2;
+        int ok = n2 > EPS2;
+        float inv = ok ? 1.0f / sqrtf(ok ? n2 : 1.0f) : 0.0f;
+        h0 = ok ? h0 * inv : N0, h1 = ok ? h1 * inv : N1, h2 = ok ? h2 * inv : N2;
+        float ht = h0 * T0 + h1 * T1 + h2 * T2;
+        float f0 = h0 - ht * T0, f1 = h1 - ht * T1, f2 = h2 - ht * T2;
+        n2 = f0 * f0 + f1 * f1 + f2 * f2;
+        ok = n2 > EPS2;
+        inv = ok ? 1.0f / sqrtf(ok ? n2 : 1.0f) : 0.0f;
+        f0 = ok ? f0 * inv : N0, f1 = ok ? f1 * inv : N1, f2 = ok ? f2 * inv : N2;
+        float c = clampf_(f0 * N0 + f1 * N1 + f2 * N2, -1.0f, 1.0f);
+        float b = (1.0f + c) / 2.0f, om = (1.0f - c) / 2.0f;
+        b_[j] = b;
+        g_[j] = b >= 0.5f ? om : (b > SQRT_TINY ? b : 1.0f); /* the logarithm's operand */
+    }
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float b = b_[j], x = g_[j];
+        float lg = b >= 0.5f ? log1pf(-x) : logf(x);
+        float e = expf(S->q2[j] * lg);
+        S->pw2[j] = S->pw2[j] * (b > SQRT_TINY ? e : 0.0f);
     }
 }
 
@@ -649,6 +694,7 @@ INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
                          n);
     if (second) /* R32: T's lobe (without a shift T_s = T: the first lobe's base serves) */
         second_lobe(S, L, n, shift || !specular, shift ? S->cos_TE : S->cos_TsE, any);
+    if (second && (fl & F_FACET)) facet_weights(S, L, n); /* R34 */
     light_tail(J, S, i0, n, I, V,
                specular | tint << 1 | skin << 2 | surface << 3 | directional << 4 |
                    hair_shadow << 5);
@@ -847,7 +893,7 @@ static PyObject *py_shade(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "_native_ext.shade: hw and n_lights must be >= 0");
         return NULL;
     }
-    /* params: the N_PARAMS (28) float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
+    /* params: the N_PARAMS (30) float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
     static const char *names[NBUF] = {"out", "normal", "tangent", "view", "albedo", "skin",
                                       "tangent_map", "wetness", "drying", "visibility",
                                       "mask", "dirs", "colors", "params"};

@@ -23,6 +23,17 @@ float psi_specular(float Ks, float p, float base, float one_minus_base) {
     return Ks * safe_pow(base, one_minus_base, p);  // (3.2)
 }
 
+// n.N of the fibre's mirroring facet n = normalize(H - (H.T) T), H = normalize(L + E);
+// N is the fallback of both normalisations (docs/model.md R34).
+float facet_cosine(vec3 L, vec3 E, vec3 T, vec3 N) {
+    vec3 H = normalize_or(L + E, N, EPS);
+    vec3 n = normalize_or(H - dot(H, T) * T, N, EPS);
+    return clamp(dot(n, N), -1.0, 1.0);
+}
+
+// ((1 + c)/2)^q, the second lobe's facet factor (R34).
+float facet_factor(float c, float q) { return safe_pow((1.0 + c) / 2.0, (1.0 - c) / 2.0, q); }
+
 // (3.4) from the cross products; 0 where T is parallel to L or E (sin product <= eps).
 float K_dihedral(vec3 cTL, vec3 cTE, float sin_TL, float sin_TE) {
     float den = sin_TL * sin_TE;

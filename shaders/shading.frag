@@ -158,7 +158,11 @@ void main() {
 #ifdef SECOND_LOBE  // the second, white lobe of the unshifted tangent, outside f_dir (R32)
         float one_minus_base2;
         float base2 = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, one_minus_base2);
-        hair += vec3(fs * psi_specular(P.Ks2, P.p2, base2, one_minus_base2));
+        float spec2 = psi_specular(P.Ks2, P.p2, base2, one_minus_base2);
+#ifdef FACET  // weighted by how far its facet faces out of the coat (R34)
+        spec2 *= facet_factor(facet_cosine(L, E, T, N), P.q2);
+#endif
+        hair += vec3(fs * spec2);
 #endif
 #ifdef HAIR_SHADOW
         float w_hair = aE * (1.0 - P.s * aL);  // (3.18)

@@ -6,7 +6,7 @@ Written from SPEC.md directly, in the SPEC's own forms (the naive power for 3.15
 with the library only if both follow the equations. Valid at non-degenerate inputs.
 Revision 2: the default lobe is the mirror cone, the drying map is read like a wetness map,
 and ``Kdskin`` is interpolated with the other wet fields (jaxfur's extension), as are the
-second lobe's ``Ks2`` and ``p2`` (R33). ``tint``
+second lobe's ``Ks2``, ``p2`` and ``q2`` (R33, R34). ``tint``
 (jaxfur's extension, docs/model.md R29) colours the specular lobe ``(1 - tint) + tint
 albedo``, ``shift`` (R30) tilts the lobe's tangent, ``normalize(T + shift N)``; absent
 means 0.
@@ -15,8 +15,8 @@ means 0.
 import math
 
 # the fields the wetness function (3.20) interpolates: thesis 3.2.1's five, Kdskin and the
-# second lobe's Ks2 and p2 (jaxfur's extensions; docs/model.md R33)
-WET = ("l", "rb", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2")
+# second lobe's Ks2, p2 and q2 (jaxfur's extensions; docs/model.md R33, R34)
+WET = ("l", "rb", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2", "q2")
 
 
 def _dot(a, b):
@@ -71,6 +71,13 @@ def psi_hair(T, L, E, N, P, albedo, specular="mirror"):  # (3.1)-(3.8)
     # jaxfur's extension (R32): a second, white lobe of the untilted T, outside f_dir
     base2 = (-tl * te if specular == "mirror" else tl * te) + sTL * sTE
     spec2 = P.get("Ks2", 0.0) * max(0.0, base2) ** P.get("p2", 80.0)
+    # jaxfur's extension (R34): times cos(beta / 2)^(2 q2), beta the angle between N and
+    # the normal of the facet of the cylinder about T that mirrors L into E
+    if P.get("q2", 0.0) != 0.0:
+        H = _unit([a + b for a, b in zip(L, E)])
+        facet = _unit([h - _dot(H, T) * t for h, t in zip(H, T)])
+        beta = math.acos(max(-1.0, min(1.0, _dot(facet, N))))
+        spec2 *= math.cos(beta / 2) ** (2 * P["q2"])
     return [fdir * fsurf * (diffuse * a + spec * ((1 - t) + t * a)) + fsurf * spec2 for a in albedo]
 
 

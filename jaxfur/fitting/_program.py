@@ -118,7 +118,8 @@ def _features(gb, start, n_lights: int, keys) -> Features:
         specular=f.specular or bool(fields & {"Ks", "p", "tint", "shift"}),
         tint=f.tint or "tint" in fields,  # a free tint or shift starting at 0 is still seen
         shift=f.shift or "shift" in fields,
-        second_lobe=f.second_lobe or bool(fields & {"Ks2", "p2"}),  # R32
+        second_lobe=f.second_lobe or bool(fields & {"Ks2", "p2", "q2"}),  # R32
+        facet=f.facet or "q2" in fields,  # R34: a free q2 starting at 0 is still seen
         directional=f.directional or bool(fields & {"rho_reflect", "rho_transmit"}),
         surface_shadow=f.surface_shadow or bool(fields & {"rho_surface", "wmin", "wmax"}),
         hair_shadow=f.hair_shadow or "s" in fields,

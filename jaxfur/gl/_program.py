@@ -110,6 +110,7 @@ def defines(f: Features) -> list[str]:
         "TINT": f.specular and f.tint,
         "SHIFT": f.specular and f.shift,
         "SECOND_LOBE": f.second_lobe,
+        "FACET": f.second_lobe and f.facet,
         "DIRECTIONAL": f.directional,
         "SURFACE_SHADOW": f.surface_shadow,
         "HAIR_SHADOW": f.hair_shadow,

@@ -16,7 +16,8 @@ one), (3.19) is, per channel ``k``,
     out_k = sum_i I_ik [ g_i Kd sin(T,L_i) albedo_k + g_i Ks lobe_i t_k + c_i Kdskin S_k ],
 
 plus, with the second, white lobe (R32), ``I_ik w_i f_surface_i Ks2 lobe2_i`` (``lobe2_i``
-of the untilted tangent, outside ``f_dir``),
+of the untilted tangent, outside ``f_dir``; with the facet factor of R34, times
+``((1 + c_i)/2)^q2``),
 
 ``S`` the skin colour (the albedo without one, 3.16), ``lobe_i = max(0, base_i)^p``
 (3.2) and ``t_k = (1 - tint) + tint albedo_k`` the lobe's colour (R29). With the output
@@ -45,7 +46,7 @@ from jax.custom_derivatives import SymbolicZero
 
 from ._features import Features
 from ._gbuffer import GBuffer
-from ._hair import K_dihedral, specular_base
+from ._hair import K_dihedral, facet_cosine, specular_base
 from ._one_pass import radiance_one_pass
 from ._opacity import C_SATURATE, A_h
 from ._params import FIELDS, WET_FIELDS, FurParams, WetDry
@@ -221,6 +222,11 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
         if f.second_lobe:  # white, of the untilted T, outside f_dir
             base2 = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
             lobe2, log_b2 = pow_and_log(*base2, P.p2)
+            if f.facet:  # times ((1 + c)/2)^q2 (R34): d/dq2 = facet log((1 + c)/2)
+                c2 = facet_cosine(L, E, T, N)
+                facet, log_f = pow_and_log((1 + c2) / 2, (1 - c2) / 2, P.q2)
+                lobe2 = lobe2 * facet
+                grad["q2"] = grad["q2"] + gbs * (P.Ks2 * lobe2) * (w * fs) * log_f
             X2 = gbs * (P.Ks2 * lobe2)
             grad["Ks2"] = grad["Ks2"] + gbs * (w * fs) * lobe2
             grad["p2"] = grad["p2"] + X2 * (w * fs) * log_b2  # d lobe2 / dp2 = lobe2 log(b)

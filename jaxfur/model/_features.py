@@ -31,7 +31,8 @@ class Features:
     tangent_map, local_wetness, drying, wetness_map, drying_map, wet_dry, skin, mask,
     cast_shadow
         Which inputs it reads (see the comments of each field).
-    specular, tint, shift, second_lobe, directional, surface_shadow, hair_shadow, finite_ni
+    specular, tint, shift, second_lobe, facet, directional, surface_shadow, hair_shadow,
+    finite_ni
         Which terms it evaluates; off only where the term is exactly neutral.
     convention
         The specular sign, ``"mirror"`` or ``"goldman"`` (``FurParams.specular``).
@@ -51,6 +52,7 @@ class Features:
     tint: bool = True  # some tint != 0 (and a specular term): colour the lobe (R29)
     shift: bool = True  # some shift != 0 (and a specular term): tilt the lobe's tangent (R30)
     second_lobe: bool = True  # some Ks2 != 0: the second, white lobe (R32)
+    facet: bool = True  # some q2 != 0 (and a second lobe): its facet factor (R34)
     directional: bool = True  # rho_reflect != rho_transmit somewhere: evaluate K (3.4)
     surface_shadow: bool = True  # rho_surface != 0: evaluate (3.6)
     hair_shadow: bool = True  # s != 0: hair-on-hair shadow of (3.18)
@@ -85,6 +87,7 @@ class Features:
             return False
 
         specular = not all_values("Ks", lambda v: (v == 0).all())
+        second_lobe = not all_values("Ks2", lambda v: (v == 0).all())
         return cls(
             n_lights=n_lights,
             tangent_map=gbuffer.tangent_map is not None,
@@ -99,7 +102,8 @@ class Features:
             specular=specular,
             tint=specular and not all_values("tint", lambda v: (v == 0).all()),
             shift=specular and not all_values("shift", lambda v: (v == 0).all()),
-            second_lobe=not all_values("Ks2", lambda v: (v == 0).all()),
+            second_lobe=second_lobe,
+            facet=second_lobe and not all_values("q2", lambda v: (v == 0).all()),
             directional=differ("rho_reflect", "rho_transmit"),
             surface_shadow=not all_values("rho_surface", lambda v: (v == 0).all()),
             hair_shadow=not all_values("s", lambda v: (v == 0).all()),
@@ -115,6 +119,7 @@ class Features:
             tint=True,
             shift=True,
             second_lobe=True,
+            facet=True,
             directional=True,
             surface_shadow=True,
             hair_shadow=True,

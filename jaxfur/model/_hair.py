@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
-from ._safe import Vec3, dot, eps, safe_div, safe_pow, smoothstep37
+from ._safe import Vec3, dot, eps, normalize, safe_div, safe_pow, smoothstep37
 
 
 def psi_diffuse(Kd: Array, sin_TL: Array) -> Array:
@@ -74,6 +74,40 @@ def psi_specular(Ks: Array, p: Array, base: Array, one_minus_base: Array) -> Arr
         ``psi_specular`` (colourless), 0 where the base is not positive.
     """
     return Ks * safe_pow(base, one_minus_base, p)  # (3.2), 0 where base <= 0
+
+
+def facet_cosine(L: Vec3, E: Vec3, T: Vec3, N: Vec3) -> Array:
+    """``n.N`` of the fibre's mirroring facet ``n = normalize(H - (H.T) T)``,
+    ``H = normalize(L + E)``: the normal of the fibre's surface (a cylinder about ``T``)
+    where it mirrors ``L`` into ``E`` when ``T`` is on their mirror cone, against the
+    skin's normal ``N`` (docs/model.md R34).
+
+    ``N`` is the fallback of both normalisations (``n.N = 1``: a facet facing out), where
+    ``L = -E`` (no half vector) and where ``H`` is along ``T`` (no facet); both are
+    directions the lobe's base leaves at most a set of measure zero of. Clamped to
+    [-1, 1] against round-off.
+
+    Arguments:
+        L, E: unit directions toward the light and the eye.
+        T, N: the hair tangent (unshifted) and the surface normal, unit.
+
+    Returns:
+        ``n.N`` in [-1, 1].
+    """
+    H = normalize(tuple(a + b for a, b in zip(L, E)), N)
+    HT = dot(H, T)
+    n = normalize(tuple(h - HT * t for h, t in zip(H, T)), N)
+    return jnp.clip(dot(n, N), -1, 1)
+
+
+def facet_factor(c: Array, q: Array) -> Array:
+    """``((1 + c) / 2)^q``, the second lobe's facet factor (docs/model.md R34), ``c`` of
+    ``facet_cosine``: ``cos^(2q)`` of half the facet's angle from the skin's normal, 1 for
+    a facet facing out, 0 for one facing in; ``q = 0`` weighs every facet alike (1, but
+    0 where ``c = -1`` exactly). ``1 - base = (1 - c) / 2`` has no cancellation near the
+    peak that matters: ``c`` carries an absolute rounding error of ~eps, so the factor's
+    relative error is ~``q`` eps."""
+    return safe_pow((1 + c) / 2, (1 - c) / 2, q)  # R34
 
 
 def K_dihedral(cTL: Vec3, cTE: Vec3, sin_TL: Array, sin_TE: Array) -> Array:

@@ -59,6 +59,7 @@ _FLAG_BITS = (
     "finite_ni",
     "cast_shadow",
     "second_lobe",
+    "facet",
 )
 _GOLDMAN_BIT = 1 << len(_FLAG_BITS)  # after the booleans (F_GOLDMAN)
 _N_PARAMS = len(FIELDS) + len(WET_FIELDS) + 1  # FIELDS, the wet WET_FIELDS, fu

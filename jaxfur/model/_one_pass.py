@@ -27,7 +27,16 @@ import jax.numpy as jnp
 
 from ._features import Features
 from ._gbuffer import GBuffer
-from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, psi_specular, specular_base
+from ._hair import (
+    K_dihedral,
+    f_dir,
+    f_surface,
+    facet_cosine,
+    facet_factor,
+    psi_diffuse,
+    psi_specular,
+    specular_base,
+)
 from ._opacity import A_h, alpha_f
 from ._safe import dot, normalize, sin_between
 from ._tangents import hair_frame, specular_tangent
@@ -37,23 +46,23 @@ from ._wetness import local_params
 def view_terms(f: Features, P, N, T, E):
     """What every light reads of the view: ``(sin_TE, T x E)``, then the specular lobe's
     tangent ``T_s`` (R30; ``T`` without a shift) with its ``sin(T_s, E)`` and ``T_s.E``,
-    then ``T.E`` (the second lobe's, R32)."""
+    then ``T.E`` (the second lobe's, R32) and ``E`` (its facet's, R34)."""
     sin_TE, cTE = sin_between(T, E)
     cos_TE = dot(T, E)
     if not (f.specular and f.shift):
-        return sin_TE, cTE, T, sin_TE, cos_TE, cos_TE
+        return sin_TE, cTE, T, sin_TE, cos_TE, cos_TE, E
     Ts = specular_tangent(T, N, P.shift)
-    return sin_TE, cTE, Ts, sin_between(Ts, E)[0], dot(Ts, E), cos_TE
+    return sin_TE, cTE, Ts, sin_between(Ts, E)[0], dot(Ts, E), cos_TE, E
 
 
 def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
     """What one light contributes per pixel, for the direction ``L`` toward it (any
     length: normalised here): ``(sin_TL, alpha_f(L), f_dir, f_surface, psi_specular,
     w_hair, psi_specular2)``, the last the second, white lobe's (R32: of the unshifted
-    tangent, outside ``f_dir``). ``view_terms`` is ``view_terms(...)``'s; terms ``f``
-    leaves out are their neutral values. Shared by this module's planes and
-    ``_shading``'s per-channel kernel."""
-    sin_TE, cTE, Ts, sin_TsE, cos_TsE, cos_TE = view_terms
+    tangent, outside ``f_dir``; with its facet factor, R34). ``view_terms`` is
+    ``view_terms(...)``'s; terms ``f`` leaves out are their neutral values. Shared by this
+    module's planes and ``_shading``'s per-channel kernel."""
+    sin_TE, cTE, Ts, sin_TsE, cos_TsE, cos_TE, E = view_terms
     L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
     sin_TL, cTL = sin_between(T, L)
     NL = dot(N, L)
@@ -74,6 +83,8 @@ def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
     if f.second_lobe:  # R32: the unshifted tangent's lobe, white
         base2 = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
         spec2 = psi_specular(P.Ks2, P.p2, *base2)
+        if f.facet:  # R34: weighted by how far its facet faces out of the coat
+            spec2 = spec2 * facet_factor(facet_cosine(L, E, T, N), P.q2)
     else:
         spec2 = 0.0
     w_hair = aE * (1 - P.s * aL) if f.hair_shadow else aE  # alpha_f(E) [1 - s alpha_f(L)]

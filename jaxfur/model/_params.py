@@ -26,10 +26,10 @@ from ._concrete import concrete
 Scalar = Float[Array, "*#hw"]
 
 # Parameters the wetness function (3.20) varies; all others are shared by dry and wet. The
-# first five are thesis 3.2.1's; Kdskin (wet skin may darken) and the second lobe's Ks2 and
-# p2 (a wet cuticle reflects sharper) are jaxfur's extensions, wet = dry by default
-# (docs/model.md R28, R33).
-WET_FIELDS = ("l", "rb", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2")
+# first five are thesis 3.2.1's; Kdskin (wet skin may darken), the second lobe's Ks2 and
+# p2 (a wet cuticle reflects sharper) and its facet exponent q2 (wet hair lies flatter)
+# are jaxfur's extensions, wet = dry by default (docs/model.md R28, R33, R34).
+WET_FIELDS = ("l", "rb", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2", "q2")
 # SPEC 1 / Table 4.2: wet = dry x ratio (l +2 %, rb +20 %, Kd -30 %, Ks +30 %, p -27 %).
 WET_RATIOS = {
     "l": 1.02,
@@ -40,6 +40,7 @@ WET_RATIOS = {
     "Kdskin": 1.0,
     "Ks2": 1.0,
     "p2": 1.0,
+    "q2": 1.0,
 }
 FIELDS = (
     "l",
@@ -61,6 +62,7 @@ FIELDS = (
     "shift",
     "Ks2",
     "p2",
+    "q2",
 )
 
 # field -> (low, high, low inclusive, high inclusive, human description)
@@ -84,6 +86,7 @@ _RANGES: dict[str, tuple[float, float, bool, bool, str]] = {
     "shift": (-1.0, 1.0, True, True, "specular lobe shift in [-1, 1] (0: none)"),
     "Ks2": (0.0, math.inf, True, False, "second (white) lobe's coefficient, >= 0 (0: none)"),
     "p2": (0.0, math.inf, False, False, "second lobe's exponent, > 0"),
+    "q2": (0.0, math.inf, True, False, "second lobe's facet exponent, >= 0 (0: none)"),
 }
 
 
@@ -144,6 +147,11 @@ class FurParams(eqx.Module):
         ``w_hair f_surface Ks2 max(0, base)^p2`` of the unshifted tangent, a light (the
         strands' primary reflection beside the broad, coloured lobe; jaxfur's extension,
         docs/model.md R32; ``Ks2 = 0``, the default, is the thesis' model).
+    q2
+        The second lobe's facet exponent: the lobe is weighted by ``((1 + n.N) / 2)^q2``,
+        ``n`` the normal of the fibre's facet that mirrors ``L`` into ``E``: a reflection
+        off a fibre's side that faces the skin is hidden by the fibres around it
+        (docs/model.md R34; 0, the default, weighs every facet alike: R32's lobe).
     specular
         ``"mirror"`` or ``"goldman"`` (static).
 
@@ -171,6 +179,7 @@ class FurParams(eqx.Module):
     shift: Scalar = _param(0.0)  # tilt of the lobe's tangent toward N (R30)
     Ks2: Scalar = _param(0.0)  # the second, white lobe's coefficient (R32)
     p2: Scalar = _param(80.0)  # ... and its exponent
+    q2: Scalar = _param(0.0)  # ... and its facet exponent (R34)
     specular: str = eqx.field(default="mirror", static=True)  # "mirror" | "goldman"
 
     def __check_init__(self):
@@ -263,8 +272,8 @@ def check_fu(fu, where: str = "fu"):
 class WetDry(eqx.Module):
     """Dry and fully-wet parameter sets; ``at(fu)`` is the wetness function (3.20).
 
-    Only ``WET_FIELDS`` (``l, rb, Kd, Ks, p``, ``Kdskin`` and the second lobe's ``Ks2, p2``:
-    docs/model.md R28, R33) vary with wetness; every other
+    Only ``WET_FIELDS`` (``l, rb, Kd, Ks, p``, ``Kdskin`` and the second lobe's ``Ks2, p2,
+    q2``: docs/model.md R28, R33, R34) vary with wetness; every other
     field is shared (the SPEC ties them), so ``wet`` must agree with ``dry`` on those.
 
     Arguments

@@ -56,7 +56,15 @@ import numpy as np
 from ._concrete import concrete, to_device
 from ._features import Features
 from ._gbuffer import FLOAT_PLANES
-from ._hair import K_dihedral, f_dir, f_surface, psi_diffuse, specular_base
+from ._hair import (
+    K_dihedral,
+    f_dir,
+    f_surface,
+    facet_cosine,
+    facet_factor,
+    psi_diffuse,
+    specular_base,
+)
 from ._opacity import A_h, alpha_f
 from ._params import FIELDS, WET_FIELDS
 from ._safe import dot, normalize, safe_pow, sin_between
@@ -198,10 +206,17 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
                     lambda a, b, c, d: specular_base(a, b, c, d, convention=f.convention),
                 )
             node("lobe2", (base2, "P.p2"), lambda sb, p: safe_pow(sb[0], sb[1], p))
+            if f.facet:  # weighted by how far its facet faces out of the coat (R34)
+                node("fcos", ("L", "E", "T", "N"), facet_cosine)
+                node("facet", ("fcos", "P.q2"), facet_factor)
+                node("lobe2f", ("lobe2", "facet"), lambda a, b: a * b, cheap=True)
+                lobe2 = "lobe2f"
+            else:
+                lobe2 = "lobe2"
             w2 = ("shadow", "fsurf") if f.surface_shadow else ("shadow",)
             w2 += ("vis",) if f.cast_shadow else ()
             node("w2", w2, lambda *a: math.prod(a), cheap=True)  # w_hair / f_dir
-            node("spec2", ("w2", "P.Ks2", "lobe2"), lambda w, k, lo: w * (k * lo), cheap=True)
+            node("spec2", ("w2", "P.Ks2", lobe2), lambda w, k, lo: w * (k * lo), cheap=True)
     terms = {"H": "diff", "Q": "wskin", "S": "spec", "S2": "spec2"}
     for out, term in terms.items():
         if term in g:  # sum_i I_i c_i x_i, channels first

@@ -39,12 +39,13 @@ FILE_LIMITS = {
     "Kdskin": 1e3,
     "Ks2": 1e3,
     "p2": 1e6,
+    "q2": 1e6,
 }
 
 
 # Fields added after files were written: a file may leave them out (then the FurParams
 # default: the thesis' model).
-OPTIONAL_FIELDS = ("tint", "shift", "Ks2", "p2")  # docs/model.md R29, R30, R32
+OPTIONAL_FIELDS = ("tint", "shift", "Ks2", "p2", "q2")  # docs/model.md R29, R30, R32, R34
 
 
 def _numbers(v) -> np.ndarray | None:
@@ -154,7 +155,8 @@ def load_fit_params(path, what: str = "") -> tuple[WetDry, ColourFactors | None]
             given, missing = ("dry", "wet") if f in d["dry"] else ("wet", "dry")
             raise InputError(
                 f"{name}: {given}.{f} is given but {missing}.{f} is not; {f} varies with "
-                "wetness (docs/model.md R33): give it on both sides, or on neither (its default)"
+                "wetness (docs/model.md R33, R34): give it on both sides, or on neither "
+                "(its default)"
             )
     factors = None
     if "factors" in d:

@@ -171,6 +171,12 @@ def test_the_second_lobe_is_free_in_photo_fits_and_starts_on():
     assert _features(gb, base, 2, keys).second_lobe
     assert not _features(gb, base, 2, unknowns(("Kd",))).second_lobe
     assert [(lo, hi) for _, lo, hi in bounds_plan(keys, base)] == [(0.0, math.inf)] * 4
+    # its facet exponent (R34): free in photo fits too, started off 0 where exp's slope
+    # vanishes, and its program has the factor
+    assert "q2" in photo and "q2" not in default_free("render")
+    q = unknowns(("q2",))
+    assert [start_values(q, base)[k] for k in q] == [OFF_AT_ZERO["q2"]] * 2
+    assert _features(gb, base, 2, q).facet and not _features(gb, base, 2, keys).facet
 
 
 @pytest.fixture(scope="module")

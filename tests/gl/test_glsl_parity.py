@@ -75,6 +75,11 @@ def test_a_second_lobe_that_varies_with_wetness():
     base = WetDry.default()
     wd = WetDry(base.dry.replace(Ks2=0.0, p2=20.0), base.wet.replace(Ks2=0.8, p2=60.0))
     check(_parity(gb, wd, lights, fu=0.6))
+    # with the facet factor (R34), its exponent from 0 dry to 12 wet
+    wq = WetDry(wd.dry, wd.wet.replace(q2=12.0))
+    check(_parity(gb, wq, lights, fu=0.6))
+    facet = np.asarray(jaxfur.shade(gb, wq, lights, fu=0.6))
+    assert np.abs(facet - np.asarray(jaxfur.shade(gb, wd, lights, fu=0.6))).max() > 1e-2
     # the lobe is in both images (the parity is not that of two images without it)
     plain = np.asarray(jaxfur.shade(gb, base, lights, fu=0.6))
     assert np.abs(np.asarray(jaxfur.shade(gb, wd, lights, fu=0.6)) - plain).max() > 1e-2
@@ -110,6 +115,8 @@ def test_explicit_drying_map_and_skin():
         FurParams(wmin=0.2, wmax=0.2),
         # the second, white lobe (R32) of the unshifted tangent beside a shifted first one
         FurParams(tint=0.7, shift=-0.4, Ks=0.8, p=40.0, Ks2=0.5, p2=60.0),
+        # ... with a sharp facet factor (R34)
+        FurParams(Ks2=0.5, p2=60.0, q2=40.0),
     ],
     ids=[
         "goldman",
@@ -122,6 +129,7 @@ def test_explicit_drying_map_and_skin():
         "alpha_tiny",
         "wmin_eq_wmax",
         "tint_shift_and_second_lobe",
+        "second_lobe_facet",
     ],
 )
 def test_extreme_parameters_on_the_sphere(sphere32, params):

@@ -494,6 +494,44 @@ def test_second_lobe_matches_jax_float32(sphere32, sphere_programs, shift):
     assert _err(nat, no_lobe) > 0.05
 
 
+@pytest.mark.parametrize("shift", [0.0, 0.25])
+def test_the_facet_factor_matches_jax_float32(sphere32, sphere_programs, shift):
+    """The second lobe's facet factor (R34; F_FACET), its exponent 6 dry and 40 wet, on the
+    sphere (wetness map: q2 per pixel), with and without a shift (the second lobe's own
+    base or the first's), against the JAX float32 kernel's general program."""
+    gb, lights = sphere32
+    kw = {"Ks2": 0.3, "p2": 30.0, "tint": 0.3, "shift": shift}
+    p = jaxfur.preset("tiger")
+    p = WetDry(p.dry.replace(**kw, q2=6.0), p.wet.replace(**kw, q2=40.0)).astype(jnp.float32)
+    f = Features.of(gb, p, len(lights))
+    assert f.facet and _native.flags_of(f) & (1 << _native._FLAG_BITS.index("facet"))
+    assert _native.out_of_scope(gb, p) is None
+    nat = shade(gb, p, lights, fu=0.5, kernel="native")
+    j32 = shade(gb, p, lights, fu=0.5, features=sphere_programs)
+    e = _err(nat, j32)
+    assert e <= PROMISE_JAX and e <= REGRESSION_JAX, e
+    no_facet = WetDry(p.dry.replace(q2=0.0), p.wet.replace(q2=0.0))
+    assert _err(nat, shade(gb, no_facet, lights, fu=0.5, kernel="native")) > 0.01
+    assert len(_native._param_values(p, 0.5)) == _native._N_PARAMS == 30
+
+
+def test_the_facet_factor_matches_the_float64_reference():
+    """40 masked pixels, 3 lights, a skin plane and cast shadows, q2 = 12: against
+    tests/reference.py, which computes the factor as cos(beta/2)^(2 q2) from the facet's
+    angle. Measured: 6.3e-8."""
+    params = FurParams(Ks=0.4, shift=0.3, q2=12.0, **_LOBE2)
+    px = _pixels(40, seed=77, skin=True, mask=True)
+    extra = {k: px[k] for k in ("skin", "mask") if k in px}
+    gb = pixel_gbuffer(px["N"], px["T"], px["E"], albedo=px["albedo"], dtype=jnp.float32, **extra)
+    v = _random_visibility(3, (40,), seed=9)
+    gb = dataclasses.replace(gb, visibility=jnp.asarray(v[:, None, :], jnp.float32))
+    want = sum(v[i] * _reference(px, params, LIGHTS3[i : i + 1], 0.0, False) for i in range(3))
+    nat = shade(gb, params, LIGHTS3, kernel="native")
+    e = _err(nat, want)
+    assert e <= REF_BOUND and e <= REF_REGRESSION, e
+    assert _err(nat, shade(gb, params.replace(q2=0.0), LIGHTS3, kernel="native")) > 0.01
+
+
 # -- the second lobe's wetness (R33): Ks2 and p2 interpolated per pixel like Ks and p ------
 
 # dry -> wet: Ks2 0.3 -> 0.6 and p2 30 -> 70, or from no lobe dry (Ks2 0 -> 0.6: the lobe
@@ -679,9 +717,9 @@ def test_flag_bits_cover_every_feature():
 
     bools = {f.name for f in dataclasses.fields(Features) if f.type in ("bool", bool)}
     assert bools == set(_native._FLAG_BITS)
-    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 28
-    assert _native._FLAG_BITS[-1] == "second_lobe"  # F_SECOND_LOBE, then F_GOLDMAN
-    assert _native._GOLDMAN_BIT == 1 << 17
+    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 30
+    assert _native._FLAG_BITS[-2:] == ("second_lobe", "facet")  # then F_GOLDMAN
+    assert _native._GOLDMAN_BIT == 1 << 18
 
 
 # -- inside jit / vmap / grad ----------------------------------------------------------------

@@ -1,4 +1,5 @@
 import inspect
+import math
 
 import equinox as eqx
 import jax
@@ -43,6 +44,33 @@ def test_hand_case_front_light():
     gb = pixel_gbuffer([0, 0, 1], [1, 0, 0], [0, 0, 1], albedo=alb)
     out = shade(gb, FurParams().astype(jnp.float64), [Light((0.0, 0.0, 1.0))])
     np.testing.assert_allclose(np.asarray(out)[:, 0, 0], expect, rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("L", "E", "cos_facet"),
+    [
+        ((0.0, 0.6, 0.8), (0.0, 0.6, 0.8), 0.8),  # L = E: the facet faces H, 37 deg from N
+        ((0.6, 0.0, 0.8), (-0.6, 0.0, 0.8), 1.0),  # mirrored along T: the facet faces out
+        ((0.6, 0.8, 0.0), (-0.6, 0.8, 0.0), 0.0),  # grazing: the facet faces sideways
+    ],
+)
+def test_hand_case_facet_factor(L, E, cos_facet):
+    """R34 by hand. N = z, T = x: every case is on the mirror cone (T.L = -T.E), where
+    the second lobe's base is 1, so its light is ``w_hair f_surface Ks2 ((1 + c)/2)^q2``
+    a light, ``c`` the cosine of the facet ``normalize(H - (H.T) T)`` with ``N``. The
+    difference of two renders, q2 = 5 and without the second lobe, is that term alone:
+    ``aE (1 - s aL) Ks2 ((1 + c)/2)^5``, with alpha_f as in the front-light case (Poisson
+    limit, A_h = 0.54, D = 5): ``1 - exp(-2.7 sin(T,V) / V.N)``."""
+    kw = dict(ni=math.inf, rho_surface=0.0, Ks=0.0)
+    base = FurParams(**kw).astype(jnp.float64)
+    lobe = FurParams(**kw, Ks2=0.4, p2=30.0, q2=5.0).astype(jnp.float64)
+    gb = pixel_gbuffer([0, 0, 1], [1, 0, 0], list(E))
+    lights = [Light(L)]
+    diff = np.asarray(shade(gb, lobe, lights) - shade(gb, base, lights))[:, 0, 0]
+    a_E = 1 - math.exp(-2.7 * _sin([1, 0, 0], E) / E[2]) if E[2] > 0 else 1.0
+    a_L = 1 - math.exp(-2.7 * _sin([1, 0, 0], L) / L[2]) if L[2] > 0 else 1.0
+    expect = a_E * (1 - 0.5 * a_L) * 0.4 * ((1 + cos_facet) / 2) ** 5
+    np.testing.assert_allclose(diff, [expect] * 3, rtol=1e-12, atol=1e-15)
 
 
 def test_hand_case_back_light():
@@ -102,6 +130,7 @@ def test_matches_reference_float64(specular, N, T, E, L, data):
         shift=draw(-0.6, 0.6),
         Ks2=draw(0, 1),  # the second, white lobe (R32)
         p2=draw(0.5, 100),
+        q2=draw(0, 40),  # its facet factor (R34)
         specular=specular,
     ).astype(jnp.float64)
     alb, I = [0.6, 0.4, 0.2], [1.0, 0.8, 0.5]

@@ -1,5 +1,5 @@
-"""Parameter files written before a field existed still read (docs/model.md R29, R30, R32);
-the second lobe per side (R33)."""
+"""Parameter files written before a field existed still read (docs/model.md R29, R30, R32,
+R34); the second lobe per side (R33)."""
 
 import json
 
@@ -62,4 +62,20 @@ def test_the_second_lobe_varies_with_wetness_in_files(tmp_path):
     del d["wet"]["Ks2"]
     path.write_text(json.dumps(d))
     with pytest.raises(InputError, match=r"dry.Ks2 is given but wet.Ks2 is not.*R33"):
+        load_params(path)
+
+
+def test_a_file_without_the_facet_exponent_has_none(tmp_path):
+    """Files written before R34 (no q2) read with every facet alike (q2 = 0); its values
+    are checked, and it is given on both sides or neither."""
+    wd = load_params(_file(tmp_path, drop=("q2",)))
+    assert float(wd.dry.q2) == float(wd.wet.q2) == 0.0
+    assert float(load_params(_file(tmp_path, Ks2=0.3, q2=12.0)).wet.q2) == 12.0
+    with pytest.raises(InputError, match=r"q2.*>= 0"):
+        load_params(_file(tmp_path, q2=-1.0))
+    d = WetDry.default().to_dict()
+    del d["dry"]["q2"]
+    path = tmp_path / "q.json"
+    path.write_text(json.dumps(d))
+    with pytest.raises(InputError, match=r"wet.q2 is given but dry.q2 is not"):
         load_params(path)
