@@ -21,6 +21,7 @@
  * outside f_dir, untinted) joins the white specular weight b before that multiplication;
  * its Ks2 and p2 vary with wetness like Ks and p (R33: per pixel, second_params_), and with
  * F_FACET its power is weighted by the facet factor ((1 + n.N)/2)^q2 (R34: facet_weights).
+ * With F_LOBE_K the first lobe's power is weighted by ((1 + K)/2)^qK (R35: lobe_k_weights).
  * Rows of blocks are spread over POSIX threads; the GIL is released while they run. Kernel
  * clones for AVX-512 and AVX2 with a portable default are chosen at load time (gcc
  * target_clones) when JAXFUR_CLONES is defined.
@@ -92,15 +93,17 @@ enum {
     F_CAST_SHADOW = 1 << 15,
     F_SECOND_LOBE = 1 << 16,
     F_FACET = 1 << 17, /* the second lobe's facet factor (R34), only with F_SECOND_LOBE */
-    F_GOLDMAN = 1 << 18, /* after the booleans: _native.py's _GOLDMAN_BIT */
+    F_LOBE_K = 1 << 18, /* the first lobe's back-scattering factor (R35), with F_SPECULAR */
+    F_GOLDMAN = 1 << 19, /* after the booleans: _native.py's _GOLDMAN_BIT */
 };
 
 /* FurParams fields in jaxfur.model.FIELDS order, then the wet values of WET_FIELDS
  * (l, rb, Kd, Ks, p, Kdskin, Ks2, p2, q2), then fu. */
 enum { P_L, P_RB, P_RT, P_D, P_NI, P_KD, P_KS, P_P, P_RR, P_RTR, P_RS, P_WMIN, P_WMAX, P_S,
-       P_KDSKIN, P_TINT, P_SHIFT, P_KS2, P_P2, P_Q2, N_FIELDS };
+       P_KDSKIN, P_TINT, P_SHIFT, P_KS2, P_P2, P_Q2, P_QK, N_FIELDS };
 /* (P_Q2, W_Q2: the second lobe's facet exponent, R34, F_FACET: facet_weights; per pixel
- * in Scratch.q2: second_params_) */
+ * in Scratch.q2: second_params_. P_QK: the first lobe's back-scattering exponent, R35,
+ * F_LOBE_K: lobe_k_weights; shared by dry and wet) */
 /* (P_KS2, P_P2: the second, white lobe, R32, F_SECOND_LOBE: second_lobe, second_weights;
  * with their wet values W_KS2, W_P2 (R33) per pixel in Scratch.Ks2, p2: second_params_) */
 enum { W_L = N_FIELDS, W_RB, W_KD, W_KS, W_P, W_KDSKIN, W_KS2, W_P2, W_Q2, P_FU, N_PARAMS };
@@ -430,6 +433,33 @@ INLINE void second_params_(const Job *J, Scratch *S, int n, const int local) {
     }
 }
 
+/* The first lobe's back-scattering factor (R35) over a block, into its power S->pw: times
+ * _hair.lobe_k_factor(K, qK) = ((1 + K)/2)^qK, K = K_dihedral of T (as light_tail_'s:
+ * 0 where sin(T,L) sin(T,E) <= eps, clamped to [-1, 1]), safe_pow with 1 - base = (1 -
+ * K)/2. */
+CLONES static void lobe_k_weights(const Job *J, Scratch *S, int n) {
+    const float q = J->P[P_QK];
+    float *b_ = S->t1, *g_ = S->t2;
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float den = S->sin_TL[j] * S->sin_TE[j];
+        float dk = S->cTL[0][j] * S->cTE[0][j] + S->cTL[1][j] * S->cTE[1][j] +
+                   S->cTL[2][j] * S->cTE[2][j];
+        int ok = den > FLT_EPSILON;
+        float K = clampf_(ok ? dk / (ok ? den : 1.0f) : 0.0f, -1.0f, 1.0f);
+        float b = (1.0f + K) / 2.0f, om = (1.0f - K) / 2.0f;
+        b_[j] = b;
+        g_[j] = b >= 0.5f ? om : (b > SQRT_TINY ? b : 1.0f); /* the logarithm's operand */
+    }
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float b = b_[j], x = g_[j];
+        float lg = b >= 0.5f ? log1pf(-x) : logf(x);
+        float e = expf(q * lg);
+        S->pw[j] = S->pw[j] * (b > SQRT_TINY ? e : 0.0f);
+    }
+}
+
 /* The second lobe's facet factor (R34) over a block, into its power S->pw2: times
  * _hair.facet_factor(facet_cosine(L, E, T, N), q2) = ((1 + c)/2)^q2, c = n.N of the
  * facet n = normalize(H - (H.T) T), H = normalize(L + E) (both normalisations falling back
@@ -692,6 +722,7 @@ INLINE void stage_light(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
     if (specular) /* safe_pow; without a shift a second lobe reuses its logarithm */
         any = pow_block_(S, S->base, S->om, S->p, 0.0f, S->pw, second && !shift ? S->lg : NULL,
                          n);
+    if (specular && any && (fl & F_LOBE_K)) lobe_k_weights(J, S, n); /* R35 */
     if (second) /* R32: T's lobe (without a shift T_s = T: the first lobe's base serves) */
         second_lobe(S, L, n, shift || !specular, shift ? S->cos_TE : S->cos_TsE, any);
     if (second && (fl & F_FACET)) facet_weights(S, L, n); /* R34 */
@@ -893,7 +924,7 @@ static PyObject *py_shade(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "_native_ext.shade: hw and n_lights must be >= 0");
         return NULL;
     }
-    /* params: the N_PARAMS (30) float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
+    /* params: the N_PARAMS (31) float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
     static const char *names[NBUF] = {"out", "normal", "tangent", "view", "albedo", "skin",
                                       "tangent_map", "wetness", "drying", "visibility",
                                       "mask", "dirs", "colors", "params"};

@@ -34,6 +34,9 @@ float facet_cosine(vec3 L, vec3 E, vec3 T, vec3 N) {
 // ((1 + c)/2)^q, the second lobe's facet factor (R34).
 float facet_factor(float c, float q) { return safe_pow((1.0 + c) / 2.0, (1.0 - c) / 2.0, q); }
 
+// ((1 + K)/2)^q, the first lobe's back-scattering factor (R35).
+float lobe_k_factor(float K, float q) { return safe_pow((1.0 + K) / 2.0, (1.0 - K) / 2.0, q); }
+
 // (3.4) from the cross products; 0 where T is parallel to L or E (sin product <= eps).
 float K_dihedral(vec3 cTL, vec3 cTE, float sin_TL, float sin_TE) {
     float den = sin_TL * sin_TE;

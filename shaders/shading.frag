@@ -126,8 +126,11 @@ void main() {
         float sin_TL = sin_between(T, L, cTL);
         float NL = dot(N, L);
         float aL = alpha_f(sin_TL, NL, DA, P.ni);  // alpha_f(L_i)
+#if defined(DIRECTIONAL) || defined(LOBE_K)
+        float K = K_dihedral(cTL, cTE, sin_TL, sin_TE);  // (3.4)
+#endif
 #ifdef DIRECTIONAL
-        float fd = f_dir(K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit);
+        float fd = f_dir(K, P.rho_reflect, P.rho_transmit);
 #else
         float fd = P.rho_reflect;  // K drops out of (3.5) when rho_reflect == rho_transmit
 #endif
@@ -146,6 +149,9 @@ void main() {
         float base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, one_minus_base);
 #endif
         float spec = psi_specular(P.Ks, P.p, base, one_minus_base);
+#ifdef LOBE_K  // gathered toward back-scattering (R35)
+        spec *= lobe_k_factor(K, P.qK);
+#endif
 #else
         float spec = 0.0;
 #endif

@@ -8,8 +8,8 @@ Revision 2: the default lobe is the mirror cone, the drying map is read like a w
 and ``Kdskin`` is interpolated with the other wet fields (jaxfur's extension), as are the
 second lobe's ``Ks2``, ``p2`` and ``q2`` (R33, R34). ``tint``
 (jaxfur's extension, docs/model.md R29) colours the specular lobe ``(1 - tint) + tint
-albedo``, ``shift`` (R30) tilts the lobe's tangent, ``normalize(T + shift N)``; absent
-means 0.
+albedo``, ``shift`` (R30) tilts the lobe's tangent, ``normalize(T + shift N)``, ``qK``
+(R35) gathers it toward back-scattering; absent means 0.
 """
 
 import math
@@ -65,6 +65,9 @@ def psi_hair(T, L, E, N, P, albedo, specular="mirror"):  # (3.1)-(3.8)
     base = (-cl * ce if specular == "mirror" else cl * ce) + sl * se
     spec = P["Ks"] * max(0.0, base) ** P["p"]
     K = (_dot(L, E) - tl * te) / (sTL * sTE)
+    # jaxfur's extension (R35): the lobe times cos(phi / 2)^(2 qK), phi the dihedral angle
+    # between the planes (T, L) and (T, E)
+    spec *= math.cos(math.acos(max(-1.0, min(1.0, K))) / 2) ** (2 * P.get("qK", 0.0))
     fdir = (1 + K) / 2 * P["rho_reflect"] + (1 - K) / 2 * P["rho_transmit"]
     fsurf = 1 + P["rho_surface"] * (smoothstep(_dot(N, L), P["wmin"], P["wmax"]) - 1)
     t = P.get("tint", 0.0)  # jaxfur's extension: the lobe's colour (1 - t) + t albedo

@@ -115,9 +115,10 @@ def _features(gb, start, n_lights: int, keys) -> Features:
 
     return dataclasses.replace(
         f,
-        specular=f.specular or bool(fields & {"Ks", "p", "tint", "shift"}),
+        specular=f.specular or bool(fields & {"Ks", "p", "tint", "shift", "qK"}),
         tint=f.tint or "tint" in fields,  # a free tint or shift starting at 0 is still seen
         shift=f.shift or "shift" in fields,
+        lobe_k=f.lobe_k or "qK" in fields,  # R35
         second_lobe=f.second_lobe or bool(fields & {"Ks2", "p2", "q2"}),  # R32
         facet=f.facet or "q2" in fields,  # R34: a free q2 starting at 0 is still seen
         directional=f.directional or bool(fields & {"rho_reflect", "rho_transmit"}),

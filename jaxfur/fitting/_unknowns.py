@@ -142,10 +142,11 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
         shadow ``rho_surface, wmin, wmax`` (Goldman's hair diffuse has no cosine; the surface
         shadow is what darkens the side away from the light), the hair albedo and the skin
         colour as RGB factors, and the wet-skin factor ``wet.Kdskin`` when ``Kdskin`` varies
-        with wetness, the specular tint ``tint`` (R29) and shift ``shift`` (R30), the second,
-        white lobe ``Ks2, p2`` and its facet exponent ``q2``, dry and wet (R32, R33, R34;
-        ``Ks2`` and ``q2`` start at ``OFF_AT_ZERO``'s 0.05 and 4 where the start parameters
-        have none), and the intensities of the lights but
+        with wetness, the specular tint ``tint`` (R29), shift ``shift`` (R30) and the
+        lobe's back-scattering exponent ``qK`` (R35), the second, white lobe ``Ks2, p2`` and
+        its facet exponent ``q2``, dry and wet (R32, R33, R34; ``qK``, ``Ks2`` and ``q2``
+        start at ``OFF_AT_ZERO``'s 1, 0.05 and 4 where the start parameters have none), and
+        the intensities of the lights but
         the first (``fill_lights``: how strong a photograph's
         lights are relative to each other is seldom known, and the model's and a real coat's
         response to a light differ by the light's angle). One scale only, again: the
@@ -160,8 +161,8 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
     if target_kind == "render":
         return DEFAULT_FREE
     if target_kind == "photo":
-        out = ("l", "rb", "wet.Kd", "Ks", "p", "tint", "shift", "Ks2", "p2", "q2", "rho_transmit")
-        out += ("D",)
+        out = ("l", "rb", "wet.Kd", "Ks", "p", "tint", "shift", "qK", "Ks2", "p2", "q2")
+        out += ("rho_transmit", "D")
         out += ("rho_surface", "wmin", "wmax", "albedo", "skin")
         out += ("wet.Kdskin",) if "Kdskin" in WET_FIELDS else ()
         return out + ("fill_lights",)
@@ -232,12 +233,13 @@ def _base_value(base: WetDry, key: Unknown) -> float:
 
 _INSIDE = 1e-3  # a start on a bound moves this far inside (relative to the interval): the
 # slope of sigmoid/exp vanishes at a bound, and a solver could never leave it
-_POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2", "q2"}
+_POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2", "q2", "qK"}
 # Free fields whose term is off at 0 (and a start of 0 would sit on the bound exp(u) never
 # leaves): a start of 0 starts here instead. Ks2 (R32): the second lobe at a tenth of a
 # typical fitted Ks; q2 (R34): a facet factor at half its peak 47 degrees from N (the
-# strand references' fits end at 2-60).
-OFF_AT_ZERO = {"Ks2": 0.05, "q2": 4.0}
+# strand references' fits end at 4-190); qK (R35): the lobe at (1 + K)^2/4, f_dir's own
+# back-scattering once more.
+OFF_AT_ZERO = {"Ks2": 0.05, "q2": 4.0, "qK": 1.0}
 _INTERVALS = {"shift": (-1.0, 1.0)}  # FurParams' range; every other bounded field's is [0, 1]
 # The largest value a fit gives an unbounded field: just under the parameter files' limit
 # (scene/_params_file.FILE_LIMITS), which float32 rounding must not cross.

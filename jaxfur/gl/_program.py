@@ -109,6 +109,7 @@ def defines(f: Features) -> list[str]:
         "SPECULAR": f.specular,
         "TINT": f.specular and f.tint,
         "SHIFT": f.specular and f.shift,
+        "LOBE_K": f.specular and f.lobe_k,
         "SECOND_LOBE": f.second_lobe,
         "FACET": f.second_lobe and f.facet,
         "DIRECTIONAL": f.directional,

@@ -15,7 +15,8 @@ one), (3.19) is, per channel ``k``,
 
     out_k = sum_i I_ik [ g_i Kd sin(T,L_i) albedo_k + g_i Ks lobe_i t_k + c_i Kdskin S_k ],
 
-plus, with the second, white lobe (R32), ``I_ik w_i f_surface_i Ks2 lobe2_i`` (``lobe2_i``
+``lobe_i`` times ``((1 + K_i)/2)^qK`` with the back-scattering factor of R35; plus, with
+the second, white lobe (R32), ``I_ik w_i f_surface_i Ks2 lobe2_i`` (``lobe2_i``
 of the untilted tangent, outside ``f_dir``; with the facet factor of R34, times
 ``((1 + c_i)/2)^q2``),
 
@@ -183,8 +184,10 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
         sin_TL, cTL = sin_between(T, L)
         NL = dot(N, L)
         aL, daL_dDA, daL_dni = alpha_f_partials(sin_TL, NL, DA, P.ni, finite_ni=f.finite_ni)
-        if f.directional:
+        lobe_k = f.specular and f.lobe_k  # R35 reads K too
+        if f.directional or lobe_k:
             K = K_dihedral(cTL, cTE, sin_TL, sin_TE)  # (3.4)
+        if f.directional:
             fd = (1 + K) / 2 * P.rho_reflect + (1 - K) / 2 * P.rho_transmit  # (3.5)
         else:
             fd = P.rho_reflect
@@ -205,6 +208,11 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
             else:
                 base = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
                 lobe, log_b = pow_and_log(*base, P.p)  # (3.2)
+            if lobe_k:  # times ((1 + K)/2)^qK (R35), K of the unshifted T: shift-free
+                kf, log_k = pow_and_log((1 + K) / 2, (1 - K) / 2, P.qK)
+                lobe = lobe * kf
+                if f.shift:
+                    dlobe = dlobe * kf
             # the lobe's colour (1 - t) + t albedo (R29): its cotangent (1 - t) gbs + t gd
             gsp = gbs + P.tint * (gd - gbs) if f.tint else gbs
             if f.tint:
@@ -214,6 +222,8 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
                 grad["shift"] = grad["shift"] + gsp * g * (P.Ks * dlobe)
             grad["Ks"] = grad["Ks"] + gl
             grad["p"] = grad["p"] + gl * P.Ks * log_b  # d lobe / dp = lobe log(base)
+            if lobe_k:  # d/dqK = lobe log((1 + K)/2)
+                grad["qK"] = grad["qK"] + gl * P.Ks * log_k
             G = G + gsp * (P.Ks * lobe)
         grad["Kd"] = grad["Kd"] + gd * g * sin_TL  # (3.1)
         grad["Kdskin"] = grad["Kdskin"] + gs * c  # (3.16)

@@ -31,8 +31,8 @@ class Features:
     tangent_map, local_wetness, drying, wetness_map, drying_map, wet_dry, skin, mask,
     cast_shadow
         Which inputs it reads (see the comments of each field).
-    specular, tint, shift, second_lobe, facet, directional, surface_shadow, hair_shadow,
-    finite_ni
+    specular, tint, shift, lobe_k, second_lobe, facet, directional, surface_shadow,
+    hair_shadow, finite_ni
         Which terms it evaluates; off only where the term is exactly neutral.
     convention
         The specular sign, ``"mirror"`` or ``"goldman"`` (``FurParams.specular``).
@@ -51,6 +51,7 @@ class Features:
     specular: bool = True  # some Ks != 0: evaluate (3.2)
     tint: bool = True  # some tint != 0 (and a specular term): colour the lobe (R29)
     shift: bool = True  # some shift != 0 (and a specular term): tilt the lobe's tangent (R30)
+    lobe_k: bool = True  # some qK != 0 (and a specular term): the lobe's (1 + K)/2 power (R35)
     second_lobe: bool = True  # some Ks2 != 0: the second, white lobe (R32)
     facet: bool = True  # some q2 != 0 (and a second lobe): its facet factor (R34)
     directional: bool = True  # rho_reflect != rho_transmit somewhere: evaluate K (3.4)
@@ -102,6 +103,7 @@ class Features:
             specular=specular,
             tint=specular and not all_values("tint", lambda v: (v == 0).all()),
             shift=specular and not all_values("shift", lambda v: (v == 0).all()),
+            lobe_k=specular and not all_values("qK", lambda v: (v == 0).all()),
             second_lobe=second_lobe,
             facet=second_lobe and not all_values("q2", lambda v: (v == 0).all()),
             directional=differ("rho_reflect", "rho_transmit"),
@@ -118,6 +120,7 @@ class Features:
             specular=True,
             tint=True,
             shift=True,
+            lobe_k=True,
             second_lobe=True,
             facet=True,
             directional=True,

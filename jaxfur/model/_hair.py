@@ -110,6 +110,15 @@ def facet_factor(c: Array, q: Array) -> Array:
     return safe_pow((1 + c) / 2, (1 - c) / 2, q)  # R34
 
 
+def lobe_k_factor(K: Array, q: Array) -> Array:
+    """``((1 + K) / 2)^q``, the first lobe's back-scattering factor (docs/model.md R35),
+    ``K`` of ``K_dihedral``: 1 where the eye and the light are on one side of the hair (K =
+    1), 0 where they face each other across it (K = -1); ``q = 0`` is the thesis' lobe (1,
+    but 0 where ``K = -1`` exactly). ``1 - base = (1 - K) / 2``: ``K`` carries an absolute
+    rounding error of ~eps, so the factor's relative error is ~``q`` eps."""
+    return safe_pow((1 + K) / 2, (1 - K) / 2, q)  # R35
+
+
 def K_dihedral(cTL: Vec3, cTE: Vec3, sin_TL: Array, sin_TE: Array) -> Array:
     """``K = (T x L).(T x E) / (|T x L| |T x E|)`` (3.4), the cosine of the dihedral angle.
 

@@ -60,6 +60,7 @@ _FLAG_BITS = (
     "cast_shadow",
     "second_lobe",
     "facet",
+    "lobe_k",
 )
 _GOLDMAN_BIT = 1 << len(_FLAG_BITS)  # after the booleans (F_GOLDMAN)
 _N_PARAMS = len(FIELDS) + len(WET_FIELDS) + 1  # FIELDS, the wet WET_FIELDS, fu

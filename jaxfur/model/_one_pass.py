@@ -33,6 +33,7 @@ from ._hair import (
     f_surface,
     facet_cosine,
     facet_factor,
+    lobe_k_factor,
     psi_diffuse,
     psi_specular,
     specular_base,
@@ -58,8 +59,9 @@ def view_terms(f: Features, P, N, T, E):
 def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
     """What one light contributes per pixel, for the direction ``L`` toward it (any
     length: normalised here): ``(sin_TL, alpha_f(L), f_dir, f_surface, psi_specular,
-    w_hair, psi_specular2)``, the last the second, white lobe's (R32: of the unshifted
-    tangent, outside ``f_dir``; with its facet factor, R34). ``view_terms`` is
+    w_hair, psi_specular2)``: the first lobe with its back-scattering factor (R35), the last
+    the second, white lobe's (R32: of the unshifted tangent, outside ``f_dir``; with its
+    facet factor, R34). ``view_terms`` is
     ``view_terms(...)``'s; terms ``f`` leaves out are their neutral values. Shared by this
     module's planes and ``_shading``'s per-channel kernel."""
     sin_TE, cTE, Ts, sin_TsE, cos_TsE, cos_TE, E = view_terms
@@ -67,17 +69,17 @@ def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
     sin_TL, cTL = sin_between(T, L)
     NL = dot(N, L)
     aL = alpha_f(sin_TL, NL, DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(L_i)
-    # K drops out of (3.5) when rho_reflect == rho_transmit
-    fd = (
-        f_dir(K_dihedral(cTL, cTE, sin_TL, sin_TE), P.rho_reflect, P.rho_transmit)
-        if f.directional
-        else P.rho_reflect
-    )
+    # K drops out of (3.5) when rho_reflect == rho_transmit (but not out of R35's factor)
+    lobe_k = f.specular and f.lobe_k
+    K = K_dihedral(cTL, cTE, sin_TL, sin_TE) if f.directional or lobe_k else None
+    fd = f_dir(K, P.rho_reflect, P.rho_transmit) if f.directional else P.rho_reflect
     fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax) if f.surface_shadow else 1.0
     if f.specular:  # the lobe sees T_s (R30; T itself without a shift: view_terms)
         sin_TsL = sin_between(Ts, L)[0] if f.shift else sin_TL
         base = specular_base(dot(Ts, L), cos_TsE, sin_TsL, sin_TsE, convention=f.convention)
         spec = psi_specular(P.Ks, P.p, *base)
+        if lobe_k:  # R35: gathered toward back-scattering
+            spec = spec * lobe_k_factor(K, P.qK)
     else:
         spec = 0.0
     if f.second_lobe:  # R32: the unshifted tangent's lobe, white

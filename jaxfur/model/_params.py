@@ -63,6 +63,7 @@ FIELDS = (
     "Ks2",
     "p2",
     "q2",
+    "qK",
 )
 
 # field -> (low, high, low inclusive, high inclusive, human description)
@@ -87,6 +88,7 @@ _RANGES: dict[str, tuple[float, float, bool, bool, str]] = {
     "Ks2": (0.0, math.inf, True, False, "second (white) lobe's coefficient, >= 0 (0: none)"),
     "p2": (0.0, math.inf, False, False, "second lobe's exponent, > 0"),
     "q2": (0.0, math.inf, True, False, "second lobe's facet exponent, >= 0 (0: none)"),
+    "qK": (0.0, math.inf, True, False, "first lobe's exponent of (1 + K)/2, >= 0 (0: none)"),
 }
 
 
@@ -152,6 +154,11 @@ class FurParams(eqx.Module):
         ``n`` the normal of the fibre's facet that mirrors ``L`` into ``E``: a reflection
         off a fibre's side that faces the skin is hidden by the fibres around it
         (docs/model.md R34; 0, the default, weighs every facet alike: R32's lobe).
+    qK
+        The first lobe's exponent of ``(1 + K) / 2``, ``K`` the dihedral cosine (3.4): the
+        lobe times ``((1 + K) / 2)^qK``, which gathers it toward back-scattering (the eye and
+        the light on one side of the hair) beyond ``f_dir``'s linear blend (docs/model.md
+        R35; 0, the default, is the thesis' lobe).
     specular
         ``"mirror"`` or ``"goldman"`` (static).
 
@@ -180,6 +187,7 @@ class FurParams(eqx.Module):
     Ks2: Scalar = _param(0.0)  # the second, white lobe's coefficient (R32)
     p2: Scalar = _param(80.0)  # ... and its exponent
     q2: Scalar = _param(0.0)  # ... and its facet exponent (R34)
+    qK: Scalar = _param(0.0)  # the first lobe's exponent of (1 + K)/2 (R35)
     specular: str = eqx.field(default="mirror", static=True)  # "mirror" | "goldman"
 
     def __check_init__(self):

@@ -62,6 +62,7 @@ from ._hair import (
     f_surface,
     facet_cosine,
     facet_factor,
+    lobe_k_factor,
     psi_diffuse,
     specular_base,
 )
@@ -154,8 +155,10 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
             node("shadow", ("aE", "aL", "P.s"), lambda e, a, s: e * (1 - s * a), cheap=True)
         else:
             node("shadow", ("aE",), lambda e: e, cheap=True)
-        if f.directional:
+        lobe_k = f.specular and f.lobe_k  # R35 reads K too
+        if f.directional or lobe_k:
             node("K", ("cTL", "cTE", "sinTL", "sinTE"), K_dihedral)  # (3.4)
+        if f.directional:
             node("fdir", ("K", "P.rho_reflect", "P.rho_transmit"), f_dir, cheap=True)
         else:  # K drops out of (3.5) when rho_reflect == rho_transmit
             node("fdir", ("P.rho_reflect",), lambda r: r, cheap=True)
@@ -189,9 +192,14 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
                 lambda a, b, c, d: specular_base(a, b, c, d, convention=f.convention),
             )
             node("lobe", ("sb", "P.p"), lambda sb, p: safe_pow(sb[0], sb[1], p))
+            lobe = "lobe"
+            if lobe_k:  # gathered toward back-scattering (R35)
+                node("kfac", ("K", "P.qK"), lobe_k_factor)
+                node("lobek", ("lobe", "kfac"), lambda a, b: a * b, cheap=True)
+                lobe = "lobek"
             node(
                 "spec",
-                ("whair", "P.Ks", "lobe"),
+                ("whair", "P.Ks", lobe),
                 lambda w, ks, lo: w * (ks * lo),
                 cheap=True,
             )  # (3.2)

@@ -40,12 +40,14 @@ FILE_LIMITS = {
     "Ks2": 1e3,
     "p2": 1e6,
     "q2": 1e6,
+    "qK": 1e6,
 }
 
 
 # Fields added after files were written: a file may leave them out (then the FurParams
 # default: the thesis' model).
-OPTIONAL_FIELDS = ("tint", "shift", "Ks2", "p2", "q2")  # docs/model.md R29, R30, R32, R34
+# docs/model.md R29, R30, R32, R34, R35
+OPTIONAL_FIELDS = ("tint", "shift", "Ks2", "p2", "q2", "qK")
 
 
 def _numbers(v) -> np.ndarray | None:

@@ -177,6 +177,12 @@ def test_the_second_lobe_is_free_in_photo_fits_and_starts_on():
     q = unknowns(("q2",))
     assert [start_values(q, base)[k] for k in q] == [OFF_AT_ZERO["q2"]] * 2
     assert _features(gb, base, 2, q).facet and not _features(gb, base, 2, keys).facet
+    # the first lobe's back-scattering exponent (R35): shared, free in photo fits, started
+    # off 0, and its program has the factor
+    assert "qK" in photo and "qK" not in default_free("render")
+    k = unknowns(("qK",))
+    assert [x.name for x in k] == ["qK"] and start_values(k, base)[k[0]] == OFF_AT_ZERO["qK"]
+    assert _features(gb, base, 2, k).lobe_k and not _features(gb, base, 2, keys).lobe_k
 
 
 @pytest.fixture(scope="module")

@@ -115,8 +115,8 @@ def test_explicit_drying_map_and_skin():
         FurParams(wmin=0.2, wmax=0.2),
         # the second, white lobe (R32) of the unshifted tangent beside a shifted first one
         FurParams(tint=0.7, shift=-0.4, Ks=0.8, p=40.0, Ks2=0.5, p2=60.0),
-        # ... with a sharp facet factor (R34)
-        FurParams(Ks2=0.5, p2=60.0, q2=40.0),
+        # ... with a sharp facet factor (R34), and the first lobe's back-scattering (R35)
+        FurParams(Ks2=0.5, p2=60.0, q2=40.0, qK=3.0, rho_transmit=1.0),
     ],
     ids=[
         "goldman",

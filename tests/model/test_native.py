@@ -498,13 +498,15 @@ def test_second_lobe_matches_jax_float32(sphere32, sphere_programs, shift):
 def test_the_facet_factor_matches_jax_float32(sphere32, sphere_programs, shift):
     """The second lobe's facet factor (R34; F_FACET), its exponent 6 dry and 40 wet, on the
     sphere (wetness map: q2 per pixel), with and without a shift (the second lobe's own
-    base or the first's), against the JAX float32 kernel's general program."""
+    base or the first's), and the first lobe's back-scattering factor (R35, F_LOBE_K),
+    against the JAX float32 kernel's general program."""
     gb, lights = sphere32
-    kw = {"Ks2": 0.3, "p2": 30.0, "tint": 0.3, "shift": shift}
+    kw = {"Ks2": 0.3, "p2": 30.0, "tint": 0.3, "shift": shift, "qK": 1.5}  # and R35
     p = jaxfur.preset("tiger")
     p = WetDry(p.dry.replace(**kw, q2=6.0), p.wet.replace(**kw, q2=40.0)).astype(jnp.float32)
     f = Features.of(gb, p, len(lights))
     assert f.facet and _native.flags_of(f) & (1 << _native._FLAG_BITS.index("facet"))
+    assert f.lobe_k and _native.flags_of(f) & (1 << _native._FLAG_BITS.index("lobe_k"))
     assert _native.out_of_scope(gb, p) is None
     nat = shade(gb, p, lights, fu=0.5, kernel="native")
     j32 = shade(gb, p, lights, fu=0.5, features=sphere_programs)
@@ -512,14 +514,18 @@ def test_the_facet_factor_matches_jax_float32(sphere32, sphere_programs, shift):
     assert e <= PROMISE_JAX and e <= REGRESSION_JAX, e
     no_facet = WetDry(p.dry.replace(q2=0.0), p.wet.replace(q2=0.0))
     assert _err(nat, shade(gb, no_facet, lights, fu=0.5, kernel="native")) > 0.01
-    assert len(_native._param_values(p, 0.5)) == _native._N_PARAMS == 30
+    assert len(_native._param_values(p, 0.5)) == _native._N_PARAMS == 31
 
 
-def test_the_facet_factor_matches_the_float64_reference():
-    """40 masked pixels, 3 lights, a skin plane and cast shadows, q2 = 12: against
-    tests/reference.py, which computes the factor as cos(beta/2)^(2 q2) from the facet's
-    angle. Measured: 6.3e-8."""
-    params = FurParams(Ks=0.4, shift=0.3, q2=12.0, **_LOBE2)
+@pytest.mark.parametrize("rho_transmit", [0.02, 1.0])
+def test_the_lobe_factors_match_the_float64_reference(rho_transmit):
+    """The facet factor (R34, q2 = 12) and the first lobe's back-scattering factor (R35, qK
+    = 2; with rho_transmit = rho_reflect, K of that factor alone): 40 masked pixels, 3
+    lights, a skin plane and cast shadows, against tests/reference.py, which computes the
+    factors as cos(beta/2)^(2 q2) from the facet's angle and cos(phi/2)^(2 qK) from the
+    dihedral angle. Measured: 6.3e-8."""
+    params = FurParams(Ks=0.4, shift=0.3, q2=12.0, qK=2.0, **_LOBE2, rho_transmit=rho_transmit)
+    assert Features.of(pixel_gbuffer([0, 0, 1], [1, 0, 0], [0, 0, 1]), params, 3).lobe_k
     px = _pixels(40, seed=77, skin=True, mask=True)
     extra = {k: px[k] for k in ("skin", "mask") if k in px}
     gb = pixel_gbuffer(px["N"], px["T"], px["E"], albedo=px["albedo"], dtype=jnp.float32, **extra)
@@ -530,6 +536,7 @@ def test_the_facet_factor_matches_the_float64_reference():
     e = _err(nat, want)
     assert e <= REF_BOUND and e <= REF_REGRESSION, e
     assert _err(nat, shade(gb, params.replace(q2=0.0), LIGHTS3, kernel="native")) > 0.01
+    assert _err(nat, shade(gb, params.replace(qK=0.0), LIGHTS3, kernel="native")) > 0.01
 
 
 # -- the second lobe's wetness (R33): Ks2 and p2 interpolated per pixel like Ks and p ------
@@ -717,9 +724,9 @@ def test_flag_bits_cover_every_feature():
 
     bools = {f.name for f in dataclasses.fields(Features) if f.type in ("bool", bool)}
     assert bools == set(_native._FLAG_BITS)
-    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 30
-    assert _native._FLAG_BITS[-2:] == ("second_lobe", "facet")  # then F_GOLDMAN
-    assert _native._GOLDMAN_BIT == 1 << 18
+    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 31
+    assert _native._FLAG_BITS[-3:] == ("second_lobe", "facet", "lobe_k")  # then F_GOLDMAN
+    assert _native._GOLDMAN_BIT == 1 << 19
 
 
 # -- inside jit / vmap / grad ----------------------------------------------------------------

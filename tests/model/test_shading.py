@@ -73,6 +73,26 @@ def test_hand_case_facet_factor(L, E, cos_facet):
     np.testing.assert_allclose(diff, [expect] * 3, rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.parametrize("L", [(0.0, 0.6, 0.8), (0.0, 1.0, 0.0), (0.0, 0.6, -0.8)])
+def test_hand_case_back_scattering_factor(L):
+    """R35 by hand. N = E = z, T = x, L in the y-z plane: T.L = T.E = 0, so the lobe's base
+    is 1 and the first lobe is ``Ks``; ``T x E = (0, -1, 0)``, ``T x L = (0, -L_z, L_y)``,
+    so ``K = L_z`` (0.8, 0, -0.8: a light on the eye's side, beside it, behind the skin).
+    The difference of renders with qK = 3 and without is ``w_hair f_dir Ks [((1 + K)/2)^3
+    - 1]`` (f_surface 1: rho_surface 0), ``w_hair = aE (1 - s aL)`` in the Poisson limit
+    (A_h = 0.54, D = 5; a light behind the skin is opaque: aL = 1)."""
+    kw = dict(ni=math.inf, rho_surface=0.0)
+    gb = pixel_gbuffer([0, 0, 1], [1, 0, 0], [0, 0, 1])
+    diff = shade(gb, FurParams(**kw, qK=3.0).astype(jnp.float64), [Light(L)])
+    diff = np.asarray(diff - shade(gb, FurParams(**kw).astype(jnp.float64), [Light(L)]))
+    K = L[2]
+    a_E = 1 - math.exp(-2.7)
+    a_L = 1 - math.exp(-2.7 / L[2]) if L[2] > 0 else 1.0
+    f_dir = (1 + K) / 2 * 1.0 + (1 - K) / 2 * 0.02
+    expect = a_E * (1 - 0.5 * a_L) * f_dir * 0.15 * (((1 + K) / 2) ** 3 - 1)
+    np.testing.assert_allclose(diff[:, 0, 0], [expect] * 3, rtol=1e-12, atol=1e-15)
+
+
 def test_hand_case_back_light():
     """L = -E through the hair plane: K = -1, f_dir = rho_transmit; N.L = -1 < wmin ->
     f_surface = 1 - rho_surface = 0.5; L.N < 0 -> alpha_f(L) = 1 (skin unlit, hair at 1 - s)."""
@@ -128,6 +148,7 @@ def test_matches_reference_float64(specular, N, T, E, L, data):
         Kdskin=draw(0, 1),
         tint=draw(0, 1),
         shift=draw(-0.6, 0.6),
+        qK=draw(0, 12),  # its back-scattering factor (R35)
         Ks2=draw(0, 1),  # the second, white lobe (R32)
         p2=draw(0.5, 100),
         q2=draw(0, 40),  # its facet factor (R34)

@@ -1,5 +1,5 @@
 """Parameter files written before a field existed still read (docs/model.md R29, R30, R32,
-R34); the second lobe per side (R33)."""
+R34, R35); the second lobe per side (R33)."""
 
 import json
 
@@ -79,3 +79,13 @@ def test_a_file_without_the_facet_exponent_has_none(tmp_path):
     path.write_text(json.dumps(d))
     with pytest.raises(InputError, match=r"wet.q2 is given but dry.q2 is not"):
         load_params(path)
+
+
+def test_a_file_without_the_back_scattering_exponent_has_none(tmp_path):
+    """Files written before R35 (no qK) read as the thesis' lobe (qK = 0); its values are
+    checked (it is shared by dry and wet, like tint)."""
+    wd = load_params(_file(tmp_path, drop=("qK",)))
+    assert float(wd.dry.qK) == float(wd.wet.qK) == 0.0
+    assert float(load_params(_file(tmp_path, qK=2.5)).dry.qK) == 2.5
+    with pytest.raises(InputError, match=r"qK.*>= 0"):
+        load_params(_file(tmp_path, qK=-0.5))
