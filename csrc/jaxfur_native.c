@@ -433,41 +433,51 @@ INLINE void second_params_(const Job *J, Scratch *S, int n, const int local) {
     }
 }
 
+/* out *= safe_pow((1 + x)/2, (1 - x)/2, q) over a block, for a cosine x in [-1, 1] per
+ * pixel (the half-angle factors of R34 and R35): the logarithm log1p(-(1 - x)/2) from
+ * base 1/2 on, else log(base); 0 where base <= sqrt(tiny). q: a plane, or NULL for the
+ * uniform q1. Uses S->t1, S->t2. */
+INLINE void times_half_power_(Scratch *S, const float *x, const float *q, float q1, float *out,
+                              int n) {
+    float *b_ = S->t1, *g_ = S->t2;
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float b = (1.0f + x[j]) / 2.0f, om = (1.0f - x[j]) / 2.0f;
+        b_[j] = b;
+        g_[j] = b >= 0.5f ? om : (b > SQRT_TINY ? b : 1.0f); /* the logarithm's operand */
+    }
+#pragma omp simd
+    for (int j = 0; j < n; j++) {
+        float b = b_[j], v = g_[j];
+        float lg = b >= 0.5f ? log1pf(-v) : logf(v);
+        float e = expf((q ? q[j] : q1) * lg);
+        out[j] = out[j] * (b > SQRT_TINY ? e : 0.0f);
+    }
+}
+
 /* The first lobe's back-scattering factor (R35) over a block, into its power S->pw: times
  * _hair.lobe_k_factor(K, qK) = ((1 + K)/2)^qK, K = K_dihedral of T (as light_tail_'s:
- * 0 where sin(T,L) sin(T,E) <= eps, clamped to [-1, 1]), safe_pow with 1 - base = (1 -
- * K)/2. */
+ * 0 where sin(T,L) sin(T,E) <= eps, clamped to [-1, 1]); K in S->om, free here. */
 CLONES static void lobe_k_weights(const Job *J, Scratch *S, int n) {
-    const float q = J->P[P_QK];
-    float *b_ = S->t1, *g_ = S->t2;
+    float *K_ = S->om;
 #pragma omp simd
     for (int j = 0; j < n; j++) {
         float den = S->sin_TL[j] * S->sin_TE[j];
         float dk = S->cTL[0][j] * S->cTE[0][j] + S->cTL[1][j] * S->cTE[1][j] +
                    S->cTL[2][j] * S->cTE[2][j];
         int ok = den > FLT_EPSILON;
-        float K = clampf_(ok ? dk / (ok ? den : 1.0f) : 0.0f, -1.0f, 1.0f);
-        float b = (1.0f + K) / 2.0f, om = (1.0f - K) / 2.0f;
-        b_[j] = b;
-        g_[j] = b >= 0.5f ? om : (b > SQRT_TINY ? b : 1.0f); /* the logarithm's operand */
+        K_[j] = clampf_(ok ? dk / (ok ? den : 1.0f) : 0.0f, -1.0f, 1.0f);
     }
-#pragma omp simd
-    for (int j = 0; j < n; j++) {
-        float b = b_[j], x = g_[j];
-        float lg = b >= 0.5f ? log1pf(-x) : logf(x);
-        float e = expf(q * lg);
-        S->pw[j] = S->pw[j] * (b > SQRT_TINY ? e : 0.0f);
-    }
+    times_half_power_(S, K_, NULL, J->P[P_QK], S->pw, n);
 }
 
 /* The second lobe's facet factor (R34) over a block, into its power S->pw2: times
  * _hair.facet_factor(facet_cosine(L, E, T, N), q2) = ((1 + c)/2)^q2, c = n.N of the
  * facet n = normalize(H - (H.T) T), H = normalize(L + E) (both normalisations falling back
- * to N), safe_pow with 1 - base = (1 - c)/2: the logarithm log1p(-(1 - c)/2) from base
- * 1/2 on, else log(base); 0 where base <= sqrt(tiny). */
+ * to N); c in S->om, free here. */
 CLONES static void facet_weights(Scratch *S, const float *L, int n) {
     const float L0 = L[0], L1 = L[1], L2 = L[2];
-    float *b_ = S->t1, *g_ = S->t2;
+    float *c_ = S->om;
 #pragma omp simd
     for (int j = 0; j < n; j++) {
         float N0 = S->N[0][j], N1 = S->N[1][j], N2 = S->N[2][j];
@@ -483,18 +493,9 @@ CLONES static void facet_weights(Scratch *S, const float *L, int n) {
         ok = n2 > EPS2;
         inv = ok ? 1.0f / sqrtf(ok ? n2 : 1.0f) : 0.0f;
         f0 = ok ? f0 * inv : N0, f1 = ok ? f1 * inv : N1, f2 = ok ? f2 * inv : N2;
-        float c = clampf_(f0 * N0 + f1 * N1 + f2 * N2, -1.0f, 1.0f);
-        float b = (1.0f + c) / 2.0f, om = (1.0f - c) / 2.0f;
-        b_[j] = b;
-        g_[j] = b >= 0.5f ? om : (b > SQRT_TINY ? b : 1.0f); /* the logarithm's operand */
+        c_[j] = clampf_(f0 * N0 + f1 * N1 + f2 * N2, -1.0f, 1.0f);
     }
-#pragma omp simd
-    for (int j = 0; j < n; j++) {
-        float b = b_[j], x = g_[j];
-        float lg = b >= 0.5f ? log1pf(-x) : logf(x);
-        float e = expf(S->q2[j] * lg);
-        S->pw2[j] = S->pw2[j] * (b > SQRT_TINY ? e : 0.0f);
-    }
+    times_half_power_(S, c_, S->q2, 0.0f, S->pw2, n);
 }
 
 /* channel_tail's sum for one light over a block (3.16, 3.19), from the weights a, b, c of

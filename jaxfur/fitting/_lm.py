@@ -30,8 +30,11 @@ FTOL_START = 1e-8
 # The loss test of a fit to an image the model did not make (``target_kind="photo"``):
 # the model cannot reach the target, its loss ends at the mismatch, and the last steps
 # before ftol = 1e-6 remove ~1e-3 of it (mean ΔE*ab changes in the fourth digit): on the
-# strand dog 4 of 30 steps (it stops after 26)
-PHOTO_FTOL = 1e-4
+# strand dog 4 of 30 steps (it stops after 26). 3e-4 rather than 1e-4: on the ten strand
+# targets the mean blurred ΔE*ab moved 2.135 -> 2.139 and the strand sphere's fit took 34
+# steps where it took 54 (a tail of steps each removing 1-2e-4 of the loss, half of them
+# rejected)
+PHOTO_FTOL = 3e-4
 TAU = 1e-3  # the initial damping, relative to the unit diagonal
 MAX_STEP = 2.0  # the largest step of any unknown (unconstrained units: e^2 = 7.4x for a log)
 MIN_DAMPING = 10.0  # times k eps: the least damping, relative to the unit diagonal

@@ -126,8 +126,11 @@ def test_specular_conventions_peak_where_the_docs_say():
 @given(N=vec, T=vec, E=vec, L=vec, data=st.data())
 def test_matches_reference_float64(specular, N, T, E, L, data):
     N, T, E, L = map(unit, (N, T, E, L))
-    # non-degenerate: K defined (E.N <= 0 is covered: alpha_f(E) = 1, one-sided)
+    # non-degenerate: K defined (E.N <= 0 is covered: alpha_f(E) = 1, one-sided), and the
+    # facet of R34 too: a half vector (L != -E) off the tangent
     assume(_sin(T, L) >= 0.05 and _sin(T, E) >= 0.05 and abs(np.dot(E, N)) >= 0.05)
+    H = np.add(L, E)
+    assume(np.linalg.norm(H) >= 0.05 and _sin(T, H) >= 0.05)
     draw = lambda lo, hi: data.draw(st.floats(lo, hi))  # noqa: E731
     rb = draw(0.01, 0.5)
     p = FurParams(
