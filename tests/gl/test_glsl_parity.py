@@ -70,19 +70,19 @@ def test_wetness_and_drying_maps(drying):
 
 def test_a_second_lobe_that_varies_with_wetness():
     """R33: the second lobe's Ks2 and p2 interpolated per pixel by the wetness map, off dry
-    and on wet: the GLSL twin's wet fields (the generated WET_FIELDS) against JAX."""
+    and on wet, with its facet factor's exponent from 0 dry to 12 wet (R34): the GLSL
+    twin's wet fields (the generated WET_FIELDS) against JAX. (Without the facet factor:
+    test_extreme_parameters_on_the_sphere's second lobe.)"""
     gb, lights = jaxfur.analytic_scene("patch", 24, wetness="height", tangent_map=True)
     base = WetDry.default()
-    wd = WetDry(base.dry.replace(Ks2=0.0, p2=20.0), base.wet.replace(Ks2=0.8, p2=60.0))
+    wd = WetDry(base.dry.replace(Ks2=0.0, p2=20.0), base.wet.replace(Ks2=0.8, p2=60.0, q2=12.0))
     check(_parity(gb, wd, lights, fu=0.6))
-    # with the facet factor (R34), its exponent from 0 dry to 12 wet
-    wq = WetDry(wd.dry, wd.wet.replace(q2=12.0))
-    check(_parity(gb, wq, lights, fu=0.6))
-    facet = np.asarray(jaxfur.shade(gb, wq, lights, fu=0.6))
-    assert np.abs(facet - np.asarray(jaxfur.shade(gb, wd, lights, fu=0.6))).max() > 1e-2
-    # the lobe is in both images (the parity is not that of two images without it)
+    # the lobe and its factor are in the image (the parity is not that of images without)
+    lobe = np.asarray(jaxfur.shade(gb, wd, lights, fu=0.6))
     plain = np.asarray(jaxfur.shade(gb, base, lights, fu=0.6))
-    assert np.abs(np.asarray(jaxfur.shade(gb, wd, lights, fu=0.6)) - plain).max() > 1e-2
+    no_facet = WetDry(wd.dry, wd.wet.replace(q2=0.0))
+    assert np.abs(lobe - plain).max() > 1e-2
+    assert np.abs(lobe - np.asarray(jaxfur.shade(gb, no_facet, lights, fu=0.6))).max() > 1e-2
 
 
 def test_explicit_drying_map_and_skin():

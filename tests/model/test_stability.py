@@ -301,7 +301,14 @@ class _Programs:
             check_vjp(f, f_vjp, (args[i],), err_msg=f"VJP in argument {i}", **tol)
 
 
-def test_check_grads_params_and_vectors():
+# the parameters' derivatives are also checked in the default suite through the hand
+# adjoint (test_adjoint.py: finite differences in every field, and JAX's reverse mode)
+@pytest.mark.parametrize(
+    "which",
+    [pytest.param(0, id="params", marks=pytest.mark.extensive), (1, 2, 3)],
+    ids=["params", "vectors"],
+)
+def test_check_grads_params_and_vectors(which):
     N, T, E, L = _interior_pixels(6)
     gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float64)
     p = FurParams(wmin=-0.1, wmax=0.3).astype(jnp.float64)
@@ -314,7 +321,7 @@ def test_check_grads_params_and_vectors():
 
     programs = _Programs(F)
     args = (p, gb.normal, gb.tangent, gb.view)
-    for i in range(4):  # the parameters, then each G-buffer vector
+    for i in (which,) if which == 0 else which:  # the parameters, or each G-buffer vector
         programs.check(args, i, atol=1e-6, rtol=1e-6, eps=1e-6)
 
 
