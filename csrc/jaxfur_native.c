@@ -456,7 +456,7 @@ INLINE void times_half_power_(Scratch *S, const float *x, const float *q, float 
 }
 
 /* The first lobe's back-scattering factor (R35) over a block, into its power S->pw: times
- * _hair.lobe_k_factor(K, qK) = ((1 + K)/2)^qK, K = K_dihedral of T (as light_tail_'s:
+ * _hair.half_angle_power(K, qK) = ((1 + K)/2)^qK, K = K_dihedral of T (as light_tail_'s:
  * 0 where sin(T,L) sin(T,E) <= eps, clamped to [-1, 1]); K in S->om, free here. */
 CLONES static void lobe_k_weights(const Job *J, Scratch *S, int n) {
     float *K_ = S->om;
@@ -472,7 +472,7 @@ CLONES static void lobe_k_weights(const Job *J, Scratch *S, int n) {
 }
 
 /* The second lobe's facet factor (R34) over a block, into its power S->pw2: times
- * _hair.facet_factor(facet_cosine(L, E, T, N), q2) = ((1 + c)/2)^q2, c = n.N of the
+ * _hair.half_angle_power(facet_cosine(L, E, T, N), q2) = ((1 + c)/2)^q2, c = n.N of the
  * facet n = normalize(H - (H.T) T), H = normalize(L + E) (both normalisations falling back
  * to N); c in S->om, free here. */
 CLONES static void facet_weights(Scratch *S, const float *L, int n) {

@@ -31,11 +31,10 @@ float facet_cosine(vec3 L, vec3 E, vec3 T, vec3 N) {
     return clamp(dot(n, N), -1.0, 1.0);
 }
 
-// ((1 + c)/2)^q, the second lobe's facet factor (R34).
-float facet_factor(float c, float q) { return safe_pow((1.0 + c) / 2.0, (1.0 - c) / 2.0, q); }
-
-// ((1 + K)/2)^q, the first lobe's back-scattering factor (R35).
-float lobe_k_factor(float K, float q) { return safe_pow((1.0 + K) / 2.0, (1.0 - K) / 2.0, q); }
+// ((1 + x)/2)^q of a cosine x: the facet factor (R34) and the back-scattering factor (R35).
+float half_angle_power(float x, float q) {
+    return safe_pow((1.0 + x) / 2.0, (1.0 - x) / 2.0, q);
+}
 
 // (3.4) from the cross products; 0 where T is parallel to L or E (sin product <= eps).
 float K_dihedral(vec3 cTL, vec3 cTE, float sin_TL, float sin_TE) {

@@ -150,7 +150,7 @@ void main() {
 #endif
         float spec = psi_specular(P.Ks, P.p, base, one_minus_base);
 #ifdef LOBE_K  // gathered toward back-scattering (R35)
-        spec *= lobe_k_factor(K, P.qK);
+        spec *= half_angle_power(K, P.qK);
 #endif
 #else
         float spec = 0.0;
@@ -166,7 +166,7 @@ void main() {
         float base2 = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, one_minus_base2);
         float spec2 = psi_specular(P.Ks2, P.p2, base2, one_minus_base2);
 #ifdef FACET  // weighted by how far its facet faces out of the coat (R34)
-        spec2 *= facet_factor(facet_cosine(L, E, T, N), P.q2);
+        spec2 *= half_angle_power(facet_cosine(L, E, T, N), P.q2);
 #endif
         hair += vec3(fs * spec2);
 #endif

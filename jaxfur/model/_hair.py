@@ -100,23 +100,16 @@ def facet_cosine(L: Vec3, E: Vec3, T: Vec3, N: Vec3) -> Array:
     return jnp.clip(dot(n, N), -1, 1)
 
 
-def facet_factor(c: Array, q: Array) -> Array:
-    """``((1 + c) / 2)^q``, the second lobe's facet factor (docs/model.md R34), ``c`` of
-    ``facet_cosine``: ``cos^(2q)`` of half the facet's angle from the skin's normal, 1 for
-    a facet facing out, 0 for one facing in; ``q = 0`` weighs every facet alike (1, but
-    0 where ``c = -1`` exactly). ``1 - base = (1 - c) / 2`` has no cancellation near the
-    peak that matters: ``c`` carries an absolute rounding error of ~eps, so the factor's
-    relative error is ~``q`` eps."""
-    return safe_pow((1 + c) / 2, (1 - c) / 2, q)  # R34
-
-
-def lobe_k_factor(K: Array, q: Array) -> Array:
-    """``((1 + K) / 2)^q``, the first lobe's back-scattering factor (docs/model.md R35),
-    ``K`` of ``K_dihedral``: 1 where the eye and the light are on one side of the hair (K =
-    1), 0 where they face each other across it (K = -1); ``q = 0`` is the thesis' lobe (1,
-    but 0 where ``K = -1`` exactly). ``1 - base = (1 - K) / 2``: ``K`` carries an absolute
-    rounding error of ~eps, so the factor's relative error is ~``q`` eps."""
-    return safe_pow((1 + K) / 2, (1 - K) / 2, q)  # R35
+def half_angle_power(x: Array, q: Array) -> Array:
+    """``((1 + x) / 2)^q = cos^(2q)(theta / 2)`` of an angle whose cosine is ``x``: the
+    second lobe's facet factor (docs/model.md R34; ``x`` of ``facet_cosine``, 1 for a facet
+    facing out of the coat, 0 for one facing in) and the first lobe's back-scattering
+    factor (R35; ``x = K`` of ``K_dihedral``, 1 where the eye and the light are on one side
+    of the hair, 0 where they face each other across it). ``q = 0`` is no factor (1, but 0
+    where ``x = -1`` exactly). ``1 - base = (1 - x) / 2`` has no cancellation that matters:
+    ``x`` carries an absolute rounding error of ~eps, so the factor's relative error is
+    ~``q`` eps."""
+    return safe_pow((1 + x) / 2, (1 - x) / 2, q)  # R34, R35
 
 
 def K_dihedral(cTL: Vec3, cTE: Vec3, sin_TL: Array, sin_TE: Array) -> Array:

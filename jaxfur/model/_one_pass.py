@@ -32,8 +32,7 @@ from ._hair import (
     f_dir,
     f_surface,
     facet_cosine,
-    facet_factor,
-    lobe_k_factor,
+    half_angle_power,
     psi_diffuse,
     psi_specular,
     specular_base,
@@ -79,14 +78,14 @@ def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
         base = specular_base(dot(Ts, L), cos_TsE, sin_TsL, sin_TsE, convention=f.convention)
         spec = psi_specular(P.Ks, P.p, *base)
         if lobe_k:  # R35: gathered toward back-scattering
-            spec = spec * lobe_k_factor(K, P.qK)
+            spec = spec * half_angle_power(K, P.qK)
     else:
         spec = 0.0
     if f.second_lobe:  # R32: the unshifted tangent's lobe, white
         base2 = specular_base(dot(T, L), cos_TE, sin_TL, sin_TE, convention=f.convention)
         spec2 = psi_specular(P.Ks2, P.p2, *base2)
         if f.facet:  # R34: weighted by how far its facet faces out of the coat
-            spec2 = spec2 * facet_factor(facet_cosine(L, E, T, N), P.q2)
+            spec2 = spec2 * half_angle_power(facet_cosine(L, E, T, N), P.q2)
     else:
         spec2 = 0.0
     w_hair = aE * (1 - P.s * aL) if f.hair_shadow else aE  # alpha_f(E) [1 - s alpha_f(L)]

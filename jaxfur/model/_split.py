@@ -61,8 +61,7 @@ from ._hair import (
     f_dir,
     f_surface,
     facet_cosine,
-    facet_factor,
-    lobe_k_factor,
+    half_angle_power,
     psi_diffuse,
     specular_base,
 )
@@ -194,7 +193,7 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
             node("lobe", ("sb", "P.p"), lambda sb, p: safe_pow(sb[0], sb[1], p))
             lobe = "lobe"
             if lobe_k:  # gathered toward back-scattering (R35)
-                node("kfac", ("K", "P.qK"), lobe_k_factor)
+                node("kfac", ("K", "P.qK"), half_angle_power)
                 node("lobek", ("lobe", "kfac"), lambda a, b: a * b, cheap=True)
                 lobe = "lobek"
             node(
@@ -216,7 +215,7 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
             node("lobe2", (base2, "P.p2"), lambda sb, p: safe_pow(sb[0], sb[1], p))
             if f.facet:  # weighted by how far its facet faces out of the coat (R34)
                 node("fcos", ("L", "E", "T", "N"), facet_cosine)
-                node("facet", ("fcos", "P.q2"), facet_factor)
+                node("facet", ("fcos", "P.q2"), half_angle_power)
                 node("lobe2f", ("lobe2", "facet"), lambda a, b: a * b, cheap=True)
                 lobe2 = "lobe2f"
             else:
