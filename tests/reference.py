@@ -19,6 +19,10 @@ import math
 WET = ("l", "rb", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2", "q2")
 
 
+def _floats(v):
+    return [float(x) for x in v]
+
+
 def _dot(a, b):
     return sum(x * y for x, y in zip(a, b))
 
@@ -85,9 +89,15 @@ def psi_hair(T, L, E, N, P, albedo, specular="mirror"):  # (3.1)-(3.8)
 
 
 def shade_pixel(N, T, E, albedo, P, lights, skin=None, specular="mirror"):
-    """lambda of (3.19) for one pixel; ``P`` a dict of FurParams fields; lights [(dir, rgb)]."""
-    N, T, E = _unit(N), _unit(T), _unit(E)
-    skin = albedo if skin is None else skin
+    """lambda of (3.19) for one pixel; ``P`` a dict of FurParams fields; lights [(dir, rgb)].
+
+    Every input is turned into Python floats first (a JAX array given here, e.g. a
+    ``Light``'s direction, would otherwise make each scalar operation a JAX dispatch)."""
+    N, T, E = _unit(_floats(N)), _unit(_floats(T)), _unit(_floats(E))
+    albedo = _floats(albedo)
+    skin = albedo if skin is None else _floats(skin)
+    P = {k: (v if isinstance(v, str) else float(v)) for k, v in P.items()}
+    lights = [(_floats(d), _floats(I)) for d, I in lights]
     aE = alpha_f(E, T, N, P)
     out = [0.0, 0.0, 0.0]
     for d, I in lights:

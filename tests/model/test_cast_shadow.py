@@ -139,7 +139,7 @@ def test_gradients_against_the_float64_reference():
     def loss(params, vis):
         return jnp.sum(w * shade(_with_vis(gb, vis), params, LIGHTS, adjoint="hand"))
 
-    g_p, g_vis = jax.grad(loss, argnums=(0, 1))(p, gb.visibility)
+    g_p, g_vis = jax.jit(jax.grad(loss, argnums=(0, 1)))(p, gb.visibility)
     pd = {k: float(getattr(p, k)) for k in jaxfur.FIELDS}
     for name in jaxfur.FIELDS:
         if not np.isfinite(pd[name]):
