@@ -172,29 +172,42 @@ class PriorTerm:
     def __bool__(self) -> bool:
         return bool(self.rows)
 
-    def ratios(self, u) -> dict:
-        """``{field: V_wet / V_dry}`` at the unconstrained point ``u`` (``(k,)``)."""
-        nat = natural(dict(zip(self.keys, (float(x) for x in u))), self.plan)
+    def _ratios(self, U) -> dict:
+        """``{field: V_wet / V_dry}`` at each row of ``U`` (``(b, k)``): ``(b,)`` arrays,
+        through one ``natural`` of the whole batch (elementwise in numpy)."""
+        nat = natural(dict(zip(self.keys, np.asarray(U, np.float64).T)), self.plan)
 
         def value(f, side):
             k = Unknown.param(f, side)
-            return float(nat[k]) if k in nat else self.fixed[(f, side)]
+            return nat[k] if k in nat else self.fixed[(f, side)]
 
         return {f: value(f, "wet") / value(f, "dry") for f, _, _ in self.rows}
 
+    def _residuals(self, U) -> np.ndarray:
+        """``r_f`` (module doc) at each row of ``U``: ``(b, n_rows)``."""
+        q = self._ratios(U)
+        return np.stack([(np.log(q[f]) - lr) / s for f, lr, s in self.rows], axis=1)
+
+    def ratios(self, u) -> dict:
+        """``{field: V_wet / V_dry}`` at the unconstrained point ``u`` (``(k,)``)."""
+        q = self._ratios(np.asarray(u, np.float64)[None])
+        return {f: float(v[0]) for f, v in q.items()}
+
     def residual(self, u) -> np.ndarray:
         """``r_f`` (module doc) at ``u``."""
-        q = self.ratios(u)
-        return np.array([(math.log(q[f]) - lr) / s for f, lr, s in self.rows])
+        return self._residuals(np.asarray(u, np.float64)[None])[0]
 
     def gram(self, u) -> tuple[np.ndarray, float]:
-        """``([J r]ᵀ [J r], ½ |r|²)`` at ``u``: ``(k + 1, k + 1)`` as the pass's ``G``."""
+        """``([J r]ᵀ [J r], ½ |r|²)`` at ``u``: ``(k + 1, k + 1)`` as the pass's ``G``.
+        ``J`` by central differences in the columns the ratios read, all of them (and
+        ``r``) from one batched evaluation."""
         u = np.asarray(u, np.float64)
-        r = self.residual(u)
+        steps = np.zeros((2 * len(self.columns), len(u)))
+        for i, j in enumerate(self.columns):
+            steps[2 * i, j], steps[2 * i + 1, j] = _FD_STEP, -_FD_STEP
+        R = self._residuals(np.concatenate([u[None], u + steps]))
+        r = R[0]
         J = np.zeros((len(r), len(u)))
-        for j in self.columns:
-            e = np.zeros_like(u)
-            e[j] = _FD_STEP
-            J[:, j] = (self.residual(u + e) - self.residual(u - e)) / (2 * _FD_STEP)
+        J[:, self.columns] = ((R[1::2] - R[2::2]) / (2 * _FD_STEP)).T
         A = np.concatenate([J, r[:, None]], axis=1)
         return A.T @ A, 0.5 * float(r @ r)

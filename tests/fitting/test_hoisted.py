@@ -24,19 +24,21 @@ from jaxfur.model import Features
 from jaxfur.model._split import ShadingSplit, root_values
 from jaxfur.render import scene_gbuffer
 
-# each its own compiled programs; two behind --extensive (the suite's time): fits that
-# free the rho's (test_bounds.py, test_overlap.py's photo default) and the wetness
-# (test_fit.py) run through the split in the default suite
+# each its own compiled programs; the default suite keeps none and the widest set (the
+# lobes' fields, a light's intensity is in the light-axis test below), the others behind
+# --extensive (the suite's time): fits that free Kd (test_fit.py), the coverage fields
+# (test_bounds.py), the rho's (test_bounds.py, test_overlap.py's photo default) and the
+# wetness (test_fit.py) run through the split in the default suite
 _EXT = pytest.mark.extensive
 FREE_SETS = [
     (),
-    ("dry.Kd", "wet.Kd"),
-    ("dry.l", "wet.l", "dry.D", "dry.rt"),
+    pytest.param(("dry.Kd", "wet.Kd"), marks=_EXT),
+    pytest.param(("dry.l", "wet.l", "dry.D", "dry.rt"), marks=_EXT),
     pytest.param(
         ("dry.rho_reflect", "dry.rho_transmit", "dry.rho_surface", "dry.wmin", "dry.wmax"),
         marks=_EXT,
     ),
-    ("dry.s", "dry.Kdskin", "wet.p", "I_1"),
+    pytest.param(("dry.s", "dry.Kdskin", "wet.p", "I_1"), marks=_EXT),
     pytest.param(("fu", "dry.Ks"), marks=_EXT),
     # and the second lobe's own base, and its facet factor (R34)
     ("dry.tint", "dry.shift", "wet.Ks", "dry.Ks2", "wet.q2", "dry.qK"),
@@ -75,7 +77,9 @@ def test_prepare_then_finish_is_shade(sphere64, free):
 
 # three lights with cast shadows (the split's visibility root on the light axis); without
 # them the split of several lights is test_prepare_then_finish_is_shade's (two lights)
-@pytest.mark.parametrize(("n_lights", "cast"), [(1, False), (3, True)])
+# one light without cast shadows: --extensive (programs of their own; three with cast
+# shadows hold the one-light case's terms)
+@pytest.mark.parametrize(("n_lights", "cast"), [pytest.param(1, False, marks=_EXT), (3, True)])
 def test_the_light_axis_holds_any_number_of_lights(sphere64, n_lights, cast):
     """One light, or three (one grazing, one behind): the split's light axis (prepare on
     the axis, a step per light) is ``shade`` with those lights, for a free set that

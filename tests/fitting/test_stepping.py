@@ -12,7 +12,13 @@ from jaxfur.fitting._solvers import solver
 Y0 = {"a": jnp.array(-1.2), "b": jnp.array(1.0)}
 
 
-@pytest.mark.parametrize("name", ["lm", "lm-qr", "bfgs", "gn"])
+# lm-qr and gn with --extensive (programs of their own; the suite's time): lm and bfgs are
+# the fit's two solvers, and lm-qr's linear solve is test_solvers.py's
+@pytest.mark.parametrize(
+    "name",
+    ["lm", pytest.param("lm-qr", marks=pytest.mark.extensive), "bfgs"]
+    + [pytest.param("gn", marks=pytest.mark.extensive)],
+)
 def test_same_iterates_as_optimistix(name):
     s = solver(name)
     ref = optx.least_squares(rosenbrock, s, Y0, max_steps=300, throw=False)

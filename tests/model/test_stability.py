@@ -184,13 +184,13 @@ def _grad_fu(drying):
     )
 
 
+# --extensive only (a WetDry program of its own, the suite's time): the default suite checks
+# the derivative in fu through the hand adjoint (test_adjoint.py: finite differences in fu,
+# and JAX's reverse mode on every stiff case), and the drying map's values in
+# test_wetness.py and the GLSL parity
+@pytest.mark.extensive
 @pytest.mark.parametrize("fu", [0.0, 1.0])
-@pytest.mark.parametrize(
-    # drying: a program of its own; the default suite keeps the wetting side's, and the
-    # drying map's values are checked in test_wetness.py and the GLSL parity
-    "drying",
-    [False, pytest.param(True, marks=pytest.mark.extensive)],
-)
+@pytest.mark.parametrize("drying", [False, True])
 def test_gradient_in_fu_at_the_ends(sphere32, fu, drying):
     gb, lights = sphere32
     g = _grad_fu(drying)(jnp.float32(fu), WetDry.default(), gb, lights)
@@ -301,13 +301,13 @@ class _Programs:
             check_vjp(f, f_vjp, (args[i],), err_msg=f"VJP in argument {i}", **tol)
 
 
-# the parameters' derivatives are also checked in the default suite through the hand
-# adjoint (test_adjoint.py: finite differences in every field, and JAX's reverse mode)
-@pytest.mark.parametrize(
-    "which",
-    [pytest.param(0, id="params", marks=pytest.mark.extensive), (1, 2, 3)],
-    ids=["params", "vectors"],
-)
+# JAX's own derivatives of its operations against central differences: --extensive only
+# (three float64 programs of their own; the suite's time). The default suite checks the
+# parameters' derivatives through the hand adjoint (test_adjoint.py: finite differences in
+# every field, and JAX's reverse mode), and that the derivatives in the vectors are finite
+# on every stiff case (test_values_and_gradients_finite_and_bounded above).
+@pytest.mark.extensive
+@pytest.mark.parametrize("which", [0, (1, 2, 3)], ids=["params", "vectors"])
 def test_check_grads_params_and_vectors(which):
     N, T, E, L = _interior_pixels(6)
     gb = pixel_gbuffer(N, T, E, albedo=ALBEDO, dtype=jnp.float64)

@@ -29,7 +29,19 @@ def scene_files(tmp_path_factory):
     return d
 
 
-@pytest.mark.parametrize("name", list(jaxfur.PRESETS))
+# the textured dalmatian and the default preset in the default suite; the other presets'
+# parameters have their parity on the analytic sphere (tests/gl/test_glsl_parity.py), and
+# here with --extensive (each about 0.6 s of rendering: the suite's time)
+_DEFAULT_TIER = ("dalmatian", "brown_dachshund")
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        n if n in _DEFAULT_TIER else pytest.param(n, marks=pytest.mark.extensive)
+        for n in jaxfur.PRESETS
+    ],
+)
 def test_parity_every_preset_with_its_texture_and_the_new_maps(scene_files, name):
     rain = load_scene(scene_files / "rain.toml", preset=name)
     sun = load_scene(scene_files / "sun.toml", preset=name)
