@@ -22,6 +22,8 @@
  * its Ks2 and p2 vary with wetness like Ks and p (R33: per pixel, second_params_), and with
  * F_FACET its power is weighted by the facet factor ((1 + n.N)/2)^q2 (R34: facet_weights).
  * With F_LOBE_K the first lobe's power is weighted by ((1 + K)/2)^qK (R35: lobe_k_weights).
+ * With F_VIEW_TERMINATOR f_surface reads N.L + wview (1 - clamp(N.E, 0, 1)) (R36:
+ * terminator_cosine_).
  * Rows of blocks are spread over POSIX threads; the GIL is released while they run. Kernel
  * clones for AVX-512 and AVX2 with a portable default are chosen at load time (gcc
  * target_clones) when JAXFUR_CLONES is defined.
@@ -94,16 +96,19 @@ enum {
     F_SECOND_LOBE = 1 << 16,
     F_FACET = 1 << 17, /* the second lobe's facet factor (R34), only with F_SECOND_LOBE */
     F_LOBE_K = 1 << 18, /* the first lobe's back-scattering factor (R35), with F_SPECULAR */
-    F_GOLDMAN = 1 << 19, /* after the booleans: _native.py's _GOLDMAN_BIT */
+    F_VIEW_TERMINATOR = 1 << 19, /* f_surface's cosine shifted with the view (R36), only
+                                  * with F_SURFACE */
+    F_GOLDMAN = 1 << 20, /* after the booleans: _native.py's _GOLDMAN_BIT */
 };
 
 /* FurParams fields in jaxfur.model.FIELDS order, then the wet values of WET_FIELDS
  * (l, rb, Kd, Ks, p, Kdskin, Ks2, p2, q2), then fu. */
 enum { P_L, P_RB, P_RT, P_D, P_NI, P_KD, P_KS, P_P, P_RR, P_RTR, P_RS, P_WMIN, P_WMAX, P_S,
-       P_KDSKIN, P_TINT, P_SHIFT, P_KS2, P_P2, P_Q2, P_QK, N_FIELDS };
+       P_KDSKIN, P_TINT, P_SHIFT, P_KS2, P_P2, P_Q2, P_QK, P_WVIEW, N_FIELDS };
 /* (P_Q2, W_Q2: the second lobe's facet exponent, R34, F_FACET: facet_weights; per pixel
  * in Scratch.q2: second_params_. P_QK: the first lobe's back-scattering exponent, R35,
- * F_LOBE_K: lobe_k_weights; shared by dry and wet) */
+ * F_LOBE_K: lobe_k_weights; shared by dry and wet. P_WVIEW: the surface shadow's shift with
+ * the view, R36, F_VIEW_TERMINATOR: terminator_cosine_; shared by dry and wet) */
 /* (P_KS2, P_P2: the second, white lobe, R32, F_SECOND_LOBE: second_lobe, second_weights;
  * with their wet values W_KS2, W_P2 (R33) per pixel in Scratch.Ks2, p2: second_params_) */
 enum { W_L = N_FIELDS, W_RB, W_KD, W_KS, W_P, W_KDSKIN, W_KS2, W_P2, W_Q2, P_FU, N_PARAMS };
@@ -168,6 +173,13 @@ INLINE float smoothstep37_(float x, float a, float width_1, uint32_t ok_m) {
     float t = clampf_(usel_(ok_m, (x - a) / width_1, 0.0f), 0.0f, 1.0f);
     t = usel_(ok_m, t, x > a ? 1.0f : 0.0f);
     return t * t * (3.0f - 2.0f * t);
+}
+
+/* _hair.terminator_cosine (R36): the cosine f_surface (3.6, 3.7) reads, N.L + w (1 -
+ * clamp(N.E, 0, 1)), with NE stage_view's E.N (alpha_f(E)'s); vt_m = MASK(F_VIEW_TERMINATOR),
+ * N.L itself without it (the thesis' shadow) */
+INLINE float terminator_cosine_(float NL, float NE, float w, uint32_t vt_m) {
+    return usel_(vt_m, NL + w * (1.0f - clampf_(NE, 0.0f, 1.0f)), NL);
 }
 
 /* _wetness.wetness_level: w(m) of Table 3.1, a sum of clipped ramps */
@@ -547,14 +559,18 @@ INLINE void second_weights_(const Job *J, Scratch *S, float *pb, int n, const in
                             const int hair_shadow) {
     const float *P = J->P;
     const float rs = P[P_RS], wmin = P[P_WMIN], wmax = P[P_WMAX], s = P[P_S];
+    const float wv = P[P_WVIEW];
     const int width_ok = wmax - wmin > EPS2;
     const float width_1 = width_ok ? wmax - wmin : 1.0f;
     const uint32_t width_m = MASK(width_ok);
+    const uint32_t vt_m = MASK((J->flags & F_VIEW_TERMINATOR) != 0); /* R36 */
 #pragma omp simd
     for (int j = 0; j < n; j++) {
         float aE = S->aE[j], fs = 1.0f, w_hair = aE;
-        if (surface) /* f_surface (3.6) */
-            fs = 1.0f + rs * (smoothstep37_(S->NL[j], wmin, width_1, width_m) - 1.0f);
+        if (surface) { /* f_surface (3.6) at the terminator's cosine (R36) */
+            float x = terminator_cosine_(S->NL[j], S->EN[j], wv, vt_m);
+            fs = 1.0f + rs * (smoothstep37_(x, wmin, width_1, width_m) - 1.0f);
+        }
         if (hair_shadow) w_hair = aE * (1.0f - s * S->aL[j]); /* (3.18) */
         pb[j] = pb[j] + w_hair * fs * (S->Ks2[j] * S->pw2[j]); /* psi_specular2 = Ks2 lobe2 */
     }
@@ -610,10 +626,11 @@ INLINE void light_tail_(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
                         const int surface, const int directional, const int hair_shadow) {
     const float *P = J->P;
     const float rr = P[P_RR], rtr = P[P_RTR], rs = P[P_RS], wmin = P[P_WMIN];
-    const float wmax = P[P_WMAX], s = P[P_S], tn = P[P_TINT];
+    const float wmax = P[P_WMAX], s = P[P_S], tn = P[P_TINT], wv = P[P_WVIEW];
     const int width_ok = wmax - wmin > EPS2;
     const float width_1 = width_ok ? wmax - wmin : 1.0f;
     const uint32_t width_m = MASK(width_ok);
+    const uint32_t vt_m = MASK((J->flags & F_VIEW_TERMINATOR) != 0); /* R36 */
     float *pa = S->t1, *pb = S->t2, *pc = S->ok; /* free here: the weights a, b, c */
 #pragma omp simd
     for (int j = 0; j < n; j++) {
@@ -627,8 +644,10 @@ INLINE void light_tail_(const Job *J, Scratch *S, Py_ssize_t i0, int n, const fl
             float K = clampf_(ok ? dk / (ok ? den : 1.0f) : 0.0f, -1.0f, 1.0f);
             fd = (1.0f + K) / 2.0f * rr + (1.0f - K) / 2.0f * rtr;
         }
-        if (surface) /* f_surface (3.6) */
-            fs = 1.0f + rs * (smoothstep37_(NL, wmin, width_1, width_m) - 1.0f);
+        if (surface) { /* f_surface (3.6) at the terminator's cosine (R36) */
+            float x = terminator_cosine_(NL, S->EN[j], wv, vt_m);
+            fs = 1.0f + rs * (smoothstep37_(x, wmin, width_1, width_m) - 1.0f);
+        }
         if (specular) spec = S->Ks[j] * S->pw[j]; /* psi_specular (3.2) */
         if (hair_shadow) w_hair = aE * (1.0f - s * aL); /* (3.18) */
         float g = w_hair * (fd * fs);
@@ -925,7 +944,7 @@ static PyObject *py_shade(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "_native_ext.shade: hw and n_lights must be >= 0");
         return NULL;
     }
-    /* params: the N_PARAMS (31) float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
+    /* params: the N_PARAMS (32) float32 values (FIELDS, the wet values of WET_FIELDS, fu) */
     static const char *names[NBUF] = {"out", "normal", "tangent", "view", "albedo", "skin",
                                       "tangent_map", "wetness", "drying", "visibility",
                                       "mask", "dirs", "colors", "params"};

@@ -46,6 +46,9 @@ float f_dir(float K, float rho_reflect, float rho_transmit) {
     return (1.0 + K) / 2.0 * rho_reflect + (1.0 - K) / 2.0 * rho_transmit;  // (3.5)
 }
 
+// The cosine the surface shadow reads, shifted with the view (R36): N.L + w (1 - N.E+).
+float terminator_cosine(float NL, float NE, float w) { return NL + w * (1.0 - clamp(NE, 0.0, 1.0)); }
+
 float f_surface(float NL, float rho_surface, float wmin, float wmax) {
     return 1.0 + rho_surface * (smoothstep37(NL, wmin, wmax) - 1.0);  // (3.6, 3.7)
 }

@@ -134,7 +134,9 @@ void main() {
 #else
         float fd = P.rho_reflect;  // K drops out of (3.5) when rho_reflect == rho_transmit
 #endif
-#ifdef SURFACE_SHADOW
+#if defined(SURFACE_SHADOW) && defined(VIEW_TERMINATOR)  // shifted with the view (R36)
+        float fs = f_surface(terminator_cosine(NL, dot(E, N), P.wview), P.rho_surface, P.wmin, P.wmax);
+#elif defined(SURFACE_SHADOW)
         float fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax);
 #else
         float fs = 1.0;

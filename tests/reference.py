@@ -9,7 +9,8 @@ and ``Kdskin`` is interpolated with the other wet fields (jaxfur's extension), a
 second lobe's ``Ks2``, ``p2`` and ``q2`` (R33, R34). ``tint``
 (jaxfur's extension, docs/model.md R29) colours the specular lobe ``(1 - tint) + tint
 albedo``, ``shift`` (R30) tilts the lobe's tangent, ``normalize(T + shift N)``, ``qK``
-(R35) gathers it toward back-scattering; absent means 0.
+(R35) gathers it toward back-scattering, ``wview`` (R36) shifts the surface shadow's
+cosine with the view; absent means 0.
 """
 
 import math
@@ -73,7 +74,10 @@ def psi_hair(T, L, E, N, P, albedo, specular="mirror"):  # (3.1)-(3.8)
     # between the planes (T, L) and (T, E)
     spec *= math.cos(math.acos(max(-1.0, min(1.0, K))) / 2) ** (2 * P.get("qK", 0.0))
     fdir = (1 + K) / 2 * P["rho_reflect"] + (1 - K) / 2 * P["rho_transmit"]
-    fsurf = 1 + P["rho_surface"] * (smoothstep(_dot(N, L), P["wmin"], P["wmax"]) - 1)
+    # jaxfur's extension (R36): the shadow's cosine shifted by wview times the view's
+    # distance from the normal, 1 - N.E (N.E clamped to [0, 1])
+    x = _dot(N, L) + P.get("wview", 0.0) * (1 - min(1.0, max(0.0, _dot(N, E))))
+    fsurf = 1 + P["rho_surface"] * (smoothstep(x, P["wmin"], P["wmax"]) - 1)
     t = P.get("tint", 0.0)  # jaxfur's extension: the lobe's colour (1 - t) + t albedo
     # jaxfur's extension (R32): a second, white lobe of the untilted T, outside f_dir
     base2 = (-tl * te if specular == "mirror" else tl * te) + sTL * sTE

@@ -122,7 +122,8 @@ def _features(gb, start, n_lights: int, keys) -> Features:
         second_lobe=f.second_lobe or bool(fields & {"Ks2", "p2", "q2"}),  # R32
         facet=f.facet or "q2" in fields,  # R34: a free q2 starting at 0 is still seen
         directional=f.directional or bool(fields & {"rho_reflect", "rho_transmit"}),
-        surface_shadow=f.surface_shadow or bool(fields & {"rho_surface", "wmin", "wmax"}),
+        surface_shadow=f.surface_shadow or bool(fields & {"rho_surface", "wmin", "wmax", "wview"}),
+        view_terminator=f.view_terminator or "wview" in fields,  # R36: a free wview at 0 too
         hair_shadow=f.hair_shadow or "s" in fields,
     )
 

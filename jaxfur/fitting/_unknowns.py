@@ -140,7 +140,8 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
         ``render`` (the target is a render of this model): ``DEFAULT_FREE``. ``photo`` (a
         photograph or a strand-level render: what the model did not make): also the surface
         shadow ``rho_surface, wmin, wmax`` (Goldman's hair diffuse has no cosine; the surface
-        shadow is what darkens the side away from the light), the hair albedo and the skin
+        shadow is what darkens the side away from the light) and its shift with the view
+        ``wview`` (R36; starts at ``OFF_AT_ZERO``'s 0.3), the hair albedo and the skin
         colour as RGB factors, and the wet-skin factor ``wet.Kdskin`` when ``Kdskin`` varies
         with wetness, the specular tint ``tint`` (R29), shift ``shift`` (R30) and the
         lobe's back-scattering exponent ``qK`` (R35), the second, white lobe ``Ks2, p2`` and
@@ -163,7 +164,7 @@ def default_free(target_kind: str = "render") -> tuple[str, ...]:
     if target_kind == "photo":
         out = ("l", "rb", "wet.Kd", "Ks", "p", "tint", "shift", "qK", "Ks2", "p2", "q2")
         out += ("rho_transmit", "D")
-        out += ("rho_surface", "wmin", "wmax", "albedo", "skin")
+        out += ("rho_surface", "wmin", "wmax", "wview", "albedo", "skin")
         out += ("wet.Kdskin",) if "Kdskin" in WET_FIELDS else ()
         return out + ("fill_lights",)
     raise ValueError(f"target kind {target_kind!r}: choose 'render' or 'photo'")
@@ -238,8 +239,9 @@ _POSITIVE = {"l", "rb", "rt", "D", "Kd", "Ks", "p", "Kdskin", "Ks2", "p2", "q2",
 # leaves): a start of 0 starts here instead. Ks2 (R32): the second lobe at a tenth of a
 # typical fitted Ks; q2 (R34): a facet factor at half its peak 47 degrees from N (the
 # strand references' fits end at 4-190); qK (R35): the lobe at (1 + K)^2/4, f_dir's own
-# back-scattering once more.
-OFF_AT_ZERO = {"Ks2": 0.05, "q2": 4.0, "qK": 1.0}
+# back-scattering once more; wview (R36): the terminator moved by 0.3 at a grazing view
+# (the strand references' fits end at 0.14-0.4).
+OFF_AT_ZERO = {"Ks2": 0.05, "q2": 4.0, "qK": 1.0, "wview": 0.3}
 _INTERVALS = {"shift": (-1.0, 1.0)}  # FurParams' range; every other bounded field's is [0, 1]
 # The largest value a fit gives an unbounded field: just under the parameter files' limit
 # (scene/_params_file.FILE_LIMITS), which float32 rounding must not cross.

@@ -110,6 +110,7 @@ def defines(f: Features) -> list[str]:
         "TINT": f.specular and f.tint,
         "SHIFT": f.specular and f.shift,
         "LOBE_K": f.specular and f.lobe_k,
+        "VIEW_TERMINATOR": f.surface_shadow and f.view_terminator,
         "SECOND_LOBE": f.second_lobe,
         "FACET": f.second_lobe and f.facet,
         "DIRECTIONAL": f.directional,

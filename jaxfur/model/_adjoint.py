@@ -20,6 +20,10 @@ the second, white lobe (R32), ``I_ik w_i f_surface_i Ks2 lobe2_i`` (``lobe2_i``
 of the untilted tangent, outside ``f_dir``; with the facet factor of R34, times
 ``((1 + c_i)/2)^q2``),
 
+``f_surface_i`` of ``N.L_i + wview (1 - clamp(N.E, 0, 1))`` with R36's view terminator
+(whose derivative in ``wview`` is the smoothstep's in its argument, ``-(d/dwmin +
+d/dwmax)``, times ``1 - clamp(N.E, 0, 1)``),
+
 ``S`` the skin colour (the albedo without one, 3.16), ``lobe_i = max(0, base_i)^p``
 (3.2) and ``t_k = (1 - tint) + tint albedo_k`` the lobe's colour (R29). With the output
 cotangent ``u`` (``(3, h, w)``), the three per-pixel sums ``gd_i = sum_k u_k I_ik albedo_k``,
@@ -47,7 +51,7 @@ from jax.custom_derivatives import SymbolicZero
 
 from ._features import Features
 from ._gbuffer import GBuffer
-from ._hair import K_dihedral, facet_cosine, specular_base
+from ._hair import K_dihedral, facet_cosine, specular_base, terminator_cosine
 from ._one_pass import radiance_one_pass
 from ._opacity import C_SATURATE, A_h
 from ._params import FIELDS, WET_FIELDS, FurParams, WetDry
@@ -170,6 +174,9 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
     Ah = A_h(P.l, P.rb, P.rt)  # (3.9)
     DA = P.D * Ah
     aE, daE_dDA, daE_dni = alpha_f_partials(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)
+    view_terminator = f.surface_shadow and f.view_terminator  # R36
+    if view_terminator:  # d x / d wview of the shifted cosine x = N.L + wview (1 - N.E+)
+        dx_dw = 1 - jnp.clip(dot(E, N), 0.0, 1.0)
     grad = {n: 0.0 for n in FIELDS}
     g_aE = g_DA = g_ni = 0.0
     for i in range(f.n_lights):
@@ -191,8 +198,9 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
             fd = (1 + K) / 2 * P.rho_reflect + (1 - K) / 2 * P.rho_transmit  # (3.5)
         else:
             fd = P.rho_reflect
-        if f.surface_shadow:  # (3.6, 3.7)
-            sm, dsm_da, dsm_db = smoothstep_partials(NL, P.wmin, P.wmax)
+        if f.surface_shadow:  # (3.6, 3.7), at the cosine shifted with the view (R36)
+            x = terminator_cosine(NL, dot(E, N), P.wview) if view_terminator else NL
+            sm, dsm_da, dsm_db = smoothstep_partials(x, P.wmin, P.wmax)
             fs = 1 + P.rho_surface * (sm - 1)
         else:
             fs = 1.0
@@ -252,6 +260,8 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
             grad["rho_surface"] = grad["rho_surface"] + gfs * (sm - 1)
             grad["wmin"] = grad["wmin"] + gfs * P.rho_surface * dsm_da
             grad["wmax"] = grad["wmax"] + gfs * P.rho_surface * dsm_db
+            if view_terminator:  # d sm / dx = -(d sm / da + d sm / db): a shift of all three
+                grad["wview"] = grad["wview"] - gfs * P.rho_surface * (dsm_da + dsm_db) * dx_dw
         gc = gs * P.Kdskin
         if f.hair_shadow:  # (3.18): w = aE (1 - s aL)
             grad["s"] = grad["s"] - gw * aE * aL

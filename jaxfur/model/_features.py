@@ -32,7 +32,7 @@ class Features:
     cast_shadow
         Which inputs it reads (see the comments of each field).
     specular, tint, shift, lobe_k, second_lobe, facet, directional, surface_shadow,
-    hair_shadow, finite_ni
+    view_terminator, hair_shadow, finite_ni
         Which terms it evaluates; off only where the term is exactly neutral.
     convention
         The specular sign, ``"mirror"`` or ``"goldman"`` (``FurParams.specular``).
@@ -56,6 +56,8 @@ class Features:
     facet: bool = True  # some q2 != 0 (and a second lobe): its facet factor (R34)
     directional: bool = True  # rho_reflect != rho_transmit somewhere: evaluate K (3.4)
     surface_shadow: bool = True  # rho_surface != 0: evaluate (3.6)
+    # some wview != 0 (and a surface shadow): (3.6) at N.L shifted with the view (R36)
+    view_terminator: bool = True
     hair_shadow: bool = True  # s != 0: hair-on-hair shadow of (3.18)
     finite_ni: bool = True  # some ni finite; False = Poisson limit everywhere
     convention: str = "mirror"  # sign of the specular lobe (FurParams.specular)
@@ -89,6 +91,7 @@ class Features:
 
         specular = not all_values("Ks", lambda v: (v == 0).all())
         second_lobe = not all_values("Ks2", lambda v: (v == 0).all())
+        surface_shadow = not all_values("rho_surface", lambda v: (v == 0).all())
         return cls(
             n_lights=n_lights,
             tangent_map=gbuffer.tangent_map is not None,
@@ -107,7 +110,8 @@ class Features:
             second_lobe=second_lobe,
             facet=second_lobe and not all_values("q2", lambda v: (v == 0).all()),
             directional=differ("rho_reflect", "rho_transmit"),
-            surface_shadow=not all_values("rho_surface", lambda v: (v == 0).all()),
+            surface_shadow=surface_shadow,
+            view_terminator=surface_shadow and not all_values("wview", lambda v: (v == 0).all()),
             hair_shadow=not all_values("s", lambda v: (v == 0).all()),
             finite_ni=not all_values("ni", lambda v: np.isinf(v).all()),
             convention=sets[0].specular,
@@ -125,6 +129,7 @@ class Features:
             facet=True,
             directional=True,
             surface_shadow=True,
+            view_terminator=True,
             hair_shadow=True,
             finite_ni=True,
         )

@@ -162,6 +162,14 @@ def f_surface(NL: Array, rho_surface: Array, wmin: Array, wmax: Array) -> Array:
     return 1 + rho_surface * (smoothstep37(NL, wmin, wmax) - 1)  # (3.6, 3.7)
 
 
+def terminator_cosine(NL: Array, NE: Array, w: Array) -> Array:
+    """The cosine the surface shadow (3.6, 3.7) reads: ``N.L + w (1 - clamp(N.E, 0, 1))``
+    (docs/model.md R36). At a grazing view the hair seen is the coat's outer layer, which
+    stands above the body and sees the light past the skin's terminator; ``w = 0`` is the
+    thesis' ``N.L``. Piecewise linear: values and derivatives finite everywhere."""
+    return NL + w * (1 - jnp.clip(NE, 0.0, 1.0))  # R36
+
+
 def psi_hair(
     f_dir_: ArrayLike,
     f_surface_: ArrayLike,

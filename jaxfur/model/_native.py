@@ -61,6 +61,7 @@ _FLAG_BITS = (
     "second_lobe",
     "facet",
     "lobe_k",
+    "view_terminator",
 )
 _GOLDMAN_BIT = 1 << len(_FLAG_BITS)  # after the booleans (F_GOLDMAN)
 _N_PARAMS = len(FIELDS) + len(WET_FIELDS) + 1  # FIELDS, the wet WET_FIELDS, fu

@@ -36,6 +36,7 @@ from ._hair import (
     psi_diffuse,
     psi_specular,
     specular_base,
+    terminator_cosine,
 )
 from ._opacity import A_h, alpha_f
 from ._safe import dot, normalize, sin_between
@@ -72,7 +73,11 @@ def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
     lobe_k = f.specular and f.lobe_k
     K = K_dihedral(cTL, cTE, sin_TL, sin_TE) if f.directional or lobe_k else None
     fd = f_dir(K, P.rho_reflect, P.rho_transmit) if f.directional else P.rho_reflect
-    fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax) if f.surface_shadow else 1.0
+    if f.surface_shadow:  # (3.6, 3.7), at the cosine shifted with the view (R36)
+        x = terminator_cosine(NL, dot(N, E), P.wview) if f.view_terminator else NL
+        fs = f_surface(x, P.rho_surface, P.wmin, P.wmax)
+    else:
+        fs = 1.0
     if f.specular:  # the lobe sees T_s (R30; T itself without a shift: view_terms)
         sin_TsL = sin_between(Ts, L)[0] if f.shift else sin_TL
         base = specular_base(dot(Ts, L), cos_TsE, sin_TsL, sin_TsE, convention=f.convention)

@@ -64,6 +64,7 @@ FIELDS = (
     "p2",
     "q2",
     "qK",
+    "wview",
 )
 
 # field -> (low, high, low inclusive, high inclusive, human description)
@@ -89,6 +90,7 @@ _RANGES: dict[str, tuple[float, float, bool, bool, str]] = {
     "p2": (0.0, math.inf, False, False, "second lobe's exponent, > 0"),
     "q2": (0.0, math.inf, True, False, "second lobe's facet exponent, >= 0 (0: none)"),
     "qK": (0.0, math.inf, True, False, "first lobe's exponent of (1 + K)/2, >= 0 (0: none)"),
+    "wview": (0.0, 1.0, True, True, "surface shadow's shift with the view, in [0, 1] (0: none)"),
 }
 
 
@@ -159,6 +161,11 @@ class FurParams(eqx.Module):
         lobe times ``((1 + K) / 2)^qK``, which gathers it toward back-scattering (the eye and
         the light on one side of the hair) beyond ``f_dir``'s linear blend (docs/model.md
         R35; 0, the default, is the thesis' lobe).
+    wview
+        The surface shadow's shift with the view: (3.6, 3.7) read at
+        ``N.L + wview (1 - clamp(N.E, 0, 1))`` instead of ``N.L``. The hair seen at a grazing
+        view is the coat's outer layer, which stands above the body and sees the light past
+        the skin's terminator (docs/model.md R36; 0, the default, is the thesis' shadow).
     specular
         ``"mirror"`` or ``"goldman"`` (static).
 
@@ -188,6 +195,7 @@ class FurParams(eqx.Module):
     p2: Scalar = _param(80.0)  # ... and its exponent
     q2: Scalar = _param(0.0)  # ... and its facet exponent (R34)
     qK: Scalar = _param(0.0)  # the first lobe's exponent of (1 + K)/2 (R35)
+    wview: Scalar = _param(0.0)  # the surface shadow's shift with the view (R36)
     specular: str = eqx.field(default="mirror", static=True)  # "mirror" | "goldman"
 
     def __check_init__(self):

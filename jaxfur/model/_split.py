@@ -64,6 +64,7 @@ from ._hair import (
     half_angle_power,
     psi_diffuse,
     specular_base,
+    terminator_cosine,
 )
 from ._opacity import A_h, alpha_f
 from ._params import FIELDS, WET_FIELDS
@@ -162,7 +163,11 @@ def _graph(f: Features, maps: tuple = ("wetness", "drying")) -> dict[str, _Node]
         else:  # K drops out of (3.5) when rho_reflect == rho_transmit
             node("fdir", ("P.rho_reflect",), lambda r: r, cheap=True)
         if f.surface_shadow:  # (3.6, 3.7)
-            node("fsurf", ("NL", "P.rho_surface", "P.wmin", "P.wmax"), f_surface)
+            nl = "NL"
+            if f.view_terminator:  # at the cosine shifted with the view (R36)
+                node("NLv", ("NL", "EN", "P.wview"), terminator_cosine, cheap=True)
+                nl = "NLv"
+            node("fsurf", (nl, "P.rho_surface", "P.wmin", "P.wmax"), f_surface)
             node("g", ("fdir", "fsurf"), lambda a, b: a * b, cheap=True)
         else:
             node("g", ("fdir",), lambda a: a, cheap=True)

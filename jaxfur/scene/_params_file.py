@@ -46,8 +46,8 @@ FILE_LIMITS = {
 
 # Fields added after files were written: a file may leave them out (then the FurParams
 # default: the thesis' model).
-# docs/model.md R29, R30, R32, R34, R35
-OPTIONAL_FIELDS = ("tint", "shift", "Ks2", "p2", "q2", "qK")
+# docs/model.md R29, R30, R32, R34, R35, R36
+OPTIONAL_FIELDS = ("tint", "shift", "Ks2", "p2", "q2", "qK", "wview")
 
 
 def _numbers(v) -> np.ndarray | None:

@@ -183,6 +183,13 @@ def test_the_second_lobe_is_free_in_photo_fits_and_starts_on():
     k = unknowns(("qK",))
     assert [x.name for x in k] == ["qK"] and start_values(k, base)[k[0]] == OFF_AT_ZERO["qK"]
     assert _features(gb, base, 2, k).lobe_k and not _features(gb, base, 2, keys).lobe_k
+    # the surface shadow's shift with the view (R36): shared, free in photo fits, started
+    # off 0, and its program has the shift
+    assert "wview" in photo and "wview" not in default_free("render")
+    k = unknowns(("wview",))
+    assert [x.name for x in k] == ["wview"] and start_values(k, base)[k[0]] == OFF_AT_ZERO["wview"]
+    assert _features(gb, base, 2, k).view_terminator
+    assert not _features(gb, base, 2, keys).view_terminator
 
 
 @pytest.fixture(scope="module")

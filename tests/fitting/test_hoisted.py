@@ -41,7 +41,8 @@ FREE_SETS = [
     pytest.param(("dry.s", "dry.Kdskin", "wet.p", "I_1"), marks=_EXT),
     pytest.param(("fu", "dry.Ks"), marks=_EXT),
     # and the second lobe's own base, and its facet factor (R34)
-    ("dry.tint", "dry.shift", "wet.Ks", "dry.Ks2", "wet.q2", "dry.qK"),
+    # and the surface shadow's shift with the view (R36)
+    ("dry.tint", "dry.shift", "wet.Ks", "dry.Ks2", "wet.q2", "dry.qK", "dry.wview"),
 ]
 
 
@@ -52,7 +53,7 @@ def test_prepare_then_finish_is_shade(sphere64, free):
     gb, lights = sphere64.gbuffer, sphere64.lights
     wd = jaxfur.preset("dalmatian")
     # a coloured lobe (R29), a tilted one (R30), the second lobe (R32)
-    kw = {"tint": 0.4, "shift": -0.3, "Ks2": 0.3, "p2": 25.0, "qK": 1.5}  # R35
+    kw = {"tint": 0.4, "shift": -0.3, "Ks2": 0.3, "p2": 25.0, "qK": 1.5, "wview": 0.4}
     wd = WetDry(wd.dry.replace(**kw), wd.wet.replace(**kw, q2=6.0))  # R34 wet
     f = Features.of(gb, wd, len(lights)).general()
     dirs = jnp.stack([li.direction for li in lights])

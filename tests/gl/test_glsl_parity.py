@@ -117,6 +117,8 @@ def test_explicit_drying_map_and_skin():
         FurParams(tint=0.7, shift=-0.4, Ks=0.8, p=40.0, Ks2=0.5, p2=60.0),
         # ... with a sharp facet factor (R34), and the first lobe's back-scattering (R35)
         FurParams(Ks2=0.5, p2=60.0, q2=40.0, qK=3.0, rho_transmit=1.0),
+        # the surface shadow shifted with the view (R36), a step and a ramp past N.L = 0
+        FurParams(wview=0.7, wmin=-0.2, wmax=0.6, rho_surface=0.9),
     ],
     ids=[
         "goldman",
@@ -130,6 +132,7 @@ def test_explicit_drying_map_and_skin():
         "wmin_eq_wmax",
         "tint_shift_and_second_lobe",
         "second_lobe_facet",
+        "view_terminator",
     ],
 )
 def test_extreme_parameters_on_the_sphere(sphere32, params):

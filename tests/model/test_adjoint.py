@@ -131,6 +131,7 @@ def _sphere(name, fu, seed=0):
         # differences (and the second lobe, R32, on, with its facet factor, R34)
         kw = {"rho_reflect": 0.9, "tint": 0.3, "shift": -0.2, "Ks2": 0.3, "p2": 30.0, "q2": 5.0}
         kw["qK"] = 2.0  # and the first lobe's back-scattering factor (R35)
+        kw["wview"] = 0.4  # and the surface shadow's shift with the view (R36)
         params = WetDry(params.dry.replace(**kw), params.wet.replace(**kw))
     f64 = jnp.float64
     gb = _as_gbuffer(planes, f64)

@@ -13,6 +13,9 @@ Promises checked here:
   and without a shift, a first lobe, a skin plane and cast shadows: the float64 reference
   (REF_BOUND) and the JAX float32 kernel (PROMISE_JAX); its Ks2 and p2 vary with wetness
   (R33), at fu and at a wetness map's local wetness, from no lobe dry too;
+- the surface shadow at the cosine shifted with the view (R36, wview): the float64
+  reference (REF_BOUND) and the JAX float32 kernel (PROMISE_JAX), at normal, grazing and
+  back-facing views;
 - outside its scope, and where the extension is not built, ``kernel="native"`` gives the
   JAX kernel's image exactly;
 - inside ``jit``/``vmap``/``grad``: the same values as the eager call, a batch per
@@ -514,7 +517,7 @@ def test_the_facet_factor_matches_jax_float32(sphere32, sphere_programs, shift):
     assert e <= PROMISE_JAX and e <= REGRESSION_JAX, e
     no_facet = WetDry(p.dry.replace(q2=0.0), p.wet.replace(q2=0.0))
     assert _err(nat, shade(gb, no_facet, lights, fu=0.5, kernel="native")) > 0.01
-    assert len(_native._param_values(p, 0.5)) == _native._N_PARAMS == 31
+    assert len(_native._param_values(p, 0.5)) == _native._N_PARAMS == 32
 
 
 @pytest.mark.parametrize("rho_transmit", [0.02, 1.0])
@@ -537,6 +540,85 @@ def test_the_lobe_factors_match_the_float64_reference(rho_transmit):
     assert e <= REF_BOUND and e <= REF_REGRESSION, e
     assert _err(nat, shade(gb, params.replace(q2=0.0), LIGHTS3, kernel="native")) > 0.01
     assert _err(nat, shade(gb, params.replace(qK=0.0), LIGHTS3, kernel="native")) > 0.01
+
+
+# -- the view terminator (R36): f_surface at N.L + wview (1 - clamp(N.E, 0, 1)) ------------
+
+# a surface shadow that matters (rho_surface 0.9, its ramp over N.L in [-0.1, 0.6]) under
+# low lights (N.L from -0.34 to 0.77 on the pixels), a first and a second lobe (whose
+# weight carries f_surface too: second_weights), a tint, a skin plane. At wview 0.35 a
+# shadow at N.E instead of 1 - N.E, shifted by wview alone, without the clamp of N.E, or
+# with the second lobe's f_surface unshifted misses the reference by 6.2e-2 or more
+# (measured on tests/reference.py mutated so)
+_TERMINATOR = dict(rho_surface=0.9, wmin=-0.1, wmax=0.6, Ks=0.4, Ks2=0.3, p2=30.0, tint=0.5)
+_LOW_LIGHTS = (
+    Light((0.9, 0.3, 0.25)),
+    Light((-0.7, 0.5, 0.1), (0.9, 0.7, 0.5)),
+    Light((0.1, -0.8, 0.45), (0.2, 0.4, 1.0)),
+)
+
+
+def _terminator_pixels(k, seed):
+    """_pixels (a skin plane, a mask) with views from the normal (N.E = 1) to grazing (N.E
+    = 0.05) and, on every fifth pixel, from behind (N.E in [-0.3, -0.1]: clamp(N.E) = 0,
+    the opaque view of alpha_f): E = c N + sqrt(1 - c^2) B, B the unit N x T (T kept away
+    from E)."""
+    px = _pixels(k, seed, skin=True, mask=True)
+    N = px["N"] / np.linalg.norm(px["N"], axis=1, keepdims=True)
+    B = np.cross(N, px["T"])
+    B /= np.linalg.norm(B, axis=1, keepdims=True)
+    c = np.random.default_rng(seed).permutation(np.linspace(0.05, 1.0, k))
+    c[::5] = np.linspace(-0.3, -0.1, len(c[::5]))
+    px["E"] = c[:, None] * N + np.sqrt(1 - c**2)[:, None] * B
+    return px
+
+
+@pytest.mark.parametrize("wview", [0.0, 0.35, 1.0])
+def test_the_view_terminator_matches_the_float64_reference(wview):
+    """The surface shadow at the cosine shifted with the view (R36, F_VIEW_TERMINATOR): 40
+    masked pixels from normal to grazing views and from behind, 3 low lights, against
+    tests/reference.py, which clamps N.E to [0, 1]. Measured: 1.1e-7 to 1.5e-7 (values up
+    to ~0.9; the JAX float32 kernel: 9.0e-8); with wview > 0 the image is 3.1e-1 (0.35) and
+    5.4e-1 (1.0) away from wview = 0's."""
+    params = FurParams(**_TERMINATOR, Kdskin=0.7, wview=wview)
+    px = _terminator_pixels(40, seed=36)
+    extra = {k: px[k] for k in ("skin", "mask")}
+    gb = pixel_gbuffer(px["N"], px["T"], px["E"], albedo=px["albedo"], dtype=jnp.float32, **extra)
+    f = Features.of(gb, params, len(_LOW_LIGHTS))
+    assert f.surface_shadow and f.second_lobe and f.view_terminator == (wview != 0)
+    bit = 1 << _native._FLAG_BITS.index("view_terminator")
+    assert bool(_native.flags_of(f) & bit) == (wview != 0)
+    assert _native.out_of_scope(gb, params) is None
+    nat = shade(gb, params, _LOW_LIGHTS, kernel="native")
+    want = _reference(px, params, _LOW_LIGHTS, 0.0, False)
+    e = _err(nat, want)
+    assert e <= REF_BOUND and e <= REF_REGRESSION, e
+    if wview:  # the shift matters here (the agreement is not that of two unshifted images)
+        unshifted = shade(gb, params.replace(wview=0.0), _LOW_LIGHTS, kernel="native")
+        assert _err(nat, unshifted) > 1e-2
+
+
+@pytest.mark.parametrize("wview", [0.0, 0.35, 1.0])
+def test_the_view_terminator_matches_jax_float32(sphere32, sphere_programs, wview):
+    """The sphere (N.E from 0.09 at its rim to 1, N.L from -0.99 to 1; wetness map, tangent
+    map, mask), tiger wet and dry with the surface shadow of _TERMINATOR shifted with the
+    view (R36), against the JAX float32 kernel's general program. Measured: 1.0e-7 to
+    1.2e-7; with wview > 0 the image is 1.5e-1 (0.35) and 3.5e-1 (1.0) away from wview =
+    0's."""
+    gb, lights = sphere32
+    kw = dict(_TERMINATOR, wview=wview)
+    p = jaxfur.preset("tiger")
+    p = WetDry(p.dry.replace(**kw), p.wet.replace(**kw)).astype(jnp.float32)
+    f = Features.of(gb, p, len(lights))
+    assert f.surface_shadow and f.view_terminator == (wview != 0)
+    assert _native.out_of_scope(gb, p) is None
+    nat = shade(gb, p, lights, fu=0.5, kernel="native")  # its own specialised flags
+    j32 = shade(gb, p, lights, fu=0.5, features=sphere_programs)
+    e = _err(nat, j32)
+    assert e <= PROMISE_JAX and e <= REGRESSION_JAX, e
+    if wview:
+        unshifted = WetDry(p.dry.replace(wview=0.0), p.wet.replace(wview=0.0))
+        assert _err(nat, shade(gb, unshifted, lights, fu=0.5, kernel="native")) > 1e-2
 
 
 # -- the second lobe's wetness (R33): Ks2 and p2 interpolated per pixel like Ks and p ------
@@ -724,9 +806,11 @@ def test_flag_bits_cover_every_feature():
 
     bools = {f.name for f in dataclasses.fields(Features) if f.type in ("bool", bool)}
     assert bools == set(_native._FLAG_BITS)
-    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 31
-    assert _native._FLAG_BITS[-3:] == ("second_lobe", "facet", "lobe_k")  # then F_GOLDMAN
-    assert _native._GOLDMAN_BIT == 1 << 19
+    assert len(FIELDS) + len(WET_FIELDS) + 1 == _native._N_PARAMS == 32
+    assert FIELDS[-2:] == ("qK", "wview")  # P_QK, P_WVIEW
+    # the last booleans (C's F_LOBE_K 1 << 18, F_VIEW_TERMINATOR 1 << 19), then F_GOLDMAN
+    assert _native._FLAG_BITS[-4:] == ("second_lobe", "facet", "lobe_k", "view_terminator")
+    assert _native._GOLDMAN_BIT == 1 << 20
 
 
 # -- inside jit / vmap / grad ----------------------------------------------------------------

@@ -32,6 +32,7 @@ SPEC_DRY = dict(
     p2=80.0,  # (its exponent: what a strand reference's sharp white lobe fits near)
     q2=0.0,  # jaxfur's extension (R34): 0, every facet alike, is R32's lobe
     qK=0.0,  # jaxfur's extension (R35): 0 is the thesis' lobe
+    wview=0.0,  # jaxfur's extension (R36): 0 is the thesis' surface shadow
 )
 SPEC_WET = dict(SPEC_DRY, l=2.448, rb=0.36, Kd=0.70, Ks=0.195, p=7.3)
 

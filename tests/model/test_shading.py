@@ -93,6 +93,37 @@ def test_hand_case_back_scattering_factor(L):
     np.testing.assert_allclose(diff[:, 0, 0], [expect] * 3, rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.parametrize(
+    ("NL", "NE", "w"),
+    [(0.8, 0.5, 0.2), (0.8, 1.0, 0.7), (-0.3, 0.2, 1.0), (0.3, -0.4, 0.5)],
+    ids=["lit", "head_on", "past_the_terminator", "behind"],
+)
+def test_hand_case_view_terminator(NL, NE, w):
+    """R36 by hand. N = z, T = x, L and E in the y-z plane (T is perpendicular to both:
+    sin(T, L) = sin(T, E) = 1). With Ks = 0, s = 0, rho_reflect = rho_transmit = 1,
+    rho_surface = 1, wmin = 0 and wmax = 1, the hair term is ``aE f_surface Kd albedo``
+    and only f_surface changes with wview: the difference of renders with and without is
+    ``aE [smoothstep(N.L + w (1 - clamp(N.E, 0, 1))) - smoothstep(N.L)]``, smoothstep(x) =
+    3x² - 2x³ on [0, 1]: 0 for a head-on view (N.E = 1); past the terminator (N.L < 0) the
+    hair is lit where the skin is not. A view behind the skin (N.E < 0, clamped to 0; the
+    hair is opaque there, aE = 1) takes the whole shift."""
+    kw = dict(ni=math.inf, Ks=0.0, s=0.0, rho_reflect=1.0, rho_transmit=1.0, Kd=1.0)
+    kw.update(rho_surface=1.0, wmin=0.0, wmax=1.0)
+    L, E = (0.0, math.sqrt(1 - NL**2), NL), (0.0, -math.sqrt(1 - NE**2), NE)
+    gb = pixel_gbuffer([0, 0, 1], [1, 0, 0], list(E), albedo=(1.0, 1.0, 1.0))
+    on = shade(gb, FurParams(**kw, wview=w).astype(jnp.float64), [Light(L)])
+    diff = np.asarray(on - shade(gb, FurParams(**kw).astype(jnp.float64), [Light(L)]))
+
+    def sm(x):
+        x = min(max(x, 0.0), 1.0)
+        return 3 * x**2 - 2 * x**3
+
+    a_E = 1 - math.exp(-2.7 / NE) if NE > 0 else 1.0
+    expect = a_E * (sm(NL + w * (1 - min(max(NE, 0.0), 1.0))) - sm(NL))
+    np.testing.assert_allclose(diff[:, 0, 0], [expect] * 3, rtol=1e-12, atol=1e-15)
+    assert (expect == 0.0) == (NE == 1.0)  # the cases test something
+
+
 def test_hand_case_back_light():
     """L = -E through the hair plane: K = -1, f_dir = rho_transmit; N.L = -1 < wmin ->
     f_surface = 1 - rho_surface = 0.5; L.N < 0 -> alpha_f(L) = 1 (skin unlit, hair at 1 - s)."""
@@ -152,6 +183,7 @@ def test_matches_reference_float64(specular, N, T, E, L, data):
         tint=draw(0, 1),
         shift=draw(-0.6, 0.6),
         qK=draw(0, 12),  # its back-scattering factor (R35)
+        wview=draw(0, 1),  # the surface shadow's shift with the view (R36)
         Ks2=draw(0, 1),  # the second, white lobe (R32)
         p2=draw(0.5, 100),
         q2=draw(0, 40),  # its facet factor (R34)

@@ -1,5 +1,5 @@
 """Parameter files written before a field existed still read (docs/model.md R29, R30, R32,
-R34, R35); the second lobe per side (R33)."""
+R34, R35, R36); the second lobe per side (R33)."""
 
 import json
 
@@ -89,3 +89,13 @@ def test_a_file_without_the_back_scattering_exponent_has_none(tmp_path):
     assert float(load_params(_file(tmp_path, qK=2.5)).dry.qK) == 2.5
     with pytest.raises(InputError, match=r"qK.*>= 0"):
         load_params(_file(tmp_path, qK=-0.5))
+
+
+def test_a_file_without_the_view_terminator_has_none(tmp_path):
+    """Files written before R36 (no wview) read as the thesis' surface shadow (wview = 0);
+    its values are checked (shared by dry and wet, in [0, 1])."""
+    wd = load_params(_file(tmp_path, drop=("wview",)))
+    assert float(wd.dry.wview) == float(wd.wet.wview) == 0.0
+    assert float(load_params(_file(tmp_path, wview=0.25)).dry.wview) == 0.25
+    with pytest.raises(InputError, match=r"wview"):
+        load_params(_file(tmp_path, wview=1.5))
