@@ -72,32 +72,31 @@ def pytest_configure(config):
 # The files that take longest, scheduled first: pytest-xdist (--dist loadfile) hands out
 # whole files in collection order, and a long file started last leaves the other worker
 # idle at the end.
-_HEAVY_FIRST = (  # the files' default-suite seconds (--durations=0, summed), largest first
-    "tests/model/test_stability.py",  # ~35
-    "tests/gl/test_glsl_parity.py",  # ~26
-    "tests/cli/test_cli_fit.py",  # ~24
-    "tests/model/test_shading.py",  # ~24
-    "tests/model/test_cast_shadow.py",  # ~14
-    "tests/render/test_render.py",  # ~22
-    "tests/model/test_one_pass.py",  # ~22
-    "tests/fitting/test_hoisted.py",  # ~18
-    "tests/fitting/test_fit.py",  # ~18
-    "tests/fitting/test_kept.py",  # ~17
-    "tests/fitting/test_losses.py",  # ~15
-    "tests/model/test_adjoint.py",  # ~14
-    "tests/fitting/test_overlap.py",  # ~14
-    "tests/fitting/test_stepping.py",  # ~13
-    "tests/cli/test_cli_render.py",  # ~11
-    "tests/fitting/test_solvers.py",  # ~10
-    "tests/gl/test_revision2.py",  # ~10
-    "tests/model/test_features.py",  # ~9
-    "tests/render/test_builtin_maps.py",  # ~9
-    "tests/fitting/test_problem.py",  # ~8
-    "tests/fitting/test_normal_equations.py",  # ~8 (the pooled residual's, this stop)
-    "tests/cli/test_bad_input.py",  # ~8
-    "tests/cli/test_fit_factors.py",  # ~8
-    "tests/fitting/test_bounds.py",  # ~8
+_HEAVY_FIRST = (  # the files' default-suite seconds (serial --durations=0, summed), largest first
+    "tests/gl/test_glsl_parity.py",  # ~27
+    "tests/model/test_stability.py",  # ~24
+    "tests/cli/test_cli_fit.py",  # ~20
+    "tests/render/test_render.py",  # ~16
+    "tests/fitting/test_hoisted.py",  # ~16
+    "tests/model/test_shading.py",  # ~16
+    "tests/model/test_one_pass.py",  # ~16
+    "tests/model/test_adjoint.py",  # ~15
+    "tests/fitting/test_losses.py",  # ~12
+    "tests/fitting/test_kept.py",  # ~12
+    "tests/model/test_features.py",  # ~10
+    "tests/model/test_cast_shadow.py",  # ~10
+    "tests/fitting/test_fit.py",  # ~9
+    "tests/fitting/test_normal_equations.py",  # ~9
     "tests/model/test_native.py",  # ~8
+    "tests/fitting/test_stepping.py",  # ~8
+    "tests/gl/test_revision2.py",  # ~7
+    "tests/cli/test_cli_render.py",  # ~7
+    "tests/fitting/test_bounds.py",  # ~6
+    "tests/cli/test_bad_input.py",  # ~6
+    "tests/fitting/test_solvers.py",  # ~6
+    "tests/model/test_opacity.py",  # ~6
+    "tests/fitting/test_calibrate.py",  # ~6
+    "tests/fitting/test_problem.py",  # ~6
 )
 
 

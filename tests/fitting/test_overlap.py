@@ -134,6 +134,10 @@ def in_order(tiger_fit_problem):
         return _fit(tiger_fit_problem), spy
 
 
+# --extensive (three fits of their own; the suite's time): in the default suite a fit that
+# loads its programs compiled ahead ends, to the bit, where one without kept programs ends
+# (tests/fitting/test_kept.py), and the CLI fit runs the compile-ahead path
+@pytest.mark.extensive
 def test_a_fit_compiled_ahead_ends_where_one_compiled_in_order_ends(
     tiger_fit_problem, tmp_path, monkeypatch, in_order
 ):
