@@ -112,7 +112,8 @@ void main() {
     float sin_TE = sin_between(T, E, cTE);
     float cos_TE = dot(T, E);
     float DA = P.D * A_h(P.l, P.rb, P.rt);
-    float aE = alpha_f(sin_TE, dot(E, N), DA, P.ni);  // alpha_f(E)
+    float EN = dot(E, N);  // alpha_f(E)'s and the view terminator's (R36)
+    float aE = alpha_f(sin_TE, EN, DA, P.ni);  // alpha_f(E)
 #if defined(SPECULAR) && defined(SHIFT)
     vec3 Ts = specular_tangent(T, N, P.shift);  // the lobe's tilted tangent (R30)
     vec3 cTsE;
@@ -135,7 +136,7 @@ void main() {
         float fd = P.rho_reflect;  // K drops out of (3.5) when rho_reflect == rho_transmit
 #endif
 #if defined(SURFACE_SHADOW) && defined(VIEW_TERMINATOR)  // shifted with the view (R36)
-        float fs = f_surface(terminator_cosine(NL, dot(E, N), P.wview), P.rho_surface, P.wmin, P.wmax);
+        float fs = f_surface(terminator_cosine(NL, EN, P.wview), P.rho_surface, P.wmin, P.wmax);
 #elif defined(SURFACE_SHADOW)
         float fs = f_surface(NL, P.rho_surface, P.wmin, P.wmax);
 #else

@@ -173,10 +173,11 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
     cos_TE = dot(T, E)
     Ah = A_h(P.l, P.rb, P.rt)  # (3.9)
     DA = P.D * Ah
-    aE, daE_dDA, daE_dni = alpha_f_partials(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)
+    EN = dot(E, N)
+    aE, daE_dDA, daE_dni = alpha_f_partials(sin_TE, EN, DA, P.ni, finite_ni=f.finite_ni)
     view_terminator = f.surface_shadow and f.view_terminator  # R36
     if view_terminator:  # d x / d wview of the shifted cosine x = N.L + wview (1 - N.E+)
-        dx_dw = 1 - jnp.clip(dot(E, N), 0.0, 1.0)
+        dx_dw = 1 - jnp.clip(EN, 0.0, 1.0)
     grad = {n: 0.0 for n in FIELDS}
     g_aE = g_DA = g_ni = 0.0
     for i in range(f.n_lights):
@@ -199,7 +200,7 @@ def pixel_gradients(f: Features, gb: GBuffer, params, dirs, colors, fu, u):
         else:
             fd = P.rho_reflect
         if f.surface_shadow:  # (3.6, 3.7), at the cosine shifted with the view (R36)
-            x = terminator_cosine(NL, dot(E, N), P.wview) if view_terminator else NL
+            x = terminator_cosine(NL, EN, P.wview) if view_terminator else NL
             sm, dsm_da, dsm_db = smoothstep_partials(x, P.wmin, P.wmax)
             fs = 1 + P.rho_surface * (sm - 1)
         else:

@@ -47,13 +47,14 @@ from ._wetness import local_params
 def view_terms(f: Features, P, N, T, E):
     """What every light reads of the view: ``(sin_TE, T x E)``, then the specular lobe's
     tangent ``T_s`` (R30; ``T`` without a shift) with its ``sin(T_s, E)`` and ``T_s.E``,
-    then ``T.E`` (the second lobe's, R32) and ``E`` (its facet's, R34)."""
+    then ``T.E`` (the second lobe's, R32), ``E`` (its facet's, R34) and ``E.N`` (alpha_f(E)'s
+    and the view terminator's, R36)."""
     sin_TE, cTE = sin_between(T, E)
-    cos_TE = dot(T, E)
+    cos_TE, EN = dot(T, E), dot(E, N)
     if not (f.specular and f.shift):
-        return sin_TE, cTE, T, sin_TE, cos_TE, cos_TE, E
+        return sin_TE, cTE, T, sin_TE, cos_TE, cos_TE, E, EN
     Ts = specular_tangent(T, N, P.shift)
-    return sin_TE, cTE, Ts, sin_between(Ts, E)[0], dot(Ts, E), cos_TE, E
+    return sin_TE, cTE, Ts, sin_between(Ts, E)[0], dot(Ts, E), cos_TE, E, EN
 
 
 def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
@@ -64,7 +65,7 @@ def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
     facet factor, R34). ``view_terms`` is
     ``view_terms(...)``'s; terms ``f`` leaves out are their neutral values. Shared by this
     module's planes and ``_shading``'s per-channel kernel."""
-    sin_TE, cTE, Ts, sin_TsE, cos_TsE, cos_TE, E = view_terms
+    sin_TE, cTE, Ts, sin_TsE, cos_TsE, cos_TE, E, EN = view_terms
     L = normalize((L[0], L[1], L[2]), (0.0, 0.0, 1.0))
     sin_TL, cTL = sin_between(T, L)
     NL = dot(N, L)
@@ -74,7 +75,7 @@ def light_factors(f: Features, P, N, T, view_terms, DA, aE, L):
     K = K_dihedral(cTL, cTE, sin_TL, sin_TE) if f.directional or lobe_k else None
     fd = f_dir(K, P.rho_reflect, P.rho_transmit) if f.directional else P.rho_reflect
     if f.surface_shadow:  # (3.6, 3.7), at the cosine shifted with the view (R36)
-        x = terminator_cosine(NL, dot(N, E), P.wview) if f.view_terminator else NL
+        x = terminator_cosine(NL, EN, P.wview) if f.view_terminator else NL
         fs = f_surface(x, P.rho_surface, P.wmin, P.wmax)
     else:
         fs = 1.0
@@ -104,9 +105,9 @@ def pixel_weights(f: Features, gb: GBuffer, params, dirs, fu):
     N, T, E = hair_frame(gb.normal, gb.tangent, gb.view, gb.tangent_map if f.tangent_map else None)
     P, _ = local_params(f, params, fu, gb.wetness, gb.drying)
     vt = view_terms(f, P, N, T, E)
-    sin_TE = vt[0]
+    sin_TE, EN = vt[0], vt[-1]
     DA = P.D * A_h(P.l, P.rb, P.rt)
-    aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
+    aE = alpha_f(sin_TE, EN, DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
     planes = []
     for i in range(f.n_lights):
         sin_TL, aL, fd, fs, spec, w_hair, spec2 = light_factors(

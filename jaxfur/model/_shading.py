@@ -21,7 +21,6 @@ from ._native import concrete, out_of_scope, radiance_native, shade_now
 from ._one_pass import light_factors, radiance_one_pass, view_terms
 from ._opacity import A_h, alpha_f
 from ._params import FurParams, WetDry, check_fu
-from ._safe import dot
 from ._tangents import hair_frame
 from ._wetness import local_params
 
@@ -194,9 +193,9 @@ def _radiance_impl(f: Features, gb: GBuffer, params, dirs, colors, fu, channels_
     ]
     P, _ = local_params(f, params, fu, *maps)  # (3.20), SPEC 5.2; fu validated in shade()
     vt = view_terms(f, P, N, T, E)  # the view's sines and cosines, the lobe's tangent
-    sin_TE = vt[0]
+    sin_TE, EN = vt[0], vt[-1]
     DA = P.D * A_h(P.l, P.rb, P.rt)
-    aE = alpha_f(sin_TE, dot(E, N), DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
+    aE = alpha_f(sin_TE, EN, DA, P.ni, finite_ni=f.finite_ni)  # alpha_f(E), (3.15)
     # (3.19): the light colour, albedo and skin carry the channel axis
     alb = gb.albedo
     skin3 = (gb.skin if f.skin else alb) * P.Kdskin  # psi_skin (3.16)
